@@ -1,0 +1,240 @@
+"""The `hoi` command. Each command parses and validates, then calls a plain function.
+
+Heavy modules (torch, dask, zarr, trimesh) are imported only by the stages that use them, so
+`hoi --help`, `hoi status` and a no-op `hoi run` stay fast.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .engine.config import load_pipeline, resolve_params
+from .engine.errors import PipelineError
+from .engine.executor import check_scheduler
+from .engine.runner import FRESH, Runner
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="hoi_pipeline: 3D human-object interaction reconstruction, as cached stages.")
+
+PipelineOpt = typer.Option(os.environ.get("HOI_PIPELINE", "pipeline.yaml"), "--pipeline", help="The stage graph.")
+CacheOpt = typer.Option(os.environ.get("HOI_CACHE"), "--cache", help="Cache root (default: pipeline.yaml's cache_root).")
+ProfileOpt = typer.Option(None, "--profile", "-p", help="Profile of pipeline.yaml (tiny, demo, small, paper).")
+SplitOpt = typer.Option(None, "--split", help="Dataset split for the per-image stages (train, val, test).")
+SetOpt = typer.Option(None, "--set", "-s", help="Override one param: stage.param=value (repeatable).")
+
+
+def _runner(pipeline: str, cache: Optional[str], profile: Optional[str], sets: Optional[List[str]],
+            split: Optional[str], scheduler: str = "sync", workers: int = 2) -> Runner:
+    pipe = load_pipeline(pipeline, cache_root=cache)
+    params = resolve_params(pipe, profile=profile, sets=sets or (), split=split)
+    return Runner(pipe, params, scheduler=check_scheduler(scheduler), workers=workers, log=_log, progress=_progress)
+
+
+def _log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def _progress(desc: str, total: int, done: int = 0):
+    """A minimal progress line on stderr; returns an updater (None closes it)."""
+    state = {"n": done}
+    tty = sys.stderr.isatty()
+
+    def update(n):
+        if n is None:
+            if tty:
+                sys.stderr.write("\n")
+            return
+        state["n"] += n
+        if tty:
+            sys.stderr.write(f"\r  {desc}: {state['n']}/{total}")
+            sys.stderr.flush()
+
+    return update
+
+
+def _fail(e: Exception) -> None:
+    typer.echo(f"error: {e}", err=True)
+    raise typer.Exit(1)
+
+
+@app.command()
+def run(
+    stages: Optional[List[str]] = typer.Argument(None, help="Stages to bring up to date (default: all)."),
+    profile: Optional[str] = ProfileOpt,
+    split: Optional[str] = SplitOpt,
+    set_: Optional[List[str]] = SetOpt,
+    force: bool = typer.Option(False, "--force", help="Rerun the named stages (all if none named) even if fresh."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print what would run and why; run nothing."),
+    scheduler: str = typer.Option("sync", "--scheduler", help="sync | threads | processes | tcp://HOST:PORT"),
+    workers: int = typer.Option(2, "--workers", help="Local workers for threads/processes."),
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Run stages (and the stale stages they need), skipping what is fresh."""
+    try:
+        runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers)
+        targets = stages or list(runner.pipeline.stages)
+        for t in targets:
+            runner.pipeline.stage(t)
+        runner.run(targets, force=targets if force else (), dry_run=dry_run)
+    except PipelineError as e:
+        _fail(e)
+
+
+@app.command()
+def status(
+    profile: Optional[str] = ProfileOpt,
+    split: Optional[str] = SplitOpt,
+    set_: Optional[List[str]] = SetOpt,
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Each stage: fresh, stale (and why), missing, or pending on an upstream stage."""
+    try:
+        runner = _runner(pipeline, cache, profile, set_, split)
+        for st in runner.plan():
+            key = st.key[:12] if st.key else "-" * 12
+            typer.echo(f"{st.name:<16} {st.status:<8} {key}  {st.reason}")
+    except PipelineError as e:
+        _fail(e)
+
+
+@app.command()
+def stages(pipeline: str = PipelineOpt) -> None:
+    """List the stages: name, description, inputs, outputs."""
+    try:
+        pipe = load_pipeline(pipeline)
+    except PipelineError as e:
+        _fail(e)
+    for spec in pipe.stages.values():
+        typer.echo(f"{spec.name:<16} {spec.description}")
+        typer.echo(f"{'':<16} inputs: {', '.join(spec.inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}")
+
+
+@app.command()
+def inspect(
+    stage: str = typer.Argument(..., help="Stage whose artifact to show."),
+    sample: Optional[int] = typer.Option(None, "--sample", help="Show one sample (row) of per-sample arrays."),
+    png: Optional[Path] = typer.Option(None, "--png", help="Write a picture of the sample to this file."),
+    as_json: bool = typer.Option(False, "--json", help="Print the manifest (params, inputs, summary) as JSON."),
+    profile: Optional[str] = ProfileOpt,
+    split: Optional[str] = SplitOpt,
+    set_: Optional[List[str]] = SetOpt,
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Arrays of a stage's artifact with shapes, dtypes, units and stats; optionally a PNG."""
+    try:
+        runner = _runner(pipeline, cache, profile, set_, split)
+        spec = runner.pipeline.stage(stage)
+        st, folder = runner.artifact(stage)
+        if folder is None:
+            hint = f"hoi run {stage}" + (f" --profile {profile}" if profile else "")
+            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); run `{hint}`")
+        manifest = runner.store.manifest(stage, st.key)
+        if as_json:
+            typer.echo(json.dumps(manifest, indent=2, sort_keys=True))
+        else:
+            from .engine.describe import describe_zarr
+
+            typer.echo(f"{stage} {st.key[:16]}  {folder}")
+            typer.echo(f"summary: {json.dumps(manifest.get('summary', {}), sort_keys=True)}")
+            if (folder / "data.zarr").exists():
+                for line in describe_zarr(folder / "data.zarr", sample):
+                    typer.echo("  " + line)
+        if png is not None:
+            hook = getattr(spec.module, "inspect_png", None)
+            if hook is None:
+                raise PipelineError(f"stage '{stage}' has no picture to draw")
+            hook(folder, 0 if sample is None else sample, png, runner.params[stage])
+            typer.echo(f"wrote {png}")
+    except PipelineError as e:
+        _fail(e)
+
+
+@app.command()
+def export(
+    stage: str = typer.Argument(..., help="Stage whose artifact to export (e.g. sdf, mesh)."),
+    dest: Path = typer.Argument(..., help="Output folder."),
+    fmt: str = typer.Option(..., "--format", help="Format the stage offers (e.g. autosdf-h5, ply, obj)."),
+    profile: Optional[str] = ProfileOpt,
+    split: Optional[str] = SplitOpt,
+    set_: Optional[List[str]] = SetOpt,
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Write a stage's artifact in an external format."""
+    try:
+        runner = _runner(pipeline, cache, profile, set_, split)
+        spec = runner.pipeline.stage(stage)
+        hook = getattr(spec.module, "export", None)
+        if hook is None:
+            raise PipelineError(f"stage '{stage}' exports nothing")
+        st, folder = runner.artifact(stage)
+        if folder is None:
+            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason})")
+        n = hook(folder, fmt, dest, runner.params[stage])
+        typer.echo(f"wrote {n} file(s) to {dest}")
+    except PipelineError as e:
+        _fail(e)
+
+
+@app.command()
+def clean(
+    stages: Optional[List[str]] = typer.Argument(None, help="Stages whose artifacts to delete."),
+    unreferenced: bool = typer.Option(False, "--unreferenced", help="Delete artifacts no `current` pointer names."),
+    all_: bool = typer.Option(False, "--all", help="Delete every artifact of every stage."),
+    yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask."),
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Delete cached artifacts (and leftovers of killed runs)."""
+    try:
+        pipe = load_pipeline(pipeline, cache_root=cache)
+        for s in stages or ():
+            pipe.stage(s)
+    except PipelineError as e:
+        _fail(e)
+    from .engine.runner import ArtifactStore
+
+    store = ArtifactStore(pipe.cache_root)
+    if not (stages or unreferenced or all_):
+        _fail(PipelineError("name stages, or pass --unreferenced or --all"))
+    victims = []
+    for name in pipe.stages:
+        if stages and name not in stages:
+            continue
+        d = store.stage_dir(name)
+        if not d.is_dir():
+            continue
+        current = store.current_key(name)
+        for p in sorted(d.iterdir()):
+            if p.name in (".lock", "current"):
+                continue
+            leftover = p.name.startswith((".partial-", ".trash-"))
+            if unreferenced and not leftover and current and current.startswith(p.name):
+                continue
+            victims.append(p)
+    if not victims:
+        typer.echo("nothing to delete")
+        return
+    if not yes and not typer.confirm(f"delete {len(victims)} artifact folder(s)?"):
+        raise typer.Exit(1)
+    for p in victims:
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    typer.echo(f"deleted {len(victims)} folder(s)")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+"""pipeline.yaml: the stage graph, profiles and parameter overrides, validated before anything runs.
+
+Parameter values are resolved in this order, later wins:
+dataclass defaults < ``params`` of the stage in pipeline.yaml < profile (following ``extends``)
+< ``--split`` (sets ``split`` on every stage that has one) < ``--set stage.param=value``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import types
+import typing
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+from .errors import ConfigError
+
+_STAGE_KEYS = {"module", "description", "inputs", "outputs", "params"}
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """One stage of the graph as pipeline.yaml declares it."""
+
+    name: str
+    module_name: str
+    description: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    defaults: dict = field(default_factory=dict, hash=False, compare=False)
+
+    @cached_property
+    def module(self) -> types.ModuleType:
+        try:
+            mod = importlib.import_module(self.module_name)
+        except ImportError as e:
+            raise ConfigError(f"stage '{self.name}': cannot import module '{self.module_name}': {e}") from e
+        for attr in ("Params", "run", "VERSION"):
+            if not hasattr(mod, attr):
+                raise ConfigError(f"stage '{self.name}': module '{self.module_name}' has no '{attr}'")
+        return mod
+
+    @property
+    def params_cls(self) -> type:
+        return self.module.Params
+
+    @property
+    def param_names(self) -> list[str]:
+        return [f.name for f in dataclasses.fields(self.params_cls)]
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    path: Path
+    cache_root: Path
+    stages: dict[str, StageSpec]
+    profiles: dict[str, dict]
+
+    def stage(self, name: str) -> StageSpec:
+        if name not in self.stages:
+            raise ConfigError(f"unknown stage '{name}'; valid stages: {', '.join(self.stages)}")
+        return self.stages[name]
+
+    def upstream_closure(self, targets: Iterable[str]) -> list[str]:
+        """The targets and every stage they depend on, in pipeline order."""
+        needed: set[str] = set()
+        todo = [self.stage(t).name for t in targets]
+        while todo:
+            name = todo.pop()
+            if name not in needed:
+                needed.add(name)
+                todo.extend(self.stages[name].inputs)
+        return [n for n in self.stages if n in needed]
+
+    def downstream_of(self, name: str) -> list[str]:
+        """Stages that depend on ``name``, directly or not, in pipeline order."""
+        affected = {name}
+        for n, spec in self.stages.items():
+            if any(i in affected for i in spec.inputs):
+                affected.add(n)
+        return [n for n in self.stages if n in affected and n != name]
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror or e}") from e
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        at = f" at line {where.line + 1}" if where else ""
+        raise ConfigError(f"{path} is not valid YAML{at}: {getattr(e, 'problem', e)}") from e
+
+
+def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | None = None) -> Pipeline:
+    """Parse and check the graph: known keys, inputs defined earlier, no duplicate stages."""
+    path = Path(path)
+    doc = _read_yaml(path)
+    if not isinstance(doc, dict) or not isinstance(doc.get("stages"), dict):
+        raise ConfigError(f"{path}: expected a mapping with a 'stages' mapping")
+    unknown_top = set(doc) - {"stages", "profiles", "cache_root"}
+    if unknown_top:
+        raise ConfigError(f"{path}: unknown top-level key(s) {sorted(unknown_top)}; valid: cache_root, profiles, stages")
+    stages: dict[str, StageSpec] = {}
+    for name, body in doc["stages"].items():
+        body = body or {}
+        if not isinstance(body, dict):
+            raise ConfigError(f"{path}: stage '{name}' must be a mapping")
+        bad = set(body) - _STAGE_KEYS
+        if bad:
+            raise ConfigError(f"{path}: stage '{name}' has unknown key(s) {sorted(bad)}; valid: {sorted(_STAGE_KEYS)}")
+        if "module" not in body:
+            raise ConfigError(f"{path}: stage '{name}' names no module")
+        inputs = tuple(body.get("inputs") or ())
+        for i in inputs:
+            if i not in stages:
+                raise ConfigError(f"{path}: stage '{name}' takes input '{i}', which is not a stage defined before it")
+        stages[name] = StageSpec(
+            name=name,
+            module_name=body["module"],
+            description=str(body.get("description", "")).strip(),
+            inputs=inputs,
+            outputs=tuple(body.get("outputs") or ()),
+            defaults=dict(body.get("params") or {}),
+        )
+    profiles = doc.get("profiles") or {}
+    if not isinstance(profiles, dict):
+        raise ConfigError(f"{path}: 'profiles' must be a mapping")
+    root = Path(cache_root if cache_root is not None else doc.get("cache_root", "cache"))
+    if not root.is_absolute():
+        root = path.resolve().parent / root
+    return Pipeline(path=path, cache_root=root, stages=stages, profiles=profiles)
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def coerce(value: Any, tp: Any, where: str) -> Any:
+    """Check ``value`` against the annotation ``tp``; return it normalised (lists -> tuples).
+
+    Supported annotations: bool, int, float, str, tuple[T, ...], and ``T | None``.
+    """
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return coerce(value, a, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        (item_tp, *_rest) = typing.get_args(tp)
+        return tuple(coerce(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    else:
+        raise ConfigError(f"{where}: unsupported parameter type {_type_name(tp)}")
+    raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r} ({type(value).__name__})")
+
+
+def parse_set(expr: str, pipeline: Pipeline) -> tuple[str, str, Any]:
+    """Parse ``stage.param=value``; the value is read as YAML (so 64 is an int, [1, 2] a list)."""
+    if "=" not in expr or "." not in expr.split("=", 1)[0]:
+        raise ConfigError(f"--set {expr!r}: expected stage.param=value")
+    lhs, raw = expr.split("=", 1)
+    stage, key = lhs.split(".", 1)
+    pipeline.stage(stage)
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    hints = typing.get_type_hints(pipeline.stages[stage].params_cls)
+    if hints.get(key) is str and not isinstance(value, str):
+        value = raw  # e.g. a numeric-looking name or path
+    return stage, key, value
+
+
+def _profile_chain(pipeline: Pipeline, name: str) -> list[dict]:
+    chain, seen = [], set()
+    while name is not None:
+        if name in seen:
+            raise ConfigError(f"profile '{name}' extends itself in a cycle")
+        if name not in pipeline.profiles:
+            raise ConfigError(f"unknown profile '{name}'; valid profiles: {', '.join(pipeline.profiles) or '(none)'}")
+        seen.add(name)
+        body = dict(pipeline.profiles[name] or {})
+        name = body.pop("extends", None)
+        chain.append(body)
+    return chain[::-1]
+
+
+def resolve_params(
+    pipeline: Pipeline,
+    profile: str | None = None,
+    sets: Iterable[str] = (),
+    split: str | None = None,
+) -> dict[str, Any]:
+    """Params instance per stage after applying every layer of overrides; validates all of them."""
+    layers: list[tuple[str, dict]] = [(f"{pipeline.path}: stage params", {n: s.defaults for n, s in pipeline.stages.items()})]
+    if profile:
+        layers += [(f"profile '{profile}'", body) for body in _profile_chain(pipeline, profile)]
+    overrides: dict[str, dict] = {}
+    for expr in sets:
+        stage, key, value = parse_set(expr, pipeline)
+        overrides.setdefault(stage, {})[key] = value
+    for src, layer in layers:
+        for stage in layer:
+            if stage not in pipeline.stages:
+                raise ConfigError(f"{src}: unknown stage '{stage}'; valid stages: {', '.join(pipeline.stages)}")
+    resolved: dict[str, Any] = {}
+    for name, spec in pipeline.stages.items():
+        cls = spec.params_cls
+        hints = typing.get_type_hints(cls)
+        values: dict[str, Any] = {}
+        stage_layers = [(src, layer.get(name) or {}) for src, layer in layers]
+        if split is not None and "split" in hints:
+            stage_layers.append(("--split", {"split": split}))
+        stage_layers.append(("--set", overrides.get(name, {})))
+        for src, body in stage_layers:
+            if not isinstance(body, dict):
+                raise ConfigError(f"{src}: entry for stage '{name}' must be a mapping")
+            for key, value in body.items():
+                if key not in hints:
+                    raise ConfigError(
+                        f"{src}: unknown parameter '{name}.{key}'; valid for {name}: {', '.join(spec.param_names)}"
+                    )
+                values[key] = coerce(value, hints[key], f"{name}.{key}")
+        resolved[name] = cls(**values)
+    return resolved

@@ -1,0 +1,149 @@
+"""StageContext: what a stage's ``run(ctx, p)`` sees of the engine."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import uuid
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from .errors import MissingInputError
+from .executor import Executor
+from .store import CHUNKS
+
+DATA = "data.zarr"
+
+
+class StageContext:
+    def __init__(
+        self,
+        stage: str,
+        key: str,
+        inputs: dict[str, Path],
+        workdir: Path,
+        executor: Executor,
+        log: Callable[[str], None] = print,
+        progress: Callable | None = None,
+    ):
+        self.stage = stage
+        self.key = key
+        self.workdir = workdir
+        self._inputs = inputs
+        self._executor = executor
+        self._log = log
+        self._progress = progress
+        self._map_calls = 0
+        self._output = None
+
+    # --- inputs -----------------------------------------------------------------------------
+    def input_dir(self, name: str) -> Path:
+        """Folder of the upstream artifact ``name`` (for files beside data.zarr, e.g. weights)."""
+        if name not in self._inputs:
+            raise MissingInputError(
+                f"stage '{self.stage}' reads '{name}', which pipeline.yaml does not list among its inputs"
+            )
+        return self._inputs[name]
+
+    def input(self, name: str):
+        """The upstream artifact's arrays as a read-only zarr group."""
+        import zarr
+
+        path = self.input_dir(name) / DATA
+        if not path.exists():
+            raise MissingInputError(f"stage '{self.stage}': input '{name}' has no data at {path}")
+        return zarr.open_group(str(path), mode="r")
+
+    # --- outputs ----------------------------------------------------------------------------
+    def output(self):
+        """This stage's zarr group, inside the work folder (kept across a resumed run)."""
+        if self._output is None:
+            import zarr
+
+            self._output = zarr.open_group(str(self.workdir / DATA), mode="a")
+        return self._output
+
+    def output_path(self, name: str) -> Path:
+        """A file inside the artifact beside data.zarr (e.g. 'model.pt', 'report.md')."""
+        path = self.workdir / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
+
+    def array(self, path: str, shape: Sequence[int], dtype: Any, chunks: Sequence[int] | None = None,
+              attrs: dict | None = None, fill_value: Any = 0):
+        """Create an output array, or reuse the one a killed run created with the same layout.
+
+        Reuse matters for resuming: rows written by finished chunks must survive the rerun.
+        """
+        import numpy as np
+
+        group = self.output()
+        shape, dtype = tuple(int(s) for s in shape), np.dtype(dtype)
+        if path in group:
+            arr = group[path]
+            if tuple(arr.shape) == shape and arr.dtype == dtype:
+                return arr
+            del group[path]
+        arr = group.create_array(path, shape=shape, dtype=dtype, chunks=tuple(chunks) if chunks else "auto",
+                                 fill_value=fill_value)
+        if attrs:
+            arr.attrs.update(attrs)
+        return arr
+
+    # --- per-sample work ----------------------------------------------------------------------
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any], *, chunk_size: int = 8,
+            write: Callable[[int, list], None] | None = None, desc: str | None = None) -> list | None:
+        """Run ``fn`` on every item through the executor, a chunk of items per task.
+
+        With ``write``, each finished chunk's results go to ``write(start_index, results)`` in
+        this process (typically into arrays made by :meth:`array`) and nothing is returned;
+        without it the results come back as a list in item order. Either way a chunk is marked
+        done only after its results are safe, and a rerun after a crash skips marked chunks.
+        ``fn`` must be picklable (a module-level function or functools.partial of one).
+        """
+        items = list(items)
+        call = self._map_calls
+        self._map_calls += 1
+        tag = f"m{call}-n{len(items)}-c{chunk_size}"
+        marks = self.workdir / CHUNKS
+        marks.mkdir(parents=True, exist_ok=True)
+        starts = list(range(0, len(items), chunk_size))
+        done = {i for i, s in enumerate(starts) if (marks / f"{tag}-{i}.done").exists()}
+        todo = [(i, items[s:s + chunk_size]) for i, s in enumerate(starts) if i not in done]
+        if done:
+            self._log(f"  resuming: {len(done)} of {len(starts)} chunks already done")
+        bar = self._progress(desc or self.stage, total=len(items), done=sum(
+            len(items[starts[i]:starts[i] + chunk_size]) for i in done)) if self._progress else None
+        try:
+            for index, chunk_results in self._executor.run(fn, todo):
+                if write is not None:
+                    write(starts[index], chunk_results)
+                else:
+                    _dump(marks / f"{tag}-{index}.pkl", chunk_results)
+                (marks / f"{tag}-{index}.done").touch()
+                if bar:
+                    bar(len(chunk_results))
+        finally:
+            if bar:
+                bar(None)
+        if write is not None:
+            return None
+        out = []
+        for i in range(len(starts)):
+            out.extend(_load(marks / f"{tag}-{i}.pkl"))
+        return out
+
+    def log(self, message: str) -> None:
+        self._log(f"  {message}")
+
+
+def _dump(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
+    with open(tmp, "wb") as f:
+        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
+
+
+def _load(path: Path) -> Any:
+    with open(path, "rb") as f:
+        return pickle.load(f)

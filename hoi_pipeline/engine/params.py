@@ -1,0 +1,40 @@
+"""Declaring stage parameters.
+
+A stage's parameters are a frozen dataclass. Field metadata tells the runner how a field enters
+the cache key:
+
+- hashed (default): the value is part of the key, so changing it reruns the stage.
+- ``hashed=False``: execution detail that cannot change the output (workers, device).
+- ``path=True``: the value names an external file or folder; its *content* hash enters the key,
+  so editing the file reruns the stage and moving it does not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+
+def param(default: Any, *, hashed: bool = True, path: bool = False, help: str = "") -> Any:
+    """A dataclass field with the runner's metadata (see the module docstring)."""
+    meta = {"hashed": hashed, "path": path, "help": help}
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("mutable defaults are not allowed in frozen params; use a tuple")
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def is_hashed(field: dataclasses.Field) -> bool:
+    return field.metadata.get("hashed", True)
+
+
+def is_path(field: dataclasses.Field) -> bool:
+    return field.metadata.get("path", False)
+
+
+def as_dict(params: Any) -> dict[str, Any]:
+    """All fields of a params instance as plain JSON-able values (tuples become lists)."""
+    out = {}
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out

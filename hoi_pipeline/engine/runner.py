@@ -1,0 +1,245 @@
+"""The runner: decides what is fresh, runs what is not, in dependency order.
+
+A stage's cache key is the sha256 of its *key material*: stage name, the stage's VERSION, the
+store format version, its hashed params, the content hash of every external file its
+``path=True`` params name, and the content hash of each upstream artifact. Keying on upstream
+*content* (not upstream keys) means an upstream rerun that reproduces identical bytes leaves
+every downstream stage fresh, as in DVC.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from .config import Pipeline
+from .context import StageContext
+from .errors import MissingInputError, PipelineError, StageFailed
+from .executor import Executor
+from .hashing import sha256_json, sha256_tree
+from .params import as_dict, is_hashed, is_path
+from .store import STORE_FORMAT_VERSION, ArtifactStore
+
+FRESH, STALE, MISSING, PENDING = "fresh", "stale", "missing", "pending"
+
+
+@dataclass
+class StageState:
+    """What the runner knows of one stage before running it."""
+
+    name: str
+    status: str  # fresh | stale | missing | pending (an upstream must run first)
+    reason: str
+    key: str | None = None
+    material: dict | None = None
+
+
+class Runner:
+    def __init__(self, pipeline: Pipeline, params: dict[str, Any], *, scheduler: str = "sync",
+                 workers: int = 2, log: Callable[[str], None] = print, progress: Callable | None = None):
+        self.pipeline = pipeline
+        self.params = params
+        self.store = ArtifactStore(pipeline.cache_root)
+        self.executor = Executor(scheduler, workers)
+        self.log = log
+        self.progress = progress
+        self._path_hashes: dict[str, str] = {}
+
+    # --- keys -----------------------------------------------------------------------------------
+    def _external_hash(self, stage: str, field: str, value: str) -> str:
+        path = Path(value).expanduser()
+        if not path.is_absolute():
+            path = self.pipeline.path.resolve().parent / path
+        if not path.exists():
+            raise MissingInputError(f"{stage}.{field}: '{value}' does not exist")
+        if str(path) not in self._path_hashes:
+            self._path_hashes[str(path)] = sha256_tree(path)
+        return self._path_hashes[str(path)]
+
+    def key_material(self, name: str, upstream_hashes: dict[str, str]) -> dict:
+        spec = self.pipeline.stages[name]
+        p = self.params[name]
+        hashed, external = {}, {}
+        for f in dataclasses.fields(p):
+            value = getattr(p, f.name)
+            if not is_hashed(f):
+                continue
+            hashed[f.name] = list(value) if isinstance(value, tuple) else value
+            if is_path(f) and value:
+                external[f.name] = self._external_hash(name, f.name, value)
+        return {
+            "stage": name,
+            "version": spec.module.VERSION,
+            "format": STORE_FORMAT_VERSION,
+            "params": hashed,
+            "external": external,
+            "inputs": {i: upstream_hashes[i] for i in spec.inputs},
+        }
+
+    def state(self, name: str, upstream_hashes: dict[str, str]) -> StageState:
+        spec = self.pipeline.stages[name]
+        waiting = [i for i in spec.inputs if i not in upstream_hashes]
+        if waiting:
+            return StageState(name, PENDING, f"waits for {', '.join(waiting)}")
+        material = self.key_material(name, upstream_hashes)
+        key = sha256_json(material)
+        if self.store.manifest(name, key):
+            return StageState(name, FRESH, "up to date", key, material)
+        current = self.store.current_manifest(name)
+        if current is None:
+            return StageState(name, MISSING, "no artifact yet", key, material)
+        return StageState(name, STALE, _explain(current.get("key_material", {}), material), key, material)
+
+    def plan(self, targets: Iterable[str] | None = None) -> list[StageState]:
+        """State of every stage the targets need, assuming nothing is run."""
+        names = self.pipeline.upstream_closure(targets or self.pipeline.stages)
+        hashes: dict[str, str] = {}
+        states = []
+        for name in names:
+            st = self.state(name, hashes)
+            if st.status == FRESH:
+                hashes[name] = self.store.manifest(name, st.key)["content_hash"]
+            states.append(st)
+        return states
+
+    # --- running ----------------------------------------------------------------------------------
+    def run(self, targets: Iterable[str] | None = None, force: Iterable[str] = (), dry_run: bool = False) -> list[StageState]:
+        names = self.pipeline.upstream_closure(targets or self.pipeline.stages)
+        forced = set(force)
+        if dry_run:
+            states = self.plan(names)
+            for st in states:
+                verb = "fresh, would skip" if st.status == FRESH and st.name not in forced else "would run"
+                why = "forced" if st.name in forced else st.reason
+                self.log(f"{st.name}: {verb} ({why})")
+            return states
+        for name in names:  # a missing external file fails before anything runs
+            self.key_material(name, dict.fromkeys(self.pipeline.stages[name].inputs, ""))
+        hashes: dict[str, str] = {}
+        keys: dict[str, str] = {}
+        done = []
+        try:
+            for name in names:
+                st = self.state(name, hashes)
+                assert st.status != PENDING, f"{name} scheduled before its inputs"
+                if st.status == FRESH and name not in forced:
+                    self.log(f"{name}: fresh, skipped (key {st.key[:12]})")
+                    self.store.set_current(name, st.key)
+                else:
+                    why = "forced" if name in forced else st.reason
+                    self.log(f"{name}: running ({why})")
+                    self._execute(name, st, hashes, keys, force=name in forced)
+                hashes[name] = self.store.manifest(name, st.key)["content_hash"]
+                keys[name] = st.key
+                done.append(st)
+        finally:
+            self.executor.close()
+        return done
+
+    def _execute(self, name: str, st: StageState, hashes: dict[str, str], keys: dict[str, str], force: bool) -> None:
+        spec = self.pipeline.stages[name]
+        with self.store.lock(name, on_wait=lambda who: self.log(f"{name}: waiting for {who} to finish")):
+            if not force and self.store.manifest(name, st.key):
+                self.log(f"{name}: produced meanwhile by another run, skipped")
+                self.store.set_current(name, st.key)
+                return
+            workdir = self.store.open_partial(name, st.key)
+            inputs = {i: self.store.artifact_dir(i, keys[i]) for i in spec.inputs}
+            ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
+            started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
+            try:
+                summary = spec.module.run(ctx, self.params[name]) or {}
+            except PipelineError:
+                raise
+            except Exception as e:
+                raise StageFailed(
+                    f"stage '{name}' failed: {type(e).__name__}: {e} (finished chunks kept in {workdir}; rerun resumes)"
+                ) from e
+            missing = [o for o in spec.outputs if not _output_exists(workdir, o)]
+            if missing:
+                raise StageFailed(f"stage '{name}' did not write its declared output(s): {', '.join(missing)}")
+            seconds = time.perf_counter() - t0
+            manifest = {
+                "stage": name,
+                "key": st.key,
+                "key_material": st.material,
+                "params": as_dict(self.params[name]),
+                "inputs": {i: {"key": keys[i], "content_hash": hashes[i]} for i in spec.inputs},
+                "summary": _jsonable(summary),
+                "content_hash": self.store.content_hash(workdir),
+                "timings": {"started": started, "seconds": round(seconds, 3)},
+                "versions": _versions(),
+            }
+            self.store.commit(name, st.key, manifest)
+            self.log(f"{name}: done in {seconds:.1f} s (key {st.key[:12]})")
+
+    def artifact(self, name: str) -> tuple[StageState, Path | None]:
+        """The state of ``name`` and its artifact folder if fresh (for inspect/export)."""
+        states = {s.name: s for s in self.plan([name])}
+        st = states[name]
+        return st, (self.store.artifact_dir(name, st.key) if st.status == FRESH else None)
+
+
+def _output_exists(workdir: Path, output: str) -> bool:
+    return (workdir / output).exists() or (workdir / "data.zarr" / output).exists()
+
+
+def _explain(old: dict, new: dict) -> str:
+    """Why the artifact on record does not match: the first differences, in words."""
+    if not old:
+        return "artifact on record predates key material"
+    reasons = []
+    if old.get("version") != new["version"]:
+        reasons.append(f"stage version {old.get('version')} -> {new['version']}")
+    if old.get("format") != new["format"]:
+        reasons.append(f"store format {old.get('format')} -> {new['format']}")
+    op, np_ = old.get("params", {}), new["params"]
+    for k in sorted(set(op) | set(np_)):
+        if op.get(k) != np_.get(k):
+            reasons.append(f"param {k}: {json.dumps(op.get(k))} -> {json.dumps(np_.get(k))}")
+    for k in sorted(set(old.get("external", {})) | set(new["external"])):
+        if old.get("external", {}).get(k) != new["external"].get(k):
+            reasons.append(f"file of {k} changed")
+    for k in sorted(set(old.get("inputs", {})) | set(new["inputs"])):
+        if old.get("inputs", {}).get(k) != new["inputs"].get(k):
+            reasons.append(f"input {k} changed")
+    return "; ".join(reasons) or "key differs"
+
+
+def _jsonable(obj: Any) -> Any:
+    """Summaries may hold numpy scalars or NaN: make them strict JSON (NaN -> null)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if hasattr(obj, "item") and callable(obj.item):
+        try:
+            obj = obj.item()
+        except (ValueError, TypeError):
+            return str(obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for mod in ("hoi_pipeline", "numpy", "zarr", "dask", "torch", "trimesh", "anny"):
+        m = sys.modules.get(mod)
+        if m is None and mod in ("hoi_pipeline", "numpy", "zarr"):
+            try:
+                m = __import__(mod)
+            except ImportError:
+                continue
+        if m is not None:
+            out[mod] = getattr(m, "__version__", "unknown")
+    return out

@@ -1,0 +1,136 @@
+"""The artifact store on disk.
+
+    <root>/<stage>/<key[:16]>/            a complete artifact (exists only after an atomic rename)
+        data.zarr/                        arrays (zarr v3)
+        manifest.json                     key, params, inputs, summary, timings, versions
+        ...                               other files a stage writes (checkpoints, reports)
+    <root>/<stage>/.partial-<key[:16]>/   work in progress; kept after a crash so a rerun resumes
+        .chunks/                          per-chunk completion markers of ctx.map
+    <root>/<stage>/current                the key of the artifact last produced or used
+    <root>/<stage>/.lock                  held (flock) while a run works on the stage
+
+The partial folder is named by key, not by a random id, so that a rerun with the same inputs
+finds the chunks a killed run finished.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import time
+import uuid
+from pathlib import Path
+from typing import Iterator
+
+from .errors import LockedError
+from .hashing import sha256_tree
+
+MANIFEST = "manifest.json"
+CHUNKS = ".chunks"
+# Bump when the layout of artifacts changes: every key changes with it.
+STORE_FORMAT_VERSION = 1
+
+
+class ArtifactStore:
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def stage_dir(self, stage: str) -> Path:
+        return self.root / stage
+
+    def artifact_dir(self, stage: str, key: str) -> Path:
+        return self.stage_dir(stage) / key[:16]
+
+    def partial_dir(self, stage: str, key: str) -> Path:
+        return self.stage_dir(stage) / f".partial-{key[:16]}"
+
+    def manifest(self, stage: str, key: str) -> dict | None:
+        """The manifest of a complete artifact with exactly this key, else None."""
+        path = self.artifact_dir(stage, key) / MANIFEST
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        return doc if doc.get("key") == key else None
+
+    def artifacts(self, stage: str) -> list[Path]:
+        d = self.stage_dir(stage)
+        if not d.is_dir():
+            return []
+        return sorted(p for p in d.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+    def current_key(self, stage: str) -> str | None:
+        try:
+            return (self.stage_dir(stage) / "current").read_text().strip() or None
+        except OSError:
+            return None
+
+    def set_current(self, stage: str, key: str) -> None:
+        self._write_atomic(self.stage_dir(stage) / "current", key + "\n")
+
+    def current_manifest(self, stage: str) -> dict | None:
+        key = self.current_key(stage)
+        return self.manifest(stage, key) if key else None
+
+    def open_partial(self, stage: str, key: str) -> Path:
+        """The work folder for (stage, key), reusing what a killed run left there."""
+        d = self.partial_dir(stage, key)
+        (d / CHUNKS).mkdir(parents=True, exist_ok=True)
+        return d
+
+    def content_hash(self, folder: Path) -> str:
+        """Hash of an artifact's files, leaving out the manifest (which records it) and markers."""
+        return sha256_tree(folder, exclude=(MANIFEST, CHUNKS))
+
+    def commit(self, stage: str, key: str, manifest: dict) -> Path:
+        """Write the manifest and atomically move the partial folder into place."""
+        partial = self.partial_dir(stage, key)
+        shutil.rmtree(partial / CHUNKS, ignore_errors=True)
+        self._write_atomic(partial / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        final = self.artifact_dir(stage, key)
+        if final.exists():  # a forced rerun replaces the old artifact
+            trash = final.with_name(f".trash-{uuid.uuid4().hex[:8]}")
+            os.rename(final, trash)
+            os.rename(partial, final)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.rename(partial, final)
+        self.set_current(stage, key)
+        return final
+
+    @contextlib.contextmanager
+    def lock(self, stage: str, wait: bool = True, on_wait=None) -> Iterator[None]:
+        """Exclusive lock of one stage across processes (flock on <stage>/.lock)."""
+        d = self.stage_dir(stage)
+        d.mkdir(parents=True, exist_ok=True)
+        with open(d / ".lock", "a+") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                f.seek(0)
+                holder = f.read().strip() or "another process"
+                if not wait:
+                    raise LockedError(f"stage '{stage}' is being run by {holder}; try again when it finishes")
+                if on_wait:
+                    on_wait(holder)
+                fcntl.flock(f, fcntl.LOCK_EX)
+            f.seek(0)
+            f.truncate()
+            f.write(f"pid {os.getpid()} since {time.strftime('%H:%M:%S')}\n")
+            f.flush()
+            try:
+                yield
+            finally:
+                f.seek(0)
+                f.truncate()
+                fcntl.flock(f, fcntl.LOCK_UN)
+
+    @staticmethod
+    def _write_atomic(path: Path, text: str) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)

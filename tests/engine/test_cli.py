@@ -1,0 +1,103 @@
+"""The CLI: bad input gives a one-line error and a non-zero exit, and leaves the cache untouched."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from hoi_pipeline.cli import app
+
+cli = CliRunner()
+
+
+REPO = str(Path(__file__).resolve().parents[2])  # so subprocesses import the toy stages
+
+
+def _tree(path):
+    return sorted(str(p.relative_to(path)) for p in path.rglob("*")) if path.exists() else []
+
+
+def invoke(toy, *args):
+    return cli.invoke(app, [*args, "--pipeline", str(toy.yaml)], catch_exceptions=False)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "nosuch"], "unknown stage 'nosuch'"),
+        (["run", "--set", "source.bogus=1"], "unknown parameter 'source.bogus'"),
+        (["run", "--set", "source.n=many"], "source.n: expected int, got 'many'"),
+        (["run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
+        (["run", "--profile", "nosuch"], "unknown profile 'nosuch'"),
+        (["status", "--set", "double.x=1"], "unknown parameter 'double.x'"),
+        (["inspect", "total"], "stage 'total' has no artifact for this config"),
+    ],
+)
+def test_bad_input_one_line_error_cache_untouched(toy, args, message):
+    toy.run("source")
+    before = _tree(toy.cache)
+    result = invoke(toy, *args)
+    assert result.exit_code != 0
+    err = result.stderr.strip()
+    assert err.count("\n") == 0 and message in err, err
+    assert _tree(toy.cache) == before
+
+
+def test_unreadable_pipeline_yaml(tmp_path):
+    bad = tmp_path / "pipeline.yaml"
+    bad.write_text("stages: {a: [\n")
+    result = cli.invoke(app, ["status", "--pipeline", str(bad)])
+    assert result.exit_code != 0 and "not valid YAML" in result.stderr and result.stderr.strip().count("\n") == 0
+
+
+def test_missing_upstream_data_is_reported(toy):
+    toy.run()
+    st = toy.runner().plan()[0]
+    import shutil
+
+    shutil.rmtree(toy.cache / "source" / st.key[:16] / "data.zarr")
+    # the artifact's files changed under the runner: double's rerun must fail clearly, not crash
+    result = invoke(toy, "run", "double", "--force")
+    assert result.exit_code != 0
+    assert "input 'source' has no data at" in result.stderr
+
+
+def test_run_status_inspect_clean_roundtrip(toy):
+    assert invoke(toy, "run").exit_code == 0
+    status = invoke(toy, "status")
+    assert [line.split()[1] for line in status.stdout.splitlines()] == ["fresh"] * 3
+    shown = invoke(toy, "inspect", "source", "--sample", "3")
+    assert "values" in shown.stdout and "value 9" in shown.stdout
+    manifest = json.loads(invoke(toy, "inspect", "total", "--json").stdout)
+    assert manifest["summary"]["total"] == 2 * sum(i * i for i in range(6))
+    dry = invoke(toy, "run", "--set", "source.scale=2", "--dry-run")
+    assert "source: would run (param scale: 1.0 -> 2.0)" in dry.stdout
+    assert invoke(toy, "status").stdout.count("fresh") == 3  # dry run ran nothing
+    assert invoke(toy, "run", "--set", "source.scale=2").exit_code == 0
+    assert "deleted 3 folder(s)" in invoke(toy, "clean", "--unreferenced", "--yes").stdout
+    assert "deleted 3 folder(s)" in invoke(toy, "clean", "--all", "--yes").stdout
+
+
+def test_stages_lists_graph(toy):
+    out = invoke(toy, "stages").stdout
+    assert "double" in out and "inputs: source" in out and "outputs: values" in out
+
+
+def test_light_commands_import_no_heavy_modules(toy):
+    """`hoi --help`, `hoi status` and a no-op run must not pay for torch/dask/zarr imports."""
+    toy.run()
+    probe = (
+        "import sys; from hoi_pipeline.cli import app; from typer.testing import CliRunner;"
+        f"r = CliRunner().invoke(app, {{args}} + ['--pipeline', {str(toy.yaml)!r}]);"
+        "assert r.exit_code == 0, r.output;"
+        "print(sorted(m for m in ('torch', 'dask', 'distributed', 'zarr', 'trimesh') if m in sys.modules))"
+    )
+    for args in (["status"], ["run"], ["stages"]):
+        out = subprocess.run([sys.executable, "-c", probe.replace("{args}", repr(args))], capture_output=True,
+                             text=True, env=dict(os.environ, HOI_TEST_COUNTER_DIR=str(toy.counters), PYTHONPATH=REPO))
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == "[]", (args, out.stdout)

@@ -1,0 +1,28 @@
+"""Two concurrent runs of one stage leave one valid artifact and compute it once."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.engine.toy_stages import count
+
+
+REPO = str(Path(__file__).resolve().parents[2])  # so subprocesses import the toy stages
+
+
+def test_two_concurrent_runs_leave_one_valid_artifact(toy):
+    env = dict(os.environ, HOI_TEST_COUNTER_DIR=str(toy.counters), PYTHONPATH=REPO)
+    cmd = [sys.executable, "-m", "hoi_pipeline.cli", "run", "source", "--pipeline", str(toy.yaml),
+           "--set", "source.sleep=0.15"]
+    procs = [subprocess.Popen(cmd, env=env, cwd=toy.root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=120)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert count("source.runs", toy.counters) == 1, outs
+    artifacts = [p for p in (toy.cache / "source").iterdir() if p.is_dir()]
+    assert len(artifacts) == 1, artifacts
+    manifest = json.loads((artifacts[0] / "manifest.json").read_text())
+    assert manifest["summary"]["n"] == 6
+    assert any("produced meanwhile by another run" in o for o in outs), outs

@@ -1,0 +1,52 @@
+"""Profiles, --set overrides and their validation."""
+
+import pytest
+
+from hoi_pipeline.engine.config import load_pipeline, resolve_params
+from hoi_pipeline.engine.errors import ConfigError
+
+
+def test_layers_apply_in_order(toy):
+    pipe = load_pipeline(toy.yaml)
+    p = resolve_params(pipe, profile="big", sets=["source.n=11"])
+    assert p["source"].n == 11          # --set beats profile 'tiny' (inherited)
+    assert p["source"].scale == 3.0     # profile 'big'
+    assert p["double"].factor == 2.0    # dataclass default
+    assert isinstance(resolve_params(pipe, sets=["source.scale=2"])["source"].scale, float)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"sets": ["sourc.n=3"]}, "unknown stage 'sourc'; valid stages: source, double, total"),
+        ({"sets": ["source.m=3"]}, "unknown parameter 'source.m'; valid for source: n, scale, comment"),
+        ({"sets": ["source.n=abc"]}, "source.n: expected int, got 'abc'"),
+        ({"sets": ["source.n=1.5"]}, "source.n: expected int, got 1.5"),
+        ({"sets": ["source.n"]}, "expected stage.param=value"),
+        ({"profile": "huge"}, "unknown profile 'huge'; valid profiles: tiny, big"),
+    ],
+)
+def test_bad_overrides_name_the_problem(toy, kwargs, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        resolve_params(load_pipeline(toy.yaml), **kwargs)
+
+
+def test_bad_pipeline_files(tmp_path):
+    bad = tmp_path / "pipeline.yaml"
+    bad.write_text("stages: [unclosed\n")
+    with pytest.raises(ConfigError, match="is not valid YAML at line"):
+        load_pipeline(bad)
+    bad.write_text("stages:\n  b:\n    module: x\n    inputs: [a]\n")
+    with pytest.raises(ConfigError, match="takes input 'a', which is not a stage defined before it"):
+        load_pipeline(bad)
+    bad.write_text("stages:\n  a:\n    module: x\n    colour: red\n")
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['colour'\]"):
+        load_pipeline(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_pipeline(tmp_path / "nope.yaml")
+
+
+def test_profile_naming_unknown_stage(toy):
+    toy.yaml.write_text(toy.yaml.read_text() + "  odd:\n    sorce: {n: 1}\n")
+    with pytest.raises(ConfigError, match="profile 'odd': unknown stage 'sorce'"):
+        resolve_params(load_pipeline(toy.yaml), profile="odd")

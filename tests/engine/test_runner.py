@@ -1,0 +1,105 @@
+"""What reruns and what does not, as "did run / didn't run" tables over a toy pipeline."""
+
+import json
+import shutil
+
+import pytest
+
+from hoi_pipeline.engine.errors import StageFailed
+
+ALL = {"source": 1, "double": 1, "total": 1}
+NONE = {"source": 0, "double": 0, "total": 0}
+
+
+def test_first_run_runs_all_second_run_nothing(toy):
+    assert toy.run() == ALL
+    assert toy.run() == NONE
+    assert any("fresh, skipped" in line for line in toy.logs)
+
+
+@pytest.mark.parametrize(
+    "sets, expected",
+    [
+        # a hashed param that changes the output reruns the stage and everything downstream
+        (["source.scale=2.0"], ALL),
+        (["double.factor=3"], {"source": 0, "double": 1, "total": 1}),
+        (["total.offset=1"], {"source": 0, "double": 0, "total": 1}),
+        # unhashed params (workers, sleep) rerun nothing
+        (["source.workers=7"], NONE),
+        (["source.sleep=0.001"], NONE),
+        # an upstream rerun with identical output lets downstream stages skip
+        (["source.comment=hello"], {"source": 1, "double": 0, "total": 0}),
+    ],
+)
+def test_what_reruns_after_a_change(toy, sets, expected):
+    toy.run()
+    assert toy.run(sets=sets) == expected
+
+
+def test_reason_for_rerun_is_reported(toy):
+    toy.run()
+    toy.logs.clear()
+    toy.run(sets=["source.scale=2.0"])
+    assert any("source: running (param scale: 1.0 -> 2.0)" in line for line in toy.logs), toy.logs
+    assert any("double: running (input source changed)" in line for line in toy.logs), toy.logs
+
+
+def test_deleted_artifact_reruns(toy):
+    toy.run()
+    key = toy.runner().plan()[1].key
+    shutil.rmtree(toy.cache / "double" / key[:16])
+    # double reruns; its output is the same bytes, so total stays fresh
+    assert toy.run() == {"source": 0, "double": 1, "total": 0}
+
+
+def test_force_reruns_named_stage_only(toy):
+    toy.run()
+    assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}
+
+
+def test_external_file_content_enters_the_key(toy):
+    extra = toy.root / "extra.txt"
+    extra.write_text("a")
+    toy.run(sets=[f"total.extra={extra}"])
+    assert toy.run(sets=[f"total.extra={extra}"]) == NONE
+    extra.write_text("b")
+    assert toy.run(sets=[f"total.extra={extra}"]) == {"source": 0, "double": 0, "total": 1}
+
+
+def test_crash_leaves_no_complete_artifact_and_rerun_resumes_chunks(toy):
+    # n=6 in chunks of 2: chunk 0 (items 0, 1) finishes, chunk 1 fails on item 3
+    with pytest.raises(StageFailed, match="injected failure at item 3"):
+        toy.run("source", sets=["source.fail_at=3"])
+    source_dir = toy.cache / "source"
+    assert [p.name for p in source_dir.iterdir() if not p.name.startswith(".")] == []  # no artifact, no current
+    assert len(list(source_dir.glob(".partial-*"))) == 1
+    assert toy.items("source") == 4  # items 0..3 were called; 3 raised
+
+    assert toy.run("source") == {"source": 1, "double": 0, "total": 0}
+    assert toy.items("source") == 4 + 4  # only chunks 1 and 2 (items 2..5) ran again
+    assert list(source_dir.glob(".partial-*")) == []
+    manifest = json.loads(next(p for p in source_dir.iterdir() if p.is_dir() and not p.name.startswith(".")).joinpath("manifest.json").read_text())
+    assert manifest["summary"] == {"n": 6, "sum": float(sum(i * i for i in range(6)))}
+
+
+def test_manifest_records_key_params_inputs_summary_timings_versions(toy):
+    toy.run()
+    st = toy.runner().plan()[1]
+    m = json.loads((toy.cache / "double" / st.key[:16] / "manifest.json").read_text())
+    assert m["key"] == st.key
+    assert m["params"] == {"factor": 2.0}
+    assert set(m["inputs"]) == {"source"} and len(m["inputs"]["source"]["content_hash"]) == 64
+    assert m["summary"] == {"n": 6}
+    assert m["timings"]["seconds"] >= 0
+    assert "numpy" in m["versions"] and "python" in m["versions"]
+    assert (toy.cache / "double" / "current").read_text().strip() == st.key
+
+
+def test_status_reports_fresh_stale_missing_pending(toy):
+    states = {s.name: s.status for s in toy.runner().plan()}
+    assert states == {"source": "missing", "double": "pending", "total": "pending"}
+    toy.run()
+    assert {s.name: s.status for s in toy.runner().plan()} == {"source": "fresh", "double": "fresh", "total": "fresh"}
+    stale = {s.name: s for s in toy.runner(sets=["double.factor=5"]).plan()}
+    assert stale["double"].status == "stale" and "factor" in stale["double"].reason
+    assert stale["total"].status == "pending"

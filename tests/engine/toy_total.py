@@ -1,0 +1,24 @@
+"""Engine-test stage: sums the upstream values; also reads an optional external file."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hoi_pipeline.engine.params import param
+from tests.engine.toy_stages import _count
+
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class Params:
+    offset: float = 0.0
+    extra: str = param("", path=True, help="optional external file whose content enters the key")
+
+
+def run(ctx, p: Params) -> dict:
+    _count("total.runs")
+    values = np.asarray(ctx.input("double")["values"][:])
+    total = float(values.sum() + p.offset)
+    ctx.output_path("total.txt").write_text(f"{total}\n")
+    return {"total": total}
