@@ -19,8 +19,11 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
 	touch $@
 
+# The stages that exist so far; grows to the whole pipeline (then: plain `hoi run`).
+DEMO_STAGES := dataset
+
 demo: install
-	$(HOI) run --profile demo
+	$(HOI) run $(DEMO_STAGES) --profile demo
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -6,7 +6,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 _BLOCK = 1 << 20
 
@@ -38,18 +38,52 @@ def _files_under(root: Path, exclude: Iterable[str]) -> list[Path]:
     return sorted(files, key=lambda p: p.as_posix())
 
 
-def sha256_tree(path: Path, exclude: Iterable[str] = ()) -> str:
+def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Path], str] = sha256_file) -> str:
     """Hash of a file, or of a folder as the sorted list of (relative path, file hash).
 
     ``exclude`` lists relative POSIX paths (files or folders) to leave out, e.g. the manifest
-    that itself records the hash.
+    that itself records the hash. ``file_hash`` may be a memoising hasher (:class:`HashMemo`).
     """
     path = Path(path)
     if path.is_file():
-        return sha256_file(path)
+        return file_hash(path)
     if not path.is_dir():
         raise FileNotFoundError(path)
     h = hashlib.sha256()
     for rel in _files_under(path, exclude):
-        h.update(rel.as_posix().encode() + b"\0" + sha256_file(path / rel).encode() + b"\n")
+        h.update(rel.as_posix().encode() + b"\0" + file_hash(path / rel).encode() + b"\n")
     return h.hexdigest()
+
+
+class HashMemo:
+    """File hashes remembered by (size, mtime, inode), as DVC does, so that a large external
+    dataset (BEHAVE is hundreds of GB) is read once, not at every `hoi status`."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        try:
+            self._memo = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            self._memo = {}
+        self._dirty = False
+
+    def __call__(self, file: Path) -> str:
+        st = os.stat(file)
+        sig = [st.st_size, st.st_mtime_ns, st.st_ino]
+        key = str(Path(file).resolve())
+        hit = self._memo.get(key)
+        if hit and hit[0] == sig:
+            return hit[1]
+        digest = sha256_file(file)
+        self._memo[key] = [sig, digest]
+        self._dirty = True
+        return digest
+
+    def save(self) -> None:
+        if not self._dirty:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self._memo))
+        os.replace(tmp, self.path)
+        self._dirty = False

@@ -23,7 +23,7 @@ from .config import Pipeline
 from .context import StageContext
 from .errors import MissingInputError, PipelineError, StageFailed
 from .executor import Executor
-from .hashing import sha256_json, sha256_tree
+from .hashing import HashMemo, sha256_json, sha256_tree
 from .params import as_dict, is_hashed, is_path
 from .store import STORE_FORMAT_VERSION, ArtifactStore
 
@@ -51,6 +51,7 @@ class Runner:
         self.log = log
         self.progress = progress
         self._path_hashes: dict[str, str] = {}
+        self._memo = HashMemo(pipeline.cache_root / ".file-hashes.json")
 
     # --- keys -----------------------------------------------------------------------------------
     def _external_hash(self, stage: str, field: str, value: str) -> str:
@@ -60,7 +61,8 @@ class Runner:
         if not path.exists():
             raise MissingInputError(f"{stage}.{field}: '{value}' does not exist")
         if str(path) not in self._path_hashes:
-            self._path_hashes[str(path)] = sha256_tree(path)
+            self._path_hashes[str(path)] = sha256_tree(path, file_hash=self._memo)
+            self._memo.save()
         return self._path_hashes[str(path)]
 
     def key_material(self, name: str, upstream_hashes: dict[str, str]) -> dict:

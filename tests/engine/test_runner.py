@@ -103,3 +103,23 @@ def test_status_reports_fresh_stale_missing_pending(toy):
     stale = {s.name: s for s in toy.runner(sets=["double.factor=5"]).plan()}
     assert stale["double"].status == "stale" and "factor" in stale["double"].reason
     assert stale["total"].status == "pending"
+
+
+def test_external_folder_hash_is_memoised_and_tracks_edits(toy, monkeypatch):
+    import hoi_pipeline.engine.hashing as hashing
+
+    folder = toy.root / "ext"
+    folder.mkdir()
+    (folder / "a.bin").write_bytes(b"1" * 100)
+    (folder / "b.bin").write_bytes(b"2" * 100)
+    reads = []
+    real = hashing.sha256_file
+    monkeypatch.setattr(hashing, "sha256_file", lambda p: reads.append(p.name) or real(p))
+    sets = [f"total.extra={folder}"]
+    toy.run(sets=sets)
+    assert sorted(reads) == ["a.bin", "b.bin"]
+    reads.clear()
+    assert toy.run(sets=sets) == NONE and reads == []  # a new runner re-reads nothing unchanged
+    (folder / "b.bin").write_bytes(b"3" * 101)
+    assert toy.run(sets=sets) == {"source": 0, "double": 0, "total": 1}
+    assert reads == ["b.bin"]

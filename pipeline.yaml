@@ -1,0 +1,68 @@
+# The stage graph. Each stage: its module under stages/, the stages it reads, what it writes,
+# and parameter defaults (the module's Params dataclass holds the full list with types).
+# Override with profiles (`hoi run --profile small`) or `--set stage.param=value`.
+cache_root: cache
+
+stages:
+  dataset:
+    module: stages.dataset
+    description: Synthetic HOI frames (Anny bodies + procedural objects, ray-cast) or BEHAVE, per split, and the shapes table.
+    outputs: [shapes, train, val, test]
+  sdf:
+    module: stages.sdf
+    description: Truncated signed distance grids of every shape (libigl, winding-number signs).
+    inputs: [dataset]
+  train_pvqvae:
+    module: stages.train_pvqvae
+    description: Train the patch-wise VQ-VAE shape prior on the SDF grids.
+    inputs: [sdf]
+  encode:
+    module: stages.encode
+    description: Encode every shape to its k^3 codebook indices; reconstruction IoU and Chamfer.
+    inputs: [sdf, train_pvqvae]
+  train_detector:
+    module: stages.train_detector
+    description: Train the single-stage 3D box detector (human and object boxes, category).
+    inputs: [dataset]
+  detect:
+    module: stages.detect
+    description: Predict the human's and the object's 3D boxes per image.
+    inputs: [dataset, train_detector]
+  train_human:
+    module: stages.train_human
+    description: Train the body regressor (Anny pose, phenotypes, weak-perspective camera).
+    inputs: [dataset]
+  human:
+    module: stages.human
+    description: Regress the body and align it into the real camera.
+    inputs: [dataset, train_human]
+  train_decoder:
+    module: stages.train_decoder
+    description: Train the autoregressive transformer over shape codes, conditioned on image and body.
+    inputs: [dataset, encode, train_pvqvae]
+  decode:
+    module: stages.decode
+    description: Decode each object's codes (KV-cache sampling) and its SDF through the PVQ-VAE decoder.
+    inputs: [dataset, train_pvqvae, train_decoder, detect, human]
+  mesh:
+    module: stages.mesh
+    description: Marching cubes of each decoded SDF, placed in the camera frame through its box.
+    inputs: [dataset, decode]
+  score:
+    module: stages.score
+    description: BEHAVE protocol - Procrustes on the body, Chamfer (cm) and F-score, tables and figures.
+    inputs: [dataset, mesh, human]
+
+profiles:
+  # For tests: seconds per stage.
+  tiny:
+    dataset: {n_train: 20, n_val: 4, n_test: 6, shapes_per_category: 1, image_width: 128, image_height: 96}
+  # What `make demo` runs: the synthetic test split and the shipped weights.
+  demo:
+    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
+  # Trains everything from scratch on a 2-core CPU.
+  small:
+    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 50}
+  # Paper-sized settings, for a GPU machine.
+  paper:
+    dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}

@@ -1,0 +1,18 @@
+"""Stage `decode`: decode object codes. Not implemented yet (issue #7)."""
+
+from dataclasses import dataclass
+
+from stages._pending import not_implemented
+
+VERSION = 0
+IMPLEMENTED = False
+
+
+@dataclass(frozen=True)
+class Params:
+    split: str = "test"
+    seed: int = 0
+
+
+def run(ctx, p: Params) -> dict:
+    not_implemented("decode", 7)

@@ -1,0 +1,17 @@
+"""Stage `train_decoder`: train the autoregressive transformer. Not implemented yet (issue #7)."""
+
+from dataclasses import dataclass
+
+from stages._pending import not_implemented
+
+VERSION = 0
+IMPLEMENTED = False
+
+
+@dataclass(frozen=True)
+class Params:
+    seed: int = 0
+
+
+def run(ctx, p: Params) -> dict:
+    not_implemented("train_decoder", 7)
