@@ -1,0 +1,605 @@
+"""Reader for the real BEHAVE dataset layout (xiexh20/behave-dataset) into the frame schema.
+
+Camera k1 only (BEHAVE's test protocol). Paths are relative to the BEHAVE root; ``<seq>`` is
+``Date0X_SubYY_<obj>[_action]``, ``<frame>`` a ``t*.000`` folder of it:
+
+==========================  =====================================================================
+schema field                read from
+==========================  =====================================================================
+image                       ``<seq>/<frame>/k1.color.jpg``, resized to ``size`` (area filter)
+depth                       ``k1.depth.png`` (uint16 mm, pixel-aligned with colour) -> m, nearest
+human_mask                  ``k1.person_mask.{jpg,png}`` > 127 (after an area resize)
+object_mask                 ``k1.obj_rend_mask.{jpg,png}`` > 127
+object_mask_full            ``k1.obj_rend_full.{jpg,png}`` > 127 if present, else the fitted
+                            template ray cast alone (embree) through K; either one OR object_mask
+visibility                  |object_mask| / |object_mask_full| at ``size`` (0 if the full is empty)
+K                           ``calibs/intrinsics/1/calibration.json`` colour fx, fy, cx, cy, scaled
+                            from its native size to ``size``
+R_cw, t_cw                  inverse of ``calibs/<Date0X>/config/1/config.json`` (k1 -> BEHAVE
+                            world); identity when the file is absent (BEHAVE's world is k1)
+category                    object name = third ``_`` field of ``<seq>``, via categories.category_id
+object_R, object_t          ``<obj>/fit01/<obj>_fit.pkl`` (``angle``, ``trans``) on the template
+                            ``objects/<obj>/<obj>_f1000.ply`` (see TEMPLATE_FILES), re-centred
+object_box_*                box_from_points of the fitted template vertices with object_R
+human_vertices              ``person/fit02/person_fit.ply`` vertices (SMPL-H mesh, V = 6890)
+human_box_*                 upright box around human_vertices (see upright_box_rotation)
+human_keypoints2d           ``k1.color.json`` OpenPose BODY_25 ``body_joints`` -> COCO-17 + 6 feet;
+                            absent when the file is absent. These are DETECTIONS, not ground
+                            truth; their scores come as the extra key ``human_keypoints2d_score``
+==========================  =====================================================================
+
+Never provided (:data:`ALWAYS_ABSENT`): the Anny fields (BEHAVE fits SMPL-H), human_joints and
+human_keypoints3d (``person_fit.pkl`` holds SMPL-H parameters, and no SMPL-H model files are
+here to evaluate them), shape_index (rows of a shapes table are the dataset stage's to assign:
+BEHAVE has one template per category, :func:`read_template`) and interaction (BEHAVE's action
+suffixes are not mapped to interaction kinds).
+
+Frames. BEHAVE fits live in its world frame, which is the colour camera k1 (OpenCV, y down),
+so for k1 R_cw = I and t_cw = 0; the k1 config is still applied so that a world set on
+another camera is brought into k1. Every 3D field is in the k1 camera frame, metres. Note that
+this "world" is not our Z-up world: nothing here knows where the floor is.
+
+Object canonical frame. BEHAVE's fit maps the template centred on its vertex MEAN m:
+``v' = R (v - m) + t``. Our canonical mesh (docs/CONVENTIONS.md) is centred on its AABB centre
+c, so ``v_canonical = v - c`` and ``object_t = t + R (c - m)`` (then mapped world -> k1). The
+canonical axes are the template's own: BEHAVE templates are not re-oriented to Z up / front -Y.
+
+Lens distortion (calibration.json ``opencv`` coefficients) is ignored: K is a pinhole model.
+
+Split (:func:`split_sequences`): ``split.json`` in the root ({"train": [...], "test": [...]}
+sequence names, BEHAVE's official 231 / 90) if present, else test = Date03 sequences, train =
+the rest. val = every 10th train sequence in sorted order (the 10th, 20th, ...), taken out of
+train. Listed sequences that are not on disk are skipped (partial downloads).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+from pathlib import Path
+from typing import NamedTuple, Sequence
+
+import cv2
+import numpy as np
+
+from hoi_pipeline.data.categories import CATEGORY_NAMES, category_id
+from hoi_pipeline.data.schema import ANNY_FIELDS, FIELDS_BY_NAME, FRAME_FIELDS, SPLITS
+from hoi_pipeline.geometry.boxes import box_from_points
+from hoi_pipeline.geometry.camera import BEHAVE_IMAGE_SIZE, intrinsics_matrix, resize_intrinsics
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+
+DEFAULT_SIZE = (320, 240)
+"""(W, H) output image size in pixels."""
+
+CAMERA = 1
+"""The Kinect whose frames are read (BEHAVE tests on k1)."""
+
+VAL_EVERY = 10
+"""Every VAL_EVERY-th train sequence (sorted) goes to val."""
+
+TEST_DATE = "Date03"
+"""Without a split.json, sequences of this date are the test split (BEHAVE's test set is all
+Date03)."""
+
+MASK_THRESHOLD = 127
+"""Mask pixels above this grey level are set (BEHAVE's own threshold for its JPEG masks)."""
+
+ALWAYS_ABSENT = ANNY_FIELDS | frozenset({"human_joints", "human_keypoints3d", "shape_index", "interaction"})
+"""Schema fields that no BEHAVE frame provides (see the module docstring for why)."""
+
+TEMPLATE_FILES = {
+    **{name: f"{name}_f1000.ply" for name in CATEGORY_NAMES},
+    "chairblack": "chairblack_f2500.ply",
+    "chairwood": "chairwood_f2500.ply",
+    "tablesquare": "tablesquare_f2000.ply",
+    "monitor": "monitor_closed_f1000.ply",
+}
+"""Simplified template under ``objects/<obj>/`` that BEHAVE's object fits were made with."""
+
+SMPL_VERTEX_COUNT = 6890
+# Pelvis landmarks on the SMPL / SMPL-H body mesh: the left and right anterior and posterior
+# superior iliac spines (LASIS, LPSIS / RASIS, RPSIS of the SMPL marker sets). The hips turn
+# with the body, unlike the head or the hands.
+_PELVIS_LEFT = (3156, 1781)
+_PELVIS_RIGHT = (6573, 5246)
+
+# OpenPose BODY_25 index of each COCO-17 keypoint, then of the 6 foot keypoints in COCO-WholeBody
+# order (left big toe, left small toe, left heel, right big toe, right small toe, right heel).
+BODY25_TO_COCO23 = (0, 16, 15, 18, 17, 5, 2, 6, 3, 7, 4, 12, 9, 13, 10, 14, 11, 19, 20, 21, 22, 23, 24)
+
+_SEQUENCE_NAME = re.compile(r"^(Date\d\d)_(Sub\d\d)_([a-z]+)(?:_.+)?$")
+_CAMERA_UP = np.array([0.0, -1.0, 0.0])  # image up in an upright OpenCV camera
+
+
+class BehaveFormatError(ValueError):
+    """A BEHAVE file or folder is missing, unreadable or not in the expected format; the
+    message starts with its path."""
+
+
+class FrameRef(NamedTuple):
+    """One frame: ``<root>/sequences/<sequence>/<frame>/``, its object named ``object_name``."""
+
+    sequence: str
+    frame: str
+    object_name: str
+
+    @property
+    def date(self) -> str:
+        """Capture date of the sequence, e.g. 'Date03' (selects calibs/<date>/config)."""
+        return self.sequence.split("_", 1)[0]
+
+    def folder(self, root) -> Path:
+        return Path(root) / "sequences" / self.sequence / self.frame
+
+
+class Template(NamedTuple):
+    """An object template in our canonical frame.
+
+    vertices: (V, 3) float64 metres, centred on their AABB centre (template axes).
+    faces: (F, 3) int64.
+    fit_offset: (3,) float64 metres, AABB centre - vertex mean: BEHAVE's fits act on
+        ``vertices + fit_offset`` (the template centred on its mean).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    fit_offset: np.ndarray
+
+
+class Camera(NamedTuple):
+    """Camera k1 for one frame at the output size.
+
+    K: (3, 3) float64 intrinsics in pixels at the output size.
+    R_cw: (3, 3) float64, t_cw: (3,) float64 metres: BEHAVE world -> k1 camera.
+    native_size: (W, H) pixels the calibration is given at.
+    """
+
+    K: np.ndarray
+    R_cw: np.ndarray
+    t_cw: np.ndarray
+    native_size: tuple[int, int]
+
+
+# ---------------------------------------------------------------------------------------------
+# Sequences, splits, frames
+
+
+def parse_sequence_name(name: str) -> tuple[str, str]:
+    """(date, object name) of a sequence name such as 'Date03_Sub04_chairwood_hand'.
+
+    Raises:
+        BehaveFormatError: the name does not follow Date0X_SubYY_<obj>[_action] or names an
+            unknown object.
+    """
+    match = _SEQUENCE_NAME.match(name)
+    if match is None:
+        raise BehaveFormatError(f"{name}: not a BEHAVE sequence name (Date0X_SubYY_<object>[_action])")
+    date, _, obj = match.groups()
+    if obj not in CATEGORY_NAMES:
+        raise BehaveFormatError(f"{name}: unknown object '{obj}'; known: {', '.join(CATEGORY_NAMES)}")
+    return date, obj
+
+
+def split_sequences(root) -> dict[str, list[str]]:
+    """Sequence names of each split (keys SPLITS), sorted, among the sequences on disk.
+
+    Official split from ``root/split.json`` if present, else the Date03 rule; val is every
+    VAL_EVERY-th train sequence (module docstring).
+    """
+    root = Path(root)
+    sequences_dir = root / "sequences"
+    if not sequences_dir.is_dir():
+        raise BehaveFormatError(f"{sequences_dir}: missing (not a BEHAVE root)")
+    present = sorted(p.name for p in sequences_dir.iterdir() if p.is_dir())
+    split_file = root / "split.json"
+    if split_file.is_file():
+        listed = _read_json(split_file)
+        try:
+            train_all, test = (sorted(set(listed[key]) & set(present)) for key in ("train", "test"))
+        except (KeyError, TypeError) as error:
+            raise BehaveFormatError(f"{split_file}: expected lists under 'train' and 'test' ({error!r})") from None
+    else:
+        test = [s for s in present if s.startswith(TEST_DATE + "_")]
+        train_all = [s for s in present if not s.startswith(TEST_DATE + "_")]
+    val = train_all[VAL_EVERY - 1 :: VAL_EVERY]
+    train = sorted(set(train_all) - set(val))
+    return {"train": train, "val": val, "test": test}
+
+
+def list_frames(root, split: str) -> list[FrameRef]:
+    """Frames (``t*.000`` folders) of the split's sequences, sorted by sequence then frame.
+
+    Frames are listed without opening their files: a frame missing one raises in
+    :func:`read_frame`.
+    """
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+    sequences_dir = Path(root) / "sequences"
+    refs = []
+    for sequence in split_sequences(root)[split]:
+        _, obj = parse_sequence_name(sequence)
+        frames = sorted(p.name for p in (sequences_dir / sequence).glob("t*.000") if p.is_dir())
+        refs += [FrameRef(sequence, frame, obj) for frame in frames]
+    return refs
+
+
+def absent_fields(frame: dict | None = None) -> frozenset[str]:
+    """Schema fields BEHAVE does not provide.
+
+    Args:
+        frame: a dict from :func:`read_frame`, or None.
+
+    Returns:
+        Without a frame: :data:`ALWAYS_ABSENT`. With one: the schema fields missing from it,
+        i.e. ALWAYS_ABSENT plus human_keypoints2d when the frame has no ``k1.color.json``
+        (a split whose frames differ there must drop human_keypoints2d from all of them).
+    """
+    if frame is None:
+        return ALWAYS_ABSENT
+    return frozenset(f.name for f in FRAME_FIELDS if f.name not in frame)
+
+
+# ---------------------------------------------------------------------------------------------
+# Frames
+
+
+def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
+               visibility_threshold: float | None = None) -> dict | None:
+    """One BEHAVE frame of camera k1 as a schema frame dict (module docstring for the sources).
+
+    Args:
+        root: BEHAVE root folder.
+        ref: the frame, from :func:`list_frames`.
+        size: (W, H) output image size in pixels.
+        visibility_threshold: if given, a frame whose visibility is below it is skipped
+            (None is returned) before its images, depth and body are read.
+
+    Returns:
+        Schema fields except :func:`absent_fields` (frame), in the schema's dtypes, 3D fields in
+        the k1 camera frame in metres, images (H, W); plus ``human_keypoints2d_score`` (23,)
+        float32 OpenPose scores in [0, 1] when human_keypoints2d is present (0 = not detected).
+        None if skipped for low visibility.
+
+    Raises:
+        BehaveFormatError: a needed file is missing or unreadable (the message names it).
+    """
+    root = Path(root)
+    folder = ref.folder(root)
+    camera = read_camera(root, ref.date, size)
+    obj, obj_vertices, faces = _object_fields(root, ref, camera)
+    masks = _object_masks(folder, obj_vertices, faces, camera.K, size)
+    if visibility_threshold is not None and masks["visibility"] < visibility_threshold:
+        return None
+    image, native_size = _read_color(folder / f"k{CAMERA}.color.jpg", size, camera.native_size)
+    frame = {
+        "image": image,
+        "depth": _read_depth(folder / f"k{CAMERA}.depth.png", size),
+        "human_mask": _read_mask(_find(folder, f"k{CAMERA}.person_mask"), size),
+        **masks,
+        "K": camera.K,
+        "R_cw": camera.R_cw,
+        "t_cw": camera.t_cw,
+        **obj,
+        **_human_fields(folder / "person" / "fit02" / "person_fit.ply", camera),
+    }
+    keypoints_file = folder / f"k{CAMERA}.color.json"
+    if keypoints_file.is_file():
+        frame["human_keypoints2d"], frame["human_keypoints2d_score"] = _read_keypoints(
+            keypoints_file, native_size, size)
+    return _schema_dtypes(frame)
+
+
+def frame_visibility(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) -> float:
+    """The frame's visibility as :func:`read_frame` computes it, reading only what it needs."""
+    root = Path(root)
+    camera = read_camera(root, ref.date, size)
+    _, obj_vertices, faces = _object_fields(root, ref, camera)
+    return _object_masks(ref.folder(root), obj_vertices, faces, camera.K, size)["visibility"]
+
+
+def filter_visible(root, refs: Sequence[FrameRef], threshold: float,
+                   size: tuple[int, int] = DEFAULT_SIZE) -> list[FrameRef]:
+    """The frames whose visibility is at least ``threshold`` (BEHAVE's standard test: 0.3)."""
+    return [ref for ref in refs if frame_visibility(root, ref, size) >= threshold]
+
+
+def _schema_dtypes(frame: dict) -> dict:
+    """Arrays in the schema's dtypes; keys outside the schema keep theirs."""
+    return {name: np.asarray(value, dtype=FIELDS_BY_NAME[name].dtype) if name in FIELDS_BY_NAME
+            else np.asarray(value) for name, value in frame.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Camera
+
+
+def read_camera(root, date: str, size: tuple[int, int] = DEFAULT_SIZE) -> Camera:
+    """Camera k1 of a capture date, intrinsics scaled to ``size`` (W, H)."""
+    K_native, native_size = read_intrinsics(root)
+    R_cw, t_cw = read_world_to_camera(root, date)
+    return Camera(resize_intrinsics(K_native, native_size, size), R_cw, t_cw, native_size)
+
+
+def read_intrinsics(root) -> tuple[np.ndarray, tuple[int, int]]:
+    """k1 colour intrinsics from ``calibs/intrinsics/1/calibration.json``.
+
+    Reads ``{"color": {"fx", "fy", "cx", "cy"[, "width", "height"]}}`` (BEHAVE's file has
+    more keys: distortion under "opencv", the depth camera, colour-depth extrinsics; they are
+    not used). Without width and height the native size is BEHAVE's 2048 x 1536.
+
+    Returns:
+        K (3, 3) float64 pixels at the native size, and that size (W, H).
+    """
+    path = Path(root) / "calibs" / "intrinsics" / str(CAMERA) / "calibration.json"
+    calibration = _read_json(path)
+    try:
+        color = calibration["color"]
+        K = intrinsics_matrix(*(float(color[key]) for key in ("fx", "fy", "cx", "cy")))
+        native_size = (int(color.get("width", BEHAVE_IMAGE_SIZE[0])), int(color.get("height", BEHAVE_IMAGE_SIZE[1])))
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        raise BehaveFormatError(f"{path}: expected 'color' with numbers fx, fy, cx, cy ({error!r})") from None
+    return K, native_size
+
+
+def read_world_to_camera(root, date: str) -> tuple[np.ndarray, np.ndarray]:
+    """BEHAVE world -> k1 camera, (R_cw (3, 3), t_cw (3,) metres), float64.
+
+    ``calibs/<date>/config/1/config.json`` holds k1 -> world ({"rotation": 9 row-major,
+    "translation": 3}); its inverse is returned. Absent file: identity (world = k1).
+    """
+    path = Path(root) / "calibs" / date / "config" / str(CAMERA) / "config.json"
+    if not path.is_file():
+        return np.eye(3), np.zeros(3)
+    config = _read_json(path)
+    try:
+        rotation = np.asarray(config["rotation"], dtype=np.float64).reshape(3, 3)
+        translation = np.asarray(config["translation"], dtype=np.float64).reshape(3)
+    except (KeyError, TypeError, ValueError) as error:
+        raise BehaveFormatError(f"{path}: expected 'rotation' (9) and 'translation' (3) ({error!r})") from None
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4):
+        raise BehaveFormatError(f"{path}: 'rotation' is not a rotation matrix")
+    return rotation.T, -rotation.T @ translation
+
+
+# ---------------------------------------------------------------------------------------------
+# Object
+
+
+def read_template(root, name: str) -> Template:
+    """The simplified template of object ``name`` (TEMPLATE_FILES) in our canonical frame."""
+    vertices, faces = _read_mesh(Path(root) / "objects" / name / TEMPLATE_FILES[name])
+    centre = (vertices.min(0) + vertices.max(0)) / 2.0
+    return Template(vertices - centre, faces, centre - vertices.mean(0))
+
+
+def read_object_fit(path) -> tuple[np.ndarray, np.ndarray]:
+    """BEHAVE object fit ``<obj>_fit.pkl``: rotation R (3, 3) from ``angle`` (axis-angle,
+    radians) and ``trans`` t (3,) metres, float64, with v_world = R (v - mean) + t."""
+    fit = _read_pickle(Path(path))
+    try:
+        angle = np.asarray(fit["angle"], dtype=np.float64).reshape(3)
+        trans = np.asarray(fit["trans"], dtype=np.float64).reshape(3)
+    except (KeyError, TypeError, ValueError, IndexError) as error:
+        raise BehaveFormatError(f"{path}: expected 'angle' (3) and 'trans' (3) ({error!r})") from None
+    return axis_angle_to_matrix(angle), trans
+
+
+def _object_fields(root: Path, ref: FrameRef, camera: Camera):
+    """Object schema fields, and the fitted template in the camera frame.
+
+    Returns:
+        dict of category, object_R, object_t, object_box_center/dims/R (float64); vertices
+        (V, 3) float64 camera frame, metres; faces (F, 3) int64.
+    """
+    template = read_template(root, ref.object_name)
+    fit_file = ref.folder(root) / ref.object_name / "fit01" / f"{ref.object_name}_fit.pkl"
+    R_fit, t_fit = read_object_fit(fit_file)
+    # v_world = R_fit (v_canonical + fit_offset) + t_fit, then world -> camera.
+    rotation = camera.R_cw @ R_fit
+    translation = camera.R_cw @ (R_fit @ template.fit_offset + t_fit) + camera.t_cw
+    vertices = template.vertices @ rotation.T + translation
+    centre, dims = box_from_points(vertices, rotation)
+    fields = {
+        "category": category_id(ref.object_name),
+        "object_R": rotation,
+        "object_t": translation,
+        "object_box_center": centre,
+        "object_box_dims": dims,
+        "object_box_R": rotation,
+    }
+    return fields, vertices, template.faces
+
+
+def _object_masks(folder: Path, vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
+                  size: tuple[int, int]) -> dict:
+    """object_mask, object_mask_full (H, W) bool and visibility (float).
+
+    The full mask is BEHAVE's rendering without the human if shipped, else our ray cast of the
+    fitted template; it is united with the visible mask, since a visible object pixel is part
+    of the unoccluded silhouette by definition (and a ray cast differs from BEHAVE's renderer
+    along the outline), so that visibility stays <= 1.
+    """
+    visible = _read_mask(_find(folder, f"k{CAMERA}.obj_rend_mask"), size)
+    full_file = _find(folder, f"k{CAMERA}.obj_rend_full", required=False)
+    full = _read_mask(full_file, size) if full_file else render_silhouette(vertices, faces, K, size)
+    full |= visible
+    n_full = int(full.sum())
+    visibility = float(visible.sum()) / n_full if n_full else 0.0
+    return {"object_mask": visible, "object_mask_full": full, "visibility": visibility}
+
+
+def render_silhouette(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
+                      size: tuple[int, int]) -> np.ndarray:
+    """Pixels whose ray (through the pixel centre) hits a mesh, by embree ray casting.
+
+    Args:
+        vertices: (V, 3) camera frame, metres. faces: (F, 3) int.
+        K: (3, 3) intrinsics at ``size``, pixels.
+        size: (W, H) pixels.
+
+    Returns:
+        (H, W) bool.
+    """
+    import trimesh
+    # By name, so that a missing embreex fails instead of falling back to the slow numpy caster.
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    width, height = size
+    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    pixels = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], -1)
+    directions = pixels @ np.linalg.inv(K).T
+    intersector = RayMeshIntersector(trimesh.Trimesh(vertices, faces, process=False))
+    return intersector.intersects_any(np.zeros_like(directions), directions).reshape(height, width)
+
+
+# ---------------------------------------------------------------------------------------------
+# Human
+
+
+def _human_fields(path: Path, camera: Camera) -> dict:
+    """human_vertices (V, 3) and the upright human box, camera frame, metres, float64."""
+    vertices, _ = _read_mesh(path)
+    vertices = vertices @ camera.R_cw.T + camera.t_cw
+    rotation = upright_box_rotation(vertices)
+    centre, dims = box_from_points(vertices, rotation)
+    return {"human_vertices": vertices, "human_box_center": centre, "human_box_dims": dims,
+            "human_box_R": rotation}
+
+
+def upright_box_rotation(vertices: np.ndarray) -> np.ndarray:
+    """Rotation (3, 3) box -> camera of the upright human box.
+
+    Box z = image up, (0, -1, 0) in the camera frame: BEHAVE's Kinects stand upright, so this
+    approximates the gravity direction, which BEHAVE does not give. Box x = the body's left,
+    from the SMPL pelvis landmarks when the mesh has SMPL topology (V = 6890), projected
+    perpendicular to z; box y = z cross x then points backwards, so the body faces -y as Anny
+    does (docs/CONVENTIONS.md). Other meshes, or a degenerate pelvis, get the camera's x axis
+    as box x (no yaw).
+
+    Args:
+        vertices: (V, 3) body mesh vertices, camera frame, metres.
+    """
+    left = np.array([1.0, 0.0, 0.0])
+    if len(vertices) == SMPL_VERTEX_COUNT:
+        pelvis_left = vertices[list(_PELVIS_LEFT)].mean(0) - vertices[list(_PELVIS_RIGHT)].mean(0)
+        pelvis_left -= (pelvis_left @ _CAMERA_UP) * _CAMERA_UP
+        if np.linalg.norm(pelvis_left) > 1e-6:
+            left = pelvis_left / np.linalg.norm(pelvis_left)
+    return np.stack([left, np.cross(_CAMERA_UP, left), _CAMERA_UP], -1)
+
+
+def _read_keypoints(path: Path, native_size: tuple[int, int], size: tuple[int, int]):
+    """OpenPose BODY_25 ``body_joints`` (75 = 25 x (u, v, score), native pixels) of a
+    ``k1.color.json``, as COCO-17 + 6 foot keypoints at ``size``.
+
+    Returns:
+        keypoints (23, 2) float64 pixels at ``size``; scores (23,) float64.
+    """
+    data = _read_json(path)
+    try:
+        joints = np.asarray(data["body_joints"], dtype=np.float64).reshape(25, 3)[list(BODY25_TO_COCO23)]
+    except (KeyError, TypeError, ValueError) as error:
+        raise BehaveFormatError(f"{path}: expected 'body_joints' with 25 x 3 numbers (BODY_25) ({error!r})") from None
+    scale = np.array(size, dtype=np.float64) / np.array(native_size, dtype=np.float64)
+    # Pixel centres map as u -> s (u + 0.5) - 0.5 under a resize (geometry/camera.py).
+    return scale * (joints[:, :2] + 0.5) - 0.5, joints[:, 2]
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+
+
+def _find(folder: Path, stem: str, required: bool = True) -> Path | None:
+    """``folder/stem.jpg`` or ``folder/stem.png`` (BEHAVE ships either); None if neither
+    exists and not required."""
+    candidates = [folder / f"{stem}.{ext}" for ext in ("jpg", "png")]
+    for path in candidates:
+        if path.is_file():
+            return path
+    if required:
+        raise BehaveFormatError(f"{candidates[0]}: missing (nor {candidates[1].name})")
+    return None
+
+
+def _require(path: Path) -> Path:
+    if not path.is_file():
+        raise BehaveFormatError(f"{path}: missing")
+    return path
+
+
+def _read_json(path: Path):
+    text = _require(path).read_bytes()
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise BehaveFormatError(f"{path}: not valid JSON ({error})") from None
+
+
+def _read_pickle(path: Path):
+    _require(path)
+    try:
+        with path.open("rb") as file:
+            # latin1: BEHAVE's pickles may hold numpy arrays pickled by Python 2.
+            return pickle.load(file, encoding="latin1")
+    except (pickle.UnpicklingError, EOFError, ValueError, AttributeError, ImportError) as error:
+        raise BehaveFormatError(f"{path}: not a readable pickle ({error!r})") from None
+
+
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) float64 and faces (F, 3) int64 of a .ply, in file order."""
+    import trimesh
+
+    _require(path)
+    try:
+        # process=False keeps the file's vertex order (SMPL landmarks are vertex indices).
+        mesh = trimesh.load(path, process=False, force="mesh")
+    except Exception as error:  # trimesh raises many kinds on a broken file
+        raise BehaveFormatError(f"{path}: not a readable mesh ({error!r})") from None
+    if len(mesh.vertices) == 0:
+        raise BehaveFormatError(f"{path}: mesh has no vertices")
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _read_image(path: Path, flags: int) -> np.ndarray:
+    image = cv2.imread(str(_require(path)), flags)
+    if image is None:
+        raise BehaveFormatError(f"{path}: not a readable image")
+    return image
+
+
+def _resize(image: np.ndarray, size: tuple[int, int], interpolation: int) -> np.ndarray:
+    if image.shape[1::-1] == tuple(size):
+        return image
+    return cv2.resize(image, tuple(size), interpolation=interpolation)
+
+
+def _check_aspect(path: Path, image_size: tuple[int, int], native_size: tuple[int, int]) -> None:
+    """The colour image must have the calibration's aspect ratio (else K does not fit it)."""
+    (w, h), (cw, ch) = image_size, native_size
+    if abs(w * ch - h * cw) > 0.01 * w * ch:
+        raise BehaveFormatError(f"{path}: {w}x{h} does not have the aspect of the calibration's {cw}x{ch}")
+
+
+def _read_color(path: Path, size: tuple[int, int], native_size: tuple[int, int]):
+    """RGB (H, W, 3) uint8 at ``size`` and the file's own size (W, H)."""
+    bgr = _read_image(path, cv2.IMREAD_COLOR)
+    image_size = bgr.shape[1::-1]
+    _check_aspect(path, image_size, native_size)
+    return cv2.cvtColor(_resize(bgr, size, cv2.INTER_AREA), cv2.COLOR_BGR2RGB), image_size
+
+
+def _read_mask(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: grey level > MASK_THRESHOLD after an area resize (a majority vote when
+    shrinking, which nearest-neighbour sampling of a JPEG mask is not)."""
+    grey = _read_image(path, cv2.IMREAD_GRAYSCALE)
+    return _resize(grey, size, cv2.INTER_AREA) > MASK_THRESHOLD
+
+
+def _read_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """(H, W) float64 metres from a uint16 millimetre png; 0 = no measurement. Nearest
+    neighbour, so that no depth is invented across an edge or next to a hole."""
+    depth = _read_image(path, cv2.IMREAD_UNCHANGED)
+    if depth.dtype != np.uint16 or depth.ndim != 2:
+        raise BehaveFormatError(f"{path}: expected a one-channel uint16 png (mm), got {depth.dtype} {depth.shape}")
+    return _resize(depth, size, cv2.INTER_NEAREST_EXACT).astype(np.float64) / 1000.0
