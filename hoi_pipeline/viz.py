@@ -1,0 +1,95 @@
+"""Pictures for `hoi inspect`: masks and projected 3D boxes on images, top views of a scene.
+
+Images are (H, W, 3) uint8 RGB; colours are RGB tuples. Points and boxes are in the camera
+frame (OpenCV, metres). Drawing is done with OpenCV (which expects BGR only when saving).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+RED, GREEN, BLUE, YELLOW, WHITE = (230, 40, 40), (40, 200, 60), (40, 90, 230), (240, 200, 30), (255, 255, 255)
+
+
+def overlay_mask(image: np.ndarray, mask: np.ndarray, colour, alpha: float = 0.45) -> np.ndarray:
+    """Blend ``colour`` into the pixels of a (H, W) bool mask."""
+    out = image.astype(np.float32).copy()
+    out[mask] = (1 - alpha) * out[mask] + alpha * np.asarray(colour, np.float32)
+    return out.astype(np.uint8)
+
+
+def draw_box(image: np.ndarray, corners: np.ndarray, K: np.ndarray, colour, thickness: int = 1) -> np.ndarray:
+    """Draw the 12 edges of a box given its (8, 3) camera-frame corners (corner order of
+    geometry/boxes.py); edges behind the camera are skipped. The front face (-y side) is thicker."""
+    import cv2
+
+    from .geometry.boxes import BOX_EDGES
+
+    out = image.copy()
+    z = corners[:, 2]
+    uv = (corners @ np.asarray(K, np.float64).T)[:, :2] / np.maximum(z, 1e-6)[:, None]
+    front = {(0, 1), (4, 5), (0, 4), (1, 5)}  # the -y face: the side a person faces the object from
+    for a, b in BOX_EDGES:
+        if z[a] <= 0.05 or z[b] <= 0.05:
+            continue
+        pa, pb = tuple(np.round(uv[a]).astype(int)), tuple(np.round(uv[b]).astype(int))
+        t = thickness + 1 if (int(a), int(b)) in front else thickness
+        cv2.line(out, pa, pb, colour, t, cv2.LINE_AA)
+    return out
+
+
+def top_view(boxes: Sequence[tuple[np.ndarray, tuple]], points: Sequence[tuple[np.ndarray, tuple]] = (),
+             size: int = 240, margin: float = 0.5) -> np.ndarray:
+    """Bird's-eye view of the camera frame's x-z plane (camera at the bottom centre, z up the image).
+
+    boxes: (corners (8, 3), colour) pairs; points: ((N, 3), colour) pairs drawn as dots.
+    """
+    import cv2
+
+    allpts = [c for c, _ in boxes] + [p for p, _ in points] + [np.zeros((1, 3))]
+    xz = np.concatenate(allpts)[:, [0, 2]]
+    lo, hi = xz.min(0) - margin, xz.max(0) + margin
+    span = float((hi - lo).max())
+    scale = (size - 1) / span
+    centre = (lo + hi) / 2
+
+    def px(p):
+        x = (p[..., 0] - centre[0]) * scale + size / 2
+        y = size / 2 - (p[..., 1] - centre[1]) * scale
+        return np.stack([x, y], -1).round().astype(np.int32)
+
+    img = np.full((size, size, 3), 245, np.uint8)
+    cam = px(np.zeros(2))
+    cv2.circle(img, tuple(int(v) for v in cam), 4, (0, 0, 0), -1)
+    for pts, colour in points:
+        for q in px(pts[:, [0, 2]]):
+            img[np.clip(q[1], 0, size - 1), np.clip(q[0], 0, size - 1)] = colour
+    for corners, colour in boxes:
+        ring = px(corners[:4][:, [0, 2]])  # bottom face: a polygon seen from above
+        cv2.polylines(img, [ring.reshape(-1, 1, 2)], True, colour, 2, cv2.LINE_AA)
+        front = px(corners[[0, 1]][:, [0, 2]])
+        cv2.line(img, tuple(front[0]), tuple(front[1]), (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, f"top view, {span:.1f} m", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def side_by_side(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
+    """Resize images to one height and concatenate them horizontally."""
+    import cv2
+
+    h = height or max(im.shape[0] for im in images)
+    resized = [cv2.resize(im, (max(1, round(im.shape[1] * h / im.shape[0])), h), interpolation=cv2.INTER_AREA)
+               if im.shape[0] != h else im for im in images]
+    return np.concatenate(resized, axis=1)
+
+
+def save_png(path: Path, image: np.ndarray) -> None:
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), image[..., ::-1]):
+        raise OSError(f"could not write {path}")
