@@ -153,7 +153,7 @@ def inspect(
             hook = getattr(spec.module, "inspect_png", None)
             if hook is None:
                 raise PipelineError(f"stage '{stage}' has no picture to draw")
-            hook(folder, 0 if sample is None else sample, png, runner.params[stage])
+            hook(folder, 0 if sample is None else sample, png, runner.params[stage], split=split)
             typer.echo(f"wrote {png}")
     except PipelineError as e:
         _fail(e)

@@ -76,6 +76,16 @@ def top_view(boxes: Sequence[tuple[np.ndarray, tuple]], points: Sequence[tuple[n
     return img
 
 
+def label(image: np.ndarray, text: str) -> np.ndarray:
+    """The image with a line of text in its top-left corner, on a dark band for legibility."""
+    import cv2
+
+    out = image.copy()
+    cv2.rectangle(out, (0, 0), (min(out.shape[1], 8 + 7 * len(text)), 16), (0, 0, 0), -1)
+    cv2.putText(out, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, WHITE, 1, cv2.LINE_AA)
+    return out
+
+
 def side_by_side(images: Sequence[np.ndarray], height: int | None = None) -> np.ndarray:
     """Resize images to one height and concatenate them horizontally."""
     import cv2

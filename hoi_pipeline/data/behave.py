@@ -290,6 +290,28 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
     return _schema_dtypes(frame)
 
 
+def read_body_faces(root, ref: FrameRef) -> np.ndarray:
+    """(F, 3) int32 faces of the fitted body mesh of a frame (the topology of human_vertices)."""
+    _, faces = _read_mesh(ref.folder(Path(root)) / "person" / "fit02" / "person_fit.ply")
+    return faces.astype(np.int32)
+
+
+def read_frame_for_store(item: tuple) -> dict:
+    """A frame as the dataset stage stores it: ``item = (root, ref, size, shape_index)``.
+
+    Adds ``shape_index`` (the template's row in the shapes table). Keypoints are always
+    present so that every frame of a split has the same fields: NaN with score 0 where the
+    frame has no OpenPose file.
+    """
+    root, ref, size, shape_index = item
+    frame = read_frame(root, ref, size)
+    frame["shape_index"] = np.int32(shape_index)
+    if "human_keypoints2d" not in frame:
+        frame["human_keypoints2d"] = np.full((23, 2), np.nan, np.float32)
+        frame["human_keypoints2d_score"] = np.zeros(23, np.float32)
+    return frame
+
+
 def frame_visibility(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) -> float:
     """The frame's visibility as :func:`read_frame` computes it, reading only what it needs."""
     root = Path(root)

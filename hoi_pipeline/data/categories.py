@@ -37,6 +37,8 @@ from typing import Literal
 
 Symmetry = Literal["none", "z2", "z4", "zinf", "full"]
 Interaction = Literal["sit", "carry", "push", "touch", "hold_ball", "mat"]
+INTERACTION_KINDS: tuple[str, ...] = Interaction.__args__
+"""Interaction kinds in a fixed order (index = the interaction id stored in artifacts)."""
 
 
 @dataclass(frozen=True)

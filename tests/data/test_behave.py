@@ -164,6 +164,11 @@ def scaled_k(s: float) -> np.ndarray:
 def fixture(tmp_path_factory):
     """(root, truth): truth[(sequence, frame)] holds what each frame's files encode."""
     root = tmp_path_factory.mktemp("behave")
+    return root, write_fixture(root)
+
+
+def write_fixture(root):
+    """Write the BEHAVE fixture under root; returns truth[(sequence, frame)]."""
     rng = np.random.default_rng(0)
     (root / "calibs" / "intrinsics" / "1").mkdir(parents=True)
     (root / "calibs" / "intrinsics" / "1" / "calibration.json").write_text(json.dumps({"color": NATIVE_K}))
@@ -187,7 +192,7 @@ def fixture(tmp_path_factory):
             truth[(seq, name)] = {"world_to_cam": world_to_cam}
             write_frame(frame_dir, seq, rng, truth[(seq, name)], world_to_cam)
     (root / "sequences" / SEQ_TRAIN / "info.json").write_text("{}")  # a file, not a frame
-    return root, truth
+    return truth
 
 
 def ref_of(seq: str, frame: str) -> behave.FrameRef:

@@ -1,0 +1,253 @@
+"""The synthetic HOI dataset: shapes of the 20 BEHAVE categories and rendered interaction frames.
+
+Everything is a pure function of the seed. Work items (ShapeSpec, FrameSpec) carry what a worker
+needs by value, so they can run in any process of a dask cluster.
+
+Splits never share shapes or people: shape seeds and frame seeds are drawn from streams keyed
+by (seed, split), so the test split's shapes and phenotypes are unseen in training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .categories import CATEGORY_NAMES, category, category_id
+from .schema import EXTRA_SPLIT, SPLIT_IDS
+
+# Purposes of the seed streams: a stream is SeedSequence([seed, purpose, split, ...]).
+_SHAPE_STREAM, _FRAME_STREAM, _ASSIGN_STREAM = 11, 12, 13
+
+
+def shapes_per_split(train_per_category: int) -> dict[str, int]:
+    """Shapes per category in each split: val and test get a quarter of train, at least one."""
+    held_out = max(1, train_per_category // 4)
+    return {"train": train_per_category, "val": held_out, "test": held_out}
+
+
+@dataclass(frozen=True)
+class ShapeSpec:
+    category: str
+    split: str
+    index: int  # within (category, split)
+    seed: int
+
+    @property
+    def shape_id(self) -> str:
+        return f"{self.category}/{self.split}/{self.index:04d}"
+
+
+def plan_shapes(seed: int, train_per_category: int) -> list[ShapeSpec]:
+    """Every procedural shape of every split, in a fixed order (split, category, index)."""
+    specs = []
+    for split, n in shapes_per_split(train_per_category).items():
+        for name in CATEGORY_NAMES:
+            for i in range(n):
+                ss = np.random.SeedSequence([seed, _SHAPE_STREAM, SPLIT_IDS[split], category_id(name), i])
+                specs.append(ShapeSpec(name, split, i, int(ss.generate_state(1)[0])))
+    return specs
+
+
+def build_shape(spec: ShapeSpec) -> dict:
+    """One procedural object: vertices (V, 3) float32 m and faces (F, 3) int32 in the canonical
+    frame, its category id, split id, shape id and named contact points (canonical frame)."""
+    from .objects import contact_regions, make_object
+
+    mesh, params = make_object(spec.category, np.random.default_rng(spec.seed))
+    contacts = contact_regions(spec.category, mesh, params)
+    return {
+        "vertices": np.asarray(mesh.vertices, np.float32),
+        "faces": np.asarray(mesh.faces, np.int32),
+        "category": category_id(spec.category),
+        "split": SPLIT_IDS[spec.split],
+        "shape_id": spec.shape_id,
+        "contacts": {k: np.asarray(v, np.float64) for k, v in contacts.items()},
+    }
+
+
+def corpus_shapes(root: Path) -> list[dict]:
+    """Shapes of an extra corpus (ShapeNetCore layout if it looks like one, else any mesh folder),
+    as training material for the shape prior only (split EXTRA_SPLIT, never framed)."""
+    from .shape_corpus import iter_mesh_folder, iter_shapenet
+
+    root = Path(root)
+    is_shapenet = any(root.glob("*/*/models/model_normalized.obj"))
+    shapes = []
+    for shape in (iter_shapenet(root) if is_shapenet else iter_mesh_folder(root)):
+        shapes.append({
+            "vertices": np.asarray(shape.mesh.vertices, np.float32),
+            "faces": np.asarray(shape.mesh.faces, np.int32),
+            "category": category_id(shape.label) if shape.label in CATEGORY_NAMES else -1,
+            "split": EXTRA_SPLIT,
+            "shape_id": f"extra/{shape.shape_id}",
+            "contacts": {},
+        })
+    return shapes
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """One frame to synthesise; carries its object mesh by value."""
+
+    split: str
+    index: int
+    seed: int
+    shape_index: int  # row of the shapes table
+    category: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    contacts: dict
+    size: tuple[int, int]  # (W, H)
+    max_tries: int
+
+
+def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
+                max_tries: int) -> list[FrameSpec]:
+    """Frames of a split. Categories cycle through a seeded permutation so that every category
+    appears once n >= 20; the shape is drawn from that category's shapes of the same split."""
+    split_id = SPLIT_IDS[split]
+    pools = {name: [i for i, s in enumerate(shapes) if s["split"] == split_id and s["category"] == category_id(name)]
+             for name in CATEGORY_NAMES}
+    assign = np.random.default_rng([seed, _ASSIGN_STREAM, split_id])
+    order = assign.permutation(len(CATEGORY_NAMES))
+    frames = []
+    for i in range(n):
+        name = CATEGORY_NAMES[order[i % len(order)]]
+        if not pools[name]:
+            raise ValueError(f"no {split} shapes of category {name}")
+        k = pools[name][assign.integers(len(pools[name]))]
+        frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
+        s = shapes[k]
+        frames.append(FrameSpec(split, i, frame_seed, k, name, s["vertices"], s["faces"], s["contacts"], size, max_tries))
+    return frames
+
+
+class FrameFailed(RuntimeError):
+    """No acceptable scene composition was found for a frame within its tries."""
+
+
+_FLOOR_HALF_SIDE = 6.0  # metres: the floor square reaches past every camera distance
+
+
+def _floor_mesh() -> tuple[np.ndarray, np.ndarray]:
+    s = _FLOOR_HALF_SIDE
+    vertices = np.array([[-s, -s, 0.0], [s, -s, 0.0], [s, s, 0.0], [-s, s, 0.0]])
+    return vertices, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def _compose(spec: FrameSpec, mesh, rng: np.random.Generator):
+    """The first accepted composition and the number of tries it took."""
+    from .scene import CompositionRejected, compose
+
+    kind = category(spec.category).interaction
+    reasons: dict[str, int] = {}
+    for attempt in range(1, spec.max_tries + 1):
+        try:
+            return compose(mesh, kind, rng, contacts=spec.contacts), attempt
+        except CompositionRejected as e:
+            reasons[e.reason] = reasons.get(e.reason, 0) + 1
+    raise FrameFailed(f"{spec.split} frame {spec.index} ({spec.category}, shape {spec.shape_index}): "
+                      f"no acceptable composition in {spec.max_tries} tries (rejections: {reasons})")
+
+
+def _upright_box_rotation(root_rotation: np.ndarray) -> np.ndarray:
+    """World rotation of a person's box: z up, y opposite the facing direction (an identity-rooted
+    body faces -y), x completing a right-handed frame."""
+    facing = root_rotation @ np.array([0.0, -1.0, 0.0])
+    facing[2] = 0.0
+    facing /= max(np.linalg.norm(facing), 1e-9)
+    y = -facing
+    z = np.array([0.0, 0.0, 1.0])
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+def generate_frame(spec: FrameSpec) -> dict:
+    """Synthesise one frame: compose the interaction, pick a camera, ray-cast it.
+
+    Returns the schema's fields (hoi_pipeline/data/schema.py) plus ``attempts`` (compositions
+    tried). Raises FrameFailed if no composition passes the contact and penetration tests.
+    """
+    import trimesh
+
+    from hoi_pipeline.body.anny_body import get_body, world_to_camera
+    from hoi_pipeline.geometry.boxes import box_from_points
+    from hoi_pipeline.geometry.camera import project_points
+
+    from .categories import INTERACTION_KINDS
+    from .render import FLOOR, HUMAN, OBJECT, SceneMesh, render, sample_light, sample_material
+    from .viewpoints import sample_viewpoint
+
+    rng = np.random.default_rng(spec.seed)
+    mesh = trimesh.Trimesh(spec.vertices, spec.faces, process=False)
+    inter, attempts = _compose(spec, mesh, rng)
+    body = get_body()
+    out = body(inter.body)
+    vertices_w = out.vertices[0].detach().cpu().numpy().astype(np.float64)
+    joints_w = out.joints[0].detach().cpu().numpy().astype(np.float64)
+    keypoints_w = out.keypoints[0].detach().cpu().numpy().astype(np.float64)
+    R_wo, t_wo = inter.object_rotation, inter.object_translation
+    object_w = spec.vertices.astype(np.float64) @ R_wo.T + t_wo
+
+    target = 0.5 * (np.asarray(inter.body.root_translation[0], np.float64) + t_wo)
+    K, R_cw, t_cw = sample_viewpoint(rng, target, size=spec.size)
+    floor_v, floor_f = _floor_mesh()
+    scene = [
+        SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, sample_material(rng)),
+        SceneMesh(object_w, spec.faces, OBJECT, sample_material(rng)),
+        SceneMesh(floor_v, floor_f, FLOOR, sample_material(rng, period_range=(0.3, 1.0))),
+    ]
+    frame = render(scene, K, R_cw, t_cw, rng, size=spec.size, light=sample_light(rng))
+
+    def cam(points):
+        return world_to_camera(points, R_cw, t_cw)
+
+    obj_centre_c, obj_dims = box_from_points(spec.vertices.astype(np.float64), np.eye(3))
+    R_box_w = _upright_box_rotation(np.asarray(inter.body.root_rotation[0], np.float64))
+    human_centre_w, human_dims = box_from_points(vertices_w, R_box_w)
+    object_R = R_cw @ R_wo
+    object_t = R_cw @ t_wo + t_cw
+    keypoints_c = cam(keypoints_w)
+    return {
+        "image": frame.image,
+        "depth": frame.depth,
+        "human_mask": frame.human_mask,
+        "object_mask": frame.object_mask,
+        "object_mask_full": frame.object_mask_full,
+        "visibility": np.float32(frame.visibility),
+        "K": K, "R_cw": R_cw, "t_cw": t_cw,
+        "category": np.int16(category_id(spec.category)),
+        "shape_index": np.int32(spec.shape_index),
+        "object_R": object_R, "object_t": object_t,
+        "object_box_center": object_R @ obj_centre_c + object_t,
+        "object_box_dims": obj_dims,
+        "object_box_R": object_R,
+        "human_box_center": R_cw @ human_centre_w + t_cw,
+        "human_box_dims": human_dims,
+        "human_box_R": R_cw @ R_box_w,
+        "human_vertices": cam(vertices_w),
+        "human_joints": cam(joints_w),
+        "human_keypoints2d": project_points(keypoints_c, K),
+        "human_keypoints3d": keypoints_c,
+        "human_root_R": np.asarray(inter.body.root_rotation[0]),
+        "human_root_t": np.asarray(inter.body.root_translation[0]),
+        "human_bone_R": np.asarray(inter.body.bone_rotations[0]),
+        "human_phenotypes": np.asarray(inter.body.phenotypes[0]),
+        "interaction": np.int8(INTERACTION_KINDS.index(inter.kind)),
+        "attempts": np.int16(attempts),
+    }
+
+
+def frame_sizes(size: tuple[int, int]) -> dict[str, int]:
+    """Symbol sizes of the schema for synthetic frames of image size (W, H)."""
+    from hoi_pipeline.body.anny_body import MAIN_BONES
+
+    return {"W": size[0], "H": size[1], "V": 13718, "J": len(MAIN_BONES)}
+
+
+def body_faces() -> np.ndarray:
+    """(F, 3) int32 faces of the Anny body mesh (the topology of human_vertices)."""
+    from hoi_pipeline.body.anny_body import get_body
+
+    return get_body().faces.cpu().numpy().astype(np.int32)

@@ -1,0 +1,231 @@
+"""Stage `dataset`: the frames every other stage trains and is scored on, and the shapes table.
+
+Store layout (data.zarr; per-frame fields in hoi_pipeline/data/schema.py):
+
+    shapes/vertices (Vtot, 3) float32, shapes/faces (Ftot, 3) int32    object canonical frame, m
+    shapes/vertex_offsets, shapes/face_offsets (S + 1,) int64         ragged rows
+    shapes/category (S,) int16, shapes/split (S,) int8, shapes/shape_id (S,) str
+    body/faces (F, 3) int32                                           topology of human_vertices
+    <split>/<field> (N, ...)                                          one row per frame
+    <split>/attempts (N,) int16                                       compositions tried per frame
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from hoi_pipeline.engine.errors import ConfigError
+from hoi_pipeline.engine.params import param
+
+VERSION = 1
+SOURCES = ("synthetic", "behave")
+
+
+@dataclass(frozen=True)
+class Params:
+    source: str = param("synthetic", help="synthetic | behave")
+    root: str = param("", path=True, help="BEHAVE root folder (source=behave)")
+    extra_shapes: str = param("", path=True, help="folder of meshes or ShapeNetCore root: extra shape-prior training shapes")
+    n_train: int = param(40, help="frames per split (behave: at most this many; -1 = all)")
+    n_val: int = 8
+    n_test: int = 20
+    shapes_per_category: int = param(2, help="train shapes per category; val and test get a quarter (at least 1)")
+    image_width: int = 320
+    image_height: int = 240
+    max_tries: int = param(30, help="scene compositions tried per frame before giving up")
+    min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
+    seed: int = 0
+    chunk_size: int = param(8, hashed=False, help="frames per task and per zarr chunk")
+
+
+def _check(p: Params) -> None:
+    if p.source not in SOURCES:
+        raise ConfigError(f"dataset.source: '{p.source}' is not one of {', '.join(SOURCES)}")
+    if p.source == "behave" and not p.root:
+        raise ConfigError("dataset.root: source=behave needs the BEHAVE root folder")
+    if p.image_width * 3 != p.image_height * 4:
+        raise ConfigError(f"dataset.image_width/height: {p.image_width}x{p.image_height} is not 4:3")
+    if p.source == "synthetic" and (min(p.n_train, p.n_val, p.n_test) < 0 or p.shapes_per_category < 1):
+        raise ConfigError("dataset: synthetic frame counts must be >= 0 and shapes_per_category >= 1")
+
+
+def run(ctx, p: Params) -> dict:
+    from hoi_pipeline.data.schema import SPLITS
+
+    _check(p)
+    size = (p.image_width, p.image_height)
+    counts = {"train": p.n_train, "val": p.n_val, "test": p.n_test}
+    if p.source == "behave":
+        source = _BehaveSource(Path(p.root), size, counts, p.min_visibility)
+    else:
+        source = _SyntheticSource(p, size, counts)
+    shapes = source.shapes(ctx)
+    if p.extra_shapes:
+        from hoi_pipeline.data.synthetic import corpus_shapes
+
+        shapes += corpus_shapes(Path(p.extra_shapes))
+    _write_shapes(ctx, shapes)
+    ctx.array("body/faces", source.body_faces.shape, "int32")[:] = source.body_faces
+
+    summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
+    for split in SPLITS:
+        items = source.frames(split, shapes)
+        writer = _FrameWriter(ctx, split, len(items), p.chunk_size)
+        ctx.map(source.read, items, chunk_size=p.chunk_size, write=writer, desc=f"{split} frames")
+        writer.finish(source.sizes, source.absent)
+        summary["splits"][split] = _split_summary(ctx.output()[split])
+    return summary
+
+
+class _SyntheticSource:
+    def __init__(self, p: Params, size, counts):
+        from hoi_pipeline.data import synthetic
+
+        self.p, self.size, self.counts, self.lib = p, size, counts, synthetic
+        self.read = synthetic.generate_frame
+        self.sizes = synthetic.frame_sizes(size)
+        self.body_faces = synthetic.body_faces()
+        self.absent = frozenset()
+
+    def shapes(self, ctx) -> list[dict]:
+        specs = self.lib.plan_shapes(self.p.seed, self.p.shapes_per_category)
+        return ctx.map(self.lib.build_shape, specs, chunk_size=20, desc="shapes")
+
+    def frames(self, split: str, shapes: list[dict]) -> list:
+        return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries)
+
+
+class _BehaveSource:
+    """BEHAVE frames of camera k1; the shapes table holds the templates of the objects seen."""
+
+    def __init__(self, root: Path, size, counts, min_visibility: float):
+        from hoi_pipeline.data import behave
+
+        self.root, self.size, self.counts, self.lib = root, size, counts, behave
+        self.refs = {}
+        for split, n in counts.items():
+            refs = behave.list_frames(root, split)
+            if min_visibility > 0:
+                refs = behave.filter_visible(root, refs, min_visibility, size)
+            self.refs[split] = refs if n < 0 else refs[:n]
+        self.objects = sorted({r.object_name for refs in self.refs.values() for r in refs})
+        first = next((refs[0] for refs in self.refs.values() if refs), None)
+        if first is None:
+            raise ConfigError(f"dataset.root: no BEHAVE frames found under {root}")
+        self.body_faces = behave.read_body_faces(root, first)
+        self.sizes = {"W": size[0], "H": size[1], "V": behave.SMPL_VERTEX_COUNT, "J": 0}
+        self.read = behave.read_frame_for_store
+        self.absent = behave.ALWAYS_ABSENT - {"shape_index"}  # read_frame_for_store adds it
+
+    def shapes(self, ctx) -> list[dict]:
+        from hoi_pipeline.data.categories import category_id
+        from hoi_pipeline.data.schema import SPLIT_IDS
+
+        out = []
+        for name in self.objects:
+            t = self.lib.read_template(self.root, name)
+            out.append({"vertices": t.vertices, "faces": t.faces, "category": category_id(name),
+                        "split": SPLIT_IDS["train"], "shape_id": f"behave/{name}", "contacts": {}})
+        return out
+
+    def frames(self, split: str, shapes: list[dict]) -> list:
+        index = {s["shape_id"]: i for i, s in enumerate(shapes)}
+        return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"]) for ref in self.refs[split]]
+
+
+def _write_shapes(ctx, shapes: list[dict]) -> None:
+    import numpy as np
+
+    voff = np.cumsum([0] + [len(s["vertices"]) for s in shapes]).astype(np.int64)
+    foff = np.cumsum([0] + [len(s["faces"]) for s in shapes]).astype(np.int64)
+    n = len(shapes)
+    ctx.array("shapes/vertices", (voff[-1], 3), "float32", attrs={"units": "m", "frame": "object canonical"})[:] = \
+        np.concatenate([s["vertices"] for s in shapes])
+    ctx.array("shapes/faces", (foff[-1], 3), "int32")[:] = np.concatenate([s["faces"] for s in shapes])
+    ctx.array("shapes/vertex_offsets", (n + 1,), "int64")[:] = voff
+    ctx.array("shapes/face_offsets", (n + 1,), "int64")[:] = foff
+    ctx.array("shapes/category", (n,), "int16", attrs={"doc": "category id; -1 for extra shapes of other labels"})[:] = \
+        [s["category"] for s in shapes]
+    ctx.array("shapes/split", (n,), "int8", attrs={"doc": "0 train, 1 val, 2 test, 3 extra corpus"})[:] = \
+        [s["split"] for s in shapes]
+    ctx.array("shapes/shape_id", (n,), str, fill_value="")[:] = np.array([s["shape_id"] for s in shapes])
+
+
+class _FrameWriter:
+    """Writes each finished chunk of frame dicts into <split>/<field> arrays, created from the
+    first chunk's values (their shapes depend on the image size and the body topology)."""
+
+    def __init__(self, ctx, split: str, n: int, chunk: int):
+        self.ctx, self.split, self.n, self.chunk = ctx, split, n, chunk
+
+    def _array(self, name: str, shape: tuple, dtype):
+        from hoi_pipeline.data.schema import FIELDS_BY_NAME
+
+        f = FIELDS_BY_NAME.get(name)
+        attrs = {"units": f.units, "frame": f.frame, "doc": f.doc} if f else {}
+        return self.ctx.array(f"{self.split}/{name}", (self.n,) + tuple(shape), f.dtype if f else dtype,
+                              chunks=(self.chunk,) + tuple(shape), attrs=attrs)
+
+    def __call__(self, start: int, frames: list[dict]) -> None:
+        import numpy as np
+
+        for name in frames[0]:
+            values = np.stack([np.asarray(f[name]) for f in frames])
+            self._array(name, values.shape[1:], values.dtype)[start:start + len(frames)] = values
+
+    def finish(self, sizes: dict, absent: frozenset) -> None:
+        """A split without frames still gets (0, ...) arrays, so that every split has one schema."""
+        if self.n:
+            return
+        from hoi_pipeline.data.schema import FRAME_FIELDS, resolve_shape
+
+        for f in FRAME_FIELDS:
+            if f.name not in absent:
+                self._array(f.name, resolve_shape(f, sizes), f.dtype)
+        self._array("attempts", (), "int16")
+
+
+def _split_summary(group) -> dict:
+    import numpy as np
+
+    if "visibility" not in group or group["visibility"].shape[0] == 0:
+        return {"frames": 0}
+    vis = np.asarray(group["visibility"][:])
+    out = {
+        "frames": int(vis.shape[0]),
+        "categories": int(len(np.unique(np.asarray(group["category"][:])))),
+        "visibility_mean": float(vis.mean()),
+        "low_visibility_share": float((vis < 0.3).mean()),
+    }
+    if "attempts" in group:
+        out["rejected_share"] = float(1.0 - vis.shape[0] / np.asarray(group["attempts"][:]).sum())
+    return out
+
+
+def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:
+    """The image with masks and both projected 3D boxes, beside a top view (paper Fig. 3)."""
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import viz
+    from hoi_pipeline.data.categories import CATEGORY_NAMES
+    from hoi_pipeline.geometry.boxes import box_corners
+
+    g = zarr.open_group(str(folder / "data.zarr"), mode="r")[split or "test"]
+    n = g["image"].shape[0]
+    if not 0 <= sample < n:
+        raise ConfigError(f"--sample {sample}: split '{split or 'test'}' has {n} frames")
+    image = np.asarray(g["image"][sample])
+    K = np.asarray(g["K"][sample], np.float64)
+    pic = viz.overlay_mask(image, np.asarray(g["human_mask"][sample]), viz.BLUE, 0.35)
+    pic = viz.overlay_mask(pic, np.asarray(g["object_mask"][sample]), viz.RED, 0.35)
+    boxes = []
+    for who, colour in (("human", viz.BLUE), ("object", viz.RED)):
+        corners = box_corners(*(np.asarray(g[f"{who}_box_{k}"][sample], np.float64) for k in ("center", "dims", "R")))
+        pic = viz.draw_box(pic, corners, K, colour)
+        boxes.append((corners, colour))
+    points = [(np.asarray(g["human_vertices"][sample], np.float64)[::20], viz.BLUE)]
+    title = f"{CATEGORY_NAMES[int(g['category'][sample])]}  vis {float(g['visibility'][sample]):.2f}"
+    top = viz.top_view(boxes, points, size=image.shape[0])
+    viz.save_png(png, viz.side_by_side([viz.label(pic, title), top]))

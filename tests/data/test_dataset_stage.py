@@ -1,0 +1,167 @@
+"""The dataset stage on the tiny profile: schema, geometry consistency, splits, determinism."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from hoi_pipeline.data import synthetic
+from hoi_pipeline.data.categories import CATEGORY_NAMES
+from hoi_pipeline.data.schema import FRAME_FIELDS, SPLIT_IDS, SPLITS
+from hoi_pipeline.geometry.boxes import points_in_box
+
+
+@pytest.fixture(scope="module")
+def dataset(tiny):
+    tiny.run("dataset")
+    return tiny.artifact("dataset")
+
+
+def _shape(g, i):
+    v0, v1 = g["shapes/vertex_offsets"][i:i + 2]
+    f0, f1 = g["shapes/face_offsets"][i:i + 2]
+    return np.asarray(g["shapes/vertices"][v0:v1], np.float64), np.asarray(g["shapes/faces"][f0:f1])
+
+
+def test_every_split_has_the_full_schema(dataset):
+    manifest, g = dataset
+    for split in SPLITS:
+        n = g[split]["image"].shape[0]
+        for f in FRAME_FIELDS:
+            assert g[split][f.name].shape[0] == n, (split, f.name)
+            assert g[split][f.name].attrs["units"] == f.units
+        assert manifest["summary"]["splits"][split]["frames"] == n
+    assert g["body/faces"].shape == (27420, 3)
+
+
+def test_train_and_test_shapes_are_disjoint(dataset):
+    _, g = dataset
+    ids = np.asarray(g["shapes/shape_id"][:])
+    split = np.asarray(g["shapes/split"][:])
+    train, test = set(ids[split == SPLIT_IDS["train"]]), set(ids[split == SPLIT_IDS["test"]])
+    assert train and test and not train & test
+    used_test = set(np.asarray(g["test/shape_index"][:]).tolist())
+    assert all(split[i] == SPLIT_IDS["test"] for i in used_test)
+    # different seeds: no test shape is a copy of a train shape
+    train_sizes = {tuple(np.round(np.ptp(_shape(g, i)[0], axis=0), 5)) for i in np.flatnonzero(split == 0)}
+    assert not any(tuple(np.round(np.ptp(_shape(g, i)[0], axis=0), 5)) in train_sizes for i in used_test)
+
+
+@pytest.mark.parametrize("split", SPLITS)
+def test_boxes_contain_their_object_and_body(dataset, split):
+    _, g = dataset[0], dataset[1][split]
+    for i in range(g["image"].shape[0]):
+        verts, _ = _shape(dataset[1], int(g["shape_index"][i]))
+        cam = verts @ np.asarray(g["object_R"][i], np.float64).T + np.asarray(g["object_t"][i], np.float64)
+        box = [np.asarray(g[f"object_box_{k}"][i], np.float64) for k in ("center", "dims", "R")]
+        assert points_in_box(cam, *box, tolerance=1e-4).all()
+        hbox = [np.asarray(g[f"human_box_{k}"][i], np.float64) for k in ("center", "dims", "R")]
+        assert points_in_box(np.asarray(g["human_vertices"][i], np.float64), *hbox, tolerance=1e-4).all()
+
+
+@pytest.mark.parametrize("split", SPLITS)
+def test_visibility_and_depth_agree_with_masks(dataset, split):
+    g = dataset[1][split]
+    for i in range(g["image"].shape[0]):
+        visible, full = np.asarray(g["object_mask"][i]), np.asarray(g["object_mask_full"][i])
+        vis = float(g["visibility"][i])
+        assert 0.0 <= vis <= 1.0
+        assert vis == pytest.approx(visible.sum() / max(full.sum(), 1), abs=1e-6)
+        assert not (visible & ~full).any()
+        depth = np.asarray(g["depth"][i])
+        assert (depth[visible | np.asarray(g["human_mask"][i])] > 0).all()
+
+
+def test_contact_and_penetration_in_every_frame(dataset):
+    """The person touches the object (some body vertex within 3 cm of its surface) and no body
+    vertex is deeper than 2 cm inside it, measured on the stored arrays."""
+    from hoi_pipeline.geometry.sdf import signed_distance
+
+    _, g = dataset
+    for split in SPLITS:
+        s = g[split]
+        for i in range(s["image"].shape[0]):
+            verts, faces = _shape(g, int(s["shape_index"][i]))
+            R, t = np.asarray(s["object_R"][i], np.float64), np.asarray(s["object_t"][i], np.float64)
+            body_in_object = (np.asarray(s["human_vertices"][i], np.float64) - t) @ R  # canonical frame
+            d = signed_distance(body_in_object, verts, faces)
+            assert np.abs(d).min() <= 0.03, (split, i)
+            assert d.min() >= -0.02 - 1e-3, (split, i, d.min())
+
+
+def test_keypoints_project_with_K(dataset):
+    g = dataset[1]["test"]
+    for i in range(g["image"].shape[0]):
+        k3 = np.asarray(g["human_keypoints3d"][i], np.float64)
+        uv = k3 @ np.asarray(g["K"][i], np.float64).T
+        np.testing.assert_allclose(uv[:, :2] / uv[:, 2:], g["human_keypoints2d"][i], atol=1e-3)
+
+
+def test_every_category_appears_in_each_split_of_the_small_profile():
+    from hoi_pipeline.engine.config import load_pipeline
+    from tests.conftest import REPO
+
+    small = load_pipeline(REPO / "pipeline.yaml").profiles["small"]["dataset"]
+    per_cat = small["shapes_per_category"]
+    shapes = [{"split": SPLIT_IDS[s.split], "category": CATEGORY_NAMES.index(s.category),
+               "vertices": None, "faces": None, "contacts": {}} for s in synthetic.plan_shapes(0, per_cat)]
+    for split in SPLITS:
+        frames = synthetic.plan_frames(0, split, small[f"n_{split}"], shapes, (320, 240), 1)
+        assert {f.category for f in frames} == set(CATEGORY_NAMES), split
+
+
+def test_same_seed_same_bytes(tiny, tmp_path_factory):
+    from tests.conftest import Project
+
+    sets = ["dataset.n_train=3", "dataset.n_val=1", "dataset.n_test=2"]
+    hashes = []
+    for name in ("a", "b"):
+        p = Project(tmp_path_factory.mktemp(f"same-seed-{name}"))
+        p.run("dataset", sets=sets)
+        hashes.append(p.artifact("dataset", sets=sets)[0]["content_hash"])
+    assert hashes[0] == hashes[1]
+    other = Project(tmp_path_factory.mktemp("other-seed"))
+    other.run("dataset", sets=sets + ["dataset.seed=1"])
+    assert other.artifact("dataset", sets=sets + ["dataset.seed=1"])[0]["content_hash"] != hashes[0]
+
+
+def test_corrupt_extra_shape_is_skipped_with_a_warning(tmp_path_factory):
+    import trimesh
+
+    from tests.conftest import Project
+
+    corpus = tmp_path_factory.mktemp("corpus")
+    trimesh.creation.box((0.3, 0.2, 0.1)).export(corpus / "good.ply")
+    (corpus / "broken.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 9\nend_header\n1 2\n")
+    sets = ["dataset.n_train=0", "dataset.n_val=0", "dataset.n_test=0", f"dataset.extra_shapes={corpus}"]
+    p = Project(tmp_path_factory.mktemp("extra"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        p.run("dataset", sets=sets)
+    assert any("broken.ply" in str(w.message) for w in caught)
+    _, g = p.artifact("dataset", sets=sets)
+    ids = list(np.asarray(g["shapes/shape_id"][:]))
+    assert "extra/good.ply" in ids and not any("broken" in i for i in ids)
+    assert int(np.asarray(g["shapes/split"][:])[ids.index("extra/good.ply")]) == 3
+
+
+def test_behave_fixture_through_the_stage(tmp_path_factory):
+    from tests.conftest import Project
+    from tests.data.test_behave import SEQ_TEST, SEQ_TRAIN, write_fixture
+
+    root = tmp_path_factory.mktemp("behave-root")
+    write_fixture(root)
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+    p = Project(tmp_path_factory.mktemp("behave-cache"))
+    p.run("dataset", sets=sets)
+    manifest, g = p.artifact("dataset", sets=sets)
+    assert g["train/image"].shape == (2, 48, 64, 3) and g["test/image"].shape == (1, 48, 64, 3)
+    assert "human_root_R" not in g["test"]  # Anny parameters are absent for BEHAVE
+    ids = list(np.asarray(g["shapes/shape_id"][:]))
+    assert ids == ["behave/boxlarge", "behave/chairwood"]
+    assert int(g["test/shape_index"][0]) == ids.index("behave/" + SEQ_TEST.split("_")[2])
+    assert int(g["train/category"][0]) == CATEGORY_NAMES.index(SEQ_TRAIN.split("_")[2])
+    assert g["train/human_keypoints2d"].shape == (2, 23, 2)
+    assert np.isnan(np.asarray(g["train/human_keypoints2d"][:])).all()  # no OpenPose files there
+    assert manifest["summary"]["splits"]["test"]["frames"] == 1
