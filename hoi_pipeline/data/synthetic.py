@@ -163,6 +163,15 @@ def _upright_box_rotation(root_rotation: np.ndarray) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
+def _one_torch_thread() -> None:
+    """Frames run one per worker: torch's own threads would only fight the other workers
+    (measured: Anny forwards 15x slower with 2 threads on a loaded 2-core machine)."""
+    import torch
+
+    if torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
 def generate_frame(spec: FrameSpec) -> dict:
     """Synthesise one frame: compose the interaction, pick a camera, ray-cast it.
 
@@ -179,6 +188,7 @@ def generate_frame(spec: FrameSpec) -> dict:
     from .render import FLOOR, HUMAN, OBJECT, SceneMesh, render, sample_light, sample_material
     from .viewpoints import sample_viewpoint
 
+    _one_torch_thread()
     rng = np.random.default_rng(spec.seed)
     mesh = trimesh.Trimesh(spec.vertices, spec.faces, process=False)
     inter, attempts = _compose(spec, mesh, rng)
