@@ -23,7 +23,7 @@ $(VENV)/.installed: pyproject.toml
 DEMO_STAGES := dataset
 
 demo: install
-	$(HOI) run $(DEMO_STAGES) --profile demo
+	$(HOI) run $(DEMO_STAGES) --profile demo --scheduler processes --workers 2
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -20,6 +20,9 @@ from hoi_pipeline.engine.params import param
 
 VERSION = 1
 SOURCES = ("synthetic", "behave")
+# Frames per zarr chunk: fixed, so that the unhashed chunk_size (frames per task) cannot change
+# the stored bytes.
+FRAME_CHUNK = 8
 
 
 @dataclass(frozen=True)
@@ -36,7 +39,7 @@ class Params:
     max_tries: int = param(30, help="scene compositions tried per frame before giving up")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
     seed: int = 0
-    chunk_size: int = param(8, hashed=False, help="frames per task and per zarr chunk")
+    chunk_size: int = param(8, hashed=False, help="frames per task")
 
 
 def _check(p: Params) -> None:
@@ -71,7 +74,7 @@ def run(ctx, p: Params) -> dict:
     summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
     for split in SPLITS:
         items = source.frames(split, shapes)
-        writer = _FrameWriter(ctx, split, len(items), p.chunk_size)
+        writer = _FrameWriter(ctx, split, len(items))
         ctx.map(source.read, items, chunk_size=p.chunk_size, write=writer, desc=f"{split} frames")
         writer.finish(source.sizes, source.absent)
         summary["splits"][split] = _split_summary(ctx.output()[split])
@@ -156,8 +159,8 @@ class _FrameWriter:
     """Writes each finished chunk of frame dicts into <split>/<field> arrays, created from the
     first chunk's values (their shapes depend on the image size and the body topology)."""
 
-    def __init__(self, ctx, split: str, n: int, chunk: int):
-        self.ctx, self.split, self.n, self.chunk = ctx, split, n, chunk
+    def __init__(self, ctx, split: str, n: int):
+        self.ctx, self.split, self.n = ctx, split, n
 
     def _array(self, name: str, shape: tuple, dtype):
         from hoi_pipeline.data.schema import FIELDS_BY_NAME
@@ -165,7 +168,7 @@ class _FrameWriter:
         f = FIELDS_BY_NAME.get(name)
         attrs = {"units": f.units, "frame": f.frame, "doc": f.doc} if f else {}
         return self.ctx.array(f"{self.split}/{name}", (self.n,) + tuple(shape), f.dtype if f else dtype,
-                              chunks=(self.chunk,) + tuple(shape), attrs=attrs)
+                              chunks=(FRAME_CHUNK,) + tuple(shape), attrs=attrs)
 
     def __call__(self, start: int, frames: list[dict]) -> None:
         import numpy as np

@@ -165,3 +165,15 @@ def test_behave_fixture_through_the_stage(tmp_path_factory):
     assert g["train/human_keypoints2d"].shape == (2, 23, 2)
     assert np.isnan(np.asarray(g["train/human_keypoints2d"][:])).all()  # no OpenPose files there
     assert manifest["summary"]["splits"]["test"]["frames"] == 1
+
+
+def test_unhashed_chunk_size_changes_no_byte(tmp_path_factory):
+    from tests.conftest import Project
+
+    sets = ["dataset.n_train=0", "dataset.n_val=0", "dataset.n_test=3"]
+    hashes = set()
+    for chunk in (1, 2):
+        p = Project(tmp_path_factory.mktemp(f"chunk{chunk}"))
+        p.run("dataset", sets=sets + [f"dataset.chunk_size={chunk}"])
+        hashes.add(p.artifact("dataset", sets=sets)[0]["content_hash"])
+    assert len(hashes) == 1
