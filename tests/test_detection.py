@@ -1,0 +1,322 @@
+"""hoi_pipeline.detection: input, targets, decoding, symmetry, losses, flips, metrics, training."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from hoi_pipeline import detection as D
+from hoi_pipeline.data.categories import CATEGORY_NAMES, category_id
+from hoi_pipeline.geometry.boxes import box_corners, rotation_error_deg, virtual_from_metric_depth
+from hoi_pipeline.geometry.camera import behave_k1_intrinsics, pixel_rays, project_points
+from hoi_pipeline.models.detector import Detector
+
+W, H = 64, 48
+UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # box z up in an OpenCV camera
+
+
+def rot_z(deg):
+    return Rotation.from_euler("z", deg, degrees=True).as_matrix()
+
+
+def toy_set(n: int, seed: int, size=(W, H)) -> D.DetectionSet:
+    """Frames of a person-sized and an object-sized upright box in front of a BEHAVE-like camera,
+    drawn as filled rectangles (blue person, red object) on grey: signal a tiny net can learn."""
+    rng = np.random.default_rng(seed)
+    K = behave_k1_intrinsics(*size)
+    boxes = {k: [] for k in ("human_center", "human_dims", "human_R", "object_center", "object_dims", "object_R")}
+    images = np.full((n, size[1], size[0], 3), 120, np.uint8)
+    category = rng.integers(0, 20, n)
+    for i in range(n):
+        z = rng.uniform(2.0, 4.0)
+        hc = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1), z])
+        oc = hc + np.array([rng.uniform(-0.6, 0.6), rng.uniform(0.1, 0.5), rng.uniform(-0.4, 0.4)])
+        for who, c, d, colour in (("human", hc, np.array([0.5, 0.35, 1.7]) * rng.uniform(0.9, 1.1), (40, 60, 220)),
+                                  ("object", oc, np.array([0.5, 0.4, 0.45]) * rng.uniform(0.7, 1.3, 3), (220, 50, 40))):
+            R = UPRIGHT @ rot_z(rng.uniform(-60, 60))
+            boxes[f"{who}_center"].append(c)
+            boxes[f"{who}_dims"].append(d)
+            boxes[f"{who}_R"].append(R)
+            uv = project_points(box_corners(c, d, R), K)
+            lo, hi = np.floor(uv.min(0)).astype(int), np.ceil(uv.max(0)).astype(int)
+            cv2.rectangle(images[i], tuple(int(v) for v in lo), tuple(int(v) for v in hi), colour, -1)
+    return D.DetectionSet(images, np.repeat(K[None], n, 0), {k: np.asarray(v) for k, v in boxes.items()}, category)
+
+
+def toy_model(data: D.DetectionSet, **kw) -> Detector:
+    f = data.K_net[:, 1, 1]
+    priors = D.fit_priors(data.boxes["human_dims"], data.boxes["object_dims"], data.category,
+                          virtual_from_metric_depth(data.boxes["human_center"][:, 2], f),
+                          virtual_from_metric_depth(data.boxes["object_center"][:, 2], f))
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        return Detector(input_size=(W, H), stem=8, widths=(8, 16, 16, 32), head_width=16, **priors, **kw)
+
+
+def perfect_output(model, batch) -> dict:
+    """Detector output maps whose values at the GT cells decode exactly to the GT boxes."""
+    x = D.network_input(batch["images"], batch["K_net"])
+    with torch.no_grad():
+        out = {k: v.clone() for k, v in model(x).items()}
+    b = x.shape[0]
+    cat = batch["category"]
+    for who in D.WHO:
+        t = D.box_targets(batch[f"{who}_centre"], batch[f"{who}_dims"], batch[f"{who}_R"], batch["K_net"],
+                          model.grid_size, model.out_stride)
+        md = model.human_mean_dims.expand(b, 3) if who == "human" else model.object_mean_dims[cat]
+        raw = D.encode_regression(t, md, model.log_depth_mean)
+        head = torch.cat([raw["offset"], raw["depth"][:, None], raw["rot6d"]], 1)
+        for i in range(b):
+            ix, iy = t["cell"][i]
+            out[who][i, :9, iy, ix] = head[i]
+            d0 = 9 if who == "human" else 9 + 3 * int(cat[i])
+            out[who][i, d0:d0 + 3, iy, ix] = raw["dims"][i]
+            if who == "object":
+                out["category"][i, :, iy, ix] = -30.0
+                out["category"][i, cat[i], iy, ix] = 30.0
+            out["heatmap"][i, D.WHO.index(who)] = -30.0
+            out["heatmap"][i, D.WHO.index(who), iy, ix] = 30.0
+    return out
+
+
+@pytest.fixture(scope="module")
+def data():
+    return toy_set(12, seed=1)
+
+
+@pytest.fixture(scope="module")
+def batch(data):
+    return D._batch_tensors(data, np.arange(len(data)), "cpu")
+
+
+# --- input --------------------------------------------------------------------------------------
+
+def test_network_input_ray_channels_are_pixel_rays():
+    K = behave_k1_intrinsics(W, H)
+    images = torch.randint(0, 256, (2, H, W, 3), dtype=torch.uint8)
+    x = D.network_input(images, torch.as_tensor(np.stack([K, K * [[1, 1, 1.1], [1, 1, 0.9], [1, 1, 1]]])))
+    assert x.shape == (2, 5, H, W)
+    np.testing.assert_allclose(x[0, 3:].numpy(), pixel_rays(K, H, W), atol=1e-6)
+    assert x[0, :3].min() >= -0.5 and x[0, :3].max() <= 0.5
+    assert not torch.allclose(x[0, 3:], x[1, 3:])
+
+
+def test_resize_images_keeps_virtual_depth_of_the_network_input():
+    rng = np.random.default_rng(0)
+    big = rng.integers(0, 256, (3, 96, 128, 3), dtype=np.uint8)
+    K = behave_k1_intrinsics(128, 96)
+    small, K_net = D.resize_images(big, K, (W, H))
+    assert small.shape == (3, H, W, 3) and small.dtype == np.uint8
+    np.testing.assert_allclose(K_net[0], behave_k1_intrinsics(W, H), rtol=1e-9, atol=1e-9)
+    # the same point seen in the two images: same 3D point, the network's virtual depth is that of K_net
+    centre = torch.tensor([[0.2, -0.1, 3.0]], dtype=torch.float64)
+    t = D.box_targets(centre, torch.ones(1, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None],
+                      torch.as_tensor(K_net[:1]), (8, 6), 8)
+    assert float(t["z_virtual"]) == pytest.approx(3.0 * 512 / K_net[0, 1, 1])
+
+
+# --- targets and decoding ------------------------------------------------------------------------
+
+def test_encode_decode_regression_round_trip(batch):
+    model = toy_model(toy_set(4, seed=2))
+    for who in D.WHO:
+        t = D.box_targets(batch[f"{who}_centre"].double(), batch[f"{who}_dims"].double(), batch[f"{who}_R"].double(),
+                          batch["K_net"].double(), model.grid_size, model.out_stride)
+        md = torch.ones(len(t["cell"]), 3, dtype=torch.float64) * 0.7
+        raw = D.encode_regression(t, md, 3.1)
+        box = D.decode_regression(raw, t["cell"], batch["K_net"].double(), md, 3.1, model.out_stride)
+        torch.testing.assert_close(box["centre"], t["centre"])
+        torch.testing.assert_close(box["dims"], t["dims"])
+        torch.testing.assert_close(box["rotation"], t["rotation"])
+        torch.testing.assert_close(box["uv"], t["uv"])
+
+
+def test_targets_clip_centres_outside_the_grid_and_keep_the_rest_in_the_offset():
+    K = torch.as_tensor(behave_k1_intrinsics(W, H))[None]
+    centre = torch.tensor([[5.0, 0.0, 2.0]], dtype=torch.float64)  # far right, outside the image
+    t = D.box_targets(centre, torch.ones(1, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None], K, (8, 6), 8)
+    assert t["cell"][0, 0] == 7
+    assert float(t["offset"][0, 0]) > 1.0
+    assert float(D.cell_to_pixel(t["cell"][0, 0] + t["offset"][0, 0], 8)) == pytest.approx(float(t["uv"][0, 0]))
+
+
+def test_rotation_6d_layout_round_trip():
+    R = torch.as_tensor(Rotation.random(5, random_state=0).as_matrix())
+    torch.testing.assert_close(D.rotation_from_6d(D.rotation_to_6d(R)), R)
+
+
+# --- symmetry --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind,count", [("none", 1), ("z2", 2), ("z4", 4), ("zinf", 4), ("full", 24)])
+def test_symmetric_descriptions_are_the_same_box(kind, count):
+    rots = D.symmetry_rotations(kind)
+    assert len(rots) == count
+    c, d, R = np.array([0.1, 0.2, 3.0]), np.array([0.3, 0.5, 0.8]), Rotation.random(random_state=1).as_matrix()
+    gt = box_corners(c, d, R)
+    for S in rots:
+        d_alt = np.abs(S.T) @ d  # dims along the new axes
+        alt = box_corners(c, d_alt, R @ S)
+        np.testing.assert_allclose(alt, gt[D.corner_permutation(S)], atol=1e-12)
+    assert len({tuple(D.corner_permutation(S)) for S in rots}) == count
+
+
+def test_permutation_table_rows():
+    table = D.symmetry_permutation_table()
+    assert table.shape == (21, 24, 8)
+    assert (table[D.HUMAN_SYMMETRY_ROW] == np.arange(8)).all()
+    assert len({tuple(r) for r in table[category_id("chairwood")]}) == 1
+    assert len({tuple(r) for r in table[category_id("boxlarge")]}) == 2
+    assert len({tuple(r) for r in table[category_id("basketball")]}) == 24
+
+
+# --- losses ----------------------------------------------------------------------------------------
+
+def test_corner_losses_are_zero_at_the_ground_truth(data, batch):
+    model = toy_model(data)
+    _, parts = D.detection_loss(perfect_output(model, batch), batch, model)
+    for name, value in parts.items():
+        if not name.endswith("heatmap"):
+            assert value < 1e-4, (name, value)
+    assert parts["category"] < 1e-6
+
+
+def test_heatmap_loss_is_smallest_at_the_ground_truth_cell(data, batch):
+    model = toy_model(data)
+    out = perfect_output(model, batch)
+    _, good = D.detection_loss(out, batch, model)
+    out["heatmap"] = out["heatmap"].roll(2, dims=3)
+    _, bad = D.detection_loss(out, batch, model)
+    assert bad["object.heatmap"] > good["object.heatmap"] + 1.0
+
+
+def test_corner_loss_grows_with_each_group_error(data, batch):
+    model = toy_model(data)
+    base = perfect_output(model, batch)
+    for ch, name in ((2, "depth"), (0, "center"), (9 + 3 * 0, "dims")):
+        out = {k: v.clone() for k, v in base.items()}
+        out["human"][:, ch] += 0.2
+        _, parts = D.detection_loss(out, batch, model)
+        assert parts[f"human.{name}"] > 1e-3 and parts["human.joint"] > 1e-3, name
+        others = {"depth", "center", "dims"} - {name}
+        assert all(parts[f"human.{o}"] < 1e-4 for o in others), (name, parts)
+
+
+def test_chamfer_rotation_term_ignores_a_half_turn_the_joint_term_does_not_for_asymmetric_objects():
+    c = torch.tensor([[0.0, 0.2, 3.0]], dtype=torch.float64)
+    d = torch.tensor([[0.5, 0.3, 0.8]], dtype=torch.float64)
+    R = torch.as_tensor(UPRIGHT @ rot_z(20))[None]
+    turned = R @ torch.as_tensor(rot_z(180))[None]
+    gt, pred = box_corners(c, d, R), box_corners(c, d, turned)
+    assert float(D.corner_chamfer(pred, gt)) < 1e-6
+    assert float(D.corner_l1(pred, gt)) > 0.1
+    table = torch.as_tensor(D.symmetry_permutation_table())
+    chair, box = category_id("chairwood"), category_id("boxlarge")
+    assert float(D.symmetric_corner_l1(pred, gt, table[[chair]])) > 0.1
+    assert float(D.symmetric_corner_l1(pred, gt, table[[box]])) < 1e-9
+
+
+# --- flips -------------------------------------------------------------------------------------------
+
+def test_flip_mirrors_images_intrinsics_and_boxes_consistently(batch):
+    flip = torch.tensor([True, False] * (len(batch["category"]) // 2))
+    out = D.flip_batch(batch, flip)
+    assert torch.equal(out["images"][0], batch["images"][0].flip(1))
+    assert torch.equal(out["images"][1], batch["images"][1])
+    for who in D.WHO:
+        c0 = box_corners(batch[f"{who}_centre"], batch[f"{who}_dims"], batch[f"{who}_R"])
+        c1 = box_corners(out[f"{who}_centre"], out[f"{who}_dims"], out[f"{who}_R"])
+        uv0 = project_points(c0, batch["K_net"][:, None])
+        uv1 = project_points(c1, out["K_net"][:, None])
+        # corner sets project mirrored: u -> W - 1 - u, v unchanged
+        for i in (0, 2):
+            a = torch.stack([W - 1 - uv0[i, :, 0], uv0[i, :, 1]], -1)
+            torch.testing.assert_close(torch.sort(a[:, 0])[0], torch.sort(uv1[i, :, 0])[0], atol=1e-3, rtol=0)
+        torch.testing.assert_close(uv0[1], uv1[1])
+        R = out[f"{who}_R"]
+        torch.testing.assert_close(torch.linalg.det(R), torch.ones(len(R)), atol=1e-5, rtol=0)
+        # F R F: the box's up axis is mirrored with the image (z column -> F z), still a rotation
+        z0, z1 = batch[f"{who}_R"][:, :, 2], R[:, :, 2]
+        torch.testing.assert_close(z1, torch.where(flip[:, None], z0 * torch.tensor([-1.0, 1.0, 1.0]), z0))
+
+
+# --- metrics -----------------------------------------------------------------------------------------
+
+def test_evaluate_perfect_and_symmetric_predictions(data):
+    gt = data.gt()
+    gt["category"] = np.full(len(data), category_id("boxlarge"))
+    pred = {k: v.copy() for k, v in gt.items()}
+    summary, per_frame = D.evaluate(pred, gt)
+    assert summary["object"]["iou_mean"] == pytest.approx(1.0)
+    assert summary["human"]["iou_ge_050"] == 1.0
+    assert summary["object"]["center_err_cm_median"] == pytest.approx(0.0, abs=1e-9)
+    assert summary["category_accuracy"] == 1.0
+    assert per_frame["object_iou"].shape == (len(data),)
+    # a half turn about z: the same box, and no rotation error for a z2-symmetric box
+    pred["object_R"] = gt["object_R"] @ rot_z(180)
+    pred["human_R"] = gt["human_R"] @ rot_z(180)
+    summary, _ = D.evaluate(pred, gt)
+    assert summary["object"]["iou_mean"] == pytest.approx(1.0)
+    assert summary["object"]["rot_err_deg_median"] == pytest.approx(0.0, abs=1e-6)
+    assert summary["human"]["rot_err_deg_median"] == pytest.approx(180.0)
+    assert set(summary["object"]["by_category"]) == {"boxlarge"}
+    # shifted boxes: IoU drops and centre errors are in cm
+    pred["object_center"] = gt["object_center"] + [0.1, 0.0, 0.0]
+    summary, _ = D.evaluate(pred, gt)
+    assert summary["object"]["center_err_cm_median"] == pytest.approx(10.0)
+    assert summary["object"]["iou_mean"] < 0.9
+
+
+def test_fit_priors_per_class_mean_and_fallback():
+    dims = np.array([[1.0, 1.0, 1.0], [3.0, 1.0, 1.0], [0.5, 0.5, 0.5]])
+    cats = np.array([2, 2, 5])
+    p = D.fit_priors(dims, dims, cats, np.array([10.0, 20.0, 40.0]), np.array([10.0, 20.0, 40.0]))
+    assert p["object_mean_dims"][2] == [2.0, 1.0, 1.0]
+    assert p["object_mean_dims"][5] == [0.5, 0.5, 0.5]
+    np.testing.assert_allclose(p["object_mean_dims"][0], dims.mean(0))  # absent category
+    assert p["log_depth_mean"] == pytest.approx(np.log([10.0, 20.0, 40.0]).mean())
+    assert len(p["object_mean_dims"]) == len(CATEGORY_NAMES)
+
+
+# --- prediction and training ---------------------------------------------------------------------------
+
+def test_predict_decodes_the_peak_cell_exactly(data, batch):
+    model = toy_model(data).eval()
+    out = perfect_output(model, batch)
+    model.forward = lambda x: out  # a model whose maps are perfect
+    res = D.predict_batch(model, D.network_input(batch["images"], batch["K_net"]), batch["K_net"])
+    for who in D.WHO:
+        torch.testing.assert_close(res[f"{who}_center"], batch[f"{who}_centre"], atol=1e-4, rtol=0)
+        torch.testing.assert_close(res[f"{who}_dims"], batch[f"{who}_dims"], atol=1e-5, rtol=0)
+        err = rotation_error_deg(res[f"{who}_R"].double(), batch[f"{who}_R"].double())
+        assert float(err.max()) < 0.01
+        assert (res[f"{who}_score"] > 0.99).all()
+    assert torch.equal(res["category"], batch["category"])
+
+
+def test_predict_shapes_including_no_images(data):
+    model = toy_model(data)
+    pred = D.predict(model, data.images[:5], data.K_net[:5], batch_size=2)
+    assert pred["object_R"].shape == (5, 3, 3) and pred["category_scores"].shape == (5, 20)
+    assert pred["category"].dtype == np.int16
+    np.testing.assert_allclose(pred["category_scores"].sum(1), 1.0, rtol=1e-5)
+    empty = D.predict(model, data.images[:0], data.K_net[:0])
+    assert empty["human_center"].shape == (0, 3) and empty["category_scores"].shape == (0, 20)
+
+
+def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
+    torch.set_num_threads(1)
+    train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
+    cfg = D.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
+    runs = []
+    for _ in range(2):
+        model = toy_model(train_set)
+        state, hist = D.train(model, train_set, val_set, cfg, torch.Generator().manual_seed(0), log=lambda m: None)
+        runs.append((state, hist))
+    losses = [e["loss"] for e in runs[0][1]["epochs"]]
+    assert losses[-1] < 0.75 * losses[0], losses
+    assert runs[0][1]["best_epoch"] in (4, 8)
+    assert "val" in runs[0][1]["epochs"][3] and "val" not in runs[0][1]["epochs"][0]
+    assert [e["loss"] for e in runs[1][1]["epochs"]] == losses
+    for k in runs[0][0]:
+        assert torch.equal(runs[0][0][k], runs[1][0][k]), k
