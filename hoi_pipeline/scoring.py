@@ -1,0 +1,102 @@
+"""Scoring as the HOI literature does it (BEHAVE / CHORE protocol), and its summary tables.
+
+Per frame: one similarity Procrustes (scale, rotation, translation) takes the reconstructed body
+onto the GT body (same mesh topology, vertex to vertex); the same transform is applied to the
+reconstructed object. Each mesh is then sampled with N area-uniform surface points and the
+Chamfer distance is the mean nearest-neighbour distance pred -> GT plus GT -> pred (L2, not
+squared, summed), reported in cm; F-score at a threshold (5 cm) alongside.
+
+Pure functions: arrays in, numbers out. Meshes are (vertices (V, 3) float metres, faces (F, 3)
+int) in one frame (the camera frame).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .geometry.chamfer import chamfer_distance, f_score, sample_surface
+from .geometry.procrustes import Similarity, apply_similarity, similarity_procrustes
+
+SAMPLES = 10_000
+FSCORE_THRESHOLD_M = 0.05
+VISIBILITY_SPLIT = 0.3
+
+
+def body_alignment(pred_body: np.ndarray, gt_body: np.ndarray) -> Similarity:
+    """Similarity taking the reconstructed body's (V, 3) vertices onto the GT body's (V, 3)."""
+    if pred_body.shape != gt_body.shape:
+        raise ValueError(f"bodies differ in topology: {pred_body.shape} vs {gt_body.shape}")
+    return similarity_procrustes(np.asarray(pred_body, np.float64), np.asarray(gt_body, np.float64))
+
+
+def mesh_distance(pred: tuple, gt: tuple, rng: np.random.Generator, transform: Similarity | None = None,
+                  n: int = SAMPLES, threshold: float = FSCORE_THRESHOLD_M) -> dict:
+    """Chamfer (cm) and F-score at ``threshold`` (m) between two meshes, after applying
+    ``transform`` to the prediction; ``n`` area-uniform samples per mesh."""
+    p = sample_surface(*pred, n, rng)
+    g = sample_surface(*gt, n, rng)
+    if transform is not None:
+        p = apply_similarity(p, transform)
+    return {"chamfer_cm": 100.0 * chamfer_distance(p, g), "fscore": f_score(p, g, threshold)}
+
+
+def box_mesh(centre: np.ndarray, dims: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A box as a closed triangle mesh in the outer frame (the 'box' baseline)."""
+    from .geometry.boxes import CORNER_SIGNS
+
+    vertices = centre + (CORNER_SIGNS * np.asarray(dims) / 2.0) @ np.asarray(rotation).T
+    # two triangles per face, outward winding for the corner order of geometry/boxes.py
+    faces = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                      [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    return vertices, faces
+
+
+def _stats(values: Sequence[float]) -> dict:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
+    if v.size == 0:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
+
+
+def summarise(rows: Iterable[dict], metric: str = "chamfer_cm") -> dict:
+    """Mean and std of a metric over frames, also split by visibility (>= 0.3, < 0.3) and by
+    category. Each row has ``metric``, ``visibility`` and ``category`` (a name); rows whose
+    metric is None (a failed reconstruction) count as failures and are reported apart."""
+    rows = list(rows)
+    ok = [r for r in rows if r.get(metric) is not None]
+    by_category = defaultdict(list)
+    for r in ok:
+        by_category[r["category"]].append(r[metric])
+    out = _stats([r[metric] for r in ok])
+    out["vis_ge_30"] = _stats([r[metric] for r in ok if r["visibility"] >= VISIBILITY_SPLIT])["mean"]
+    out["vis_lt_30"] = _stats([r[metric] for r in ok if r["visibility"] < VISIBILITY_SPLIT])["mean"]
+    out["failed"] = len(rows) - len(ok)
+    out["by_category"] = {c: _stats(v) for c, v in sorted(by_category.items())}
+    return out
+
+
+def _fmt(s: dict) -> str:
+    return "-" if s.get("mean") is None else f"{s['mean']:.1f} ± {s['std']:.1f}"
+
+
+def report_markdown(title: str, box_mode: str, methods: dict[str, dict], human: dict | None = None) -> str:
+    """Tables in the layout of the paper's Tables 1 and 2: object Chamfer (cm) per method, then
+    by visibility, then by category. ``methods`` maps a name to a :func:`summarise` result."""
+    lines = [f"# {title}", "", f"Box mode: **{box_mode}**. Object Chamfer in cm (mean ± std over frames; "
+             "lower is better), after aligning the reconstructed body to the GT body (BEHAVE protocol).", ""]
+    lines += ["| method | object Chamfer | > 30% visible | < 30% visible | failed |", "|---|---|---|---|---|"]
+    for name, s in methods.items():
+        ge = "-" if s["vis_ge_30"] is None else f"{s['vis_ge_30']:.1f}"
+        lt = "-" if s["vis_lt_30"] is None else f"{s['vis_lt_30']:.1f}"
+        lines.append(f"| {name} | {_fmt(s)} | {ge} | {lt} | {s['failed']} |")
+    if human is not None:
+        lines += ["", f"Human Chamfer (cm): {_fmt(human)}"]
+    categories = sorted({c for s in methods.values() for c in s["by_category"]})
+    lines += ["", "| category | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for c in categories:
+        cells = [_fmt(s["by_category"].get(c, {})) for s in methods.values()]
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,61 @@
+"""The BEHAVE scoring protocol on cases with known answers."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+from hoi_pipeline.scoring import body_alignment, box_mesh, mesh_distance, report_markdown, summarise
+
+
+def test_body_alignment_undoes_a_similarity_and_moves_the_object_with_it():
+    rng = np.random.default_rng(0)
+    gt_body = rng.normal(size=(500, 3))
+    R = axis_angle_to_matrix(np.array([0.2, -0.4, 0.3]))
+    truth = Similarity(1.3, R, np.array([0.5, -0.1, 2.0]))
+    inverse = Similarity(1 / 1.3, R.T, -(R.T @ truth.translation) / 1.3)
+    pred_body = apply_similarity(gt_body, inverse)  # the reconstruction, off by a similarity
+    found = body_alignment(pred_body, gt_body)
+    np.testing.assert_allclose(apply_similarity(pred_body, found), gt_body, atol=1e-9)
+
+    sphere = trimesh.creation.icosphere(3, radius=0.2)
+    gt_obj = (np.asarray(sphere.vertices), np.asarray(sphere.faces))
+    pred_obj = (apply_similarity(gt_obj[0], inverse), gt_obj[1])
+    aligned = mesh_distance(pred_obj, gt_obj, np.random.default_rng(1), transform=found)
+    unaligned = mesh_distance(pred_obj, gt_obj, np.random.default_rng(1))
+    # two samplings of the same surface differ by sampling noise alone (~0.7 cm at 10k points here)
+    noise = mesh_distance(gt_obj, gt_obj, np.random.default_rng(1))["chamfer_cm"]
+    assert aligned["chamfer_cm"] == pytest.approx(noise, abs=0.05)
+    assert unaligned["chamfer_cm"] > 10 * noise
+    assert aligned["fscore"] == pytest.approx(1.0)
+
+
+def test_chamfer_of_offset_planes_is_twice_the_gap():
+    plane = trimesh.creation.box((1.0, 1.0, 1e-6))
+    a = (np.asarray(plane.vertices), np.asarray(plane.faces))
+    b = (a[0] + [0.0, 0.0, 0.03], a[1])
+    d = mesh_distance(a, b, np.random.default_rng(0), n=20_000)
+    assert d["chamfer_cm"] == pytest.approx(6.0, abs=0.15)  # 3 cm each way, summed
+
+
+def test_box_mesh_is_a_closed_outward_box():
+    R = axis_angle_to_matrix(np.array([0.0, 0.0, 0.7]))
+    v, f = box_mesh(np.array([1.0, 2.0, 3.0]), np.array([0.4, 0.2, 0.1]), R)
+    m = trimesh.Trimesh(v, f, process=False)
+    assert m.is_watertight and m.volume == pytest.approx(0.008, rel=1e-9)
+
+
+def test_summarise_splits_by_visibility_and_category_and_counts_failures():
+    rows = [
+        {"chamfer_cm": 2.0, "visibility": 0.9, "category": "stool"},
+        {"chamfer_cm": 4.0, "visibility": 0.5, "category": "stool"},
+        {"chamfer_cm": 9.0, "visibility": 0.1, "category": "yogaball"},
+        {"chamfer_cm": None, "visibility": 0.2, "category": "yogaball"},
+    ]
+    s = summarise(rows)
+    assert s["mean"] == pytest.approx(5.0) and s["std"] == pytest.approx(np.std([2, 4, 9]))
+    assert s["vis_ge_30"] == pytest.approx(3.0) and s["vis_lt_30"] == pytest.approx(9.0)
+    assert s["failed"] == 1 and s["by_category"]["stool"]["mean"] == pytest.approx(3.0)
+    md = report_markdown("t", "gt", {"ours": s, "box": s})
+    assert "| ours | 5.0 ± 2.9 | 3.0 | 9.0 | 1 |" in md and "| stool |" in md
