@@ -24,10 +24,12 @@ stages:
     module: stages.train_detector
     description: Train the single-stage 3D box detector (human and object boxes, category).
     inputs: [dataset]
+    outputs: [model.pt]
   detect:
     module: stages.detect
     description: Predict the human's and the object's 3D boxes per image.
     inputs: [dataset, train_detector]
+    outputs: [object, human, category]
   train_human:
     module: stages.train_human
     description: Train the body regressor (Anny pose, phenotypes, weak-perspective camera).
@@ -57,6 +59,7 @@ profiles:
   # For tests: seconds per stage.
   tiny:
     dataset: {n_train: 20, n_val: 4, n_test: 6, shapes_per_category: 1, image_width: 128, image_height: 96}
+    train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
   # What `make demo` runs: the synthetic test split and the shipped weights.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}

@@ -1,18 +1,187 @@
-"""Stage `detect`: detect human and object 3D boxes. Not implemented yet (issue #5)."""
+"""Stage `detect`: the human's and the object's 3D boxes in every image of one dataset split.
 
+Runs the trained Detector (train_detector's model.pt) on the images of ``split`` (synthetic or
+BEHAVE-read: any image size, the detector resizes and reads the intrinsics), then scores the
+boxes against that split's GT boxes.
+
+Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
+
+    object/center (N, 3) float32    object box centre
+    object/dims (N, 3) float32      side lengths along the box axes
+    object/R (N, 3, 3) float32      box frame -> camera (corner order: geometry/boxes.py)
+    object/score (N,) float32       heatmap probability mass around the peak, in [0, 1]
+    human/center, human/dims, human/R, human/score                  the same for the human
+    category (N,) int16             predicted object category (hoi_pipeline.data.categories)
+    category_scores (N, 20) float32 softmax over the categories
+    object/iou, human/iou (N,) float32           exact 3D IoU with the GT box
+    object/center_err_cm, human/center_err_cm (N,) float32
+    object/rot_err_deg, human/rot_err_deg (N,) float32   objects modulo their GT symmetry
+
+The manifest summary holds the metrics of the split: {"object": {iou_mean, iou_ge_025,
+iou_ge_050, center_err_cm_median, rot_err_deg_median, ...}, "human": {...},
+"category_accuracy", ...}.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+_MODELS: dict = {}  # per worker process: checkpoint digest -> built Detector
 
 
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
     seed: int = 0
+    batch_size: int = param(32, hashed=False, help="images per forward pass (and per task)")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+
+
+def _model(digest: str, ckpt: dict, device: str, threads: int):
+    if digest not in _MODELS:
+        import torch
+
+        from hoi_pipeline import checkpoints
+        from hoi_pipeline.models.detector import Detector
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        _MODELS.clear()
+        _MODELS[digest] = checkpoints.build(ckpt, Detector).to(checkpoints.pick_device(device)).eval()
+    return _MODELS[digest]
+
+
+def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, item) -> dict:
+    """One batch of network-size images (uint8 (B, h, w, 3), K_net (B, 3, 3)) -> predictions."""
+    from hoi_pipeline import checkpoints, detection
+
+    images, K_net = item
+    model = _model(digest, ckpt, device, threads)
+    return detection.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device))
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("detect", 5)
+    import hashlib
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints, detection
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"detect.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if p.batch_size < 1:
+        raise ConfigError("detect.batch_size must be >= 1")
+    ckpt_path = ctx.input_dir("train_detector") / "model.pt"
+    ckpt = checkpoints.load_checkpoint(ckpt_path, "Detector")
+    digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
+    data = ctx.input("dataset")
+    if p.split not in data or "image" not in data[p.split]:
+        raise MissingInputError(f"detect: the dataset artifact has no split '{p.split}'")
+    g = data[p.split]
+    n = g["image"].shape[0]
+    size = tuple(ckpt["config"]["input_size"])
+
+    items = []
+    for s in range(0, n, p.batch_size):
+        e = min(n, s + p.batch_size)
+        items.append(detection.resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size))
+
+    arrays = {}
+
+    def arr(name, shape, dtype, **attrs):
+        arrays[name] = ctx.array(name, (n,) + shape, dtype, chunks=(max(1, min(n, 1024)),) + shape, attrs=attrs)
+
+    for who in detection.WHO:
+        arr(f"{who}/center", (3,), "float32", units="m", frame="camera", doc=f"{who} box centre")
+        arr(f"{who}/dims", (3,), "float32", units="m", frame="box", doc=f"{who} box side lengths")
+        arr(f"{who}/R", (3, 3), "float32", units="1", frame="box->camera", doc=f"{who} box rotation")
+        arr(f"{who}/score", (), "float32", units="1", frame="-", doc="heatmap probability around the peak")
+    arr("category", (), "int16", units="1", frame="-", doc="predicted object category id")
+    arr("category_scores", (detection.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
+
+    def write(start: int, results: list[dict]) -> None:
+        for k, res in enumerate(results):
+            s = (start + k) * p.batch_size
+            e = s + len(res["category"])
+            for who in detection.WHO:
+                for f in ("center", "dims", "R", "score"):
+                    arrays[f"{who}/{f}"][s:e] = res[f"{who}_{f}"]
+            arrays["category"][s:e] = res["category"]
+            arrays["category_scores"][s:e] = res["category_scores"]
+
+    fn = functools.partial(_detect_batch, digest, ckpt, p.device, p.threads)
+    t0 = time.perf_counter()
+    ctx.map(fn, items, chunk_size=1, write=write, desc=f"detect {p.split}")
+    seconds = time.perf_counter() - t0
+
+    pred = {f"{who}_{f}": np.asarray(arrays[f"{who}/{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
+    pred["category"] = np.asarray(arrays["category"][:])
+    gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
+    gt["category"] = np.asarray(g["category"][:])
+    summary, per_frame = detection.evaluate(pred, gt)
+    for name, values in per_frame.items():
+        who, metric = name.split("_", 1)
+        units = {"iou": "1", "center_err_cm": "cm", "rot_err_deg": "deg"}[metric]
+        arr(f"{who}/{metric}", (), "float32", units=units, frame="-", doc=f"{who} {metric} against GT")
+        arrays[f"{who}/{metric}"][:] = values
+    ctx.output().attrs.update({"split": p.split, "input_size": list(size)})
+    return {"split": p.split, **summary, "seconds": round(seconds, 2),
+            "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
+
+
+def _dataset_group(folder: Path):
+    """The dataset artifact detect was run on, found through its manifest's inputs."""
+    import zarr
+
+    manifest = json.loads((folder / "manifest.json").read_text())
+    key = manifest["inputs"]["dataset"]["key"]
+    path = folder.parent.parent / "dataset" / key[:16] / "data.zarr"
+    if not path.exists():
+        raise MissingInputError(f"detect inspect: the dataset artifact {key[:16]} it ran on is gone ({path}); "
+                                "rerun `hoi run dataset` with the same settings")
+    return zarr.open_group(str(path), mode="r")
+
+
+def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:
+    """The image with the predicted (solid colours) and GT (green / yellow) boxes projected, beside
+    a top view of the same boxes (paper Fig. 3)."""
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import viz
+    from hoi_pipeline.data.categories import CATEGORY_NAMES
+    from hoi_pipeline.geometry.boxes import box_corners
+
+    out = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    split = out.attrs.get("split", p.split)
+    n = out["category"].shape[0]
+    if not 0 <= sample < n:
+        raise ConfigError(f"--sample {sample}: detect ran on split '{split}', which has {n} frames")
+    g = _dataset_group(folder)[split]
+    image = np.asarray(g["image"][sample])
+    K = np.asarray(g["K"][sample], np.float64)
+    pic, boxes = image, []
+    gt_colour = {"human": viz.GREEN, "object": viz.YELLOW}
+    pred_colour = {"human": viz.BLUE, "object": viz.RED}
+    for who in ("human", "object"):
+        gt = box_corners(*(np.asarray(g[f"{who}_box_{k}"][sample], np.float64) for k in ("center", "dims", "R")))
+        pr = box_corners(*(np.asarray(out[f"{who}/{k}"][sample], np.float64) for k in ("center", "dims", "R")))
+        pic = viz.draw_box(pic, gt, K, gt_colour[who])
+        pic = viz.draw_box(pic, pr, K, pred_colour[who], thickness=2)
+        boxes += [(gt, gt_colour[who]), (pr, pred_colour[who])]
+    cat_p, cat_g = int(out["category"][sample]), int(g["category"][sample])
+    title = f"{CATEGORY_NAMES[cat_p]}" + ("" if cat_p == cat_g else f" (GT {CATEGORY_NAMES[cat_g]})")
+    if "object/iou" in out:
+        title += f"  IoU obj {float(out['object/iou'][sample]):.2f} hum {float(out['human/iou'][sample]):.2f}"
+    top = viz.top_view(boxes, size=image.shape[0])
+    viz.save_png(png, viz.side_by_side([viz.label(pic, title), top]))

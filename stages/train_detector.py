@@ -1,17 +1,140 @@
-"""Stage `train_detector`: train the 3D box detector. Not implemented yet (issue #5)."""
+"""Stage `train_detector`: train the single-stage 3D box detector (human and object boxes, category).
+
+Reads the dataset's train and val splits (images, K, human and object boxes, category), fits
+the per-class mean dims and the depth prior on train, trains hoi_pipeline.models.detector's
+Detector from scratch (hoi_pipeline/detection.py: losses, loop) and keeps the state that scores
+best on val (object + human mean 3D IoU). With ``weights`` set it installs those shipped weights
+instead of training.
+
+Artifact:
+
+    model.pt       checkpoint (hoi_pipeline/checkpoints.py): model "Detector", config = the
+                   Detector's kwargs including the priors, history = per-epoch losses and val
+                   metrics, data = the dataset artifact it was trained on and the frame counts
+"""
+
+from __future__ import annotations
 
 from dataclasses import dataclass
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+MODEL = "Detector"
+CHECKPOINT = "model.pt"
 
 
 @dataclass(frozen=True)
 class Params:
     seed: int = 0
+    weights: str = param("", path=True, help="shipped Detector checkpoint to install instead of training")
+    n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
+    input_width: int = param(160, help="network input width in pixels (a multiple of out_stride)")
+    input_height: int = param(120, help="network input height in pixels (a multiple of out_stride)")
+    stem: int = param(16, help="channels of the stride-2 stem")
+    widths: tuple[int, ...] = param((24, 48, 96, 160), help="channels of the 4 backbone stages (strides 4-32)")
+    blocks: tuple[int, ...] = param((1, 1, 1, 1), help="basic blocks per backbone stage")
+    out_stride: int = param(8, help="stride of the heatmap and regression grid (4 or 8)")
+    head_width: int = param(64, help="channels of the neck and heads")
+    epochs: int = 30
+    batch_size: int = 32
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    flip: bool = param(True, help="random left-right mirroring (image, K and boxes)")
+    colour_jitter: float = 0.2
+    eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
+    w_heatmap: float = 1.0
+    w_category: float = 1.0
+    w_center: float = param(10.0, help="disentangled corner loss, projected-centre group (per metre)")
+    w_depth: float = param(10.0, help="disentangled corner loss, depth group")
+    w_dims: float = param(10.0, help="disentangled corner loss, dims group")
+    w_rotation: float = param(10.0, help="Chamfer corner loss, rotation group")
+    w_joint: float = param(10.0, help="joint corner loss (all predicted), modulo symmetry")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+
+
+def _check(p: Params) -> None:
+    if p.out_stride not in (4, 8):
+        raise ConfigError(f"train_detector.out_stride: {p.out_stride} is not 4 or 8")
+    if p.input_width % p.out_stride or p.input_height % p.out_stride:
+        raise ConfigError(f"train_detector.input_width/height: {p.input_width}x{p.input_height} "
+                          f"is not a multiple of out_stride {p.out_stride}")
+    if len(p.widths) != 4 or len(p.blocks) != 4 or min(p.blocks) < 1:
+        raise ConfigError("train_detector.widths/blocks: need 4 stage widths and 4 block counts >= 1")
+    if p.epochs < 1 or p.batch_size < 2:
+        raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
+
+
+def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk: int = 256):
+    """A dataset split as a DetectionSet at the network input size (images resized in chunks)."""
+    import numpy as np
+
+    from hoi_pipeline.detection import WHO, DetectionSet, resize_images
+
+    if split not in group:
+        raise MissingInputError(f"dataset has no split '{split}'")
+    g = group[split]
+    n = g["image"].shape[0] if limit < 0 else min(limit, g["image"].shape[0])
+    w, h = size
+    images = np.empty((n, h, w, 3), np.uint8)
+    K_net = np.empty((n, 3, 3), np.float64)
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        images[s:e], K_net[s:e] = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
+    boxes = {f"{who}_{k}": np.asarray(g[f"{who}_box_{k}"][:n], np.float64) for who in WHO for k in ("center", "dims", "R")}
+    return DetectionSet(images, K_net, boxes, np.asarray(g["category"][:n]).astype(np.int64))
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("train_detector", 5)
+    from hoi_pipeline import checkpoints
+
+    dest = ctx.output_path(CHECKPOINT)
+    if p.weights:
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
+        return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
+                "val": ckpt["history"].get("best_val"), "config": ckpt["config"]}
+    _check(p)
+    import torch
+
+    from hoi_pipeline import detection
+    from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
+    from hoi_pipeline.models.detector import Detector
+
+    if p.threads > 0:
+        torch.set_num_threads(p.threads)
+    device = checkpoints.pick_device(p.device)
+    size = (p.input_width, p.input_height)
+    data = ctx.input("dataset")
+    train_set = load_split(data, "train", size, p.n_train)
+    val_set = load_split(data, "val", size)
+    if len(train_set) < 2:
+        raise MissingInputError("train_detector: the dataset has fewer than 2 training frames; train on a "
+                                "profile with training data, or set train_detector.weights to shipped weights")
+    f_net = train_set.K_net[:, 1, 1]
+    priors = detection.fit_priors(
+        train_set.boxes["human_dims"], train_set.boxes["object_dims"], train_set.category,
+        virtual_from_metric_depth(train_set.boxes["human_center"][:, 2], f_net),
+        virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
+    config = {"input_size": [p.input_width, p.input_height], "stem": p.stem, "widths": list(p.widths),
+              "blocks": list(p.blocks), "out_stride": p.out_stride, "head_width": p.head_width, **priors}
+    with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
+        torch.manual_seed(p.seed)
+        model = Detector(**config)
+    cfg = detection.TrainConfig(
+        epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
+        colour_jitter=p.colour_jitter, eval_every=p.eval_every,
+        weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
+                                      depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
+    generator = torch.Generator().manual_seed(p.seed)
+    ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}")
+    state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log)
+    checkpoints.save_checkpoint(
+        dest, model=MODEL, config=config, state=state, history=history,
+        data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train_set), "val_frames": len(val_set)})
+    steps = max(1, history["steps"])
+    return {"train_frames": len(train_set), "val_frames": len(val_set), "epochs": p.epochs,
+            "best_epoch": history["best_epoch"], "val": history["best_val"], "seconds": history["seconds"],
+            "seconds_per_step": round(history["seconds"] / steps, 4), "device": device,
+            "final_loss": history["epochs"][-1].get("loss")}

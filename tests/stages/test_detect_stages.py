@@ -1,0 +1,134 @@
+"""train_detector and detect through the real Runner on the real pipeline.yaml tiny profile."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.errors import PipelineError
+
+SUMMARY_KEYS = ("iou_mean", "iou_ge_025", "iou_ge_050", "center_err_cm_median", "rot_err_deg_median")
+
+
+@pytest.fixture(scope="module")
+def detected(tiny):
+    tiny.run("detect")
+    return tiny.artifact("detect")
+
+
+def _manifest(tiny, stage, **kw):
+    runner = tiny.runner(**kw)
+    state, folder = runner.artifact(stage)
+    assert folder is not None, state.reason
+    return runner.store.manifest(stage, state.key)
+
+
+def _model_path(tiny, **kw):
+    runner = tiny.runner(**kw)
+    _, folder = runner.artifact("train_detector")
+    return folder / "model.pt"
+
+
+def test_train_detector_checkpoint_holds_the_priors_of_the_training_split(tiny, detected):
+    ckpt = checkpoints.load_checkpoint(_model_path(tiny), "Detector")
+    cfg = ckpt["config"]
+    assert cfg["input_size"] == [64, 48]
+    _, data = tiny.artifact("dataset")
+    cats = np.asarray(data["train/category"][:])
+    dims = np.asarray(data["train/object_box_dims"][:], np.float64)
+    for c in set(cats.tolist()):
+        np.testing.assert_allclose(cfg["object_mean_dims"][c], dims[cats == c].mean(0), rtol=1e-5)
+    np.testing.assert_allclose(cfg["human_mean_dims"], np.asarray(data["train/human_box_dims"][:]).mean(0), rtol=1e-5)
+    assert len(ckpt["history"]["epochs"]) == 2 and ckpt["history"]["best_epoch"] in (1, 2)
+    assert ckpt["data"]["train_frames"] == data["train/image"].shape[0]
+    manifest = _manifest(tiny, "train_detector")
+    assert manifest["summary"]["train_frames"] == 20 and manifest["summary"]["val_frames"] == 4
+
+
+def test_detect_writes_both_boxes_category_and_scores_per_test_image(detected):
+    manifest, g = detected
+    n = 6
+    for who in ("human", "object"):
+        assert g[f"{who}/center"].shape == (n, 3) and g[f"{who}/dims"].shape == (n, 3)
+        assert g[f"{who}/R"].shape == (n, 3, 3) and g[f"{who}/score"].shape == (n,)
+        R = np.asarray(g[f"{who}/R"][:], np.float64)
+        np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-4)
+        assert (np.asarray(g[f"{who}/dims"][:]) > 0).all()
+        assert g[f"{who}/center"].attrs["units"] == "m"
+        iou = np.asarray(g[f"{who}/iou"][:])
+        assert ((iou >= 0) & (iou <= 1)).all()
+    assert g["category"].shape == (n,) and g["category"].dtype == np.int16
+    np.testing.assert_allclose(np.asarray(g["category_scores"][:]).sum(1), 1.0, rtol=1e-5)
+    s = manifest["summary"]
+    assert s["split"] == "test" and s["n"] == n
+    for who in ("human", "object"):
+        for k in SUMMARY_KEYS:
+            assert isinstance(s[who][k], float), (who, k)
+    assert 0.0 <= s["category_accuracy"] <= 1.0
+    assert s["object"]["iou_mean"] == pytest.approx(float(np.asarray(g["object/iou"][:]).mean()), rel=1e-5)
+
+
+def test_detect_runs_on_another_split_without_retraining(tiny, detected):
+    tiny.logs.clear()
+    tiny.run("detect", sets=["detect.split=val"])
+    assert any(line.startswith("train_detector: fresh") for line in tiny.logs)
+    manifest, g = tiny.artifact("detect", sets=["detect.split=val"])
+    assert g["object/center"].shape == (4, 3) and manifest["summary"]["split"] == "val"
+    # unhashed execution details do not rerun it
+    tiny.logs.clear()
+    tiny.run("detect", sets=["detect.split=val", "detect.batch_size=3", "detect.threads=1"])
+    assert any(line.startswith("detect: fresh") for line in tiny.logs)
+
+
+def test_detect_picture_has_the_image_and_the_top_view(tiny, detected, tmp_path):
+    import cv2
+
+    from stages import detect
+
+    runner = tiny.runner()
+    _, folder = runner.artifact("detect")
+    png = tmp_path / "d.png"
+    detect.inspect_png(folder, 2, png, runner.params["detect"])
+    pic = cv2.imread(str(png))
+    assert pic.shape[0] == 96 and pic.shape[1] == 128 + 96
+    with pytest.raises(PipelineError, match="sample 99"):
+        detect.inspect_png(folder, 99, png, runner.params["detect"])
+
+
+def test_shipped_weights_are_installed_instead_of_training(tiny, detected, tmp_path):
+    shipped = tmp_path / "detector.pt"
+    shutil.copyfile(_model_path(tiny), shipped)
+    sets = [f"train_detector.weights={shipped}"]
+    tiny.logs.clear()
+    tiny.run("detect", sets=sets)
+    assert _model_path(tiny, sets=sets).read_bytes() == shipped.read_bytes()
+    manifest = _manifest(tiny, "train_detector", sets=sets)
+    assert manifest["summary"]["installed"] == str(shipped)
+    _, g_shipped = tiny.artifact("detect", sets=sets)
+    # same weights, same bytes of content: detect is fresh (keys follow upstream content)
+    assert any(line.startswith("detect: fresh") for line in tiny.logs)
+    _, g = detected
+    np.testing.assert_array_equal(g_shipped["object/center"][:], g["object/center"][:])
+
+
+def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
+    bad = tmp_path / "not-a-model.pt"
+    bad.write_bytes(b"hello")
+    with pytest.raises(PipelineError, match="not a readable checkpoint"):
+        tiny.run("train_detector", sets=[f"train_detector.weights={bad}"])
+
+
+def test_behave_read_data_through_both_stages(tmp_path_factory):
+    from tests.conftest import Project
+    from tests.data.test_behave import write_fixture
+
+    root = tmp_path_factory.mktemp("behave-root")
+    write_fixture(root)
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+    p = Project(tmp_path_factory.mktemp("behave-detect"))
+    p.run("detect", sets=sets)
+    manifest, g = p.artifact("detect", sets=sets)
+    assert g["object/center"].shape == (1, 3)
+    assert manifest["summary"]["n"] == 1 and "iou_mean" in manifest["summary"]["object"]
