@@ -12,14 +12,17 @@ stages:
     module: stages.sdf
     description: Truncated signed distance grids of every shape (libigl, winding-number signs).
     inputs: [dataset]
+    outputs: [sdf, centre, scale, ok, error, mesh]
   train_pvqvae:
     module: stages.train_pvqvae
     description: Train the patch-wise VQ-VAE shape prior on the SDF grids.
     inputs: [sdf]
+    outputs: [pvqvae.pt, history]
   encode:
     module: stages.encode
     description: Encode every shape to its k^3 codebook indices; reconstruction IoU and Chamfer.
     inputs: [sdf, train_pvqvae]
+    outputs: [codes, iou, chamfer_cm]
   train_detector:
     module: stages.train_detector
     description: Train the single-stage 3D box detector (human and object boxes, category).
@@ -59,13 +62,21 @@ profiles:
   # For tests: seconds per stage.
   tiny:
     dataset: {n_train: 20, n_val: 4, n_test: 6, shapes_per_category: 1, image_width: 128, image_height: 96}
+    sdf: {resolution: 16}
+    train_pvqvae: {n_codes: 32, code_dim: 16, enc_width: 64, dec_channels: 16, dec_blocks: 1, mlp_hidden: 32, steps: 40, batch_size: 8, points_per_shape: 512, warmup: 5, restart_every: 10, eval_every: 20, val_max: 8}
+    encode: {chamfer_samples: 2000}
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
   # What `make demo` runs: the synthetic test split and the shipped weights.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
+    train_pvqvae: {steps: 600, eval_every: 200}
   # Trains everything from scratch on a 2-core CPU.
   small:
     dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 50}
+    sdf: {resolution: 32}
+    train_pvqvae: {steps: 3000}
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
+    sdf: {resolution: 64}
+    train_pvqvae: {n_codes: 512, code_dim: 256, encoder: conv, enc_width: 64, dec_channels: 128, dec_upsample: 2, mlp_hidden: 128, steps: 40000, batch_size: 32, points_per_shape: 16384, eval_every: 2000, val_max: 256, save_every: 1000}

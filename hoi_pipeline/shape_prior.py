@@ -256,11 +256,13 @@ def build_model(cfg, seed: int = 0):
 
 
 def load_model(checkpoint: dict, device: str = "cpu"):
-    """The PVQVAE of a checkpoint dict as :func:`train_pvqvae` returns it, in eval mode."""
+    """The PVQVAE of a checkpoint dict, in eval mode on ``device``: the dict
+    :func:`train_pvqvae` returns, or a hoi_pipeline.checkpoints file's content (both hold
+    "config", the PVQVAEConfig fields, and "state", the state dict)."""
     from hoi_pipeline.models.pvqvae import PVQVAEConfig
 
     model = build_model(PVQVAEConfig(**checkpoint["config"]))
-    model.load_state_dict(checkpoint["state_dict"])
+    model.load_state_dict(checkpoint["state"])
     return model.to(device).eval()
 
 
@@ -391,7 +393,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             fit for torch.save) every ``save_every`` steps.
 
     Returns:
-        checkpoint: {"format", "config" (PVQVAEConfig as dict), "train_config", "state_dict"
+        checkpoint: {"format", "config" (PVQVAEConfig as dict), "train_config", "state"
         (CPU tensors), "best_step", "best_val"} - :func:`load_model` rebuilds the model.
         history: dict of 1-D numpy arrays: per logged step "step", "loss", "recon", "vq",
         "batch_used", "restarted", "seconds" (training wall time so far); per evaluation
@@ -517,7 +519,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
         "format": 1,
         "config": asdict(cfg_m),
         "train_config": {k: v for k, v in asdict(config).items() if k != "model"},
-        "state_dict": st["best_state"],
+        "state": st["best_state"],
         "best_step": st["best_step"],
         "best_val": st["best_val"],
     }

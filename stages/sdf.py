@@ -1,17 +1,203 @@
-"""Stage `sdf`: SDF grids of every shape. Not implemented yet (issue #4)."""
+"""Stage `sdf`: the truncated SDF grid of every shape of the corpus (dataset shapes + extra corpus).
 
+Each shape is normalised into the unit cube of its axis-aligned bounding box (centre = AABB
+centre, scale = largest AABB side; hoi_pipeline/shape_prior.py), and its signed distance is
+taken at the R^3 voxel centres of the cube of side ``padding`` around it: libigl's exact
+distance with fast-winding-number signs (right on open meshes too), negative inside, clamped to
++-tau. A shape whose mesh is empty or degenerate gets ``ok = False``, the reason in ``error`` and
+a NaN grid, and the stage carries on.
+
+Store (data.zarr; S = number of shapes, rows in the dataset's shapes order):
+
+    sdf (S, R, R, R) float16          normalised units (x scale = metres), [i, j, k] <-> (x, y, z),
+                                      attrs: resolution, padding, tau, frame
+    centre (S, 3) float64             m, the AABB centre in the object canonical frame
+    scale (S,) float64                m per normalised unit (largest AABB side)
+    box_dims (S, 3) float32           m, AABB side lengths
+    ok (S,) bool                      the grid exists; error (S,) str: why not ('' if ok)
+    has_surface (S,) bool             the grid crosses zero (False: thinner than the voxels)
+    shape_id (S,) str, category (S,) int16, split (S,) int8     copied from the dataset
+    mesh/vertices, mesh/faces, mesh/vertex_offsets, mesh/face_offsets
+                                      the dataset's meshes, copied: the ground truth that encode
+                                      measures real-scale Chamfer against
+
+`hoi export sdf DIR --format autosdf-h5` writes AutoSDF-style files (see :func:`export`).
+"""
+
+from __future__ import annotations
+
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+FORMATS = ("autosdf-h5",)
 
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
+    resolution: int = param(32, help="voxels per axis R (a multiple of 8: k = 8 cells of R/8 voxels)")
+    padding: float = param(1.1, help="grid side / largest AABB side (>= 1)")
+    tau: float = param(0.1, help="truncation in normalised units (the unit cube of the AABB)")
+    chunk_size: int = param(16, hashed=False, help="shapes per task")
+
+
+def _check(p: Params) -> None:
+    if p.resolution < 8 or p.resolution % 8:
+        raise ConfigError(f"sdf.resolution: {p.resolution} is not a positive multiple of 8")
+    if p.padding < 1.0:
+        raise ConfigError(f"sdf.padding: {p.padding} < 1 would cut the shapes")
+    if not p.tau > 0:
+        raise ConfigError(f"sdf.tau: {p.tau} must be > 0")
+
+
+def compute_one(item: dict, resolution: int, padding: float, tau: float) -> dict:
+    """One shape's grid (runs on a worker; ``item`` carries the mesh by value)."""
+    import numpy as np
+
+    from hoi_pipeline.geometry.sdf import MeshError
+    from hoi_pipeline.shape_prior import mesh_to_sdf_grid
+
+    try:
+        s = mesh_to_sdf_grid(item["vertices"], item["faces"], resolution, padding, tau)
+    except (MeshError, ValueError) as e:
+        nan3 = np.full(3, np.nan)
+        return {"sdf": np.full((resolution,) * 3, np.nan, np.float16), "centre": nan3, "scale": np.nan,
+                "box_dims": nan3, "ok": False, "has_surface": False,
+                "error": f"shape {item['index']} ({item['shape_id']}): {type(e).__name__}: {e}"}
+    has_surface = bool(s.sdf.min() < 0 < s.sdf.max())
+    return {"sdf": s.sdf.astype(np.float16), "centre": s.normalisation.centre, "scale": s.normalisation.scale,
+            "box_dims": s.box_dims, "ok": True, "has_surface": has_surface, "error": ""}
+
+
+def _str_array(ctx, path: str, n: int):
+    group = ctx.output()
+    if path in group and group[path].shape == (n,):
+        return group[path]
+    if path in group:
+        del group[path]
+    return group.create_array(path, shape=(n,), dtype=str)
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("sdf", 4)
+    import time
+
+    import numpy as np
+
+    _check(p)
+    shapes = ctx.input("dataset")["shapes"]
+    verts = np.asarray(shapes["vertices"][:])
+    faces = np.asarray(shapes["faces"][:])
+    voff = np.asarray(shapes["vertex_offsets"][:])
+    foff = np.asarray(shapes["face_offsets"][:])
+    ids = np.array([str(x) for x in np.asarray(shapes["shape_id"][:]).tolist()])
+    n = len(voff) - 1
+    items = [{"index": i, "shape_id": str(ids[i]), "vertices": verts[voff[i]:voff[i + 1]],
+              "faces": faces[foff[i]:foff[i + 1]]} for i in range(n)]
+    r = p.resolution
+    frame = "shape normalised: (p_canonical - centre) / scale; voxel centres of the cube [-padding/2, padding/2]^3"
+    sdf = ctx.array("sdf", (n, r, r, r), "float16", chunks=(1, r, r, r),
+                    attrs={"units": "normalised (x scale = m)", "frame": frame, "resolution": r,
+                           "padding": p.padding, "tau": p.tau, "sign": "negative inside (fast winding number)"})
+    centre = ctx.array("centre", (n, 3), "float64", attrs={"units": "m", "frame": "object canonical"})
+    scale = ctx.array("scale", (n,), "float64", attrs={"units": "m per normalised unit"})
+    dims = ctx.array("box_dims", (n, 3), "float32", attrs={"units": "m", "frame": "object canonical"})
+    ok = ctx.array("ok", (n,), "bool")
+    has_surface = ctx.array("has_surface", (n,), "bool")
+    error = _str_array(ctx, "error", n)
+
+    def write(start: int, results: list) -> None:
+        stop = start + len(results)
+        sdf[start:stop] = np.stack([res["sdf"] for res in results])
+        centre[start:stop] = np.stack([res["centre"] for res in results])
+        scale[start:stop] = np.array([res["scale"] for res in results])
+        dims[start:stop] = np.stack([res["box_dims"] for res in results])
+        ok[start:stop] = np.array([res["ok"] for res in results])
+        has_surface[start:stop] = np.array([res["has_surface"] for res in results])
+        error[start:stop] = np.array([res["error"] for res in results])
+
+    t0 = time.perf_counter()
+    fn = functools.partial(compute_one, resolution=r, padding=p.padding, tau=p.tau)
+    ctx.map(fn, items, chunk_size=p.chunk_size, write=write, desc="sdf")
+    seconds = time.perf_counter() - t0
+
+    # Pass-through of what downstream stages need without reading the dataset.
+    _str_array(ctx, "shape_id", n)[:] = ids
+    ctx.array("category", (n,), "int16")[:] = np.asarray(shapes["category"][:])
+    ctx.array("split", (n,), "int8", attrs={"values": "0 train, 1 val, 2 test, 3 extra (training only)"})[:] = \
+        np.asarray(shapes["split"][:])
+    ctx.array("mesh/vertices", verts.shape, "float32", attrs={"units": "m", "frame": "object canonical"})[:] = verts
+    ctx.array("mesh/faces", faces.shape, "int32")[:] = faces
+    ctx.array("mesh/vertex_offsets", voff.shape, "int64")[:] = voff
+    ctx.array("mesh/face_offsets", foff.shape, "int64")[:] = foff
+
+    oks = np.asarray(ok[:])
+    errors = [e for e in [str(x) for x in np.asarray(error[:]).tolist()] if e]
+    for e in errors[:10]:
+        ctx.log(f"skipped {e}")
+    return {"shapes": n, "ok": int(oks.sum()), "failed": int(n - oks.sum()),
+            "no_surface": int((oks & ~np.asarray(has_surface[:])).sum()), "resolution": r, "tau": p.tau,
+            "padding": p.padding, "seconds_per_shape": seconds / max(1, n), "errors": errors[:20]}
+
+
+def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
+    """Write the grids in another tool's format; returns the number of files written.
+
+    ``autosdf-h5``: AutoSDF's SDF files (its datasets/snet_dataset.py reads them;
+    preprocess/process_one_mesh.py writes them), one per shape that has a grid, at
+    ``DEST/<category>/<shape_id with '/' -> '_'>/ori_sample_grid.h5`` (AutoSDF's
+    ``SDF_v1_64/<synset>/<model_id>/ori_sample_grid.h5`` layout), each with
+
+    - ``pc_sdf_sample`` (R^3, 1) float32: the grid in DISN/AutoSDF order, x fastest (AutoSDF views
+      it as (1, R, R, R) indexed [z, y, x]: ours transposed), normalised units, truncated at
+      tau (attrs); AutoSDF itself hard-codes R = 64 (the paper profile);
+    - ``norm_params`` (4,) float32: centre x, y, z (m) and scale (m), with AutoSDF's meaning
+      p_normalised = (p - centre) / scale. Ours is the AABB unit cube, AutoSDF's the
+      unit sphere around the surface centroid: the values differ, the formula does not;
+    - ``sdf_params`` (6,) float32: x, y, z of the first and of the last sample (voxel centres),
+      normalised units, so linspace(min, max, R) per axis gives the sample positions;
+    - ``pc_sdf_original`` (1, 3) float32 zeros, as AutoSDF writes it.
+
+    The file attributes add what AutoSDF does not store: tau, padding, resolution, shape_id,
+    axis order.
+    """
+    import h5py
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline.data.categories import CATEGORIES
+    from hoi_pipeline.engine.errors import PipelineError
+
+    if fmt not in FORMATS:
+        raise PipelineError(f"sdf exports {', '.join(FORMATS)}, not '{fmt}'")
+    g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
+    attrs = dict(g["sdf"].attrs)
+    r, padding, tau = int(attrs["resolution"]), float(attrs["padding"]), float(attrs["tau"])
+    ok = np.asarray(g["ok"][:])
+    ids = np.array([str(x) for x in np.asarray(g["shape_id"][:]).tolist()])
+    cats = np.asarray(g["category"][:])
+    centre, scale = np.asarray(g["centre"][:]), np.asarray(g["scale"][:])
+    h = padding / r
+    first, last = -padding / 2 + h / 2, padding / 2 - h / 2
+    sdf_params = np.array([first] * 3 + [last] * 3, np.float32)
+    n = 0
+    for i in np.flatnonzero(ok):
+        cat = CATEGORIES[cats[i]].name if 0 <= cats[i] < len(CATEGORIES) else f"category{cats[i]}"
+        out = Path(dest) / cat / ids[i].replace("/", "_") / "ori_sample_grid.h5"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        grid = np.asarray(g["sdf"][i], np.float32)
+        with h5py.File(out, "w") as f:
+            kw = dict(compression="gzip", compression_opts=4)
+            f.create_dataset("pc_sdf_original", data=np.zeros((1, 3), np.float32), **kw)
+            f.create_dataset("pc_sdf_sample", data=grid.transpose(2, 1, 0).reshape(-1, 1), **kw)
+            f.create_dataset("norm_params", data=np.array([*centre[i], scale[i]], np.float32), **kw)
+            f.create_dataset("sdf_params", data=sdf_params, **kw)
+            f.attrs.update({"tau": tau, "padding": padding, "resolution": r, "shape_id": str(ids[i]),
+                            "normalisation": "AABB unit cube: centre = AABB centre, scale = largest side",
+                            "pc_sdf_sample_order": "flattened [z, y, x] (x fastest)",
+                            "sign": "negative inside"})
+        n += 1
+    return n

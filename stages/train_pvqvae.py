@@ -1,17 +1,191 @@
-"""Stage `train_pvqvae`: train the patch-wise VQ-VAE. Not implemented yet (issue #4)."""
+"""Stage `train_pvqvae`: train the patch-wise VQ-VAE shape prior on the SDF grids.
+
+Trains on the shapes of splits train and extra (3), validates on val, keeps the weights of the
+best validation IoU (hoi_pipeline/shape_prior.py: train_pvqvae; the model is
+hoi_pipeline/models/pvqvae.py). With ``weights`` set it installs those shipped weights
+instead (checked against the grids' resolution and tau). On the GPU when one is present.
+
+A killed run resumes: the full training state is saved every ``save_every`` steps to
+``resume.pt`` in the partial artifact and picked up by the rerun (removed at the end).
+
+Artifact:
+
+    pvqvae.pt      checkpoint (hoi_pipeline/checkpoints.py): model "PVQVAE", config = the
+                   PVQVAEConfig fields (tau included), state, history (per logged step and per
+                   validation), data = {resolution, padding, tau, train/val shape counts,
+                   best_step, best_val_iou, train_config}
+    data.zarr      history/<name> 1-D arrays: step, loss, recon, vq, batch_used, restarted,
+                   seconds; eval_step, val_iou, val_l1, val_used, val_perplexity
+"""
+
+from __future__ import annotations
 
 from dataclasses import dataclass
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+MODEL = "PVQVAE"
+CHECKPOINT = "pvqvae.pt"
+RESUME = "resume.pt"
+TRAIN_SPLITS = (0, 3)
+VAL_SPLIT = 1
 
 
 @dataclass(frozen=True)
 class Params:
     seed: int = 0
+    weights: str = param("", path=True, help="shipped PVQVAE checkpoint to install instead of training")
+    cells: int = param(8, help="k: cells per axis (k^3 codes per shape)")
+    n_codes: int = param(512, help="N: codebook entries")
+    code_dim: int = param(64, help="D: codebook vector size")
+    encoder: str = param("mlp", help="patch encoder: mlp (cheap, small cells) | conv (AutoSDF-like CNN)")
+    enc_width: int = param(256, help="encoder hidden width (mlp) or first conv channels (conv)")
+    dec_channels: int = param(64, help="decoder channels over the latent grid")
+    dec_blocks: int = param(2, help="residual conv blocks over the latent grid")
+    dec_upsample: int = param(1, help="x2 upsamplings of the latent grid before the point MLP")
+    mlp_hidden: int = 64
+    mlp_layers: int = 2
+    fourier: int = param(2, help="in-cell Fourier frequencies of the point MLP")
+    beta: float = param(0.25, help="commitment loss weight")
+    steps: int = 3000
+    batch_size: int = 16
+    points_per_shape: int = param(4096, help="query points per shape and step")
+    surface_fraction: float = param(0.5, help="share of query points in the unsaturated band near the surface")
+    lr: float = 1e-3
+    lr_final: float = param(0.05, help="final learning rate / lr (cosine)")
+    warmup: int = 50
+    vq_weight: float = 1.0
+    sign_weight: float = param(0.1, help="weight of the occupancy cross-entropy beside L1")
+    sign_sharpness: float = 20.0
+    kmeans_init: bool = param(True, help="k-means initialisation of the codebook")
+    restart_every: int = param(100, help="steps between dead-code restarts (0 = never)")
+    restart_until: float = param(0.75, help="no restarts after this fraction of the steps")
+    flip_x: bool = param(True, help="mirror x (left/right) as augmentation")
+    eval_every: int = param(250, help="steps between validations (the best is kept)")
+    val_max: int = param(64, help="validate on at most this many val shapes")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    save_every: int = param(250, hashed=False, help="steps between resume states (0 = none)")
+    log_every: int = param(100, hashed=False, help="steps between progress lines")
+
+
+def model_config(p: Params, resolution: int, tau: float):
+    from hoi_pipeline.models.pvqvae import PVQVAEConfig
+
+    cfg = PVQVAEConfig(resolution=resolution, cells=p.cells, n_codes=p.n_codes, code_dim=p.code_dim,
+                       encoder=p.encoder, enc_width=p.enc_width, dec_channels=p.dec_channels,
+                       dec_blocks=p.dec_blocks, dec_upsample=p.dec_upsample, mlp_hidden=p.mlp_hidden,
+                       mlp_layers=p.mlp_layers, fourier=p.fourier, beta=p.beta, tau=tau)
+    try:
+        cfg.check()
+    except ValueError as e:
+        raise ConfigError(f"train_pvqvae: {e}") from None
+    return cfg
+
+
+def train_config(p: Params, model_cfg):
+    from hoi_pipeline.shape_prior import TrainConfig
+
+    return TrainConfig(model=model_cfg, steps=p.steps, batch_size=p.batch_size, points_per_shape=p.points_per_shape,
+                       surface_fraction=p.surface_fraction, lr=p.lr, lr_final=p.lr_final, warmup=p.warmup,
+                       vq_weight=p.vq_weight, sign_weight=p.sign_weight, sign_sharpness=p.sign_sharpness,
+                       kmeans_init=p.kmeans_init, restart_every=p.restart_every, restart_until=p.restart_until,
+                       flip_x=p.flip_x, eval_every=p.eval_every, val_max=p.val_max, log_every=p.log_every,
+                       seed=p.seed)
+
+
+def _check(p: Params) -> None:
+    if p.steps < 1 or p.batch_size < 1 or p.points_per_shape < 1:
+        raise ConfigError("train_pvqvae: steps, batch_size and points_per_shape must be >= 1")
+    if p.n_codes < 2 or p.code_dim < 1:
+        raise ConfigError("train_pvqvae: n_codes must be >= 2 and code_dim >= 1")
+    if not 0.0 <= p.surface_fraction <= 1.0:
+        raise ConfigError(f"train_pvqvae.surface_fraction: {p.surface_fraction} is not in [0, 1]")
+
+
+def grid_meta(sdf_group) -> tuple[int, float, float]:
+    a = dict(sdf_group["sdf"].attrs)
+    return int(a["resolution"]), float(a["padding"]), float(a["tau"])
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("train_pvqvae", 4)
+    import time
+
+    import numpy as np
+    import torch
+
+    from hoi_pipeline import checkpoints, shape_prior
+
+    _check(p)
+    if p.threads:
+        torch.set_num_threads(p.threads)
+    g = ctx.input("sdf")
+    resolution, padding, tau = grid_meta(g)
+    path = ctx.output_path(CHECKPOINT)
+    if p.weights:
+        ckpt = checkpoints.install_weights(p.weights, path, MODEL)
+        cfg = ckpt["config"]
+        if cfg.get("resolution") != resolution or abs(cfg.get("tau", -1) - tau) > 1e-9:
+            raise MissingInputError(f"{p.weights}: PVQVAE for R={cfg.get('resolution')}, tau={cfg.get('tau')}; "
+                                    f"the sdf grids have R={resolution}, tau={tau}")
+        _write_history(ctx, ckpt.get("history", {}))
+        return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
+                "best_val_iou": ckpt["data"].get("best_val_iou")}
+
+    ok = np.asarray(g["ok"][:])
+    split = np.asarray(g["split"][:])
+    train_rows = np.flatnonzero(ok & np.isin(split, TRAIN_SPLITS))
+    val_rows = np.flatnonzero(ok & (split == VAL_SPLIT))
+    if len(train_rows) == 0:
+        raise MissingInputError("train_pvqvae: the sdf artifact has no usable training shapes (splits train/extra)")
+    sdf = g["sdf"]
+    grids_train = np.stack([np.asarray(sdf[i]) for i in train_rows])  # float16: half the memory
+    grids_val = np.stack([np.asarray(sdf[i], np.float32) for i in val_rows[: p.val_max]]) if len(val_rows) else \
+        np.zeros((0,) + (resolution,) * 3, np.float32)
+    mcfg = model_config(p, resolution, tau)
+    tcfg = train_config(p, mcfg)
+    device = shape_prior.pick_device(p.device)
+    ctx.log(f"training on {len(train_rows)} shapes, validating on {len(grids_val)}, R={resolution}, "
+            f"k={p.cells}, N={p.n_codes}, D={p.code_dim}, {p.steps} steps, device {device}")
+
+    resume_path = ctx.output_path(RESUME)
+    resume = torch.load(resume_path, map_location="cpu", weights_only=False) if resume_path.exists() else None
+
+    def save(state: dict) -> None:
+        tmp = resume_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(resume_path)
+
+    t0 = time.perf_counter()
+    ckpt, hist = shape_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log,
+                                         resume=resume, save=save, save_every=p.save_every)
+    seconds = time.perf_counter() - t0
+    history = {k: v.tolist() for k, v in hist.items()}
+    data = {"sdf_key": ctx.input_dir("sdf").name, "resolution": resolution, "padding": padding, "tau": tau,
+            "train_shapes": int(len(train_rows)), "val_shapes": int(len(grids_val)),
+            "best_step": int(ckpt["best_step"]), "best_val_iou": float(ckpt["best_val"]),
+            "train_config": ckpt["train_config"]}
+    checkpoints.save_checkpoint(path, model=MODEL, config=ckpt["config"], state=ckpt["state"],
+                                history=history, data=data)
+    _write_history(ctx, history)
+    if resume_path.exists():
+        resume_path.unlink()
+    steps_run = p.steps - (int(resume["step"]) if resume else 0)
+    val_used = history["val_used"][-1] if history["val_used"] else None
+    return {"train_shapes": int(len(train_rows)), "val_shapes": int(len(grids_val)), "device": device,
+            "best_step": int(ckpt["best_step"]), "best_val_iou": float(ckpt["best_val"]),
+            "final_loss": history["loss"][-1], "val_codes_used": val_used, "codebook_size": p.n_codes,
+            "val_perplexity": history["val_perplexity"][-1] if history["val_perplexity"] else None,
+            "seconds": seconds, "seconds_per_step": seconds / max(1, steps_run), "resumed_at": resume["step"] if resume else None}
+
+
+def _write_history(ctx, history: dict) -> None:
+    import numpy as np
+
+    for k, v in history.items():
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim != 1:
+            continue
+        ctx.array(f"history/{k}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a

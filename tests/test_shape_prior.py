@@ -148,6 +148,6 @@ def test_tiny_training_lowers_the_loss_and_resumes_exactly():
         sp.codes_to_sdf(model, codes + 16)
     # Resuming from the step-30 state ends where the uninterrupted run ended.
     ck2, hist2 = sp.train_pvqvae(train, val, cfg, device="cpu", log=lambda m: None, resume=saved[0])
-    for k, v in ck["state_dict"].items():
-        torch.testing.assert_close(ck2["state_dict"][k], v, rtol=0, atol=0)
+    for k, v in ck["state"].items():
+        torch.testing.assert_close(ck2["state"][k], v, rtol=0, atol=0)
     np.testing.assert_array_equal(hist2["loss"], hist["loss"])
