@@ -37,10 +37,12 @@ stages:
     module: stages.train_human
     description: Train the body regressor (Anny pose, phenotypes, weak-perspective camera).
     inputs: [dataset]
+    outputs: [model.pt]
   human:
     module: stages.human
     description: Regress the body and align it into the real camera.
     inputs: [dataset, train_human]
+    outputs: [vertices, joints, keypoints2d, residual_px]
   train_decoder:
     module: stages.train_decoder
     description: Train the autoregressive transformer over shape codes, conditioned on image and body.
@@ -66,13 +68,15 @@ profiles:
     train_pvqvae: {n_codes: 32, code_dim: 16, enc_width: 64, dec_channels: 16, dec_blocks: 1, mlp_hidden: 32, steps: 40, batch_size: 8, points_per_shape: 512, warmup: 5, restart_every: 10, eval_every: 20, val_max: 8}
     encode: {chamfer_samples: 2000}
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
+    train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
+    human: {align_steps: 30, chamfer_samples: 1000}
   # What `make demo` runs: the synthetic test split and the shipped weights.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
     train_pvqvae: {steps: 600, eval_every: 200}
   # Trains everything from scratch on a 2-core CPU.
   small:
-    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 50}
+    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34}  # 34 + 8 + 8 per category: 1,000 shapes
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
   # Paper-sized settings, for a GPU machine.
