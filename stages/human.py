@@ -1,18 +1,331 @@
-"""Stage `human`: regress and align the body. Not implemented yet (issue #6)."""
+"""Stage `human`: regress the body in every image of one split and align it into the real camera.
 
+Per image (hoi_pipeline/body/fitting.py): the person crop (a perspective crop around the human
+3D box's projection, or the person mask's bounding box, as the regressor was trained), the
+HumanRegressor (train_human's model.pt) -> Anny parameters in the crop camera and a weak-
+perspective camera; Anny poses the body; the closed form places it in the image camera
+(PARE / SPIN / CLIFF, turned by the crop's rotation); Adam over R (6D) and t then makes its
+projection with the real K reproduce the regressor's own (weak-perspective) projection of the
+joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No keypoint head:
+nothing else refines it. Metrics against the split's GT when it has Anny GT (synthetic data).
+
+Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
+
+    root_R (N, 3, 3) float32        Anny root rotation, body -> camera (after alignment)
+    root_t (N, 3) float32           root (pelvis centre) position
+    bone_R (N, 21, 3, 3) float32    local-ref rotations of MAIN_BONES (as regressed)
+    phenotypes (N, 6) float32       Anny phenotypes in [0, 1]
+    cam (N, 3) float32              the regressor's weak-perspective crop camera (s, tx, ty)
+    crop_K (N, 3, 3), crop_R (N, 3, 3) float32   the crop's intrinsics (crop pixels, side in attrs)
+                                    and rotation crop camera -> image camera
+    vertices (N, 13718, 3) float16  aligned body mesh (faces: the dataset's body/faces)
+    joints (N, 21, 3) float32       heads of MAIN_BONES
+    keypoints3d (N, 23, 3) float32, keypoints2d (N, 23, 2) float32 px: COCO-17 + 6 foot keypoints
+    residual_px (N,) float32        mean pixel distance left between the aligned projection and the
+                                    regressor's own projection
+    init_R (N, 3, 3), init_t (N, 3) float32     the closed-form placement the alignment started from
+    metrics/<name> (N,) float32     per-frame metrics (when the split has Anny GT), see summary
+
+The manifest summary: split, n, and (Anny GT only) mpjpe_cm (root-aligned, 21 main joints),
+pa_mpjpe_cm, pve_cm (per-vertex error of the aligned body in the camera frame),
+pve_root_cm (pelvis-aligned), chamfer_cm (+ chamfer_cm_std; BEHAVE protocol: similarity
+Procrustes, 10,000 area-uniform samples per mesh), residual_px_median, translation_cm_median,
+root_angle_deg_median, and the same errors of the closed-form placement (closed_form: {...}).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+_MODELS: dict = {}  # per worker process: checkpoint digest -> built HumanRegressor
 
 
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = 0
+    seed: int = param(0, help="seeds the Chamfer surface samples")
+    crop_source: str = param("", help="'' = as trained | box | mask")
+    align_steps: int = param(100, help="Adam steps of the alignment")
+    align_lr: float = 0.01
+    align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
+    chamfer_samples: int = param(10_000, help="surface samples per mesh for the Chamfer metric")
+    batch_size: int = param(16, hashed=False, help="images per forward pass (and per task)")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(1, hashed=False, help="torch CPU threads per worker (0 = torch's default); small "
+                         "tensors: 1 is fastest, use --scheduler processes for more cores")
+
+
+def _model(digest: str, ckpt: dict, device: str, threads: int):
+    if digest not in _MODELS:
+        import torch
+
+        from hoi_pipeline import checkpoints
+        from hoi_pipeline.models.human_regressor import HumanRegressor
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        _MODELS.clear()
+        _MODELS[digest] = checkpoints.build(ckpt, HumanRegressor).to(checkpoints.pick_device(device)).eval()
+    return _MODELS[digest]
+
+
+def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align: dict, item) -> dict:
+    """One batch: (crops uint8 (B, S, S, 3), list of B fitting.Crop) -> numpy results."""
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.body import fitting
+    from hoi_pipeline.body.anny_body import get_body
+
+    crops_u8, crops = item
+    dev = checkpoints.pick_device(device)
+    model = _model(digest, ckpt, device, threads)
+    pred = fitting.regress(model, crops_u8, dev)
+    out = fitting.align_predictions(get_body(dev), pred, crops, fitting.AlignConfig(**align))
+    out.update({"bone_R": pred["bones_R"], "phenotypes": pred["phenotypes"], "cam": pred["cam"]})
+    return out
+
+
+def make_crops(g, start: int, end: int, source: str, size: int, margin: float):
+    """Crops of frames [start, end) of a dataset split group: (uint8 (B, S, S, 3), [Crop])."""
+    import numpy as np
+
+    from hoi_pipeline.body import fitting
+
+    fields = ["image", "K", "human_box_center", "human_box_dims", "human_box_R"] + (["human_mask"] if source == "mask" else [])
+    frames = {f: np.asarray(g[f][start:end]) for f in fields}
+    crops, pixels = [], np.empty((end - start, size, size, 3), np.uint8)
+    for i in range(end - start):
+        c = fitting.perspective_crop(fitting.frame_crop_points(frames, i, source), frames["K"][i], size, margin)
+        pixels[i] = fitting.warp_crop(frames["image"][i], c)
+        crops.append(c)
+    return pixels, crops
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("human", 6)
+    import hashlib
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"human.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if p.batch_size < 1 or p.align_steps < 0 or p.align_vertex_stride < 1 or p.chamfer_samples < 1:
+        raise ConfigError("human: batch_size >= 1, align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
+    if p.crop_source not in ("", "box", "mask"):
+        raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box or mask")
+    ckpt_path = ctx.input_dir("train_human") / "model.pt"
+    ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
+    digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
+    crop_cfg = ckpt["data"].get("crop", {"size": ckpt["config"]["input_size"], "margin": 1.2, "source": "box"})
+    source = p.crop_source or crop_cfg["source"]
+    data = ctx.input("dataset")
+    if p.split not in data or "image" not in data[p.split]:
+        raise MissingInputError(f"human: the dataset artifact has no split '{p.split}'")
+    g = data[p.split]
+    n = g["image"].shape[0]
+    size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
+
+    t0 = time.perf_counter()
+    items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin) for s in range(0, n, p.batch_size)]
+    crop_seconds = time.perf_counter() - t0
+    V = 13718
+    arrays = {}
+
+    def arr(name, shape, dtype, chunk=256, **attrs):
+        arrays[name] = ctx.array(name, (n,) + shape, dtype, chunks=(max(1, min(n, chunk)),) + shape, attrs=attrs)
+
+    arr("root_R", (3, 3), "float32", units="1", frame="body->camera", doc="Anny root rotation after alignment")
+    arr("root_t", (3,), "float32", units="m", frame="camera", doc="Anny root (pelvis centre) after alignment")
+    arr("bone_R", (21, 3, 3), "float32", units="1", frame="local", doc="local-ref rotations of MAIN_BONES")
+    arr("phenotypes", (6,), "float32", units="1", frame="-", doc="Anny phenotypes")
+    arr("cam", (3,), "float32", units="1, m, m", frame="crop", doc="weak-perspective crop camera (s, tx, ty)")
+    arr("crop_K", (3, 3), "float32", units="px", frame="crop", doc=f"crop intrinsics ({size} px side)")
+    arr("crop_R", (3, 3), "float32", units="1", frame="crop->camera", doc="crop camera rotation")
+    arr("vertices", (V, 3), "float16", chunk=64, units="m", frame="camera", doc="aligned body mesh (dataset body/faces)")
+    arr("joints", (21, 3), "float32", units="m", frame="camera", doc="heads of MAIN_BONES")
+    arr("keypoints3d", (23, 3), "float32", units="m", frame="camera", doc="COCO-17 + 6 foot keypoints")
+    arr("keypoints2d", (23, 2), "float32", units="px", frame="image", doc="COCO-17 + 6 foot keypoints, projected with K")
+    arr("residual_px", (), "float32", units="px", frame="image", doc="alignment residual (mean over target points)")
+    arr("init_R", (3, 3), "float32", units="1", frame="body->camera", doc="closed-form root rotation")
+    arr("init_t", (3,), "float32", units="m", frame="camera", doc="closed-form root translation")
+
+    scorer = _Scorer(g, n, p, ctx) if _has_anny_gt(g, V) else None
+
+    def write(start: int, results: list[dict]) -> None:
+        for k, res in enumerate(results):
+            s = (start + k) * p.batch_size
+            e = s + len(res["residual_px"])
+            crops = items[start + k][1]
+            res["crop_K"] = np.stack([c.K for c in crops])
+            res["crop_R"] = np.stack([c.R for c in crops])
+            for name in arrays:
+                arrays[name][s:e] = res[name]
+            if scorer is not None:
+                scorer.add(s, e, res)
+
+    align = {"steps": p.align_steps, "lr": p.align_lr, "vertex_stride": p.align_vertex_stride}
+    fn = functools.partial(reconstruct_batch, digest, ckpt, p.device, p.threads, align)
+    t1 = time.perf_counter()
+    ctx.map(fn, items, chunk_size=1, write=write, desc=f"human {p.split}")
+    seconds = crop_seconds + time.perf_counter() - t1
+    ctx.output().attrs.update({"split": p.split, "crop": {"size": size, "margin": margin, "source": source}})
+    summary = {"split": p.split, "n": n, "crop_source": source, "seconds": round(seconds, 2),
+               "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
+    residual = np.asarray(arrays["residual_px"][:], np.float64)
+    summary["residual_px_median"] = float(np.median(residual)) if n else None
+    if scorer is not None:
+        summary.update(scorer.finish())
+    else:
+        summary["metrics"] = "skipped: the split has no Anny ground truth (BEHAVE data)"
+    return summary
+
+
+def _has_anny_gt(g, n_vertices: int) -> bool:
+    return "human_bone_R" in g and "human_vertices" in g and g["human_vertices"].shape[1:] == (n_vertices, 3) \
+        and g["human_joints"].shape[1] == 21
+
+
+class _Scorer:
+    """Per-frame metrics of each written chunk against the GT (in the client, float64, before the
+    float16 rounding of the stored vertices), written to metrics/<name> at once so that a resumed
+    run keeps those of the chunks it skips; the summary at the end."""
+
+    NAMES = {"mpjpe_cm": "root-aligned mean joint error", "pa_mpjpe_cm": "joint error after similarity Procrustes",
+             "pve_cm": "vertex error of the aligned body, camera frame", "pve_root_cm": "vertex error, pelvis-aligned",
+             "chamfer_cm": "Chamfer after similarity Procrustes (BEHAVE protocol)",
+             "translation_cm": "root position error", "root_angle_deg": "root rotation error",
+             "closed_form_pve_cm": "vertex error of the closed-form placement",
+             "closed_form_mpjpe_cm": "root-aligned joint error of the closed-form placement",
+             "closed_form_translation_cm": "root position error of the closed-form placement"}
+
+    def __init__(self, g, n: int, p: Params, ctx):
+        import numpy as np
+
+        self.g, self.p = g, p
+        self.faces = np.asarray(ctx.input("dataset")["body/faces"][:])
+        self.arrays = {name: ctx.array(f"metrics/{name}", (n,), "float32", fill_value=np.nan,
+                                       attrs={"units": "deg" if name.endswith("deg") else "cm", "doc": doc})
+                       for name, doc in self.NAMES.items()}
+
+    def add(self, s: int, e: int, res: dict) -> None:
+        import numpy as np
+
+        from hoi_pipeline.body import fitting
+        from hoi_pipeline.geometry.rotation import geodesic_angle
+
+        g = self.g
+        gv = np.asarray(g["human_vertices"][s:e], np.float64)
+        gj = np.asarray(g["human_joints"][s:e], np.float64)
+        R_c, t_c = fitting.camera_frame_root(np.asarray(g["human_root_R"][s:e], np.float64),
+                                             np.asarray(g["human_root_t"][s:e], np.float64),
+                                             np.asarray(g["R_cw"][s:e], np.float64), np.asarray(g["t_cw"][s:e], np.float64))
+        v, j = res["vertices"], res["joints"]
+        out = {name: np.full(e - s, np.nan) for name in self.NAMES}
+        out["mpjpe_cm"][:] = 100 * fitting.mpjpe(j, gj)
+        out["pa_mpjpe_cm"][:] = 100 * fitting.pa_mpjpe(j, gj)
+        out["pve_cm"][:] = 100 * fitting.per_vertex_error(v, gv)
+        out["pve_root_cm"][:] = 100 * fitting.per_vertex_error(v - res["root_t"][:, None], gv - t_c[:, None])
+        out["translation_cm"][:] = 100 * np.linalg.norm(res["root_t"] - t_c, axis=-1)
+        out["root_angle_deg"][:] = np.degrees(geodesic_angle(res["root_R"], R_c))
+        out["closed_form_pve_cm"][:] = 100 * fitting.per_vertex_error(res["init_vertices"], gv)
+        out["closed_form_mpjpe_cm"][:] = 100 * fitting.mpjpe(res["init_joints"], gj)
+        out["closed_form_translation_cm"][:] = 100 * np.linalg.norm(res["init_t"] - t_c, axis=-1)
+        for i in range(e - s):
+            rng = np.random.default_rng([self.p.seed, s + i])
+            out["chamfer_cm"][i] = 100 * fitting.chamfer_after_procrustes(v[i], gv[i], self.faces, rng,
+                                                                          self.p.chamfer_samples)
+        for name, values in out.items():
+            self.arrays[name][s:e] = values
+
+    def finish(self) -> dict:
+        import numpy as np
+
+        v = {name: np.asarray(a[:], np.float64) for name, a in self.arrays.items()}
+        summary = {name: float(np.mean(v[name])) for name in ("mpjpe_cm", "pa_mpjpe_cm", "pve_cm", "pve_root_cm", "chamfer_cm")}
+        summary["chamfer_cm_std"] = float(np.std(v["chamfer_cm"]))
+        summary["translation_cm_median"] = float(np.median(v["translation_cm"]))
+        summary["root_angle_deg_median"] = float(np.median(v["root_angle_deg"]))
+        summary["closed_form"] = {"pve_cm": float(np.mean(v["closed_form_pve_cm"])),
+                                  "mpjpe_cm": float(np.mean(v["closed_form_mpjpe_cm"])),
+                                  "translation_cm_median": float(np.median(v["closed_form_translation_cm"]))}
+        return summary
+
+
+def _dataset_group(folder: Path):
+    """The dataset artifact this human artifact was made from, found through its manifest's inputs."""
+    import zarr
+
+    manifest = json.loads((folder / "manifest.json").read_text())
+    key = manifest["inputs"]["dataset"]["key"]
+    path = folder.parent.parent / "dataset" / key[:16] / "data.zarr"
+    if not path.exists():
+        raise MissingInputError(f"human inspect: the dataset artifact {key[:16]} it ran on is gone ({path}); "
+                                "rerun `hoi run dataset` with the same settings")
+    return zarr.open_group(str(path), mode="r")
+
+
+def _side_view(bodies, size: int):
+    """The camera frame seen from its +x side: depth z to the right, y (down) down; each body a
+    ((V, 3) points, colour) pair drawn as dots, one scale for all."""
+    import cv2
+    import numpy as np
+
+    zy = np.concatenate([b[:, [2, 1]] for b, _ in bodies])
+    lo, hi = zy.min(0) - 0.1, zy.max(0) + 0.1
+    scale = (size - 1) / float((hi - lo).max())
+    centre = (lo + hi) / 2
+    img = np.full((size, size, 3), 245, np.uint8)
+    for points, colour in bodies:
+        q = ((points[:, [2, 1]] - centre) * scale + size / 2).round().astype(int)
+        q = np.clip(q, 0, size - 1)
+        img[q[:, 1], q[:, 0]] = colour
+    bar = int(round(0.5 * scale))  # a 50 cm scale bar
+    cv2.line(img, (4, size - 6), (4 + bar, size - 6), (0, 0, 0), 1)
+    cv2.putText(img, "50 cm", (6 + bar, size - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:
+    """The image with the aligned body's vertices (blue) and 2D keypoints (yellow) overlaid, beside
+    a side view (camera frame, depth to the right) of the aligned body (blue) and the GT body (green)."""
+    import cv2
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import viz
+    from hoi_pipeline.geometry.camera import project_points
+
+    out = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    split = out.attrs.get("split", p.split)
+    n = out["residual_px"].shape[0]
+    if not 0 <= sample < n:
+        raise ConfigError(f"--sample {sample}: human ran on split '{split}', which has {n} frames")
+    g = _dataset_group(folder)[split]
+    image = np.asarray(g["image"][sample])
+    K = np.asarray(g["K"][sample], np.float64)
+    V = np.asarray(out["vertices"][sample], np.float64)
+    uv = np.round(project_points(V[::2], K)).astype(int)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < image.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < image.shape[0])
+    mask = np.zeros(image.shape[:2], bool)
+    mask[uv[inside, 1], uv[inside, 0]] = True
+    pic = viz.overlay_mask(image, mask, viz.BLUE, 0.6)
+    for u, v in np.asarray(out["keypoints2d"][sample], np.float64):
+        if np.isfinite(u) and np.isfinite(v):
+            cv2.circle(pic, (int(round(u)), int(round(v))), 2, viz.YELLOW, -1, cv2.LINE_AA)
+    bodies = [(V, viz.BLUE)]
+    if "human_vertices" in g and g["human_vertices"].shape[1] > 0:
+        bodies.insert(0, (np.asarray(g["human_vertices"][sample], np.float64), viz.GREEN))
+    side = _side_view(bodies, size=image.shape[0])
+    title = f"residual {float(out['residual_px'][sample]):.2f} px"
+    if "metrics/pa_mpjpe_cm" in out:
+        title += f"  PA-MPJPE {float(out['metrics/pa_mpjpe_cm'][sample]):.1f} cm"
+    viz.save_png(png, viz.side_by_side([viz.label(pic, title), viz.label(side, "side: pred blue, GT green")]))

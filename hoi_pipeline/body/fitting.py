@@ -26,6 +26,7 @@ Arrays are numpy unless a function says torch; torch functions work on any devic
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ from hoi_pipeline.geometry.boxes import box_corners, ray_rotation
 from hoi_pipeline.geometry.camera import project_points
 
 ROOT_JOINT = 0  # MAIN_BONES[0] = spine05, the pelvis centre and the root bone's head
+ALIGN_DTYPE = "float32"  # torch dtype of the alignment (float64 is 1.6x slower on CPU, no more accurate at 1 mm)
 
 
 # ------------------------------------------------------------------------------------------
@@ -270,7 +272,7 @@ def normalised_to_crop_pixels(uv, size: int):
 
 @dataclass
 class Alignment:
-    """Result of :func:`align_rigid` (torch tensors on the input's device, float64).
+    """Result of :func:`align_rigid` (torch tensors on the input's device, ALIGN_DTYPE).
 
     R (B, 3, 3), t (B, 3): x_cam = R x + t for the regressor's root-relative points x.
     residual_px (B,): mean pixel distance between the aligned projection and the targets.
@@ -294,19 +296,43 @@ def align_rigid(points, targets, K, R0, t0, steps: int = 100, lr: float = 0.01, 
     summed; Adam is elementwise).
 
     points (B, N, 3) metres; targets (B, N, 2) px; K (B, 3, 3); R0 (B, 3, 3); t0 (B, 3) with
-    t0_z > 0; weights (B, N) or None. numpy or torch; computed in float64 torch, detached from
-    the inputs. Returns an :class:`Alignment`.
+    t0_z > 0; weights (B, N) or None. numpy or torch; computed in ALIGN_DTYPE torch, detached from
+    the inputs, on one CPU thread (its tensors are small: intra-op threads only add
+    synchronisation, which on a busy 2-core machine made each step 50x slower). Returns an
+    :class:`Alignment`.
     """
+    with torch_threads(1):
+        return _align_rigid(points, targets, K, R0, t0, steps, lr, lr_end, weights)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run a block with torch limited to n intra-op threads, then restore the previous count."""
+    import torch
+
+    old = torch.get_num_threads()
+    if old != n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if old != n:
+            torch.set_num_threads(old)
+
+
+def _align_rigid(points, targets, K, R0, t0, steps, lr, lr_end, weights) -> Alignment:
     import torch
 
     from hoi_pipeline.geometry.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
 
+    dtype = getattr(torch, ALIGN_DTYPE)
+
     def t64(x):
         x = x if isinstance(x, torch.Tensor) else torch.as_tensor(np.array(x, dtype=np.float64))
-        return x.detach().to(torch.float64)
+        return x.detach().to(dtype)
 
     P, uv, K, R0, t0 = (t64(x) for x in (points, targets, K, R0, t0))
-    w = torch.ones(uv.shape[:2], dtype=torch.float64, device=P.device) if weights is None else t64(weights)
+    w = torch.ones(uv.shape[:2], dtype=dtype, device=P.device) if weights is None else t64(weights)
     w = w / w.sum(1, keepdim=True)
     d6 = matrix_to_rotation_6d(R0).clone().requires_grad_(True)
     ray = (t0[:, :2] / t0[:, 2:3]).clone().requires_grad_(True)
@@ -404,8 +430,8 @@ def align_predictions(body, pred: dict, crops: list[Crop], cfg: AlignConfig = Al
     body: AnnyBody; pred: :func:`regress` output for B crops; crops: their Crop objects.
     Returns numpy dict: root_R (B, 3, 3) and root_t (B, 3) camera frame, vertices (B, V, 3),
     joints (B, J, 3), keypoints3d (B, 23, 3) camera frame (metres), keypoints2d (B, 23, 2) px,
-    residual_px (B,), init_R / init_t (closed-form start), crop_vertices (B, V, 3) root-relative
-    in the crop frame.
+    residual_px (B,); and the closed-form placement the alignment started from: init_R (B, 3, 3)
+    root rotation, init_t (B, 3), init_vertices (B, V, 3), init_joints (B, J, 3).
     """
     import torch
 
@@ -428,14 +454,15 @@ def align_predictions(body, pred: dict, crops: list[Crop], cfg: AlignConfig = Al
     al = align_rigid(pts, targets, K, R0, t0, steps=cfg.steps, lr=cfg.lr, lr_end=cfg.lr_end)
     R, t = al.R.cpu().numpy(), al.t.cpu().numpy()
 
-    def place(x):
+    def place(x, R, t):
         return x @ R.transpose(0, 2, 1) + t[:, None]
 
-    kps_c = place(kps)
+    kps_c = place(kps, R, t)
     return {
-        "root_R": R @ pred["root_R"], "root_t": t, "vertices": place(verts), "joints": place(joints),
+        "root_R": R @ pred["root_R"], "root_t": t, "vertices": place(verts, R, t), "joints": place(joints, R, t),
         "keypoints3d": kps_c, "keypoints2d": project_points(kps_c, K[:, None]),
-        "residual_px": al.residual_px.cpu().numpy(), "init_R": R0, "init_t": t0, "crop_vertices": verts,
+        "residual_px": al.residual_px.cpu().numpy(), "init_R": R0 @ pred["root_R"], "init_t": t0,
+        "init_vertices": place(verts, R0, t0), "init_joints": place(joints, R0, t0),
     }
 
 
@@ -494,14 +521,21 @@ def build_crop_set(frames: dict, size: int, margin: float, headroom: float, sour
                    frames["human_phenotypes"].astype(np.float64), frames["human_joints"].astype(np.float64), points)
 
 
+def concat_crop_sets(sets: list) -> CropSet:
+    """One CropSet of several (e.g. built chunk by chunk), in order."""
+    return CropSet(images=np.concatenate([s.images for s in sets]), crops=[c for s in sets for c in s.crops],
+                   **{k: np.concatenate([getattr(s, k) for s in sets])
+                      for k in ("half_extent", "root_R", "root_t", "bone_R", "phenotypes", "joints", "points")})
+
+
 def frame_crop_points(frames: dict, i: int, source: str) -> np.ndarray:
     """Image points a frame's crop is built around: 'box' = the human 3D box's projected corners,
-    'mask' = the person mask's bounding box."""
-    if source == "box":
+    'mask' = the person mask's bounding box (the box when the mask is empty)."""
+    if source == "mask" and np.any(frames["human_mask"][i]):
+        return mask_points(frames["human_mask"][i])
+    if source in ("box", "mask"):
         return box_points(frames["human_box_center"][i], frames["human_box_dims"][i], frames["human_box_R"][i],
                           frames["K"][i])
-    if source == "mask":
-        return mask_points(frames["human_mask"][i])
     raise ValueError(f"crop source '{source}' is not 'box' or 'mask'")
 
 
@@ -708,7 +742,8 @@ def evaluate_regressor(model, data: CropSet, cfg: TrainConfig, device: str = "cp
                 tgt_t = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in tgt.items()}
                 total += float(regressor_loss(pred, tgt_t, TrainConfig(body_batch=0))[0]) * len(index)
             else:
-                p = pose_in_frame(body, pred["root_R"], torch.zeros(len(index), 3), pred["bones_R"], pred["phenotypes"])
+                zero = torch.zeros(len(index), 3, device=pred["root_R"].device)
+                p = pose_in_frame(body, pred["root_R"], zero, pred["bones_R"], pred["phenotypes"])
                 pj = p.joints.double().cpu().numpy()
                 gj = (data.joints[index] - data.root_t[index][:, None]) @ tgt["crop_R"]  # camera -> crop frame
                 total += float(mpjpe(pj, gj).sum()) * 100.0

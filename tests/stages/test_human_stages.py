@@ -1,0 +1,142 @@
+"""train_human and human through the real Runner on the real pipeline.yaml tiny profile."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.errors import PipelineError
+
+SUMMARY_KEYS = ("mpjpe_cm", "pa_mpjpe_cm", "pve_cm", "chamfer_cm", "residual_px_median")
+
+
+@pytest.fixture(scope="module")
+def humans(tiny):
+    tiny.run("human")
+    return tiny.artifact("human")
+
+
+def _folder(tiny, stage, **kw):
+    runner = tiny.runner(**kw)
+    state, folder = runner.artifact(stage)
+    assert folder is not None, state.reason
+    return folder
+
+
+def _manifest(tiny, stage, **kw):
+    runner = tiny.runner(**kw)
+    state, _ = runner.artifact(stage)
+    return runner.store.manifest(stage, state.key)
+
+
+def test_train_human_checkpoint_records_model_history_and_crop(tiny, humans):
+    ckpt = checkpoints.load_checkpoint(_folder(tiny, "train_human") / "model.pt", "HumanRegressor")
+    assert ckpt["config"]["input_size"] == 32 and ckpt["config"]["width"] == 8
+    assert ckpt["data"]["crop"] == {"size": 32, "margin": 1.2, "source": "box"}
+    h = ckpt["history"]
+    assert len(h["loss"]) == 20 and h["val_step"] == [10, 20] and h["best_step"] in (10, 20)
+    assert h["best_val"] == pytest.approx(min(h["val"]))
+    s = _manifest(tiny, "train_human")["summary"]
+    assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["steps"] == 20
+    assert s["val_mpjpe_cm"] == pytest.approx(h["best_val"], abs=1e-3)
+
+
+def test_human_writes_the_body_per_image_and_scores_it(tiny, humans):
+    from hoi_pipeline.geometry.camera import project_points
+
+    manifest, g = humans
+    _, data = tiny.artifact("dataset")
+    n = data["test/image"].shape[0]
+    assert g["vertices"].shape == (n, 13718, 3) and g["vertices"].dtype == np.float16
+    assert g["joints"].shape == (n, 21, 3) and g["keypoints3d"].shape == (n, 23, 3)
+    assert g["bone_R"].shape == (n, 21, 3, 3) and g["phenotypes"].shape == (n, 6) and g["cam"].shape == (n, 3)
+    assert g["residual_px"].shape == (n,) and g["vertices"].attrs["frame"] == "camera"
+    R = np.asarray(g["root_R"][:], np.float64)
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+    K = np.asarray(data["test/K"][:], np.float64)
+    np.testing.assert_allclose(project_points(np.asarray(g["keypoints3d"][:], np.float64), K[:, None]),
+                               g["keypoints2d"][:], atol=1e-2)
+    # the root is the first joint, and the mesh sits around it
+    np.testing.assert_allclose(g["joints"][:, 0], g["root_t"][:], atol=1e-5)
+    assert np.all(np.abs(np.asarray(g["vertices"][:], np.float64).mean(1) - g["root_t"][:]).max(-1) < 0.5)
+    s = manifest["summary"]
+    assert s["split"] == "test" and s["n"] == n
+    for k in SUMMARY_KEYS:
+        assert isinstance(s[k], float) and np.isfinite(s[k]) and s[k] >= 0, k
+    assert s["pa_mpjpe_cm"] <= s["mpjpe_cm"] + 1e-6  # Procrustes can only help
+    assert s["chamfer_cm"] == pytest.approx(float(np.mean(g["metrics/chamfer_cm"][:])), rel=1e-5)
+    assert s["residual_px_median"] == pytest.approx(float(np.median(g["residual_px"][:])), rel=1e-5)
+    assert set(s["closed_form"]) == {"pve_cm", "mpjpe_cm", "translation_cm_median"}
+
+
+def test_human_runs_on_another_split_without_retraining(tiny, humans):
+    tiny.logs.clear()
+    tiny.run("human", sets=["human.split=val"])
+    assert any(line.startswith("train_human: fresh") for line in tiny.logs)
+    manifest, g = tiny.artifact("human", sets=["human.split=val"])
+    assert g["vertices"].shape[0] == 4 and manifest["summary"]["split"] == "val"
+    tiny.logs.clear()  # unhashed execution details do not rerun it
+    tiny.run("human", sets=["human.split=val", "human.batch_size=3", "human.threads=1"])
+    assert any(line.startswith("human: fresh") for line in tiny.logs)
+
+
+def test_mask_crops_give_other_crops(tiny, humans):
+    sets = ["human.crop_source=mask"]
+    tiny.run("human", sets=sets)
+    manifest, g = tiny.artifact("human", sets=sets)
+    assert manifest["summary"]["crop_source"] == "mask"
+    assert not np.allclose(g["crop_K"][:], humans[1]["crop_K"][:])
+
+
+def test_human_picture_has_the_overlay_and_the_side_view(tiny, humans, tmp_path):
+    import cv2
+
+    from stages import human
+
+    runner = tiny.runner()
+    folder = _folder(tiny, "human")
+    png = tmp_path / "h.png"
+    human.inspect_png(folder, 2, png, runner.params["human"])
+    pic = cv2.imread(str(png))
+    assert pic.shape[0] == 96 and pic.shape[1] == 128 + 96
+    with pytest.raises(PipelineError, match="sample 99"):
+        human.inspect_png(folder, 99, png, runner.params["human"])
+
+
+def test_shipped_weights_are_installed_instead_of_training(tiny, humans, tmp_path):
+    shipped = tmp_path / "human.pt"
+    shutil.copyfile(_folder(tiny, "train_human") / "model.pt", shipped)
+    sets = [f"train_human.weights={shipped}"]
+    tiny.logs.clear()
+    tiny.run("human", sets=sets)
+    assert (_folder(tiny, "train_human", sets=sets) / "model.pt").read_bytes() == shipped.read_bytes()
+    assert _manifest(tiny, "train_human", sets=sets)["summary"]["installed"] == str(shipped)
+    assert any(line.startswith("human: fresh") for line in tiny.logs)  # same weights, same content
+
+
+def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
+    bad = tmp_path / "not-a-model.pt"
+    bad.write_bytes(b"hello")
+    with pytest.raises(PipelineError, match="not a readable checkpoint"):
+        tiny.run("train_human", sets=[f"train_human.weights={bad}"])
+
+
+def test_behave_data_needs_shipped_weights_and_is_not_scored(tiny, humans, tmp_path_factory):
+    from tests.conftest import Project
+    from tests.data.test_behave import write_fixture
+
+    root = tmp_path_factory.mktemp("behave-root")
+    write_fixture(root)
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+    p = Project(tmp_path_factory.mktemp("behave-human"))
+    with pytest.raises(PipelineError, match="Anny ground truth"):
+        p.run("train_human", sets=sets)
+    weights = tmp_path_factory.mktemp("w") / "human.pt"
+    shutil.copyfile(_folder(tiny, "train_human") / "model.pt", weights)
+    sets.append(f"train_human.weights={weights}")
+    p.run("human", sets=sets)
+    manifest, g = p.artifact("human", sets=sets)
+    assert g["vertices"].shape == (1, 13718, 3)
+    assert manifest["summary"]["metrics"].startswith("skipped")
