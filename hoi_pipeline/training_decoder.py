@@ -1,0 +1,291 @@
+"""Teacher-forcing training of the shape-code transformer (paper Sec. 3.2-3.3), as a library.
+
+The model is :class:`hoi_pipeline.models.transformer.HOICodeModel`: the image CNN and the causal
+transformer over the k^3 codebook indices of an object's box. Each training example is one frame:
+
+    image (h, w, 3) uint8          the frame at the CNN's input size
+    K (3, 3)                       intrinsics at that size, pixels
+    centre (3,), R (3, 3), dims (3,)   the GT object box, camera frame, metres
+    joints (J, 3)                  the GT body joints, camera frame, metres
+    codes (k^3,)                   the PVQ-VAE codes of the frame's shape (encode), CELL order
+
+Step input, generation order and loss are the model's (docs/transformer.md): cross-entropy over
+the codebook of every cell given the cells before it in the generation order (``raster`` or
+``random``, one permutation per example, AutoSDF's choice), teacher forcing, causal mask.
+
+Optimisation: AdamW, linear warm-up then cosine decay, gradient clipping. Every ``eval_every``
+steps (and at the end) the model is scored on the validation frames with a teacher-forced pass
+(mean cross-entropy and top-1 token accuracy; a random order is drawn from a fixed seed so that
+evaluations compare); the weights of the lowest validation cross-entropy are the result.
+
+Everything random (init, batches, orders, dropout) derives from ``seed``; the global RNG is
+forked, not touched. torch is imported inside the functions: importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+MODEL = "HOICodeModel"
+
+
+class DecoderData(NamedTuple):
+    """Frames of one split, as arrays (N frames, J joints, M = k^3 cells)."""
+
+    images: np.ndarray  # (N, h, w, 3) uint8
+    K: np.ndarray  # (N, 3, 3) float, pixels of the images above
+    centre: np.ndarray  # (N, 3) float, m
+    rotation: np.ndarray  # (N, 3, 3) float, box frame -> camera
+    dims: np.ndarray  # (N, 3) float, m
+    joints: np.ndarray  # (N, J, 3) float, m
+    codes: np.ndarray  # (N, M) int, cell order
+
+    @property
+    def n(self) -> int:
+        """Number of frames (``len()`` of a NamedTuple is its field count, so not that)."""
+        return len(self.images)
+
+    def subset(self, index) -> "DecoderData":
+        return DecoderData(*(np.asarray(a)[index] for a in self))
+
+
+@dataclass(frozen=True)
+class DecoderTrainConfig:
+    """Training of the code transformer.
+
+    steps, batch_size: optimisation steps and frames per step.
+    order: generation order, 'raster' (default, see docs/transformer.md) or 'random'.
+    lr, lr_final, warmup, weight_decay, grad_clip: AdamW with linear warm-up over ``warmup``
+        steps, then cosine down to lr * lr_final; gradient norm clipped at grad_clip (0: off).
+    eval_every, val_max: validate every so many steps (and at the end) on at most val_max frames.
+    log_every: steps between progress lines.
+    seed: every random draw derives from it.
+    """
+
+    steps: int = 2000
+    batch_size: int = 16
+    order: str = "raster"
+    lr: float = 3e-4
+    lr_final: float = 0.05
+    warmup: int = 100
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    eval_every: int = 250
+    val_max: int = 256
+    log_every: int = 50
+    seed: int = 0
+
+
+def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_model: int = 128, n_heads: int = 4,
+                 n_layers: int = 2, d_ff: int = 256, dropout: float = 0.1, token_dim: int = 64, pe_freqs: int = 4,
+                 image_channels: int = 32, pose_freqs: int = 4, pose_dim: int = 32, cnn_widths=(32, 64, 128),
+                 cnn_blocks: int = 1, feature_samples: int = 3, pose_scale: float = 1.0,
+                 input_size=(160, 120)) -> dict:
+    """The checkpoint ``config`` of a HOICodeModel: plain JSON values, rebuilt by :func:`build_model`.
+
+    ``input_size`` (w, h) is the image size the CNN is trained (and run) at; it is not an
+    argument of the module but travels with it so that decoding resizes images the same way.
+    """
+    from hoi_pipeline.models.transformer import TransformerConfig
+
+    tf = TransformerConfig(n_codes=int(n_codes), cells=int(cells), d_model=d_model, n_heads=n_heads,
+                           n_layers=n_layers, d_ff=d_ff, dropout=dropout, token_dim=token_dim, pe_freqs=pe_freqs,
+                           image_channels=image_channels, n_joints=int(n_joints), pose_freqs=pose_freqs,
+                           pose_dim=pose_dim)
+    if d_model % n_heads:
+        raise ValueError(f"d_model {d_model} is not a multiple of n_heads {n_heads}")
+    return {"transformer": tf.to_dict(), "cnn_widths": [int(w) for w in cnn_widths], "cnn_blocks": int(cnn_blocks),
+            "feature_samples": int(feature_samples), "pose_scale": float(pose_scale), "padding": float(padding),
+            "input_size": [int(input_size[0]), int(input_size[1])]}
+
+
+def build_model(config: dict, seed: int | None = None):
+    """A HOICodeModel of a :func:`model_config` dict (freshly initialised; deterministic in
+    ``seed`` when given, with the global RNG forked)."""
+    import torch
+
+    from hoi_pipeline.models.transformer import HOICodeModel, TransformerConfig
+
+    def make():
+        return HOICodeModel(TransformerConfig(**config["transformer"]), cnn_widths=tuple(config["cnn_widths"]),
+                            cnn_blocks=config["cnn_blocks"], feature_samples=config["feature_samples"],
+                            pose_scale=config["pose_scale"], padding=config["padding"])
+
+    if seed is None:
+        return make()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return make()
+
+
+def load_model(ckpt: dict, device: str = "cpu"):
+    """The HOICodeModel of a checkpoint (hoi_pipeline.checkpoints format), eval mode, on ``device``."""
+    model = build_model(ckpt["config"])
+    model.load_state_dict(ckpt["state"])
+    return model.to(device).eval()
+
+
+def batch_condition(model, data: DecoderData, index, device: str):
+    """Per-cell conditions (B, M, Dc) of frames ``index`` of ``data`` (one object per image)."""
+    import torch
+
+    images = torch.as_tensor(np.asarray(data.images[index]), device=device).permute(0, 3, 1, 2).float() / 255.0
+    f = lambda a: torch.as_tensor(np.asarray(a[index], np.float32), device=device)  # noqa: E731
+    return model.condition(images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints))
+
+
+def _codes(data: DecoderData, index, device: str):
+    import torch
+
+    return torch.as_tensor(np.asarray(data.codes[index], np.int64), device=device)
+
+
+def evaluate(model, data: DecoderData, order_kind: str, device: str, batch: int = 32, seed: int = 12345) -> dict:
+    """Teacher-forced cross-entropy (nats per cell) and top-1 accuracy of the codes of ``data``.
+
+    A random order is drawn from ``seed`` (the same for every call), so evaluations compare.
+    The model runs in eval mode (its mode is restored).
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from hoi_pipeline import conditioning as C
+
+    was = model.training
+    model.eval()
+    gen = torch.Generator().manual_seed(seed)
+    k = model.transformer.config.cells
+    total, correct, count = 0.0, 0, 0
+    try:
+        with torch.no_grad():
+            for s in range(0, data.n, batch):
+                idx = np.arange(s, min(data.n, s + batch))
+                cond = batch_condition(model, data, idx, device)
+                codes = _codes(data, idx, device)
+                order = C.generation_order(order_kind, k, len(idx), gen).to(device)
+                tokens = C.to_generation_order(codes, order)
+                logits = model(tokens, order, cond)
+                total += float(F.cross_entropy(logits.reshape(-1, logits.shape[-1]), tokens.reshape(-1),
+                                               reduction="sum"))
+                correct += int((logits.argmax(-1) == tokens).sum())
+                count += tokens.numel()
+    finally:
+        model.train(was)
+    return {"ce": total / max(1, count), "accuracy": correct / max(1, count)}
+
+
+def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config: DecoderTrainConfig,
+                  device: str = "cpu", log: Callable[[str], None] = print) -> tuple[dict, dict]:
+    """Train a HOICodeModel with teacher forcing; keep the weights of the best validation CE.
+
+    Args:
+        train, val: :class:`DecoderData` (val may be empty: then the last weights are kept).
+        model_cfg: :func:`model_config` dict (its n_codes must exceed every code in the data).
+        config: :class:`DecoderTrainConfig`.
+        device: 'cpu' or 'cuda[:i]' (hoi_pipeline.checkpoints.pick_device chooses).
+        log: progress lines.
+
+    Returns:
+        (checkpoint, history): checkpoint = {"config": model_cfg, "state": CPU state dict of the
+        best weights, "best_step", "best_val_ce", "best_val_accuracy"}; history = lists per
+        logged step ("step", "loss", "lr", "seconds") and per evaluation ("eval_step",
+        "val_ce", "val_accuracy", "train_ce" on a fixed subset of training frames).
+    """
+    import copy
+
+    import torch
+
+    from hoi_pipeline import conditioning as C
+
+    if train.n == 0:
+        raise ValueError("no training frames")
+    n_codes = model_cfg["transformer"]["n_codes"]
+    for name, d in (("training", train), ("validation", val)):
+        if d.n and (d.codes.min() < 0 or d.codes.max() >= n_codes):
+            raise ValueError(f"{name} codes span [{d.codes.min()}, {d.codes.max()}], outside [0, {n_codes})")
+    if config.order not in C.ORDERS:
+        raise ValueError(f"unknown generation order {config.order!r}; expected one of {C.ORDERS}")
+    gen = torch.Generator().manual_seed(config.seed)
+    with torch.random.fork_rng(devices=[] if not str(device).startswith("cuda") else None):
+        torch.manual_seed(config.seed)  # init and dropout
+        model = build_model(model_cfg).to(device).train()
+        decay = [p for n, p in model.named_parameters() if p.dim() >= 2]
+        no_decay = [p for n, p in model.named_parameters() if p.dim() < 2]
+        opt = torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
+                                 {"params": no_decay, "weight_decay": 0.0}], lr=config.lr)
+        k = model.transformer.config.cells
+        n = train.n
+        val = val.subset(np.arange(min(val.n, config.val_max)))
+        probe = train.subset(np.arange(min(n, config.val_max)))  # training CE with the eval protocol
+
+        def lr_at(step: int) -> float:
+            if step < config.warmup:
+                return config.lr * (step + 1) / config.warmup
+            t = (step - config.warmup) / max(1, config.steps - config.warmup)
+            return config.lr * (config.lr_final + (1 - config.lr_final) * 0.5 * (1 + math.cos(math.pi * t)))
+
+        hist = {key: [] for key in ("step", "loss", "lr", "seconds", "eval_step", "val_ce", "val_accuracy",
+                                    "train_ce")}
+        best = {"ce": math.inf, "accuracy": None, "step": -1, "state": None}
+        perm, cursor = torch.randperm(n, generator=gen), 0
+
+        def validate(step: int) -> None:
+            tr = evaluate(model, probe, config.order, device)
+            hist["eval_step"].append(step)
+            hist["train_ce"].append(tr["ce"])
+            if val.n == 0:
+                hist["val_ce"].append(float("nan"))
+                hist["val_accuracy"].append(float("nan"))
+                log(f"step {step}: train CE {tr['ce']:.4f} (no validation frames)")
+                return
+            ev = evaluate(model, val, config.order, device)
+            hist["val_ce"].append(ev["ce"])
+            hist["val_accuracy"].append(ev["accuracy"])
+            tag = ""
+            if ev["ce"] < best["ce"]:
+                best.update(ce=ev["ce"], accuracy=ev["accuracy"], step=step,
+                            state=copy.deepcopy({kk: v.detach().cpu() for kk, v in model.state_dict().items()}))
+                tag = " (best)"
+            log(f"step {step}: val CE {ev['ce']:.4f}, val accuracy {ev['accuracy']:.3f}, "
+                f"train CE {tr['ce']:.4f}{tag}")
+
+        t0 = time.perf_counter()
+        running = []
+        for step in range(config.steps):
+            for g in opt.param_groups:
+                g["lr"] = lr_at(step)
+            b = min(config.batch_size, n)
+            if cursor + b > n:
+                perm, cursor = torch.randperm(n, generator=gen), 0
+            idx = perm[cursor:cursor + b].numpy()
+            cursor += b
+            cond = batch_condition(model, train, idx, device)
+            order = C.generation_order(config.order, k, b, gen).to(device)
+            loss = model.transformer.loss(_codes(train, idx, device), order, cond)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if config.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            opt.step()
+            running.append(float(loss.detach()))
+            if step % config.log_every == 0 or step == config.steps - 1:
+                mean = float(np.mean(running))
+                running = []
+                for key, v in (("step", step), ("loss", mean), ("lr", lr_at(step)),
+                               ("seconds", time.perf_counter() - t0)):
+                    hist[key].append(v)
+                log(f"step {step}: loss {mean:.4f}, lr {lr_at(step):.2e}, {time.perf_counter() - t0:.0f} s")
+            if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
+                validate(step + 1)
+        validate(config.steps)
+    if best["state"] is None:
+        best.update(step=config.steps, state={kk: v.detach().cpu() for kk, v in model.state_dict().items()})
+    checkpoint = {"config": model_cfg, "state": best["state"], "best_step": int(best["step"]),
+                  "best_val_ce": None if not math.isfinite(best["ce"]) else float(best["ce"]),
+                  "best_val_accuracy": best["accuracy"], "train_config": asdict(config)}
+    return checkpoint, hist

@@ -1,0 +1,100 @@
+"""Teacher-forcing training of the code transformer: a tiny run lowers the loss, seeded, best-on-val."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from hoi_pipeline import training_decoder as T
+
+K_CELLS, N_CODES, J = 4, 8, 3
+
+
+def _data(n: int, seed: int) -> T.DecoderData:
+    """Frames whose codes are a function of the image colour and of the cell: red images hold
+    pattern A, blue images pattern B (each cell's code = its x index (+ 4 for blue))."""
+    rng = np.random.default_rng(seed)
+    blue = rng.random(n) < 0.5
+    images = np.zeros((n, 24, 32, 3), np.uint8)
+    images[~blue, :, :, 0] = 220
+    images[blue, :, :, 2] = 220
+    images = np.clip(images + rng.integers(0, 30, images.shape), 0, 255).astype(np.uint8)
+    K = np.tile(np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]], np.float32), (n, 1, 1))
+    centre = np.tile(np.array([0.0, 0.0, 2.0], np.float32), (n, 1)) + rng.normal(0, 0.05, (n, 3)).astype(np.float32)
+    rotation = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
+    dims = np.tile(np.array([0.6, 0.5, 0.4], np.float32), (n, 1))
+    joints = (centre[:, None] + rng.normal(0, 0.3, (n, J, 3))).astype(np.float32)
+    x_index = np.repeat(np.arange(K_CELLS), K_CELLS * K_CELLS)  # flat C order: x slowest
+    codes = np.where(blue[:, None], x_index[None] + 4, x_index[None]).astype(np.int64)
+    return T.DecoderData(images, K, centre, rotation, dims, joints, codes)
+
+
+def _cfg():
+    return T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.0,
+                          token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
+                          input_size=(32, 24))
+
+
+@pytest.fixture(scope="module")
+def trained():
+    torch.set_num_threads(1)
+    cfg = T.DecoderTrainConfig(steps=60, batch_size=8, lr=3e-3, warmup=5, eval_every=20, log_every=10, seed=3)
+    lines = []
+    ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lines.append)
+    return ckpt, hist, cfg, lines
+
+
+def test_a_tiny_training_run_lowers_the_loss_well_below_uniform(trained):
+    ckpt, hist, _, lines = trained
+    uniform = math.log(N_CODES)
+    assert hist["loss"][0] == pytest.approx(uniform, abs=0.3)  # starts near uniform
+    assert hist["loss"][-1] < 0.5 * hist["loss"][0]
+    assert min(hist["val_ce"]) < 0.5 * uniform
+    assert hist["eval_step"] == [20, 40, 60]
+    assert any("(best)" in line for line in lines)
+
+
+def test_the_best_validation_weights_are_kept(trained):
+    ckpt, hist, _, _ = trained
+    best = int(np.argmin(hist["val_ce"]))
+    assert ckpt["best_step"] == hist["eval_step"][best]
+    assert ckpt["best_val_ce"] == pytest.approx(hist["val_ce"][best])
+    model = T.load_model({"config": ckpt["config"], "state": ckpt["state"]})
+    again = T.evaluate(model, _data(8, 1), "raster", "cpu")
+    assert again["ce"] == pytest.approx(ckpt["best_val_ce"], rel=1e-5)
+    assert again["accuracy"] == pytest.approx(ckpt["best_val_accuracy"])
+
+
+def test_training_is_seeded(trained):
+    ckpt, hist, cfg, _ = trained
+    ckpt2, hist2 = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
+    assert hist2["loss"] == hist["loss"]
+    for k, v in ckpt["state"].items():
+        assert torch.equal(v, ckpt2["state"][k]), k
+
+
+def test_random_order_trains_too_and_the_image_matters():
+    torch.set_num_threads(1)
+    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, order="random", seed=0)
+    ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
+    assert hist["val_ce"][-1] < hist["loss"][0]
+    # red vs blue images decide the codes: the trained model's greedy codes follow the colour
+    from hoi_pipeline.decoding import decode, sample_orders
+
+    model = T.load_model({"config": ckpt["config"], "state": ckpt["state"]})
+    val = _data(8, 1)
+    cond = T.batch_condition(model, val, np.arange(8), "cpu")
+    out = decode(model, cond, sample_orders("random", K_CELLS, 8, 1, torch.Generator().manual_seed(0)))
+    acc = (out.codes[:, 0].numpy() == val.codes).mean()
+    assert acc > 0.8
+
+
+def test_codes_outside_the_codebook_and_bad_orders_are_refused():
+    cfg = T.DecoderTrainConfig(steps=1, batch_size=2)
+    bad = _data(4, 0)._replace(codes=np.full((4, K_CELLS ** 3), N_CODES))
+    with pytest.raises(ValueError, match="outside"):
+        T.train_decoder(bad, _data(2, 1), _cfg(), cfg, log=lambda s: None)
+    with pytest.raises(ValueError, match="generation order"):
+        T.train_decoder(_data(4, 0), _data(2, 1), _cfg(), T.DecoderTrainConfig(steps=1, order="spiral"),
+                        log=lambda s: None)
