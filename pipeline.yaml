@@ -47,18 +47,22 @@ stages:
     module: stages.train_decoder
     description: Train the autoregressive transformer over shape codes, conditioned on image and body.
     inputs: [dataset, encode, train_pvqvae]
+    outputs: [model.pt]
   decode:
     module: stages.decode
     description: Decode each object's codes (KV-cache sampling) and its SDF through the PVQ-VAE decoder.
     inputs: [dataset, train_pvqvae, train_decoder, detect, human]
+    outputs: [codes, log_prob, sdf, box]
   mesh:
     module: stages.mesh
     description: Marching cubes of each decoded SDF, placed in the camera frame through its box.
-    inputs: [dataset, decode]
+    inputs: [dataset, sdf, decode]
+    outputs: [object, selected, category_mean]
   score:
     module: stages.score
     description: BEHAVE protocol - Procrustes on the body, Chamfer (cm) and F-score, tables and figures.
     inputs: [dataset, mesh, human]
+    outputs: [report.md, results.json, object]
 
 profiles:
   # For tests: seconds per stage.
@@ -67,6 +71,8 @@ profiles:
     sdf: {resolution: 16}
     train_pvqvae: {n_codes: 32, code_dim: 16, enc_width: 64, dec_channels: 16, dec_blocks: 1, mlp_hidden: 32, steps: 40, batch_size: 8, points_per_shape: 512, warmup: 5, restart_every: 10, eval_every: 20, val_max: 8}
     encode: {chamfer_samples: 2000}
+    train_decoder: {d_model: 32, n_heads: 2, n_layers: 1, d_ff: 64, token_dim: 16, pe_freqs: 2, image_channels: 8, pose_freqs: 2, pose_dim: 8, cnn_widths: [8, 16], input_width: 64, input_height: 48, steps: 30, batch_size: 4, warmup: 5, eval_every: 15, log_every: 10}
+    score: {samples: 2000, figures: 2, figure_size: 96}
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
@@ -74,13 +80,18 @@ profiles:
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
     train_pvqvae: {steps: 600, eval_every: 200}
+    decode: {box_mode: predicted}
   # Trains everything from scratch on a 2-core CPU.
   small:
     dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34}  # 34 + 8 + 8 per category: 1,000 shapes
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
+    train_decoder: {steps: 3000, batch_size: 16}
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
     sdf: {resolution: 64}
     train_pvqvae: {n_codes: 512, code_dim: 256, encoder: conv, enc_width: 64, dec_channels: 128, dec_upsample: 2, mlp_hidden: 128, steps: 40000, batch_size: 32, points_per_shape: 16384, eval_every: 2000, val_max: 256, save_every: 1000}
+    train_decoder: {order: random, d_model: 768, n_heads: 12, n_layers: 12, d_ff: 256, dropout: 0.1, token_dim: 256, image_channels: 256, pose_dim: 128, cnn_widths: [64, 128, 256, 512], cnn_blocks: 2, input_width: 320, input_height: 240, steps: 100000, batch_size: 32, lr: 1.0e-4, warmup: 2000, eval_every: 5000, val_max: 1000}
+    decode: {batch: 32}
+    score: {figures: 12}

@@ -1,18 +1,297 @@
-"""Stage `decode`: decode object codes. Not implemented yet (issue #7)."""
+"""Stage `decode`: each object's k^3 shape codes by autoregressive decoding, and its SDF.
 
+Per frame of ``split``: the object box and the body joints the transformer is conditioned on,
+
+- ``box_mode=gt``: the GT object box and the GT body joints of the dataset (as in training);
+- ``box_mode=predicted``: detect's object box and human's aligned body joints (the inference
+  pipeline of the paper: Cube R-CNN boxes, PARE bodies);
+
+the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
+(hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
+with a KV cache, all objects x samples of a batch together, greedy or top-k sampling
+(``samples=S`` hypotheses per object; for a random generation order each sample draws its own
+order). The S hypotheses are sorted by their log-probability under the model, most likely
+first. The codes go through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
+(shape_prior.codes_to_sdf), which `mesh` places in the camera frame through the same box.
+
+box_mode is a parameter of this stage only: mesh and score read it from this artifact, so
+``--set decode.box_mode=predicted`` changes the keys of decode, mesh and score and both modes
+are cached side by side. detect and human are inputs in both modes (simplest graph; with
+box_mode=gt their outputs are not read, but a change of theirs still reruns decode).
+
+Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per axis:
+
+    codes (N, S, k, k, k) int16        codebook indices, [i, j, l] <-> cell (x, y, z)
+    log_prob (N, S) float64            sum of log p(chosen code) (temperature 1); samples sorted
+                                       by it, descending
+    order (N, S, M) int16              the generation order each sample used
+    sdf (N, S, R, R, R) float16        decoded SDF, normalised units (x max(box dims) = m),
+                                       voxel centres of the cube [-padding/2, padding/2]^3 of
+                                       the box frame, negative inside, clamped to +-tau
+    box/center (N, 3), box/dims (N, 3), box/R (N, 3, 3) float32   the box decoded in (camera
+                                       frame, m) - GT or detect's, per box_mode
+    category (N,) int16                the object category of that box (GT, or detect's)
+    joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
+    attrs: split, box_mode, strategy, top_k, temperature, samples, order, resolution, padding,
+           tau, n_codes, cells
+
+Summary: split, box_mode, n, samples, strategy, order, codes_used, log_prob_mean, seconds,
+seconds_per_object.
+"""
+
+from __future__ import annotations
+
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+BOX_MODES = ("gt", "predicted")
+STRATEGIES = ("greedy", "topk")
+_MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer model, PVQ-VAE)
 
 
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = 0
+    box_mode: str = param("gt", help="gt: GT boxes and GT body joints | predicted: detect's boxes, human's joints")
+    strategy: str = param("greedy", help="greedy | topk")
+    top_k: int = param(30, help="top-k: sample among the k most likely codes (AutoSDF: 30)")
+    temperature: float = param(1.0, help="top-k: softmax temperature")
+    samples: int = param(1, help="S hypotheses per object")
+    seed: int = param(0, help="seeds the top-k draws and random generation orders")
+    resolution: int = param(0, help="voxels per axis of the decoded SDF (0 = the PVQ-VAE's R)")
+    batch: int = param(8, help="objects decoded together (hashed: the draws of a batch share one generator)")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(0, hashed=False, help="torch CPU threads per worker (0 = torch's default)")
+
+
+def _check(p: Params) -> None:
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"decode.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if p.box_mode not in BOX_MODES:
+        raise ConfigError(f"decode.box_mode: '{p.box_mode}' is not one of {', '.join(BOX_MODES)}")
+    if p.strategy not in STRATEGIES:
+        raise ConfigError(f"decode.strategy: '{p.strategy}' is not one of {', '.join(STRATEGIES)}")
+    if p.samples < 1 or p.top_k < 1 or p.batch < 1 or not p.temperature > 0:
+        raise ConfigError("decode: samples, top_k and batch must be >= 1 and temperature > 0")
+    if p.resolution < 0:
+        raise ConfigError(f"decode.resolution: {p.resolution} < 0")
+
+
+def _models(digest: str, tf_ckpt: dict, pv_ckpt: dict, device: str, threads: int):
+    if digest not in _MODELS:
+        import torch
+
+        from hoi_pipeline import shape_prior, training_decoder
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        _MODELS.clear()
+        _MODELS[digest] = (training_decoder.load_model(tf_ckpt, device), shape_prior.load_model(pv_ckpt, device))
+    return _MODELS[digest]
+
+
+def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item: dict) -> dict:
+    """One batch of objects (runs on a worker; the item carries its inputs by value).
+
+    item: images (B, h, w, 3) uint8 at the CNN size, K (B, 3, 3), centre (B, 3), R (B, 3, 3),
+    dims (B, 3), joints (B, J, 3), start (index of the first object, seeds the draws).
+    """
+    import numpy as np
+    import torch
+
+    from hoi_pipeline import checkpoints, decoding, shape_prior
+
+    device = checkpoints.pick_device(settings["device"])
+    model, pvqvae = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
+    gen = torch.Generator().manual_seed(int(settings["seed"]) * 1_000_003 + int(item["start"]))
+    B, S = len(item["images"]), int(settings["samples"])
+    k = model.transformer.config.cells
+    with torch.no_grad():
+        images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
+        f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
+        cond = model.condition(images, f(item["K"]), f(item["centre"]), f(item["R"]), f(item["dims"]),
+                               f(item["joints"]))
+        order = decoding.sample_orders(settings["order"], k, B, S, gen)
+        out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
+                              temperature=settings["temperature"], samples=S, generator=gen)
+    log_prob = out.log_prob.cpu().numpy()
+    rank = np.argsort(-log_prob, axis=1, kind="stable")
+    codes = np.take_along_axis(out.codes.cpu().numpy(), rank[..., None], 1)
+    orders = np.take_along_axis(out.order.cpu().numpy(), rank[..., None], 1)
+    log_prob = np.take_along_axis(log_prob, rank, 1)
+    grids = codes.reshape(B * S, k, k, k)
+    sdf = shape_prior.codes_to_sdf(pvqvae, grids, settings["resolution"] or None, device=device, batch=8)
+    res = sdf.shape[-1]
+    return {"codes": codes.reshape(B, S, k, k, k).astype(np.int16), "log_prob": log_prob.astype(np.float64),
+            "order": orders.astype(np.int16), "sdf": sdf.reshape(B, S, res, res, res).astype(np.float16)}
+
+
+def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None) -> dict:
+    """The boxes, categories and joints decoding is conditioned on, per frame of ``split``."""
+    import numpy as np
+
+    g = data[split]
+    n = g["image"].shape[0]
+    if box_mode == "gt":
+        if "human_joints" not in g:
+            raise MissingInputError(f"decode: box_mode=gt needs the GT body joints, which split '{split}' of the "
+                                    "dataset does not carry (BEHAVE fits SMPL-H, not Anny): use box_mode=predicted")
+        return {"centre": np.asarray(g["object_box_center"][:], np.float32),
+                "dims": np.asarray(g["object_box_dims"][:], np.float32),
+                "R": np.asarray(g["object_box_R"][:], np.float32),
+                "category": np.asarray(g["category"][:], np.int16),
+                "joints": np.asarray(g["human_joints"][:], np.float32)}
+    for name, art, field in (("detect", detect, "object/center"), ("human", human, "joints")):
+        got = art.attrs.get("split")
+        if got != split:
+            raise ConfigError(f"decode.split is '{split}' but {name} ran on split '{got}': set {name}.split={split} "
+                              f"(or use --split {split})")
+        if art[field].shape[0] != n:
+            raise MissingInputError(f"decode: {name} has {art[field].shape[0]} frames, split '{split}' has {n}")
+    return {"centre": np.asarray(detect["object/center"][:], np.float32),
+            "dims": np.asarray(detect["object/dims"][:], np.float32),
+            "R": np.asarray(detect["object/R"][:], np.float32),
+            "category": np.asarray(detect["category"][:], np.int16),
+            "joints": np.asarray(human["joints"][:], np.float32)}
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("decode", 7)
+    import hashlib
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection import resize_images
+
+    _check(p)
+    tf_path = ctx.input_dir("train_decoder") / "model.pt"
+    pv_path = ctx.input_dir("train_pvqvae") / "pvqvae.pt"
+    tf_ckpt = checkpoints.load_checkpoint(tf_path, "HOICodeModel")
+    pv_ckpt = checkpoints.load_checkpoint(pv_path, "PVQVAE")
+    digest = hashlib.sha256(tf_path.read_bytes() + pv_path.read_bytes()).hexdigest()
+    tcfg, pcfg = tf_ckpt["config"]["transformer"], pv_ckpt["config"]
+    if (tcfg["n_codes"], tcfg["cells"]) != (pcfg["n_codes"], pcfg["cells"]):
+        raise MissingInputError(f"decode: the transformer is for N={tcfg['n_codes']}, k={tcfg['cells']}, the "
+                                f"PVQ-VAE has N={pcfg['n_codes']}, k={pcfg['cells']}")
+    padding = float(pv_ckpt["data"]["padding"])
+    if abs(float(tf_ckpt["config"]["padding"]) - padding) > 1e-9:
+        raise MissingInputError(f"decode: the transformer's cell grid has padding {tf_ckpt['config']['padding']}, "
+                                f"the PVQ-VAE's SDF grid {padding}")
+    data = ctx.input("dataset")
+    if p.split not in data or "image" not in data[p.split]:
+        raise MissingInputError(f"decode: the dataset artifact has no split '{p.split}'")
+    g = data[p.split]
+    n = g["image"].shape[0]
+    detect = ctx.input("detect") if p.box_mode == "predicted" else None
+    human = ctx.input("human") if p.box_mode == "predicted" else None
+    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human)
+    J = cond_in["joints"].shape[1]
+    if J != tcfg["n_joints"]:
+        raise MissingInputError(f"decode: the transformer expects {tcfg['n_joints']} joints, got {J}")
+
+    k, S = int(tcfg["cells"]), p.samples
+    res = p.resolution or int(pcfg["resolution"])
+    order_kind = tf_ckpt["data"].get("order", "raster")
+    size = tuple(tf_ckpt["config"]["input_size"])
+
+    out = ctx.output()
+    out.attrs.update({"split": p.split, "box_mode": p.box_mode, "strategy": p.strategy, "top_k": p.top_k,
+                      "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
+                      "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
+    box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
+    ctx.array("box/center", (n, 3), "float32", attrs={"units": "m", "frame": "camera", "doc": box_doc})[:] = \
+        cond_in["centre"]
+    ctx.array("box/dims", (n, 3), "float32", attrs={"units": "m", "frame": "box", "doc": box_doc})[:] = cond_in["dims"]
+    ctx.array("box/R", (n, 3, 3), "float32", attrs={"units": "1", "frame": "box->camera", "doc": box_doc})[:] = \
+        cond_in["R"]
+    ctx.array("category", (n,), "int16", attrs={"doc": "category of the box (GT or detect's)"})[:] = \
+        cond_in["category"]
+    ctx.array("joints", (n, J, 3), "float32", attrs={"units": "m", "frame": "camera",
+                                                     "doc": "body joints conditioned on"})[:] = cond_in["joints"]
+    codes = ctx.array("codes", (n, S, k, k, k), "int16", chunks=(max(1, min(n, 256)), S, k, k, k),
+                      attrs={"units": "codebook index", "order": "[i, j, l] <-> cell (x, y, z)"})
+    log_prob = ctx.array("log_prob", (n, S), "float64", attrs={"units": "nats", "doc": "sorted, descending"})
+    order = ctx.array("order", (n, S, k ** 3), "int16", chunks=(max(1, min(n, 256)), S, k ** 3),
+                      attrs={"doc": "order[t] = flat cell index generated at step t"})
+    sdf = ctx.array("sdf", (n, S, res, res, res), "float16", chunks=(1, 1, res, res, res),
+                    attrs={"units": "normalised (x max(box dims) = m)", "resolution": res, "padding": padding,
+                           "tau": float(pcfg["tau"]), "frame": "box frame, cube of side max(dims) x padding",
+                           "sign": "negative inside"})
+
+    items = []
+    for s in range(0, n, p.batch):
+        e = min(n, s + p.batch)
+        images, K = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
+        items.append({"start": s, "images": images, "K": K.astype(np.float32), "centre": cond_in["centre"][s:e],
+                      "R": cond_in["R"][s:e], "dims": cond_in["dims"][s:e], "joints": cond_in["joints"][s:e]})
+
+    def write(start: int, results: list[dict]) -> None:
+        for j, r in enumerate(results):
+            s0 = items[start + j]["start"]
+            e0 = s0 + len(r["log_prob"])
+            codes[s0:e0] = r["codes"]
+            log_prob[s0:e0] = r["log_prob"]
+            order[s0:e0] = r["order"]
+            sdf[s0:e0] = r["sdf"]
+
+    settings = {"device": p.device, "threads": p.threads, "seed": p.seed, "samples": S, "order": order_kind,
+                "strategy": p.strategy, "top_k": p.top_k, "temperature": p.temperature, "resolution": res}
+    fn = functools.partial(decode_batch, digest, tf_ckpt, pv_ckpt, settings)
+    t0 = time.perf_counter()
+    ctx.map(fn, items, chunk_size=1, write=write, desc=f"decode {p.split} ({p.box_mode})")
+    seconds = time.perf_counter() - t0
+    all_codes = np.asarray(codes[:])
+    lp = np.asarray(log_prob[:])
+    return {"split": p.split, "box_mode": p.box_mode, "n": n, "samples": S, "strategy": p.strategy,
+            "order": order_kind, "resolution": res,
+            "codes_used": int(len(np.unique(all_codes))) if all_codes.size else 0, "codebook_size": int(pcfg["n_codes"]),
+            "log_prob_mean": float(lp[:, 0].mean()) if n else None, "seconds": round(seconds, 3),
+            "seconds_per_object": seconds / max(1, n)}
+
+
+def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str | None = None) -> None:
+    """The frame's image with the decoded box, beside the code grid of the first (most likely)
+    sample and renderings of each sample's marching-cubes mesh (box frame)."""
+    import json
+
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import shape_prior, viz
+    from hoi_pipeline.geometry.boxes import box_corners
+    from hoi_pipeline.geometry.meshing import NoSurfaceError
+    from stages.encode import code_grid_image, render_mesh
+
+    folder = Path(folder)
+    g = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    n, S = g["log_prob"].shape
+    if not 0 <= sample < n:
+        raise ConfigError(f"--sample {sample}: decode ran on split '{g.attrs['split']}', which has {n} frames")
+    manifest = json.loads((folder / "manifest.json").read_text())
+    key = manifest["inputs"]["dataset"]["key"]
+    ds = zarr.open_group(str(folder.parent.parent / "dataset" / key[:16] / "data.zarr"), mode="r")[g.attrs["split"]]
+    image = np.asarray(ds["image"][sample])
+    K = np.asarray(ds["K"][sample], np.float64)
+    box = [np.asarray(g[f"box/{f}"][sample], np.float64) for f in ("center", "dims", "R")]
+    pic = viz.label(viz.draw_box(image, box_corners(*box), K, viz.BLUE, 2), f"{g.attrs['box_mode']} box")
+    side = 192
+    panels = [viz.side_by_side([pic], height=side), code_grid_image(np.asarray(g["codes"][sample, 0]),
+                                                                    int(g.attrs["n_codes"]))]
+    radius = float(np.linalg.norm(box[1])) / 2 * 1.1
+    for s in range(S):
+        try:
+            v, f = shape_prior.grid_to_mesh(np.asarray(g["sdf"][sample, s], np.float32), box[1],
+                                            float(g.attrs["padding"]))
+            img = render_mesh(v, f, (0.25, 0.4, 0.9), radius, size=side)
+        except NoSurfaceError:
+            img = np.full((side, side, 3), 255, np.uint8)
+        panels.append(viz.label(img, f"sample {s}: log p {float(g['log_prob'][sample, s]):.0f}"))
+    viz.save_png(Path(png), viz.side_by_side(panels, height=side))

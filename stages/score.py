@@ -1,18 +1,408 @@
-"""Stage `score`: Chamfer scoring. Not implemented yet (issue #7)."""
+"""Stage `score`: the BEHAVE evaluation protocol on the reconstructions, tables and figures.
 
+Per frame (hoi_pipeline/scoring.py; ../shared/REFERENCE.md B):
+
+- alignment: one similarity Procrustes from the reconstructed body to the GT body (same Anny
+  topology, vertex to vertex), applied to the reconstructed object. With box_mode=gt the
+  "reconstructed" body decode used is the GT body, whose Procrustes onto itself is the
+  identity: no alignment. With box_mode=predicted it is human's aligned body.
+- object Chamfer: ``samples`` (10,000) area-uniform surface samples per mesh, mean NN distance
+  pred -> GT plus GT -> pred (L2, not squared, summed), in cm; F-score at ``fscore_threshold``
+  (5 cm). The object scored is mesh's ``selected`` sample (the most likely one with a surface);
+  a frame without one counts as failed and is reported apart. With S > 1 samples the best of
+  them (an oracle) is reported too.
+- human Chamfer: human's aligned body against the GT body after their own Procrustes (in both
+  box modes: the human stage is what reconstructs the person).
+- two baselines on the same boxes and with the same alignment: the box itself as the object
+  mesh, and the category's mean training shape placed in the box (mesh's category_mean).
+
+Tables (report.md) in the layout of the paper's Table 1 (method vs object Chamfer) and Table 2
+(box mode x visibility >= 30% / < 30%), then per category; results.json holds the summary and
+every frame's numbers; figures/frame_NNNN.png are like the paper's Fig. 4: the image with the
+predicted object overlaid (blue), then the prediction (blue, after the alignment that is
+scored) and the GT (red) from three angles (camera, side, top).
+
+Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_lt_30, failed,
+by_category}, object.fscore_5cm, object.oracle_chamfer_cm (S > 1), human.chamfer_cm.*,
+baselines.box.chamfer_cm.*, baselines.box.fscore_5cm, baselines.category_mean.chamfer_cm.*,
+baselines.category_mean.fscore_5cm, box_mode, split, n.
+
+Store (data.zarr), N frames: object/chamfer_cm, object/fscore, object/oracle_chamfer_cm,
+human/chamfer_cm, human/fscore, box/chamfer_cm, box/fscore, category_mean/chamfer_cm,
+category_mean/fscore (N,) float32 (NaN: failed), error (N,) str.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+BLOCK = 64  # frames whose items are built at once
 
 
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = 0
+    seed: int = param(0, help="seeds the surface samples")
+    samples: int = param(10_000, help="area-uniform surface samples per mesh")
+    fscore_threshold: float = param(0.05, help="F-score distance threshold, m")
+    figures: int = param(6, help="Fig.-4-like figures (frames spread over the split)")
+    figure_size: int = param(192, help="pixels per side of each 3D view in the figures")
+    chunk_size: int = param(4, hashed=False, help="frames per task")
+
+
+def _identity():
+    import numpy as np
+
+    from hoi_pipeline.geometry.procrustes import Similarity
+
+    return Similarity(1.0, np.eye(3), np.zeros(3))
+
+
+def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
+    """Every number of one frame (runs on a worker; the item carries its meshes by value)."""
+    import numpy as np
+
+    from hoi_pipeline import scoring
+    from hoi_pipeline.geometry.sdf import MeshError
+
+    def rng():  # a fresh stream per mesh pair: every method sees the same GT samples
+        return np.random.default_rng([seed, item["index"]])
+
+    nan = float("nan")
+    out = {k: nan for k in ("object_chamfer_cm", "object_fscore", "object_oracle_chamfer_cm", "human_chamfer_cm",
+                            "human_fscore", "box_chamfer_cm", "box_fscore", "category_mean_chamfer_cm",
+                            "category_mean_fscore")}
+    errors = []
+    gt_obj = (item["gt_vertices"], item["gt_faces"])
+    body_faces = item["body_faces"]
+    pred_body, gt_body = item["pred_body"], item["gt_body"]
+    # the human stage's body against the GT body, after their Procrustes
+    try:
+        t_h = scoring.body_alignment(pred_body, gt_body)
+        d = scoring.mesh_distance((pred_body, body_faces), (gt_body, body_faces), rng(), t_h, samples, threshold)
+        out["human_chamfer_cm"], out["human_fscore"] = d["chamfer_cm"], d["fscore"]
+    except (ValueError, MeshError) as e:
+        t_h = None
+        errors.append(f"human: {e}")
+    # the alignment the objects get: identity for GT bodies, the body Procrustes otherwise
+    if item["box_mode"] == "gt":
+        transform = _identity()
+    else:
+        transform = t_h
+    if transform is None:
+        errors.append("object: no body alignment")
+        return {**out, "error": f"frame {item['index']}: " + "; ".join(errors)}
+
+    def dist(mesh):
+        return scoring.mesh_distance(mesh, gt_obj, rng(), transform, samples, threshold)
+
+    if item["pred"] is not None:
+        d = dist(item["pred"])
+        out["object_chamfer_cm"], out["object_fscore"] = d["chamfer_cm"], d["fscore"]
+        best = d["chamfer_cm"]
+        for other in item["others"]:
+            best = min(best, dist(other)["chamfer_cm"])
+        out["object_oracle_chamfer_cm"] = best
+    else:
+        errors.append(f"object: {item['pred_error']}")
+    d = dist(scoring.box_mesh(*item["box"]))
+    out["box_chamfer_cm"], out["box_fscore"] = d["chamfer_cm"], d["fscore"]
+    if item["mean"] is not None:
+        d = dist(item["mean"])
+        out["category_mean_chamfer_cm"], out["category_mean_fscore"] = d["chamfer_cm"], d["fscore"]
+    else:
+        errors.append(f"category mean: {item['mean_error']}")
+    return {**out, "error": f"frame {item['index']}: " + "; ".join(errors) if errors else ""}
+
+
+def _upstream_group(folder: Path, manifest: dict, stage: str):
+    import zarr
+
+    key = manifest["inputs"][stage]["key"]
+    path = Path(folder).parent.parent / stage / key[:16] / "data.zarr"
+    if not path.exists():
+        raise MissingInputError(f"score: the {stage} artifact {key[:16]} is gone ({path}); rerun `hoi run score`")
+    return zarr.open_group(str(path), mode="r")
+
+
+def _frame_items(data, mesh, human, split: str, rows, with_others: bool):
+    """Per-frame items for :func:`score_one`, frames ``rows``."""
+    import numpy as np
+
+    from stages.mesh import row_mesh
+
+    g = data[split]
+    shapes = data["shapes"]
+    voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
+    body_faces = np.asarray(data["body/faces"][:])
+    n, S = mesh["object/ok"].shape
+    ok, selected = np.asarray(mesh["object/ok"][:]), np.asarray(mesh["selected"][:])
+    mean_ok = np.asarray(mesh["category_mean/ok"][:])
+    box = [np.asarray(mesh[f"box/{f}"][:], np.float64) for f in ("center", "dims", "R")]
+    box_mode = mesh.attrs["box_mode"]
+    for i in rows:
+        i = int(i)
+        si = int(g["shape_index"][i])
+        v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
+        Ro, to = np.asarray(g["object_R"][i], np.float64), np.asarray(g["object_t"][i], np.float64)
+        sel = int(selected[i])
+        yield {"index": i, "box_mode": box_mode, "up": np.asarray(g["R_cw"][i], np.float64)[:, 2],
+               "gt_vertices": v @ Ro.T + to, "gt_faces": np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
+               "gt_body": np.asarray(g["human_vertices"][i], np.float64),
+               "pred_body": np.asarray(human["vertices"][i], np.float64), "body_faces": body_faces,
+               "pred": row_mesh(mesh, "object", i * S + sel) if sel >= 0 else None,
+               "pred_error": "" if sel >= 0 else "; ".join(str(mesh["object/error"][i * S + s]) for s in range(S)),
+               "others": [row_mesh(mesh, "object", i * S + s) for s in range(S)
+                          if with_others and s != sel and ok[i, s]],
+               "box": (box[0][i], box[1][i], box[2][i]),
+               "mean": row_mesh(mesh, "category_mean", i) if mean_ok[i] else None,
+               "mean_error": "" if mean_ok[i] else str(mesh["category_mean/error"][i])}
+
+
+def _stats(values) -> dict:
+    import numpy as np
+
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
+    if v.size == 0:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
+
+
+def _fmt(s: dict) -> str:
+    return "-" if s.get("mean") is None else f"{s['mean']:.1f} ± {s['std']:.1f}"
+
+
+def summarise_all(rows: list[dict], S: int, threshold: float) -> dict:
+    """The summary of a list of per-frame rows (the keys of the module docstring)."""
+    import numpy as np
+
+    from hoi_pipeline import scoring
+
+    fkey = f"fscore_{round(threshold * 100)}cm"
+
+    def method(prefix: str) -> dict:
+        rs = [{"category": r["category"], "visibility": r["visibility"],
+               "chamfer_cm": None if not np.isfinite(r[f"{prefix}_chamfer_cm"]) else r[f"{prefix}_chamfer_cm"]}
+              for r in rows]
+        s = scoring.summarise(rs)
+        for name, cond in (("vis_ge_30_stats", lambda v: v >= scoring.VISIBILITY_SPLIT),
+                           ("vis_lt_30_stats", lambda v: v < scoring.VISIBILITY_SPLIT)):
+            s[name] = _stats([r["chamfer_cm"] for r in rs if r["chamfer_cm"] is not None and cond(r["visibility"])])
+        f = _stats([r[f"{prefix}_fscore"] for r in rows])
+        return {"chamfer_cm": s, fkey: f["mean"]}
+
+    obj = method("object")
+    if S > 1:
+        obj["oracle_chamfer_cm"] = _stats([r["object_oracle_chamfer_cm"] for r in rows])
+    return {"object": obj, "human": method("human"),
+            "baselines": {"box": method("box"), "category_mean": method("category_mean")}}
+
+
+def report(summary: dict, threshold: float) -> str:
+    """report.md: Table 1 and Table 2 layouts, F-scores, per-category table."""
+    from hoi_pipeline import scoring
+
+    fkey = f"fscore_{round(threshold * 100)}cm"
+    mode = summary["box_mode"]
+    pretty = {"gt": "GT", "predicted": "Predicted"}[mode]
+    methods = {"ours (shape prior)": summary["object"], "category mean shape": summary["baselines"]["category_mean"],
+               "3D box": summary["baselines"]["box"]}
+    md = scoring.report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
+                                 {k: v["chamfer_cm"] for k, v in methods.items()}, summary["human"]["chamfer_cm"])
+    lines = ["", "## Table 1 layout", "", "| Methods | Object Chamfer ↓ (cm) | F-score @ "
+             f"{threshold * 100:.0f} cm ↑ |", "|---|---|---|"]
+    for name, s in methods.items():
+        f = s.get(fkey)
+        lines.append(f"| {name} | {_fmt(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
+    lines += ["", "## Table 2 layout", "", "| B-Box Mode | Visibility | " + " | ".join(methods) + " |",
+              "|---|---|" + "---|" * len(methods)]
+    for label, key in (("All", None), ("≥ 30%", "vis_ge_30_stats"), ("< 30%", "vis_lt_30_stats")):
+        cells = [_fmt(s["chamfer_cm"] if key is None else s["chamfer_cm"][key]) for s in methods.values()]
+        counts = summary["object"]["chamfer_cm"]["n"] if key is None else summary["object"]["chamfer_cm"][key]["n"]
+        lines.append(f"| {pretty} | {label} (n = {counts}) | " + " | ".join(cells) + " |")
+    other = "predicted" if mode == "gt" else "gt"
+    lines += ["", f"The other box mode: `hoi run score --set decode.box_mode={other}` (cached beside this one)."]
+    if "oracle_chamfer_cm" in summary["object"]:
+        lines += ["", f"Best of {summary['samples']} samples (oracle): "
+                      f"{_fmt(summary['object']['oracle_chamfer_cm'])} cm."]
+    h = summary["human"]["chamfer_cm"]
+    lines += ["", f"Human Chamfer (human's aligned body vs GT body, after Procrustes): {_fmt(h)} cm."]
+    if summary.get("failed_frames"):
+        lines += ["", f"Failed frames: {summary['failed_frames']} (see results.json `errors`)."]
+    return md + "\n".join(lines) + "\n"
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("score", 7)
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline.data.categories import CATEGORY_NAMES
+
+    if p.samples < 100 or not p.fscore_threshold > 0 or p.figures < 0:
+        raise ConfigError("score: samples >= 100, fscore_threshold > 0, figures >= 0")
+    mesh = ctx.input("mesh")
+    if mesh.attrs.get("split") != p.split:
+        raise ConfigError(f"score.split is '{p.split}' but mesh ran on split '{mesh.attrs.get('split')}': "
+                          f"use --split {p.split}")
+    human = ctx.input("human")
+    if human.attrs.get("split") != p.split:
+        raise ConfigError(f"score.split is '{p.split}' but human ran on split '{human.attrs.get('split')}': "
+                          f"set human.split={p.split} (or use --split {p.split})")
+    data = ctx.input("dataset")
+    g = data[p.split]
+    n, S = mesh["object/ok"].shape
+    box_mode = mesh.attrs["box_mode"]
+    if "human_vertices" not in g:
+        raise MissingInputError(f"score: split '{p.split}' has no GT bodies")
+    fn = functools.partial(score_one, samples=p.samples, threshold=p.fscore_threshold, seed=p.seed)
+    t0 = time.perf_counter()
+    results = []
+    for b0 in range(0, n, BLOCK):  # items carry meshes and bodies by value: a block at a time
+        block = range(b0, min(n, b0 + BLOCK))
+        results += ctx.map(fn, _frame_items(data, mesh, human, p.split, block, S > 1), chunk_size=p.chunk_size,
+                           desc=f"score {p.split} ({box_mode}) {block.stop}/{n}")
+    seconds = time.perf_counter() - t0
+    visibility = np.asarray(g["visibility"][:], np.float64)
+    gt_category = np.asarray(g["category"][:])
+    rows = [{"frame": i, "category": CATEGORY_NAMES[int(gt_category[i])], "visibility": float(visibility[i]),
+             **r} for i, r in enumerate(results)]
+    summary = {"split": p.split, "box_mode": box_mode, "n": int(n), "samples": int(S),
+               **summarise_all(rows, S, p.fscore_threshold)}
+    errors = [r["error"] for r in rows if r["error"]]
+    summary["failed_frames"] = int(sum(not np.isfinite(r["object_chamfer_cm"]) for r in rows))
+    summary["seconds"] = round(seconds, 3)
+
+    arrays = {"object/chamfer_cm": "object_chamfer_cm", "object/fscore": "object_fscore",
+              "object/oracle_chamfer_cm": "object_oracle_chamfer_cm", "human/chamfer_cm": "human_chamfer_cm",
+              "human/fscore": "human_fscore", "box/chamfer_cm": "box_chamfer_cm", "box/fscore": "box_fscore",
+              "category_mean/chamfer_cm": "category_mean_chamfer_cm", "category_mean/fscore": "category_mean_fscore"}
+    for path, key in arrays.items():
+        units = "cm" if path.endswith("_cm") else "1"
+        ctx.array(path, (n,), "float32", fill_value=float("nan"), attrs={"units": units})[:] = \
+            np.array([r[key] for r in rows], np.float32)
+    err = ctx.output().create_array("error", shape=(n,), dtype=str, overwrite=True)
+    err[:] = np.array([r["error"] for r in rows], dtype=str)
+    ctx.output().attrs.update({"split": p.split, "box_mode": box_mode})
+
+    ctx.output_path("report.md").write_text(report(summary, p.fscore_threshold))
+    clean = lambda x: None if isinstance(x, float) and not np.isfinite(x) else x  # noqa: E731
+    ctx.output_path("results.json").write_text(json.dumps(
+        {"summary": summary, "errors": errors, "frames": [{k: clean(v) for k, v in r.items()} for r in rows]},
+        indent=1, allow_nan=False))
+    t1 = time.perf_counter()
+    picks = sorted(set(np.linspace(0, n - 1, min(p.figures, n)).round().astype(int).tolist())) if n and p.figures \
+        else []
+    for i in picks:
+        item = next(_frame_items(data, mesh, human, p.split, [i], False))
+        figure(item, np.asarray(g["image"][i]), np.asarray(g["K"][i], np.float64), p.figure_size,
+               ctx.output_path(f"figures/frame_{i:04d}.png"), rows[i])
+    summary["figures"] = [f"figures/frame_{i:04d}.png" for i in picks]
+    summary["figure_seconds"] = round(time.perf_counter() - t1, 3)
+    for line in report(summary, p.fscore_threshold).splitlines():
+        ctx.log(line)
+    return summary
+
+
+# ------------------------------------------------------------------------------ figures
+
+
+def _views(pred, gt, size: int, up=(0.0, -1.0, 0.0)):
+    """Pred (blue) and GT (red) meshes together from three angles: from the camera's side, from
+    the side (90 degrees about the vertical) and from the top. ``up``: the world's up direction in
+    the camera frame (R_cw[:, 2] for a world with Z up)."""
+    import numpy as np
+
+    from hoi_pipeline.data.render import OBJECT, Light, Material, SceneMesh, render
+    from hoi_pipeline.geometry.camera import look_at
+
+    meshes = [SceneMesh(gt[0], gt[1], 4, Material(colour=(0.9, 0.2, 0.2)))]
+    if pred is not None:
+        meshes.append(SceneMesh(pred[0], pred[1], OBJECT, Material(colour=(0.2, 0.35, 0.95))))
+    allv = np.concatenate([m.mesh.vertices for m in meshes])
+    centre = (allv.min(0) + allv.max(0)) / 2
+    radius = float(np.linalg.norm(allv - centre, axis=1).max()) * 1.05
+    fov = np.deg2rad(35.0)
+    dist = radius / np.sin(fov / 2)
+    f = size / 2 / np.tan(fov / 2)
+    K = np.array([[f, 0, (size - 1) / 2], [0, f, (size - 1) / 2], [0, 0, 1.0]])
+    up = np.asarray(up, np.float64) / np.linalg.norm(up)
+    front = -centre - (-centre @ up) * up  # towards the camera, horizontal
+    if np.linalg.norm(front) < 1e-6:
+        front = np.array([0.0, 0.0, -1.0])
+    front /= np.linalg.norm(front)
+    side = np.cross(up, front)
+    views = [(front + 0.35 * up, up), (side + 0.35 * up, up), (up + 0.05 * front, -front)]
+    out = []
+    for d, view_up in views:
+        eye = centre + d / np.linalg.norm(d) * dist
+        R, t = look_at(eye, centre, view_up)
+        to_light = -R[2] + 0.6 * up  # from the viewer and above
+        r = render(meshes, K, R, t, np.random.default_rng(0), size=(size, size),
+                   light=Light(direction=tuple(to_light)), shadows=False)
+        img = r.image.copy()
+        img[r.instance == 0] = 255
+        out.append(img)
+    return out
+
+
+def figure(item: dict, image, K, size: int, path: Path, row: dict) -> None:
+    """A Fig.-4-like picture of one frame (see the module docstring)."""
+    import numpy as np
+
+    from hoi_pipeline import viz
+    from hoi_pipeline.data.render import OBJECT, Light, Material, SceneMesh, render
+    from hoi_pipeline.geometry.procrustes import apply_similarity
+    from hoi_pipeline import scoring
+
+    pic = image.copy()
+    if item["pred"] is not None:
+        H, W = image.shape[:2]
+        r = render([SceneMesh(item["pred"][0], item["pred"][1], OBJECT, Material(colour=(0.2, 0.35, 0.95)))], K,
+                   np.eye(3), np.zeros(3), np.random.default_rng(0), size=(W, H),
+                   light=Light(direction=(0.3, -0.8, -0.5)), shadows=False)
+        hit = r.instance == OBJECT
+        pic[hit] = (0.35 * image[hit] + 0.65 * r.image[hit]).astype(np.uint8)
+    pred = item["pred"]
+    if pred is not None and item["box_mode"] != "gt":
+        try:
+            pred = (apply_similarity(pred[0], scoring.body_alignment(item["pred_body"], item["gt_body"])), pred[1])
+        except ValueError:
+            pass
+    views = _views(pred, (item["gt_vertices"], item["gt_faces"]), size, item["up"])
+    ch = row["object_chamfer_cm"]
+    title = f"{row['category']} vis {row['visibility']:.2f} " + (f"CD {ch:.1f} cm" if np.isfinite(ch) else "failed")
+    left = viz.label(viz.side_by_side([pic], height=size), title)
+    names = ("camera", "side", "top")
+    panels = [left] + [viz.label(v, f"{nm}: pred blue, GT red" if j == 0 else nm)
+                       for j, (v, nm) in enumerate(zip(views, names))]
+    viz.save_png(path, viz.side_by_side(panels, height=size))
+
+
+def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str | None = None) -> None:
+    """The Fig.-4-like picture of frame ``sample`` (rendered now, any frame of the split)."""
+    import numpy as np
+    import zarr
+
+    folder = Path(folder)
+    g = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    n = g["object/chamfer_cm"].shape[0]
+    if not 0 <= sample < n:
+        raise ConfigError(f"--sample {sample}: score ran on split '{g.attrs['split']}', which has {n} frames")
+    manifest = json.loads((folder / "manifest.json").read_text())
+    data = _upstream_group(folder, manifest, "dataset")
+    mesh = _upstream_group(folder, manifest, "mesh")
+    human = _upstream_group(folder, manifest, "human")
+    split = g.attrs["split"]
+    rows = json.loads((folder / "results.json").read_text())["frames"]
+    row = {k: (float("nan") if v is None else v) for k, v in rows[sample].items()}
+    item = next(_frame_items(data, mesh, human, split, [sample], False))
+    figure(item, np.asarray(data[split]["image"][sample]), np.asarray(data[split]["K"][sample], np.float64),
+           params.figure_size, Path(png), row)

@@ -1,17 +1,240 @@
-"""Stage `train_decoder`: train the autoregressive transformer. Not implemented yet (issue #7)."""
+"""Stage `train_decoder`: train the autoregressive code transformer (paper Sec. 3.2-3.3).
+
+Teacher forcing on GROUND TRUTH: each training frame of the dataset gives its image (resized to
+the CNN's input size, K scaled with it), its GT object box, its GT body joints, and the PVQ-VAE
+codes of its shape (encode's ``codes`` row ``shape_index``). The transformer
+(hoi_pipeline/models/transformer.py) sees, per step, the previous token's embedding, the
+positional encodings of the current cell and of the cell it predicts next, and that next cell's
+image features and human-pose encoding; cross-entropy over the codebook
+(hoi_pipeline/training_decoder.py). Generation order: ``order`` = raster (default; why in
+docs/transformer.md) or random (AutoSDF's). Validation on the val split, best validation
+cross-entropy kept. On the GPU when one is present (checkpoints.pick_device).
+
+With ``weights`` set it installs those shipped weights instead (checked against the PVQ-VAE's
+codebook size and cells, and the dataset's joint count).
+
+Artifact:
+
+    model.pt       checkpoint (hoi_pipeline/checkpoints.py): model "HOICodeModel", config =
+                   training_decoder.model_config (transformer sizes, CNN, padding, input_size),
+                   state, history, data = {dataset_key, encode_key, pvqvae_key, order, frame
+                   counts, best_step, best_val_ce, best_val_accuracy, train_config}
+    data.zarr      history/<name> 1-D arrays: step, loss, lr, seconds; eval_step, val_ce,
+                   val_accuracy, train_ce
+"""
+
+from __future__ import annotations
 
 from dataclasses import dataclass
 
-from stages._pending import not_implemented
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
 
-VERSION = 0
-IMPLEMENTED = False
+VERSION = 1
+CHECKPOINT = "model.pt"
 
 
 @dataclass(frozen=True)
 class Params:
     seed: int = 0
+    weights: str = param("", path=True, help="shipped HOICodeModel checkpoint to install instead of training")
+    order: str = param("raster", help="generation order: raster | random (AutoSDF)")
+    d_model: int = 128
+    n_heads: int = 4
+    n_layers: int = 2
+    d_ff: int = 256
+    dropout: float = 0.1
+    token_dim: int = param(64, help="size of the previous-token embedding")
+    pe_freqs: int = param(4, help="Fourier frequencies of the cells' positional encoding")
+    image_channels: int = param(32, help="C: per-cell image features (CNN output channels)")
+    pose_freqs: int = param(4, help="Fourier frequencies per cell-joint distance")
+    pose_dim: int = param(32, help="linear layer output on the distance features")
+    pose_scale: float = param(1.0, help="metres mapped to 1 before the distance features")
+    cnn_widths: tuple[int, ...] = param((32, 64, 128), help="ImageEncoder stage widths (stride 2^len)")
+    cnn_blocks: int = 1
+    feature_samples: int = param(3, help="n: n x n bilinear samples per projected cell rectangle")
+    input_width: int = param(160, help="CNN input width (images resized, K scaled)")
+    input_height: int = param(120, help="CNN input height")
+    steps: int = 3000
+    batch_size: int = 16
+    lr: float = 3e-4
+    lr_final: float = param(0.05, help="final learning rate / lr (cosine)")
+    warmup: int = 100
+    weight_decay: float = 0.01
+    grad_clip: float = param(1.0, help="gradient-norm clip (0 = off)")
+    eval_every: int = param(250, help="steps between validations (the best is kept)")
+    val_max: int = param(256, help="validate on at most this many val frames")
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
+    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    log_every: int = param(100, hashed=False, help="steps between progress lines")
+
+
+def _check(p: Params) -> None:
+    from hoi_pipeline.conditioning import ORDERS
+
+    if p.order not in ORDERS:
+        raise ConfigError(f"train_decoder.order: '{p.order}' is not one of {', '.join(ORDERS)}")
+    if p.steps < 1 or p.batch_size < 1 or p.eval_every < 1:
+        raise ConfigError("train_decoder: steps, batch_size and eval_every must be >= 1")
+    if p.d_model % p.n_heads:
+        raise ConfigError(f"train_decoder: d_model {p.d_model} is not a multiple of n_heads {p.n_heads}")
+    if p.input_width < 8 or p.input_height < 8 or not p.cnn_widths:
+        raise ConfigError("train_decoder: input size must be >= 8 px and cnn_widths non-empty")
+
+
+def load_split(data, codes, split: str, size: tuple[int, int]):
+    """DecoderData of one dataset split: images at ``size`` (w, h), GT boxes, GT joints, codes of
+    each frame's shape. Frames whose shape has no codes (-1: no SDF grid) are left out.
+
+    Returns (DecoderData, number of frames left out).
+    """
+    import numpy as np
+
+    from hoi_pipeline.detection import resize_images
+    from hoi_pipeline.training_decoder import DecoderData
+
+    if split not in data or "image" not in data[split]:
+        return None, 0
+    g = data[split]
+    n = g["image"].shape[0]
+    if n == 0:
+        return None, 0
+    shape_index = np.asarray(g["shape_index"][:], np.int64)
+    frame_codes = codes[shape_index].reshape(n, -1)
+    keep = np.flatnonzero((frame_codes >= 0).all(1))
+    images, K = [], []
+    for s in range(0, n, 256):
+        im, k = resize_images(np.asarray(g["image"][s:s + 256]), np.asarray(g["K"][s:s + 256]), size)
+        images.append(im)
+        K.append(k)
+    d = DecoderData(np.concatenate(images), np.concatenate(K).astype(np.float32),
+                    np.asarray(g["object_box_center"][:], np.float32), np.asarray(g["object_box_R"][:], np.float32),
+                    np.asarray(g["object_box_dims"][:], np.float32), np.asarray(g["human_joints"][:], np.float32),
+                    frame_codes.astype(np.int64))
+    return d.subset(keep), int(n - len(keep))
 
 
 def run(ctx, p: Params) -> dict:
-    not_implemented("train_decoder", 7)
+    import time
+
+    import numpy as np
+    import torch
+
+    from hoi_pipeline import checkpoints, training_decoder as lib
+
+    _check(p)
+    if p.threads:
+        torch.set_num_threads(p.threads)
+    pv = checkpoints.load_checkpoint(ctx.input_dir("train_pvqvae") / "pvqvae.pt", "PVQVAE")
+    n_codes, cells = int(pv["config"]["n_codes"]), int(pv["config"]["cells"])
+    padding = float(pv["data"]["padding"])
+    data = ctx.input("dataset")
+    enc = ctx.input("encode")
+    codes = np.asarray(enc["codes"][:])
+    if codes.shape[1:] != (cells,) * 3:
+        raise MissingInputError(f"train_decoder: encode's codes are {codes.shape[1:]}, the PVQ-VAE has k={cells}")
+    n_joints = int(data["train/human_joints"].shape[1]) if "train/human_joints" in data else \
+        int(data["test/human_joints"].shape[1])
+    path = ctx.output_path(CHECKPOINT)
+    if p.weights:
+        ckpt = checkpoints.install_weights(p.weights, path, lib.MODEL)
+        tf = ckpt["config"]["transformer"]
+        if (tf["n_codes"], tf["cells"], tf["n_joints"]) != (n_codes, cells, n_joints):
+            raise MissingInputError(
+                f"{p.weights}: HOICodeModel for N={tf['n_codes']}, k={tf['cells']}, J={tf['n_joints']}; the PVQ-VAE "
+                f"has N={n_codes}, k={cells} and the dataset J={n_joints} joints")
+        _write_history(ctx, ckpt.get("history", {}))
+        return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
+                "best_val_ce": ckpt["data"].get("best_val_ce"), "order": ckpt["data"].get("order")}
+
+    size = (p.input_width, p.input_height)
+    train, dropped_train = load_split(data, codes, "train", size)
+    val, dropped_val = load_split(data, codes, "val", size)
+    if train is None or train.n == 0:
+        raise MissingInputError("train_decoder: the dataset artifact has no training frames with codes "
+                                "(dataset.n_train = 0, or no shape of theirs has an SDF grid)")
+    if val is None:
+        val = train.subset(np.arange(0))
+    mcfg = lib.model_config(n_codes, cells, n_joints, padding, d_model=p.d_model, n_heads=p.n_heads,
+                            n_layers=p.n_layers, d_ff=p.d_ff, dropout=p.dropout, token_dim=p.token_dim,
+                            pe_freqs=p.pe_freqs, image_channels=p.image_channels, pose_freqs=p.pose_freqs,
+                            pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
+                            feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=size)
+    tcfg = lib.DecoderTrainConfig(steps=p.steps, batch_size=p.batch_size, order=p.order, lr=p.lr,
+                                  lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
+                                  grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
+                                  log_every=p.log_every, seed=p.seed)
+    device = checkpoints.pick_device(p.device)
+    ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
+            f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
+    t0 = time.perf_counter()
+    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log)
+    seconds = time.perf_counter() - t0
+    n_params = sum(v.numel() for v in ckpt["state"].values())
+    data_rec = {"dataset_key": ctx.input_dir("dataset").name, "encode_key": ctx.input_dir("encode").name,
+                "pvqvae_key": ctx.input_dir("train_pvqvae").name, "order": p.order,
+                "train_frames": train.n, "val_frames": int(min(val.n, p.val_max)),
+                "frames_without_codes": dropped_train + dropped_val, "best_step": ckpt["best_step"],
+                "best_val_ce": ckpt["best_val_ce"], "best_val_accuracy": ckpt["best_val_accuracy"],
+                "train_config": ckpt["train_config"]}
+    checkpoints.save_checkpoint(path, model=lib.MODEL, config=mcfg, state=ckpt["state"], history=hist,
+                                data=data_rec)
+    _write_history(ctx, hist)
+    return {"train_frames": train.n, "val_frames": data_rec["val_frames"],
+            "frames_without_codes": data_rec["frames_without_codes"], "order": p.order, "device": device,
+            "parameters": int(n_params), "best_step": ckpt["best_step"], "best_val_ce": ckpt["best_val_ce"],
+            "best_val_accuracy": ckpt["best_val_accuracy"], "uniform_ce": float(np.log(n_codes)),
+            "first_loss": hist["loss"][0], "final_loss": hist["loss"][-1], "seconds": round(seconds, 2),
+            "seconds_per_step": seconds / p.steps}
+
+
+def _write_history(ctx, history: dict) -> None:
+    import numpy as np
+
+    for k, v in history.items():
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim != 1:
+            continue
+        ctx.array(f"history/{k}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a
+
+
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves: training loss per logged step, train and validation CE per evaluation."""
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import viz
+
+    g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
+    series = [("loss", "step", viz.BLUE), ("train_ce", "eval_step", viz.GREEN), ("val_ce", "eval_step", viz.RED)]
+    W, H, m = 480, 320, 40
+    img = np.full((H, W, 3), 255, np.uint8)
+    pts = {name: (np.asarray(g[f"history/{x}"][:]), np.asarray(g[f"history/{name}"][:]))
+           for name, x, _ in series if f"history/{name}" in g}
+    allx = np.concatenate([x for x, _ in pts.values()]) if pts else np.zeros(1)
+    ally = np.concatenate([y[np.isfinite(y)] for _, y in pts.values()]) if pts else np.zeros(1)
+    x0, x1 = float(allx.min()), float(max(allx.max(), allx.min() + 1))
+    y0, y1 = float(ally.min()) if ally.size else 0.0, float(ally.max()) if ally.size else 1.0
+    y1 = max(y1, y0 + 1e-6)
+
+    def px(x, y):
+        return (int(m + (x - x0) / (x1 - x0) * (W - 2 * m)), int(H - m - (y - y0) / (y1 - y0) * (H - 2 * m)))
+
+    cv2.rectangle(img, (m, m), (W - m, H - m), (0, 0, 0), 1)
+    for i, (name, _, colour) in enumerate(series):
+        if name not in pts:
+            continue
+        x, y = pts[name]
+        ok = np.isfinite(y)
+        line = np.array([px(a, b) for a, b in zip(x[ok], y[ok])], np.int32)
+        if len(line):
+            cv2.polylines(img, [line.reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
+        cv2.putText(img, name, (m + 5 + 90 * i, m - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{y1:.2f}", (2, m + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, f"{y0:.2f}", (2, H - m), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, f"step {x1:.0f}", (W - m - 60, H - m + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+                cv2.LINE_AA)
+    viz.save_png(Path(png), img)

@@ -1,0 +1,375 @@
+"""train_decoder -> decode -> mesh -> score through the real Runner on the real pipeline.yaml tiny
+profile (the whole pipeline end to end), in both box modes; failures recorded, never crashes."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.errors import PipelineError
+
+PREDICTED = ["decode.box_mode=predicted", "decode.strategy=topk", "decode.top_k=5", "decode.samples=2"]
+NO_SURFACE = ["mesh.level=0.5"]  # above tau = 0.1: no grid can cross it
+
+
+@pytest.fixture(scope="module")
+def scored(tiny):
+    tiny.run("score")
+    return tiny.artifact("score")
+
+
+@pytest.fixture(scope="module")
+def scored_predicted(tiny, scored):
+    tiny.run("score", sets=PREDICTED)
+    return tiny.artifact("score", sets=PREDICTED)
+
+
+def _folder(tiny, stage, **kw):
+    runner = tiny.runner(**kw)
+    state, folder = runner.artifact(stage)
+    assert folder is not None, f"{stage}: {state.status} ({state.reason})"
+    return folder
+
+
+def _key(tiny, stage, **kw):
+    state, _ = tiny.runner(**kw).artifact(stage)
+    return state.key
+
+
+# ------------------------------------------------------------------------------ train_decoder
+
+
+def test_train_decoder_checkpoint_matches_the_shape_prior_and_records_its_training(tiny, scored):
+    ckpt = checkpoints.load_checkpoint(_folder(tiny, "train_decoder") / "model.pt", "HOICodeModel")
+    pv = checkpoints.load_checkpoint(_folder(tiny, "train_pvqvae") / "pvqvae.pt", "PVQVAE")
+    tf = ckpt["config"]["transformer"]
+    assert (tf["n_codes"], tf["cells"], tf["n_joints"]) == (pv["config"]["n_codes"], pv["config"]["cells"], 21)
+    assert tf["d_model"] == 32 and ckpt["config"]["input_size"] == [64, 48]
+    assert ckpt["config"]["padding"] == pv["data"]["padding"]
+    assert ckpt["data"]["order"] == "raster" and ckpt["data"]["train_frames"] == 20
+    h = ckpt["history"]
+    assert h["eval_step"] == [15, 30] and h["step"] == [0, 10, 20, 29]
+    assert ckpt["data"]["best_val_ce"] == pytest.approx(min(h["val_ce"]))
+    manifest, g = tiny.artifact("train_decoder")
+    s = manifest["summary"]
+    assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["order"] == "raster"
+    assert s["final_loss"] < s["uniform_ce"]  # learnt something in 30 steps
+    np.testing.assert_allclose(g["history/val_ce"][:], h["val_ce"])
+
+
+def test_shipped_decoder_weights_are_installed_instead_of_training(tiny, scored, tmp_path):
+    shipped = tmp_path / "decoder.pt"
+    shutil.copyfile(_folder(tiny, "train_decoder") / "model.pt", shipped)
+    sets = [f"train_decoder.weights={shipped}"]
+    tiny.logs.clear()
+    tiny.run("decode", sets=sets)
+    assert (_folder(tiny, "train_decoder", sets=sets) / "model.pt").read_bytes() == shipped.read_bytes()
+    assert any(line.startswith("decode: fresh") for line in tiny.logs)  # same bytes: downstream fresh
+    bad = tmp_path / "pvqvae.pt"
+    shutil.copyfile(_folder(tiny, "train_pvqvae") / "pvqvae.pt", bad)
+    with pytest.raises(PipelineError, match="holds a PVQVAE model"):
+        tiny.run("train_decoder", sets=[f"train_decoder.weights={bad}"])
+
+
+# ------------------------------------------------------------------------------ decode
+
+
+def test_decode_gt_mode_decodes_in_the_gt_boxes_with_the_gt_joints(tiny, scored):
+    from hoi_pipeline import shape_prior
+    from stages.encode import load_pvqvae
+
+    manifest, d = tiny.artifact("decode")
+    _, data = tiny.artifact("dataset")
+    model, ckpt = load_pvqvae(_folder(tiny, "train_pvqvae"))
+    n, k, N, R = 6, model.cfg.cells, model.cfg.n_codes, model.cfg.resolution
+    assert d["codes"].shape == (n, 1, k, k, k) and d["codes"].dtype == np.int16
+    codes = np.asarray(d["codes"][:])
+    assert codes.min() >= 0 and codes.max() < N
+    assert d["sdf"].shape == (n, 1, R, R, R) and d["log_prob"].shape == (n, 1)
+    assert sorted(np.asarray(d["order"][0, 0]).tolist()) == list(range(k ** 3))
+    assert d.attrs["box_mode"] == "gt" and d.attrs["split"] == "test"
+    for f in ("center", "dims", "R"):
+        np.testing.assert_array_equal(d[f"box/{f}"][:], data[f"test/object_box_{f}"][:])
+    np.testing.assert_array_equal(d["joints"][:], data["test/human_joints"][:])
+    np.testing.assert_array_equal(d["category"][:], data["test/category"][:])
+    # the SDF is the PVQ-VAE decoding of the codes
+    sdf = shape_prior.codes_to_sdf(model, codes[:, 0])
+    np.testing.assert_allclose(d["sdf"][:, 0].astype(np.float32), sdf, atol=2e-3)
+    assert (np.asarray(d["log_prob"][:]) <= 0).all()
+    s = manifest["summary"]
+    assert s["box_mode"] == "gt" and s["n"] == n and s["strategy"] == "greedy" and s["samples"] == 1
+
+
+def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tiny, scored, scored_predicted):
+    _, d = tiny.artifact("decode", sets=PREDICTED)
+    _, det = tiny.artifact("detect")
+    _, hum = tiny.artifact("human")
+    assert d.attrs["box_mode"] == "predicted" and d["codes"].shape[1] == 2
+    for f in ("center", "dims", "R"):
+        np.testing.assert_array_equal(d[f"box/{f}"][:], det[f"object/{f}"][:])
+    np.testing.assert_array_equal(d["category"][:], det["category"][:])
+    np.testing.assert_array_equal(d["joints"][:], hum["joints"][:])
+    lp = np.asarray(d["log_prob"][:])
+    assert (np.diff(lp, axis=1) <= 0).all()  # samples sorted, most likely first
+    # box_mode lives in decode: decode, mesh and score get new keys; both modes stay fresh
+    for stage in ("decode", "mesh", "score"):
+        assert _key(tiny, stage) != _key(tiny, stage, sets=PREDICTED), stage
+    tiny.logs.clear()
+    tiny.run("score")
+    tiny.run("score", sets=PREDICTED)
+    assert sum(line.startswith("score: fresh") for line in tiny.logs) == 2
+
+
+def test_top_k_decoding_is_seeded(tiny, scored):
+    import functools
+
+    from stages import decode as stage
+
+    tf = checkpoints.load_checkpoint(_folder(tiny, "train_decoder") / "model.pt", "HOICodeModel")
+    pv = checkpoints.load_checkpoint(_folder(tiny, "train_pvqvae") / "pvqvae.pt", "PVQVAE")
+    _, data = tiny.artifact("dataset")
+    from hoi_pipeline.detection import resize_images
+
+    images, K = resize_images(np.asarray(data["test/image"][:3]), np.asarray(data["test/K"][:3]), (64, 48))
+    item = {"start": 0, "images": images, "K": K, "centre": data["test/object_box_center"][:3],
+            "R": data["test/object_box_R"][:3], "dims": data["test/object_box_dims"][:3],
+            "joints": data["test/human_joints"][:3]}
+    settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "raster", "strategy": "topk",
+                "top_k": 8, "temperature": 1.0, "resolution": 0}
+    run = functools.partial(stage.decode_batch, "test-digest", tf, pv)
+    a, b = run(settings, item), run(settings, item)
+    np.testing.assert_array_equal(a["codes"], b["codes"])
+    c = run({**settings, "seed": 1}, item)
+    assert not np.array_equal(a["codes"], c["codes"])
+    assert a["codes"].shape == (3, 3, 8, 8, 8) and a["sdf"].dtype == np.float16
+
+
+# ------------------------------------------------------------------------------ mesh
+
+
+def _row(g, prefix, row):
+    from stages.mesh import row_mesh
+
+    return row_mesh(g, prefix, row)
+
+
+def test_mesh_places_each_surface_in_its_box_and_records_the_rest_as_failed(tiny, scored_predicted):
+    from hoi_pipeline.geometry.boxes import box_corners
+
+    for sets in ((), PREDICTED):
+        manifest, m = tiny.artifact("mesh", sets=sets)
+        _, d = tiny.artifact("decode", sets=sets)
+        n, S = m["object/ok"].shape
+        assert (n, S) == d["log_prob"].shape and m.attrs["box_mode"] == d.attrs["box_mode"]
+        ok = np.asarray(m["object/ok"][:])
+        level = float(m.attrs["level"])
+        for i in range(n):
+            c, dims, R = (np.asarray(d[f"box/{f}"][i], np.float64) for f in ("center", "dims", "R"))
+            for s in range(S):
+                grid = np.asarray(d["sdf"][i, s], np.float32)
+                err = str(m["object/error"][i * S + s])
+                assert ok[i, s] == (grid.min() < level < grid.max())
+                assert (err == "") == ok[i, s] and (ok[i, s] or "no surface" in err)
+                v, f = _row(m, "object", i * S + s)
+                assert (len(f) > 0) == ok[i, s]
+                if ok[i, s]:  # inside the cube of side max(dims) x padding around the box
+                    local = (v - c) @ R
+                    assert np.abs(local).max() <= dims.max() * float(m.attrs["padding"]) / 2 + 1e-4
+            sel = int(m["selected"][i])
+            assert sel == (int(np.flatnonzero(ok[i])[0]) if ok[i].any() else -1)
+        assert manifest["summary"]["samples_failed"] == int((~ok).sum())
+        assert np.asarray(m["category_mean/ok"][:]).all()  # every category has a train shape in tiny
+        v, f = _row(m, "category_mean", 0)
+        corners = box_corners(*(np.asarray(d[f"box/{k}"][0], np.float64) for k in ("center", "dims", "R")))
+        assert len(f) and np.linalg.norm(v.mean(0) - corners.mean(0)) < np.asarray(d["box/dims"][0]).max()
+
+
+def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):
+    from stages.mesh import mesh_one
+
+    empty = {"sdf": np.full((16, 16, 16), 0.1, np.float32), "centre": np.zeros(3), "dims": np.ones(3),
+             "R": np.eye(3), "label": "frame 7 sample 0"}
+    r = mesh_one(empty, 1.1, 0.0)
+    assert not r["ok"] and r["vertices"].shape == (0, 3) and "frame 7 sample 0: no surface" in r["error"]
+    r = mesh_one({**empty, "sdf": np.full((16, 16, 16), np.nan, np.float32)}, 1.1, 0.0)
+    assert not r["ok"] and "NaN" in r["error"]
+    # through the Runner: no decoded grid crosses level 0.5, every sample fails, score still runs
+    tiny.run("score", sets=NO_SURFACE)
+    manifest, m = tiny.artifact("mesh", sets=NO_SURFACE)
+    assert not np.asarray(m["object/ok"][:]).any() and (np.asarray(m["selected"][:]) == -1).all()
+    assert all("no surface at level 0.5" in str(e) for e in np.asarray(m["object/error"][:]).tolist())
+    assert manifest["summary"]["frames_without_surface"] == 6
+    s, g = tiny.artifact("score", sets=NO_SURFACE)
+    s = s["summary"]
+    assert s["object"]["chamfer_cm"]["failed"] == 6 and s["object"]["chamfer_cm"]["mean"] is None
+    assert s["failed_frames"] == 6 and s["baselines"]["box"]["chamfer_cm"]["n"] == 6
+    assert np.isnan(np.asarray(g["object/chamfer_cm"][:])).all()
+    assert all("no surface" in str(e) for e in np.asarray(g["error"][:]).tolist())
+
+
+def test_the_gt_shape_grid_placed_through_the_gt_box_is_the_gt_object(tiny, scored):
+    """Checks the chain of conventions: SDF grid in the AABB unit cube, box = canonical AABB in
+    the camera frame, placement v_cam = R v_box + centre."""
+    from hoi_pipeline import scoring
+    from stages.mesh import mesh_one
+
+    _, data = tiny.artifact("dataset")
+    _, sdf = tiny.artifact("sdf")
+    g, shapes = data["test"], data["shapes"]
+    voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
+    pad = float(sdf["sdf"].attrs["padding"])
+    dists = []
+    for i in range(g["image"].shape[0]):
+        si = int(g["shape_index"][i])
+        v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
+        gt = (v @ np.asarray(g["object_R"][i], np.float64).T + g["object_t"][i], shapes["faces"][foff[si]:foff[si + 1]])
+        r = mesh_one({"sdf": sdf["sdf"][si], "centre": g["object_box_center"][i], "dims": g["object_box_dims"][i],
+                      "R": g["object_box_R"][i], "label": str(i)}, pad, 0.0)
+        if r["ok"]:
+            dists.append(scoring.mesh_distance((r["vertices"].astype(np.float64), r["faces"]), gt,
+                                               np.random.default_rng(0), n=3000)["chamfer_cm"])
+    # R = 16 loses thin parts (chair legs), but the median shape is a few cm off at most
+    assert len(dists) >= 4 and np.median(dists) < 5.0
+
+
+def test_export_writes_object_and_human_meshes_per_image(tiny, scored_predicted, tmp_path):
+    import trimesh
+
+    from stages import mesh as stage
+
+    for sets, fmt in (((), "ply"), (PREDICTED, "obj")):
+        folder = _folder(tiny, "mesh", sets=sets)
+        _, m = tiny.artifact("mesh", sets=sets)
+        dest = tmp_path / fmt
+        count = stage.export(folder, fmt, dest, tiny.runner(sets=sets).params["mesh"])
+        ok = np.asarray(m["object/ok"][:])
+        assert count == 6 + int(ok.sum())
+        for i in range(6):
+            human = trimesh.load(dest / f"frame_{i:04d}" / f"human.{fmt}", process=False)
+            assert len(human.vertices) == 13718
+            sel = int(m["selected"][i])
+            assert (dest / f"frame_{i:04d}" / f"object.{fmt}").exists() == (sel >= 0)
+            assert (dest / f"frame_{i:04d}" / "failed.txt").exists() == (sel < 0)
+        _, data = tiny.artifact("dataset")
+        _, hum = tiny.artifact("human")
+        body = trimesh.load(dest / "frame_0000" / f"human.{fmt}", process=False).vertices
+        expected = data["test/human_vertices"][0] if not sets else hum["vertices"][0].astype(np.float32)
+        np.testing.assert_allclose(body, expected, atol=1e-5)
+    with pytest.raises(PipelineError, match="ply, obj"):
+        stage.export(_folder(tiny, "mesh"), "stl", tmp_path / "x", tiny.runner().params["mesh"])
+
+
+# ------------------------------------------------------------------------------ score
+
+
+def _summary_key(summary, dotted):
+    node = summary
+    for part in dotted.split("."):
+        node = node[part]
+    return node
+
+
+KEYS = ("object.chamfer_cm.mean", "object.chamfer_cm.std", "object.chamfer_cm.vis_ge_30", "object.chamfer_cm.vis_lt_30",
+        "object.fscore_5cm", "human.chamfer_cm.mean", "baselines.box.chamfer_cm.mean",
+        "baselines.category_mean.chamfer_cm.mean")
+
+
+def test_score_writes_summary_tables_results_and_figures(tiny, scored, scored_predicted):
+    for sets, (manifest, g) in (((), scored), (PREDICTED, scored_predicted)):
+        s = manifest["summary"]
+        for key in KEYS:
+            _summary_key(s, key)  # present (None where nothing to average, e.g. < 30% in tiny)
+        assert isinstance(s["human"]["chamfer_cm"]["mean"], float)
+        assert isinstance(s["baselines"]["box"]["chamfer_cm"]["mean"], float)
+        assert isinstance(s["baselines"]["category_mean"]["chamfer_cm"]["mean"], float)
+        assert s["box_mode"] == ("predicted" if sets else "gt") and s["n"] == 6
+        folder = _folder(tiny, "score", sets=sets)
+        report = (folder / "report.md").read_text()
+        assert "Table 2 layout" in report and ("| GT |" in report or "| Predicted |" in report)
+        assert "3D box" in report and "category mean shape" in report and "F-score" in report
+        results = json.loads((folder / "results.json").read_text())
+        assert len(results["frames"]) == 6 and results["summary"]["box_mode"] == s["box_mode"]
+        figs = sorted((folder / "figures").glob("*.png"))
+        assert [f.name for f in figs] == ["frame_0000.png", "frame_0005.png"]
+        ch = np.asarray(g["object/chamfer_cm"][:], np.float64)
+        ok = np.isfinite(ch)
+        assert s["object"]["chamfer_cm"]["failed"] == int((~ok).sum())
+        if ok.any():
+            assert s["object"]["chamfer_cm"]["mean"] == pytest.approx(ch[ok].mean(), rel=1e-5)
+    assert "oracle_chamfer_cm" in scored_predicted[0]["summary"]["object"]  # S = 2
+    assert scored_predicted[0]["summary"]["object"]["chamfer_cm"]["n"] > 0  # top-k draws give surfaces
+
+
+def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
+    """Frame 0 recomputed by hand: GT object from the shapes table, box mesh from decode's box,
+    identity alignment (box_mode=gt), 2,000 samples from the stage's seed stream."""
+    from hoi_pipeline import scoring
+
+    _, g = scored
+    _, data = tiny.artifact("dataset")
+    _, d = tiny.artifact("decode")
+    shapes, t = data["shapes"], data["test"]
+    si = int(t["shape_index"][0])
+    voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
+    v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
+    gt = (v @ np.asarray(t["object_R"][0], np.float64).T + np.asarray(t["object_t"][0], np.float64),
+          np.asarray(shapes["faces"][foff[si]:foff[si + 1]]))
+    box = scoring.box_mesh(*(np.asarray(d[f"box/{k}"][0], np.float64) for k in ("center", "dims", "R")))
+    expected = scoring.mesh_distance(box, gt, np.random.default_rng([0, 0]), None, 2000)
+    assert float(g["box/chamfer_cm"][0]) == pytest.approx(expected["chamfer_cm"], rel=1e-5)
+    assert float(g["box/fscore"][0]) == pytest.approx(expected["fscore"], rel=1e-5)
+
+
+def test_score_one_aligns_the_object_with_the_body_procrustes_only_in_predicted_mode():
+    import trimesh
+
+    from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+    from stages.score import score_one
+
+    rng = np.random.default_rng(0)
+    body = trimesh.creation.icosphere(2, radius=0.3)
+    gt_body = np.asarray(body.vertices) * [1.0, 2.5, 0.8] + [0.0, 0.0, 3.0]
+    obj = trimesh.creation.box((0.4, 0.3, 0.2))
+    gt_obj = np.asarray(obj.vertices) + [0.5, 0.2, 3.0]
+    off = Similarity(1.2, axis_angle_to_matrix(np.array([0.1, 0.3, -0.2])), np.array([0.2, -0.1, 0.4]))
+    item = {"index": 0, "box_mode": "predicted", "gt_vertices": gt_obj, "gt_faces": obj.faces,
+            "gt_body": gt_body, "pred_body": apply_similarity(gt_body, off), "body_faces": body.faces,
+            "pred": (apply_similarity(gt_obj, off), obj.faces), "pred_error": "", "others": [],
+            "box": (np.array([0.5, 0.2, 3.0]), np.array([0.4, 0.3, 0.2]), np.eye(3)),
+            "mean": None, "mean_error": "no train shape", "up": np.array([0.0, -1.0, 0.0])}
+    r = score_one(item, 5000, 0.05, 0)
+    noise = score_one({**item, "pred": (gt_obj, obj.faces), "box_mode": "gt"}, 5000, 0.05, 0)["object_chamfer_cm"]
+    assert r["object_chamfer_cm"] == pytest.approx(noise, abs=0.05)  # the body alignment undid the offset
+    from hoi_pipeline import scoring
+
+    body_noise = scoring.mesh_distance((gt_body, body.faces), (gt_body, body.faces), np.random.default_rng([0, 0]),
+                                       None, 5000)["chamfer_cm"]
+    assert r["human_chamfer_cm"] == pytest.approx(body_noise, abs=1e-3) and r["object_fscore"] > 0.99
+    assert r["box_chamfer_cm"] > 10.0  # the box given in the GT frame is moved by the alignment too
+    assert "category mean: no train shape" in r["error"]
+    gt_mode = score_one({**item, "box_mode": "gt"}, 5000, 0.05, 0)
+    assert gt_mode["object_chamfer_cm"] > 20.0  # no alignment with GT bodies
+    assert gt_mode["box_chamfer_cm"] < 2.0
+
+
+def test_inspect_pictures_of_the_four_stages(tiny, scored, tmp_path):
+    import cv2
+
+    from stages import decode, mesh, score, train_decoder
+
+    runner = tiny.runner()
+    for name, module in (("train_decoder", train_decoder), ("decode", decode), ("mesh", mesh), ("score", score)):
+        png = tmp_path / f"{name}.png"
+        module.inspect_png(_folder(tiny, name), 1, png, runner.params[name])
+        pic = cv2.imread(str(png))
+        assert pic is not None and pic.shape[0] > 40, name
+    with pytest.raises(PipelineError, match="sample 99"):
+        score.inspect_png(_folder(tiny, "score"), 99, tmp_path / "x.png", runner.params["score"])
+
+
+def test_a_split_mismatch_is_refused_before_anything_runs_wrong(tiny, scored):
+    with pytest.raises(PipelineError, match="detect ran on split 'test'"):
+        tiny.run("decode", sets=["decode.split=val", "decode.box_mode=predicted"])
