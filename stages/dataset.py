@@ -36,7 +36,7 @@ class Params:
     shapes_per_category: int = param(2, help="train shapes per category; val and test get a quarter (at least 1)")
     image_width: int = 320
     image_height: int = 240
-    max_tries: int = param(30, help="scene compositions tried per frame before giving up")
+    max_tries: int = param(30, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
     seed: int = 0
     chunk_size: int = param(8, hashed=False, help="frames per task")

@@ -18,7 +18,7 @@ from .categories import CATEGORY_NAMES, category, category_id
 from .schema import EXTRA_SPLIT, SPLIT_IDS
 
 # Purposes of the seed streams: a stream is SeedSequence([seed, purpose, split, ...]).
-_SHAPE_STREAM, _FRAME_STREAM, _ASSIGN_STREAM = 11, 12, 13
+_SHAPE_STREAM, _FRAME_STREAM, _ASSIGN_STREAM, _FALLBACK_STREAM = 11, 12, 13, 14
 
 
 def shapes_per_split(train_per_category: int) -> dict[str, int]:
@@ -88,25 +88,38 @@ def corpus_shapes(root: Path) -> list[dict]:
 
 
 @dataclass(frozen=True)
+class FrameShape:
+    """A shape a frame may use, by value: its row of the shapes table and its mesh."""
+
+    shape_index: int
+    vertices: np.ndarray
+    faces: np.ndarray
+    contacts: dict
+
+
+@dataclass(frozen=True)
 class FrameSpec:
-    """One frame to synthesise; carries its object mesh by value."""
+    """One frame to synthesise. ``shapes`` holds the drawn shape first, then fallbacks of the same
+    category and split, used only when no composition with the drawn one passes (a shape so
+    shaped that every pose penetrates it)."""
 
     split: str
     index: int
     seed: int
-    shape_index: int  # row of the shapes table
     category: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    contacts: dict
+    shapes: tuple[FrameShape, ...]
     size: tuple[int, int]  # (W, H)
-    max_tries: int
+    max_tries: int  # per shape
+
+
+FALLBACK_SHAPES = 2
 
 
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
                 max_tries: int) -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
-    appears once n >= 20; the shape is drawn from that category's shapes of the same split."""
+    appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
+    up to FALLBACK_SHAPES others of them (from their own stream) back it up."""
     split_id = SPLIT_IDS[split]
     pools = {name: [i for i, s in enumerate(shapes) if s["split"] == split_id and s["category"] == category_id(name)]
              for name in CATEGORY_NAMES}
@@ -117,10 +130,14 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         name = CATEGORY_NAMES[order[i % len(order)]]
         if not pools[name]:
             raise ValueError(f"no {split} shapes of category {name}")
-        k = pools[name][assign.integers(len(pools[name]))]
+        pool = pools[name]
+        k = pool[assign.integers(len(pool))]
+        others = [j for j in pool if j != k]
+        fallback = np.random.default_rng([seed, _FALLBACK_STREAM, split_id, i])
+        picks = [k] + [others[j] for j in fallback.permutation(len(others))[:FALLBACK_SHAPES]]
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
-        s = shapes[k]
-        frames.append(FrameSpec(split, i, frame_seed, k, name, s["vertices"], s["faces"], s["contacts"], size, max_tries))
+        candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
+        frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries))
     return frames
 
 
@@ -137,19 +154,26 @@ def _floor_mesh() -> tuple[np.ndarray, np.ndarray]:
     return vertices, np.array([[0, 1, 2], [0, 2, 3]])
 
 
-def _compose(spec: FrameSpec, mesh, rng: np.random.Generator):
-    """The first accepted composition and the number of tries it took."""
+def _compose(spec: FrameSpec, rng: np.random.Generator):
+    """The first accepted composition: (interaction, the FrameShape used, compositions tried)."""
+    import trimesh
+
     from .scene import CompositionRejected, compose
 
     kind = category(spec.category).interaction
     reasons: dict[str, int] = {}
-    for attempt in range(1, spec.max_tries + 1):
-        try:
-            return compose(mesh, kind, rng, contacts=spec.contacts), attempt
-        except CompositionRejected as e:
-            reasons[e.reason] = reasons.get(e.reason, 0) + 1
-    raise FrameFailed(f"{spec.split} frame {spec.index} ({spec.category}, shape {spec.shape_index}): "
-                      f"no acceptable composition in {spec.max_tries} tries (rejections: {reasons})")
+    attempts = 0
+    for shape in spec.shapes:
+        mesh = trimesh.Trimesh(shape.vertices, shape.faces, process=False)
+        for _ in range(spec.max_tries):
+            attempts += 1
+            try:
+                return compose(mesh, kind, rng, contacts=shape.contacts), shape, attempts
+            except CompositionRejected as e:
+                reasons[e.reason] = reasons.get(e.reason, 0) + 1
+    tried = [s.shape_index for s in spec.shapes]
+    raise FrameFailed(f"{spec.split} frame {spec.index} ({spec.category}, shapes {tried}): no acceptable "
+                      f"composition in {spec.max_tries} tries per shape (rejections: {reasons})")
 
 
 def _upright_box_rotation(root_rotation: np.ndarray) -> np.ndarray:
@@ -178,8 +202,6 @@ def generate_frame(spec: FrameSpec) -> dict:
     Returns the schema's fields (hoi_pipeline/data/schema.py) plus ``attempts`` (compositions
     tried). Raises FrameFailed if no composition passes the contact and penetration tests.
     """
-    import trimesh
-
     from hoi_pipeline.body.anny_body import get_body, world_to_camera
     from hoi_pipeline.geometry.boxes import box_from_points
     from hoi_pipeline.geometry.camera import project_points
@@ -190,22 +212,21 @@ def generate_frame(spec: FrameSpec) -> dict:
 
     _one_torch_thread()
     rng = np.random.default_rng(spec.seed)
-    mesh = trimesh.Trimesh(spec.vertices, spec.faces, process=False)
-    inter, attempts = _compose(spec, mesh, rng)
+    inter, shape, attempts = _compose(spec, rng)
     body = get_body()
     out = body(inter.body)
     vertices_w = out.vertices[0].detach().cpu().numpy().astype(np.float64)
     joints_w = out.joints[0].detach().cpu().numpy().astype(np.float64)
     keypoints_w = out.keypoints[0].detach().cpu().numpy().astype(np.float64)
     R_wo, t_wo = inter.object_rotation, inter.object_translation
-    object_w = spec.vertices.astype(np.float64) @ R_wo.T + t_wo
+    object_w = shape.vertices.astype(np.float64) @ R_wo.T + t_wo
 
     target = 0.5 * (np.asarray(inter.body.root_translation[0], np.float64) + t_wo)
     K, R_cw, t_cw = sample_viewpoint(rng, target, size=spec.size)
     floor_v, floor_f = _floor_mesh()
     scene = [
         SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, sample_material(rng)),
-        SceneMesh(object_w, spec.faces, OBJECT, sample_material(rng)),
+        SceneMesh(object_w, shape.faces, OBJECT, sample_material(rng)),
         SceneMesh(floor_v, floor_f, FLOOR, sample_material(rng, period_range=(0.3, 1.0))),
     ]
     frame = render(scene, K, R_cw, t_cw, rng, size=spec.size, light=sample_light(rng))
@@ -213,7 +234,7 @@ def generate_frame(spec: FrameSpec) -> dict:
     def cam(points):
         return world_to_camera(points, R_cw, t_cw)
 
-    obj_centre_c, obj_dims = box_from_points(spec.vertices.astype(np.float64), np.eye(3))
+    obj_centre_c, obj_dims = box_from_points(shape.vertices.astype(np.float64), np.eye(3))
     R_box_w = _upright_box_rotation(np.asarray(inter.body.root_rotation[0], np.float64))
     human_centre_w, human_dims = box_from_points(vertices_w, R_box_w)
     object_R = R_cw @ R_wo
@@ -228,7 +249,7 @@ def generate_frame(spec: FrameSpec) -> dict:
         "visibility": np.float32(frame.visibility),
         "K": K, "R_cw": R_cw, "t_cw": t_cw,
         "category": np.int16(category_id(spec.category)),
-        "shape_index": np.int32(spec.shape_index),
+        "shape_index": np.int32(shape.shape_index),
         "object_R": object_R, "object_t": object_t,
         "object_box_center": object_R @ obj_centre_c + object_t,
         "object_box_dims": obj_dims,

@@ -177,3 +177,26 @@ def test_unhashed_chunk_size_changes_no_byte(tmp_path_factory):
         p.run("dataset", sets=sets + [f"dataset.chunk_size={chunk}"])
         hashes.add(p.artifact("dataset", sets=sets)[0]["content_hash"])
     assert len(hashes) == 1
+
+
+def test_a_shape_no_pose_fits_falls_back_to_another_of_its_category(monkeypatch):
+    from hoi_pipeline.data import scene
+
+    stools = [synthetic.build_shape(s) for s in synthetic.plan_shapes(0, 2) if s.category == "stool" and s.split == "train"]
+    candidates = tuple(synthetic.FrameShape(10 + i, s["vertices"], s["faces"], s["contacts"]) for i, s in enumerate(stools))
+    spec = synthetic.FrameSpec("train", 0, 123, "stool", candidates, (64, 48), max_tries=3)
+    real = scene.compose
+
+    def picky(mesh, *args, **kw):  # the drawn shape fits no pose
+        if np.array_equal(np.asarray(mesh.vertices, np.float32), candidates[0].vertices):
+            raise scene.CompositionRejected("sit", "thighs", "penetration", "test")
+        return real(mesh, *args, **kw)
+
+    monkeypatch.setattr(scene, "compose", picky)
+    frame = synthetic.generate_frame(spec)
+    assert int(frame["shape_index"]) == 11
+    assert int(frame["attempts"]) >= 3 + 1
+    monkeypatch.setattr(scene, "compose", lambda *a, **k: (_ for _ in ()).throw(
+        scene.CompositionRejected("sit", "thighs", "penetration", "test")))
+    with pytest.raises(synthetic.FrameFailed, match=r"stool, shapes \[10, 11\]\): no acceptable composition"):
+        synthetic.generate_frame(spec)
