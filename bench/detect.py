@@ -32,7 +32,7 @@ def small_profile_config() -> dict:
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
 
     p = resolve_params(load_pipeline(REPO / "pipeline.yaml"), profile="small")["train_detector"]
-    return {"input_size": (p.input_width, p.input_height), "stem": p.stem, "widths": p.widths,
+    return {"input_size": (p.input_width, p.input_height), "stem": p.stem, "stem_stride": p.stem_stride, "widths": p.widths,
             "blocks": p.blocks, "out_stride": p.out_stride, "head_width": p.head_width}
 
 

@@ -395,7 +395,34 @@ def box_sigma(corners, K_net, stride: int):
     return ((size[:, 0] * size[:, 1]).sqrt() / (6.0 * stride)).clamp(0.75, 3.0)
 
 
-def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWeights()) -> tuple:
+def neighbour_cells(cell, grid_xy, sigma, grid: tuple[int, int], radius: int):
+    """The cells around each GT cell where the regression is trained, and their weights.
+
+    Training the regression at the GT cell's neighbours too (each with its own offset target)
+    keeps a box right when the heatmap peak lands a cell off.
+
+    Args:
+        cell: (B, 2) long GT cells; grid_xy (B, 2) continuous centres in cells; sigma (B,).
+        radius: 0 = the GT cell only, 1 = its 3 x 3 neighbourhood, ...
+
+    Returns:
+        cells (B, M, 2) long, clamped into the grid; weights (B, M) summing to 1 per box,
+        Gaussian in the distance to the centre (sigma), 0 outside the grid.
+    """
+    import torch
+
+    r = torch.arange(-radius, radius + 1, device=cell.device)
+    delta = torch.stack(torch.meshgrid(r, r, indexing="xy"), -1).reshape(-1, 2)
+    cells = cell[:, None, :] + delta[None]
+    size = torch.tensor(grid, device=cell.device)
+    inside = ((cells >= 0) & (cells < size)).all(-1)
+    d2 = ((cells.to(grid_xy.dtype) - grid_xy[:, None]) ** 2).sum(-1)
+    w = torch.exp(-d2 / (2 * sigma[:, None] ** 2)) * inside
+    w = w / w.sum(1, keepdim=True)
+    return torch.minimum(cells.clamp(min=0), size - 1), w
+
+
+def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWeights(), radius: int = 1) -> tuple:
     """The training loss of a batch.
 
     Args:
@@ -403,9 +430,17 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
         batch: K_net (B, 3, 3); {who}_centre (B, 3), {who}_dims (B, 3), {who}_R (B, 3, 3) for
             who in WHO; category (B,) long.
         model: the Detector (its priors, stride and grid).
+        radius: the regression and category terms are trained on the (2 radius + 1)^2 cells
+            around the GT cell (:func:`neighbour_cells`).
 
     Returns:
         (total loss scalar, {term: float} of its parts).
+
+    Corner terms per box (Cube R-CNN): 'center', 'depth', 'dims' rebuild the corners from that
+    group's prediction and GT for the rest (L1); 'rotation' the same for the rotation, as the
+    Chamfer distance between corner sets for objects (indifferent to the box's own symmetries)
+    and as L1 for the human (whose front is known); 'joint' all predicted, L1 to the nearest
+    description of the GT box that the category's symmetry allows.
     """
     import torch
     import torch.nn.functional as F
@@ -414,6 +449,7 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
 
     stride, grid = model.out_stride, model.grid_size
     K = batch["K_net"]
+    b = K.shape[0]
     table = torch.as_tensor(symmetry_permutation_table(), device=K.device)
     category = batch["category"]
     parts: dict[str, torch.Tensor] = {}
@@ -421,35 +457,46 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
     for ch, who in enumerate(WHO):
         t = box_targets(batch[f"{who}_centre"], batch[f"{who}_dims"], batch[f"{who}_R"], K, grid, stride)
         gt_corners = box_corners(t["centre"], t["dims"], t["rotation"])
+        sigma = box_sigma(gt_corners, K, stride)
         # heatmap: one instance per image -> spatial soft-target cross-entropy
         logits = out["heatmap"][:, ch].flatten(1)
-        target = heatmap_target(t["grid_xy"], box_sigma(gt_corners, K, stride), grid).flatten(1)
+        target = heatmap_target(t["grid_xy"], sigma, grid).flatten(1)
         heat = -(target * F.log_softmax(logits, 1)).sum(1).mean()
-        reg = gather_cells(out[who], t["cell"])
+        cells, w = neighbour_cells(t["cell"], t["grid_xy"], sigma, grid, radius)
+        m = cells.shape[1]
+        rows = torch.arange(b, device=K.device).repeat_interleave(m)
+        cells, w = cells.reshape(-1, 2), w.reshape(-1) / b
+        maps = out[who]
+        reg = maps[rows, :, cells[:, 1], cells[:, 0]]
+        tr = {k: v[rows] for k, v in t.items() if k != "cell"}
+        gt_c, K_r, cat = gt_corners[rows], K[rows], category[rows]
         if who == "human":
             raw = split_regression(reg, "human")
-            mean_dims = model.human_mean_dims.expand(reg.shape[0], 3)
-            perms = table[HUMAN_SYMMETRY_ROW].expand(reg.shape[0], -1, -1)
+            mean_dims = model.human_mean_dims.expand(len(rows), 3)
+            perms = table[HUMAN_SYMMETRY_ROW].expand(len(rows), -1, -1)
         else:
-            raw = split_regression(reg, "object", category)
-            mean_dims = model.object_mean_dims[category]
-            perms = table[category]
-            parts["category"] = F.cross_entropy(gather_cells(out["category"], t["cell"]), category)
-        p = decode_regression(raw, t["cell"], K, mean_dims, model.log_depth_mean, stride)
-        centre_uv = backproject(p["uv"], t["centre"][:, 2], K)  # group 1: projected centre
-        centre_z = backproject(t["uv"], p["z"], K)  # group 2: depth
-        rot = ray_rotation(t["centre"]) @ p["rot_allo"]  # group 4: rotation, through the GT ray
+            raw = split_regression(reg, "object", cat)
+            mean_dims = model.object_mean_dims[cat]
+            perms = table[cat]
+            cat_logits = out["category"][rows, :, cells[:, 1], cells[:, 0]]
+            parts["category"] = (F.cross_entropy(cat_logits, cat, reduction="none") * w).sum()
+        p = decode_regression(raw, cells, K_r, mean_dims, model.log_depth_mean, stride)
+        centre_uv = backproject(p["uv"], tr["centre"][:, 2], K_r)  # group: projected centre
+        centre_z = backproject(tr["uv"], p["z"], K_r)  # group: depth
+        rot = box_corners(tr["centre"], tr["dims"], ray_rotation(tr["centre"]) @ p["rot_allo"])  # through the GT ray
+        rot_term = corner_chamfer(rot, gt_c) if who == "object" else symmetric_corner_l1(rot, gt_c, perms)
         terms = {
-            "heatmap": heat,
-            "center": corner_l1(box_corners(centre_uv, t["dims"], t["rotation"]), gt_corners).mean(),
-            "depth": corner_l1(box_corners(centre_z, t["dims"], t["rotation"]), gt_corners).mean(),
-            "dims": corner_l1(box_corners(t["centre"], p["dims"], t["rotation"]), gt_corners).mean(),
-            "rotation": corner_chamfer(box_corners(t["centre"], t["dims"], rot), gt_corners).mean(),
-            "joint": symmetric_corner_l1(box_corners(p["centre"], p["dims"], p["rotation"]), gt_corners, perms).mean(),
+            "center": corner_l1(box_corners(centre_uv, tr["dims"], tr["rotation"]), gt_c),
+            "depth": corner_l1(box_corners(centre_z, tr["dims"], tr["rotation"]), gt_c),
+            "dims": corner_l1(box_corners(tr["centre"], p["dims"], tr["rotation"]), gt_c),
+            "rotation": rot_term,
+            "joint": symmetric_corner_l1(box_corners(p["centre"], p["dims"], p["rotation"]), gt_c, perms),
         }
+        parts[f"{who}.heatmap"] = heat
+        total = total + weights.heatmap * heat
         for name, value in terms.items():
-            parts[f"{who}.{name}"] = value
-            total = total + getattr(weights, name) * value
+            parts[f"{who}.{name}"] = (value * w).sum()
+            total = total + getattr(weights, name) * parts[f"{who}.{name}"]
     total = total + weights.category * parts["category"]
     return total, {k: float(v.detach()) for k, v in parts.items()}
 
@@ -486,7 +533,11 @@ def predict_batch(model, x, K_net) -> dict:
             category = cat_scores.argmax(1)
             res["category"], res["category_scores"] = category, cat_scores
             raw = split_regression(reg, "object", category)
-            mean_dims = model.object_mean_dims[category]
+            # dims: expectation over the category posterior of each category's dims, so that a
+            # confusion between similar categories costs little
+            per_class = reg[:, 9:].reshape(b, -1, 3).exp() * model.object_mean_dims[None]
+            raw["dims"] = (cat_scores[:, :, None] * per_class).sum(1).log()
+            mean_dims = torch.ones(b, 3, device=reg.device)
         else:
             raw = split_regression(reg, "human")
             mean_dims = model.human_mean_dims.expand(b, 3)
@@ -638,6 +689,7 @@ class TrainConfig:
     flip: bool = True
     colour_jitter: float = 0.2
     eval_every: int = 1
+    radius: int = 1
     weights: LossWeights = LossWeights()
 
 
@@ -743,7 +795,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             x = _colour_jitter(network_input(batch["images"], batch["K_net"]), cfg.colour_jitter, generator)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss, parts = detection_loss(model(x), batch, model, cfg.weights)
+            loss, parts = detection_loss(model(x), batch, model, cfg.weights, cfg.radius)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)

@@ -32,10 +32,11 @@ class Params:
     n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
     input_width: int = param(160, help="network input width in pixels (a multiple of out_stride)")
     input_height: int = param(120, help="network input height in pixels (a multiple of out_stride)")
-    stem: int = param(16, help="channels of the stride-2 stem")
+    stem: int = param(16, help="channels of the stem")
+    stem_stride: int = param(2, help="stride of the stem: 2, or 4 for high input resolutions")
     widths: tuple[int, ...] = param((24, 48, 96, 160), help="channels of the 4 backbone stages (strides 4-32)")
     blocks: tuple[int, ...] = param((1, 1, 1, 1), help="basic blocks per backbone stage")
-    out_stride: int = param(8, help="stride of the heatmap and regression grid (4 or 8)")
+    out_stride: int = param(8, help="stride of the heatmap and regression grid (2 or 4 x stem_stride)")
     head_width: int = param(64, help="channels of the neck and heads")
     epochs: int = 30
     batch_size: int = 32
@@ -56,8 +57,10 @@ class Params:
 
 
 def _check(p: Params) -> None:
-    if p.out_stride not in (4, 8):
-        raise ConfigError(f"train_detector.out_stride: {p.out_stride} is not 4 or 8")
+    if p.stem_stride not in (2, 4):
+        raise ConfigError(f"train_detector.stem_stride: {p.stem_stride} is not 2 or 4")
+    if p.out_stride not in (2 * p.stem_stride, 4 * p.stem_stride):
+        raise ConfigError(f"train_detector.out_stride: {p.out_stride} is not 2 or 4 x stem_stride ({p.stem_stride})")
     if p.input_width % p.out_stride or p.input_height % p.out_stride:
         raise ConfigError(f"train_detector.input_width/height: {p.input_width}x{p.input_height} "
                           f"is not a multiple of out_stride {p.out_stride}")
@@ -117,7 +120,8 @@ def run(ctx, p: Params) -> dict:
         train_set.boxes["human_dims"], train_set.boxes["object_dims"], train_set.category,
         virtual_from_metric_depth(train_set.boxes["human_center"][:, 2], f_net),
         virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
-    config = {"input_size": [p.input_width, p.input_height], "stem": p.stem, "widths": list(p.widths),
+    config = {"input_size": [p.input_width, p.input_height], "stem": p.stem, "stem_stride": p.stem_stride,
+              "widths": list(p.widths),
               "blocks": list(p.blocks), "out_stride": p.out_stride, "head_width": p.head_width, **priors}
     with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
         torch.manual_seed(p.seed)

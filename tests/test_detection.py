@@ -55,26 +55,32 @@ def toy_model(data: D.DetectionSet, **kw) -> Detector:
 
 
 def perfect_output(model, batch) -> dict:
-    """Detector output maps whose values at the GT cells decode exactly to the GT boxes."""
+    """Detector output maps that decode exactly to the GT boxes at every cell (each cell's
+    offset points at the true centre), with the heatmap peaks and category logits at the GT."""
     x = D.network_input(batch["images"], batch["K_net"])
     with torch.no_grad():
         out = {k: v.clone() for k, v in model(x).items()}
     b = x.shape[0]
+    gw, gh = model.grid_size
     cat = batch["category"]
+    ys, xs = torch.meshgrid(torch.arange(gh), torch.arange(gw), indexing="ij")
     for who in D.WHO:
         t = D.box_targets(batch[f"{who}_centre"], batch[f"{who}_dims"], batch[f"{who}_R"], batch["K_net"],
                           model.grid_size, model.out_stride)
         md = model.human_mean_dims.expand(b, 3) if who == "human" else model.object_mean_dims[cat]
         raw = D.encode_regression(t, md, model.log_depth_mean)
-        head = torch.cat([raw["offset"], raw["depth"][:, None], raw["rot6d"]], 1)
+        c = t["cell"].float() + t["offset"]  # centre in continuous cells
+        out[who][:, 0] = c[:, 0, None, None] - xs
+        out[who][:, 1] = c[:, 1, None, None] - ys
+        out[who][:, 2] = raw["depth"][:, None, None]
+        out[who][:, 3:9] = raw["rot6d"][:, :, None, None]
         for i in range(b):
-            ix, iy = t["cell"][i]
-            out[who][i, :9, iy, ix] = head[i]
             d0 = 9 if who == "human" else 9 + 3 * int(cat[i])
-            out[who][i, d0:d0 + 3, iy, ix] = raw["dims"][i]
+            out[who][i, d0:d0 + 3] = raw["dims"][i][:, None, None]
+            ix, iy = t["cell"][i]
             if who == "object":
-                out["category"][i, :, iy, ix] = -30.0
-                out["category"][i, cat[i], iy, ix] = 30.0
+                out["category"][i] = -30.0
+                out["category"][i, cat[i]] = 30.0
             out["heatmap"][i, D.WHO.index(who)] = -30.0
             out["heatmap"][i, D.WHO.index(who), iy, ix] = 30.0
     return out
@@ -179,6 +185,20 @@ def test_corner_losses_are_zero_at_the_ground_truth(data, batch):
         if not name.endswith("heatmap"):
             assert value < 1e-4, (name, value)
     assert parts["category"] < 1e-6
+
+
+def test_neighbour_cells_weights_sum_to_one_and_skip_cells_outside_the_grid():
+    cell = torch.tensor([[0, 0], [3, 2]])
+    grid_xy = torch.tensor([[0.0, 0.0], [3.2, 2.0]])
+    cells, w = D.neighbour_cells(cell, grid_xy, torch.tensor([1.0, 1.0]), (8, 6), 1)
+    assert cells.shape == (2, 9, 2)
+    torch.testing.assert_close(w.sum(1), torch.ones(2))
+    assert int((w[0] > 0).sum()) == 4  # a corner cell has 4 neighbours inside the grid
+    assert int((w[1] > 0).sum()) == 9
+    assert w[1].argmax() == 4 and torch.equal(cells[1, 4], cell[1])  # the GT cell weighs most
+    assert (cells >= 0).all()
+    only, w0 = D.neighbour_cells(cell, grid_xy, torch.tensor([1.0, 1.0]), (8, 6), 0)
+    assert torch.equal(only[:, 0], cell) and torch.equal(w0, torch.ones(2, 1))
 
 
 def test_heatmap_loss_is_smallest_at_the_ground_truth_cell(data, batch):

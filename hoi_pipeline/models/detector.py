@@ -84,17 +84,26 @@ class BasicBlock(nn.Module):
 
 
 class Backbone(nn.Module):
-    """Stem (3x3 stride-2 conv) then four stages of basic blocks, each starting at stride 2.
+    """Stem then four stages of basic blocks, each starting at stride 2.
 
-    (B, 5, H, W) -> features at strides 4, 8, 16, 32 with ``widths`` channels (sizes rounded up
-    where H or W is not a multiple of the stride).
+    Stem: a 3x3 stride-2 convolution (stem_stride 2), or a 5x5 stride-2 then a 3x3 stride-2
+    convolution (stem_stride 4: cheap at high input resolution). (B, 5, H, W) -> features at
+    strides 2, 4, 8, 16 times stem_stride with ``widths`` channels (sizes rounded up where H or
+    W is not a multiple of the stride).
     """
 
-    def __init__(self, stem: int, widths: tuple[int, ...], blocks: tuple[int, ...]):
+    def __init__(self, stem: int, widths: tuple[int, ...], blocks: tuple[int, ...], stem_stride: int = 2):
         super().__init__()
         if len(widths) != 4 or len(blocks) != 4:
             raise ValueError(f"backbone needs 4 stage widths and block counts, got {widths}, {blocks}")
-        self.stem = nn.Sequential(nn.Conv2d(IN_CHANNELS, stem, 3, 2, 1, bias=False), _bn(stem), nn.ReLU(inplace=True))
+        if stem_stride == 2:
+            layers = [nn.Conv2d(IN_CHANNELS, stem, 3, 2, 1, bias=False), _bn(stem), nn.ReLU(inplace=True)]
+        elif stem_stride == 4:
+            layers = [nn.Conv2d(IN_CHANNELS, stem, 5, 2, 2, bias=False), _bn(stem), nn.ReLU(inplace=True),
+                      nn.Conv2d(stem, stem, 3, 2, 1, bias=False), _bn(stem), nn.ReLU(inplace=True)]
+        else:
+            raise ValueError(f"stem_stride must be 2 or 4, not {stem_stride}")
+        self.stem = nn.Sequential(*layers)
         stages, c = [], stem
         for w, n in zip(widths, blocks):
             layers = [BasicBlock(c, w, 2)] + [BasicBlock(w, w) for _ in range(n - 1)]
@@ -130,10 +139,12 @@ class Detector(nn.Module):
 
     Args:
         input_size: (W, H) network input in pixels, multiples of ``out_stride``.
-        stem: channels of the stride-2 stem.
+        stem: channels of the stem.
+        stem_stride: 2 or 4, the stem's stride (4 for high input resolutions).
         widths: channels of the four stages (strides 4, 8, 16, 32).
         blocks: basic blocks per stage.
-        out_stride: 4 or 8, stride of the output grid.
+        out_stride: stride of the output grid: 2 or 4 times stem_stride (4 or 8 with the
+            default stem).
         head_width: channels of the neck and the heads.
         n_categories: object categories C.
         human_mean_dims: (3,) mean human box dims in metres (training split).
@@ -145,6 +156,7 @@ class Detector(nn.Module):
         self,
         input_size: tuple[int, int] = (160, 120),
         stem: int = 16,
+        stem_stride: int = 2,
         widths: tuple[int, ...] = (24, 48, 96, 160),
         blocks: tuple[int, ...] = (1, 1, 1, 1),
         out_stride: int = 8,
@@ -156,8 +168,9 @@ class Detector(nn.Module):
     ):
         super().__init__()
         w, h = (int(s) for s in input_size)
-        if out_stride not in (4, 8):
-            raise ValueError(f"out_stride must be 4 or 8, not {out_stride}")
+        if out_stride not in (2 * stem_stride, 4 * stem_stride):
+            raise ValueError(f"out_stride must be {2 * stem_stride} or {4 * stem_stride} with stem_stride {stem_stride}, "
+                             f"not {out_stride}")
         if w % out_stride or h % out_stride:
             raise ValueError(f"input_size {input_size}: width and height must be multiples of out_stride {out_stride}")
         self.input_size = (w, h)
@@ -165,8 +178,8 @@ class Detector(nn.Module):
         self.n_categories = n_categories
         self.log_depth_mean = float(log_depth_mean)
         widths, blocks = tuple(widths), tuple(blocks)
-        self.backbone = Backbone(stem, widths, blocks)
-        self._first = 0 if out_stride == 4 else 1  # first backbone stage the neck reads
+        self.backbone = Backbone(stem, widths, blocks, stem_stride)
+        self._first = 0 if out_stride == 2 * stem_stride else 1  # first backbone stage the neck reads
         self.lateral = nn.ModuleList([nn.Conv2d(c, head_width, 1) for c in widths[self._first:]])
         self.smooth = nn.Sequential(nn.Conv2d(head_width + 2, head_width, 3, 1, 1, bias=False), _bn(head_width),
                                     nn.ReLU(inplace=True))

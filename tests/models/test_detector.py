@@ -14,9 +14,9 @@ def _input(model, b=2, seed=0):
     return torch.randn(b, 5, h, w, generator=torch.Generator().manual_seed(seed))
 
 
-@pytest.mark.parametrize("stride", [4, 8])
-def test_output_shapes_follow_the_docstring(stride):
-    model = Detector(**SMALL, out_stride=stride).eval()
+@pytest.mark.parametrize("stem_stride,stride", [(2, 4), (2, 8), (4, 8), (4, 16)])
+def test_output_shapes_follow_the_docstring(stem_stride, stride):
+    model = Detector(**SMALL, stem_stride=stem_stride, out_stride=stride).eval()
     out = model(_input(model, b=3))
     gh, gw = 48 // stride, 64 // stride
     assert model.grid_size == (gw, gh)
@@ -39,6 +39,8 @@ def test_input_size_not_a_multiple_of_16_works_and_wrong_input_is_refused():
         model(torch.zeros(1, 3, 24, 40))
     with pytest.raises(ValueError, match="multiples of out_stride"):
         Detector(**{**SMALL, "input_size": (60, 48)})
+    with pytest.raises(ValueError, match="out_stride must be 8 or 16"):
+        Detector(**SMALL, stem_stride=4, out_stride=4)
     with pytest.raises(ValueError, match="object_mean_dims"):
         Detector(**SMALL, object_mean_dims=((0.1, 0.2, 0.3),))
 
