@@ -87,9 +87,11 @@ profiles:
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
+    train_detector: {epochs: 40, eval_every: 2}
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
+    train_detector: {input_width: 320, input_height: 240, stem_stride: 4, widths: [32, 64, 128, 256], head_width: 96, epochs: 80}
     sdf: {resolution: 64}
     train_pvqvae: {n_codes: 512, code_dim: 256, encoder: conv, enc_width: 64, dec_channels: 128, dec_upsample: 2, mlp_hidden: 128, steps: 40000, batch_size: 32, points_per_shape: 16384, eval_every: 2000, val_max: 256, save_every: 1000}
     train_decoder: {order: random, d_model: 768, n_heads: 12, n_layers: 12, d_ff: 256, dropout: 0.1, token_dim: 256, image_channels: 256, pose_dim: 128, cnn_widths: [64, 128, 256, 512], cnn_blocks: 2, input_width: 320, input_height: 240, steps: 100000, batch_size: 32, lr: 1.0e-4, warmup: 2000, eval_every: 5000, val_max: 1000}
