@@ -65,57 +65,90 @@ def _identity():
     return Similarity(1.0, np.eye(3), np.zeros(3))
 
 
+class GTSurface:
+    """Distances of reconstructions to one GT mesh by the protocol of scoring.mesh_distance (same
+    numbers, bit for bit: tested), sharing the GT samples and their KD-tree between the methods
+    of a frame instead of rebuilding them for every Chamfer and F-score.
+
+    mesh_distance draws the prediction's samples from the generator, then the GT's. Every call
+    here starts a fresh generator from ``seed``; the prediction's draws consume a fixed number of
+    values whatever its mesh, so the GT samples are the same for every method and are drawn once.
+    """
+
+    def __init__(self, vertices, faces, seed, n: int, threshold: float):
+        self.mesh, self.seed, self.n, self.threshold = (vertices, faces), seed, int(n), float(threshold)
+        self.points = self.tree = None
+
+    def distance(self, pred: tuple, transform=None) -> dict:
+        """{"chamfer_cm", "fscore"} of a (vertices, faces) prediction, ``transform`` applied to it."""
+        import numpy as np
+        from scipy.spatial import cKDTree
+
+        from hoi_pipeline.geometry.chamfer import sample_surface
+        from hoi_pipeline.geometry.procrustes import apply_similarity
+
+        rng = np.random.default_rng(self.seed)
+        p = sample_surface(*pred, self.n, rng)
+        if self.points is None:
+            self.points = sample_surface(*self.mesh, self.n, rng)
+            self.tree = cKDTree(self.points)
+        if transform is not None:
+            p = apply_similarity(p, transform)
+        d_pg = self.tree.query(p)[0]
+        d_gp = cKDTree(p).query(self.points)[0]
+        precision, recall = float((d_pg <= self.threshold).mean()), float((d_gp <= self.threshold).mean())
+        f = 0.0 if precision + recall == 0.0 else 2.0 * precision * recall / (precision + recall)
+        return {"chamfer_cm": 100.0 * float(d_pg.mean() + d_gp.mean()), "fscore": f}
+
+
 def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
     """Every number of one frame (runs on a worker; the item carries its meshes by value)."""
-    import numpy as np
-
     from hoi_pipeline import scoring
     from hoi_pipeline.geometry.sdf import MeshError
 
-    def rng():  # a fresh stream per mesh pair: every method sees the same GT samples
-        return np.random.default_rng([seed, item["index"]])
-
+    stream = [seed, item["index"]]  # every mesh pair starts from it: one set of GT samples per frame
     nan = float("nan")
     out = {k: nan for k in ("object_chamfer_cm", "object_fscore", "object_oracle_chamfer_cm", "human_chamfer_cm",
                             "human_fscore", "box_chamfer_cm", "box_fscore", "category_mean_chamfer_cm",
                             "category_mean_fscore")}
     errors = []
-    gt_obj = (item["gt_vertices"], item["gt_faces"])
     body_faces = item["body_faces"]
     pred_body, gt_body = item["pred_body"], item["gt_body"]
     # the human stage's body against the GT body, after their Procrustes
     try:
         t_h = scoring.body_alignment(pred_body, gt_body)
-        d = scoring.mesh_distance((pred_body, body_faces), (gt_body, body_faces), rng(), t_h, samples, threshold)
+        d = GTSurface(gt_body, body_faces, stream, samples, threshold).distance((pred_body, body_faces), t_h)
         out["human_chamfer_cm"], out["human_fscore"] = d["chamfer_cm"], d["fscore"]
     except (ValueError, MeshError) as e:
         t_h = None
         errors.append(f"human: {e}")
     # the alignment the objects get: identity for GT bodies, the body Procrustes otherwise
-    if item["box_mode"] == "gt":
-        transform = _identity()
-    else:
-        transform = t_h
+    transform = _identity() if item["box_mode"] == "gt" else t_h
     if transform is None:
         errors.append("object: no body alignment")
         return {**out, "error": f"frame {item['index']}: " + "; ".join(errors)}
+    gt = GTSurface(item["gt_vertices"], item["gt_faces"], stream, samples, threshold)
 
-    def dist(mesh):
-        return scoring.mesh_distance(mesh, gt_obj, rng(), transform, samples, threshold)
+    def dist(name: str, mesh):
+        try:
+            return gt.distance(mesh, transform)
+        except MeshError as e:
+            errors.append(f"{name}: {e}")
+            return {"chamfer_cm": nan, "fscore": nan}
 
     if item["pred"] is not None:
-        d = dist(item["pred"])
+        d = dist("object", item["pred"])
         out["object_chamfer_cm"], out["object_fscore"] = d["chamfer_cm"], d["fscore"]
         best = d["chamfer_cm"]
         for other in item["others"]:
-            best = min(best, dist(other)["chamfer_cm"])
+            best = min(best, dist("object (other sample)", other)["chamfer_cm"])
         out["object_oracle_chamfer_cm"] = best
     else:
         errors.append(f"object: {item['pred_error']}")
-    d = dist(scoring.box_mesh(*item["box"]))
+    d = dist("box", scoring.box_mesh(*item["box"]))
     out["box_chamfer_cm"], out["box_fscore"] = d["chamfer_cm"], d["fscore"]
     if item["mean"] is not None:
-        d = dist(item["mean"])
+        d = dist("category mean", item["mean"])
         out["category_mean_chamfer_cm"], out["category_mean_fscore"] = d["chamfer_cm"], d["fscore"]
     else:
         errors.append(f"category mean: {item['mean_error']}")
@@ -132,8 +165,9 @@ def _upstream_group(folder: Path, manifest: dict, stage: str):
     return zarr.open_group(str(path), mode="r")
 
 
-def _frame_items(data, mesh, human, split: str, rows, with_others: bool):
-    """Per-frame items for :func:`score_one`, frames ``rows``."""
+def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
+    """Per-frame items for :func:`score_one`, frames ``rows`` (a contiguous range: the per-frame
+    arrays are read as one slice each, not row by row through their chunks)."""
     import numpy as np
 
     from stages.mesh import row_mesh
@@ -143,27 +177,30 @@ def _frame_items(data, mesh, human, split: str, rows, with_others: bool):
     voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
     body_faces = np.asarray(data["body/faces"][:])
     n, S = mesh["object/ok"].shape
-    ok, selected = np.asarray(mesh["object/ok"][:]), np.asarray(mesh["selected"][:])
-    mean_ok = np.asarray(mesh["category_mean/ok"][:])
-    box = [np.asarray(mesh[f"box/{f}"][:], np.float64) for f in ("center", "dims", "R")]
+    a, b = rows.start, rows.stop
+    ok, selected = np.asarray(mesh["object/ok"][a:b]), np.asarray(mesh["selected"][a:b])
+    mean_ok = np.asarray(mesh["category_mean/ok"][a:b])
+    box = [np.asarray(mesh[f"box/{f}"][a:b], np.float64) for f in ("center", "dims", "R")]
     box_mode = mesh.attrs["box_mode"]
-    for i in rows:
-        i = int(i)
-        si = int(g["shape_index"][i])
+    frame = {f: np.asarray(g[f][a:b]) for f in ("shape_index", "object_R", "object_t", "R_cw")}
+    gt_bodies = np.asarray(g["human_vertices"][a:b], np.float64)
+    pred_bodies = np.asarray(human["vertices"][a:b], np.float64)
+    errors = [str(e) for e in np.asarray(mesh["object/error"][a * S:b * S]).tolist()]
+    for j, i in enumerate(rows):
+        si = int(frame["shape_index"][j])
         v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
-        Ro, to = np.asarray(g["object_R"][i], np.float64), np.asarray(g["object_t"][i], np.float64)
-        sel = int(selected[i])
-        yield {"index": i, "box_mode": box_mode, "up": np.asarray(g["R_cw"][i], np.float64)[:, 2],
+        Ro, to = frame["object_R"][j].astype(np.float64), frame["object_t"][j].astype(np.float64)
+        sel = int(selected[j])
+        yield {"index": i, "box_mode": box_mode, "up": frame["R_cw"][j].astype(np.float64)[:, 2],
                "gt_vertices": v @ Ro.T + to, "gt_faces": np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
-               "gt_body": np.asarray(g["human_vertices"][i], np.float64),
-               "pred_body": np.asarray(human["vertices"][i], np.float64), "body_faces": body_faces,
+               "gt_body": gt_bodies[j], "pred_body": pred_bodies[j], "body_faces": body_faces,
                "pred": row_mesh(mesh, "object", i * S + sel) if sel >= 0 else None,
-               "pred_error": "" if sel >= 0 else "; ".join(str(mesh["object/error"][i * S + s]) for s in range(S)),
+               "pred_error": "" if sel >= 0 else "; ".join(errors[j * S:(j + 1) * S]),
                "others": [row_mesh(mesh, "object", i * S + s) for s in range(S)
-                          if with_others and s != sel and ok[i, s]],
-               "box": (box[0][i], box[1][i], box[2][i]),
-               "mean": row_mesh(mesh, "category_mean", i) if mean_ok[i] else None,
-               "mean_error": "" if mean_ok[i] else str(mesh["category_mean/error"][i])}
+                          if with_others and s != sel and ok[j, s]],
+               "box": (box[0][j], box[1][j], box[2][j]),
+               "mean": row_mesh(mesh, "category_mean", i) if mean_ok[j] else None,
+               "mean_error": "" if mean_ok[j] else str(mesh["category_mean/error"][i])}
 
 
 def _stats(values) -> dict:
@@ -301,7 +338,7 @@ def run(ctx, p: Params) -> dict:
     picks = sorted(set(np.linspace(0, n - 1, min(p.figures, n)).round().astype(int).tolist())) if n and p.figures \
         else []
     for i in picks:
-        item = next(_frame_items(data, mesh, human, p.split, [i], False))
+        item = next(_frame_items(data, mesh, human, p.split, range(i, i + 1), False))
         figure(item, np.asarray(g["image"][i]), np.asarray(g["K"][i], np.float64), p.figure_size,
                ctx.output_path(f"figures/frame_{i:04d}.png"), rows[i])
     summary["figures"] = [f"figures/frame_{i:04d}.png" for i in picks]
@@ -403,6 +440,6 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     split = g.attrs["split"]
     rows = json.loads((folder / "results.json").read_text())["frames"]
     row = {k: (float("nan") if v is None else v) for k, v in rows[sample].items()}
-    item = next(_frame_items(data, mesh, human, split, [sample], False))
+    item = next(_frame_items(data, mesh, human, split, range(sample, sample + 1), False))
     figure(item, np.asarray(data[split]["image"][sample]), np.asarray(data[split]["K"][sample], np.float64),
            params.figure_size, Path(png), row)

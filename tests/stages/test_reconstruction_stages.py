@@ -373,3 +373,24 @@ def test_inspect_pictures_of_the_four_stages(tiny, scored, tmp_path):
 def test_a_split_mismatch_is_refused_before_anything_runs_wrong(tiny, scored):
     with pytest.raises(PipelineError, match="detect ran on split 'test'"):
         tiny.run("decode", sets=["decode.split=val", "decode.box_mode=predicted"])
+
+
+def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance():
+    import trimesh
+
+    from hoi_pipeline import scoring
+    from hoi_pipeline.geometry.procrustes import Similarity
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+    from stages.score import GTSurface
+
+    gt = trimesh.creation.icosphere(2, radius=0.3)
+    gt = (np.asarray(gt.vertices) + [0.0, 0.0, 2.0], np.asarray(gt.faces))
+    t = Similarity(0.9, axis_angle_to_matrix(np.array([0.0, 0.4, 0.1])), np.array([0.05, 0.0, 0.1]))
+    surface = GTSurface(*gt, [3, 7], 4000, 0.05)
+    for pred, transform in ((trimesh.creation.box((0.5, 0.4, 0.3)), None), (trimesh.creation.capsule(0.3, 0.2), t),
+                            (trimesh.creation.icosphere(1, radius=0.25), t)):
+        pred = (np.asarray(pred.vertices) + [0.0, 0.1, 2.0], np.asarray(pred.faces))
+        ours = surface.distance(pred, transform)
+        ref = scoring.mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
+        assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
+        assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
