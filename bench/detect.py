@@ -5,7 +5,10 @@ or a trained checkpoint given with --checkpoint. Timed per batch of 32 dataset-s
 (320 x 240 uint8, BEHAVE k1 intrinsics): resize to the network input, ray channels, forward
 pass and decoding of both boxes and the category (what `detect` does per batch, less reading
 the store). Best of a few repeats, after a warm-up, so that other load on a shared machine
-counts as little as possible. The last stdout line is the summary as JSON.
+counts as little as possible. It also times one thread: on a machine whose cores are busy
+with other jobs, two OpenMP threads wait on each other at every barrier and can be 5x slower
+than one, so the one-thread number shows what the model costs when the two-thread number is
+spoiled by load. The last stdout line is the summary as JSON.
 
 Run: python bench/detect.py [--checkpoint cache/train_detector/<key>/model.pt] [--threads 2]
 """
@@ -42,7 +45,6 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     if args.checkpoint:
         from hoi_pipeline import checkpoints
 
@@ -63,8 +65,13 @@ def main() -> None:
         detection.predict(model, small, K_net, batch_size=BATCH)
         return time.perf_counter() - t0, time.perf_counter() - t1
 
-    once()  # warm-up
-    runs = [once() for _ in range(args.repeats)]
+    def timed(threads: int) -> list[tuple[float, float]]:
+        torch.set_num_threads(threads)
+        once()  # warm-up
+        return [once() for _ in range(args.repeats)]
+
+    single = timed(1)
+    runs = timed(args.threads)
     total = min(r[0] for r in runs)
     model_only = min(r[1] for r in runs)
     result = {
@@ -72,11 +79,13 @@ def main() -> None:
         "params_M": round(sum(p.numel() for p in model.parameters()) / 1e6, 3),
         "images_per_s": round(BATCH / total, 1), "images_per_s_forward_decode": round(BATCH / model_only, 1),
         "images_per_s_median": round(BATCH / float(np.median([r[0] for r in runs])), 1),
+        "images_per_s_1_thread": round(BATCH / min(r[0] for r in single), 1),
         "target_images_per_s": 50, "meets_target": BATCH / total >= 50,
         "checkpoint": str(args.checkpoint) if args.checkpoint else None, "cpu": platform.processor() or platform.machine(),
     }
     print(f"detector {result['input_size'][0]}x{result['input_size'][1]}, batch {BATCH}, {args.threads} threads: "
-          f"{result['images_per_s']} images/s (forward + decode alone {result['images_per_s_forward_decode']})")
+          f"{result['images_per_s']} images/s (forward + decode alone {result['images_per_s_forward_decode']}; "
+          f"1 thread {result['images_per_s_1_thread']})")
     print(json.dumps(result))
 
 
