@@ -152,7 +152,7 @@ def _write_shapes(ctx, shapes: list[dict]) -> None:
         [s["category"] for s in shapes]
     ctx.array("shapes/split", (n,), "int8", attrs={"doc": "0 train, 1 val, 2 test, 3 extra corpus"})[:] = \
         [s["split"] for s in shapes]
-    ctx.array("shapes/shape_id", (n,), str, fill_value="")[:] = np.array([s["shape_id"] for s in shapes])
+    ctx.array("shapes/shape_id", (n,), str)[:] = np.array([s["shape_id"] for s in shapes])
 
 
 class _FrameWriter:

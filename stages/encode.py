@@ -69,14 +69,6 @@ def load_pvqvae(folder: Path, device: str = "cpu"):
     return shape_prior.load_model(ckpt, device), ckpt
 
 
-def _str_array(ctx, path: str, n: int):
-    group = ctx.output()
-    if path in group and group[path].shape == (n,):
-        return group[path]
-    if path in group:
-        del group[path]
-    return group.create_array(path, shape=(n,), dtype=str)
-
 
 def run(ctx, p: Params) -> dict:
     import numpy as np
@@ -111,7 +103,7 @@ def run(ctx, p: Params) -> dict:
     iou = ctx.array("iou", (n,), "float32", fill_value=float("nan"), attrs={"units": "1"})
     chamfer = ctx.array("chamfer_cm", (n,), "float32", fill_value=float("nan"),
                         attrs={"units": "cm", "doc": "pred->GT + GT->pred mean exact surface distance"})
-    error = _str_array(ctx, "error", n)
+    error = ctx.array("error", (n,), str)
     ctx.array("split", (n,), "int8")[:] = split
     ctx.array("category", (n,), "int16")[:] = category
     err = np.array(["" if o else f"shape {i} ({ids[i]}): no SDF grid" for i, o in enumerate(ok)], dtype=object)

@@ -102,14 +102,6 @@ def category_mean_grids(sdf_group, categories) -> tuple[dict, dict]:
     return grids, missing
 
 
-def _str_array(ctx, path: str, n: int):
-    group = ctx.output()
-    if path in group and group[path].shape == (n,):
-        return group[path]
-    if path in group:
-        del group[path]
-    return group.create_array(path, shape=(n,), dtype=str)
-
 
 def _write_ragged(ctx, prefix: str, results: list[dict]) -> None:
     import numpy as np
@@ -179,12 +171,12 @@ def run(ctx, p: Params) -> dict:
                       "padding": padding, "strategy": attrs.get("strategy"), "decode_resolution": attrs.get("resolution")})
     _write_ragged(ctx, "object", results)
     ctx.array("object/ok", (n, S), "bool")[:] = ok
-    _str_array(ctx, "object/error", n * S)[:] = np.array(errors if errors else [], dtype=str)
+    ctx.array("object/error", (n * S,), str)[:] = np.array(errors if errors else [], dtype=str)
     ctx.array("object/log_prob", (n, S), "float64", attrs={"units": "nats", "doc": "decode's, sorted"})[:] = log_prob
     ctx.array("selected", (n,), "int16", attrs={"doc": "most likely sample with a surface; -1: none"})[:] = selected
     _write_ragged(ctx, "category_mean", base_results)
     ctx.array("category_mean/ok", (n,), "bool")[:] = np.array([r["ok"] for r in base_results], bool)
-    _str_array(ctx, "category_mean/error", n)[:] = np.array([r["error"] for r in base_results], dtype=str)
+    ctx.array("category_mean/error", (n,), str)[:] = np.array([r["error"] for r in base_results], dtype=str)
     for f, a in (("center", centre), ("dims", dims), ("R", R)):
         ctx.array(f"box/{f}", a.shape, "float32", attrs={"units": "m" if f != "R" else "1",
                                                          "frame": "camera", "doc": "decode's box"})[:] = a

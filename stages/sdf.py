@@ -73,14 +73,6 @@ def compute_one(item: dict, resolution: int, padding: float, tau: float) -> dict
             "box_dims": s.box_dims, "ok": True, "has_surface": has_surface, "error": ""}
 
 
-def _str_array(ctx, path: str, n: int):
-    group = ctx.output()
-    if path in group and group[path].shape == (n,):
-        return group[path]
-    if path in group:
-        del group[path]
-    return group.create_array(path, shape=(n,), dtype=str)
-
 
 def run(ctx, p: Params) -> dict:
     import time
@@ -107,7 +99,7 @@ def run(ctx, p: Params) -> dict:
     dims = ctx.array("box_dims", (n, 3), "float32", attrs={"units": "m", "frame": "object canonical"})
     ok = ctx.array("ok", (n,), "bool")
     has_surface = ctx.array("has_surface", (n,), "bool")
-    error = _str_array(ctx, "error", n)
+    error = ctx.array("error", (n,), str)
 
     def write(start: int, results: list) -> None:
         stop = start + len(results)
@@ -125,7 +117,7 @@ def run(ctx, p: Params) -> dict:
     seconds = time.perf_counter() - t0
 
     # Pass-through of what downstream stages need without reading the dataset.
-    _str_array(ctx, "shape_id", n)[:] = ids
+    ctx.array("shape_id", (n,), str)[:] = ids
     ctx.array("category", (n,), "int16")[:] = np.asarray(shapes["category"][:])
     ctx.array("split", (n,), "int8", attrs={"values": "0 train, 1 val, 2 test, 3 extra (training only)"})[:] = \
         np.asarray(shapes["split"][:])

@@ -73,19 +73,24 @@ class StageContext:
               attrs: dict | None = None, fill_value: Any = 0):
         """Create an output array, or reuse the one a killed run created with the same layout.
 
+        ``dtype=str`` makes a variable-length string array.
+
         Reuse matters for resuming: rows written by finished chunks must survive the rerun.
         """
         import numpy as np
 
         group = self.output()
-        shape, dtype = tuple(int(s) for s in shape), np.dtype(dtype)
+        shape = tuple(int(s) for s in shape)
+        text = dtype is str  # variable-length strings: zarr's string dtype, "" as fill
+        dtype = str if text else np.dtype(dtype)
         if path in group:
             arr = group[path]
-            if tuple(arr.shape) == shape and arr.dtype == dtype:
+            same_dtype = arr.dtype.kind == "T" if text else arr.dtype == dtype
+            if tuple(arr.shape) == shape and same_dtype:
                 return arr
             del group[path]
         arr = group.create_array(path, shape=shape, dtype=dtype, chunks=tuple(chunks) if chunks else "auto",
-                                 fill_value=fill_value)
+                                 fill_value="" if text else fill_value)
         if attrs:
             arr.attrs.update(attrs)
         return arr
