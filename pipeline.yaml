@@ -88,6 +88,7 @@ profiles:
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
     train_detector: {epochs: 40, eval_every: 2}
+    train_human: {steps: 8000, eval_every: 500}  # 0.24-0.43 s/step on one busy core: 35-57 min
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}

@@ -52,7 +52,7 @@ class Params:
     split: str = "test"
     seed: int = param(0, help="seeds the Chamfer surface samples")
     crop_source: str = param("", help="'' = as trained | box | mask")
-    align_steps: int = param(100, help="Adam steps of the alignment")
+    align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
     chamfer_samples: int = param(10_000, help="surface samples per mesh for the Chamfer metric")

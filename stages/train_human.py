@@ -53,17 +53,19 @@ class Params:
     jitter_scale: float = 0.1
     jitter_shift: float = 0.1
     colour_jitter: float = 0.2
+    flip: bool = param(True, help="mirror half the crops left-right (pose with left and right swapped)")
     w_root: float = 1.0
     w_bones: float = 1.0
     w_phenotypes: float = 1.0
     w_cam: float = 1.0
-    w_joints: float = param(1.0, help="root-relative 3D joints + keypoints through Anny (L1, metres)")
+    w_joints: float = param(1.0, help="root-relative 3D joints, keypoints, vertices through Anny (L1, metres)")
     w_joints2d: float = param(1.0, help="their weak-perspective 2D positions (L1, normalised crop units)")
     body_batch: int = param(8, help="samples per step posed through Anny for the joint losses (0 = off)")
-    vertex_stride: int = param(20, help="every k-th GT vertex joins joints and keypoints in the weak-camera fit")
+    vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints in the weak-camera fit and joint losses")
     eval_every: int = param(250, help="steps between validation passes (the best one is kept)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    threads: int = param(1, hashed=False, help="torch CPU threads (0 = torch's default). On the shared 2-core "
+                         "machine 2 threads made a step 13x slower than 1")
 
 
 def _check(p: Params) -> None:
@@ -138,9 +140,9 @@ def run(ctx, p: Params) -> dict:
     model.set_output_bias(mean["root_6d"], mean["bones_6d"], mean["phenotypes"], mean["cam"])
     cfg = fitting.TrainConfig(
         steps=p.steps, batch_size=p.batch_size, lr=p.lr, lr_end=p.lr_end, weight_decay=p.weight_decay,
-        jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, w_root=p.w_root,
+        jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, flip=p.flip, w_root=p.w_root,
         w_bones=p.w_bones, w_phenotypes=p.w_phenotypes, w_cam=p.w_cam, w_joints=p.w_joints,
-        w_joints2d=p.w_joints2d, body_batch=p.body_batch, eval_every=p.eval_every,
+        w_joints2d=p.w_joints2d, body_batch=p.body_batch, vertex_stride=p.vertex_stride, eval_every=p.eval_every,
         log_every=max(1, min(100, p.steps // 10)))
     body = get_body(device) if p.body_batch > 0 or val is not None else None
     ctx.log(f"training on {len(train)} frames ({0 if val is None else len(val)} val) at {p.input_size} px on {device}")

@@ -551,30 +551,86 @@ class TrainConfig:
     jitter_scale: float = 0.1  # crop half-extent x U(1 - j, 1 + j)
     jitter_shift: float = 0.1  # crop centre moved by U(-j, j) x half-extent per axis
     colour: float = 0.2  # per-channel gain U(1 - c, 1 + c), brightness shift U(-c/2, c/2)
+    flip: bool = True  # mirror half the crops left-right (image, pose with L/R swapped, camera)
     w_root: float = 1.0
     w_bones: float = 1.0
     w_phenotypes: float = 1.0
     w_cam: float = 1.0
-    w_joints: float = 1.0  # root-relative 3D joints and keypoints through Anny (metres, L1)
-    w_joints2d: float = 1.0  # weak-perspective 2D joints and keypoints (normalised crop coords, L1)
+    w_joints: float = 1.0  # root-relative 3D target points through Anny (metres, L1)
+    w_joints2d: float = 1.0  # their weak-perspective 2D positions (normalised crop coords, L1)
+    vertex_stride: int = 20  # of the target points (build_crop_set's)
     body_batch: int = 8  # samples per step posed through Anny for the joint losses; 0 = off
     eval_every: int = 200
     log_every: int = 50
 
 
+MIRROR = np.diag([-1.0, 1.0, 1.0])
+"""Reflection of x: in a crop camera a left-right image flip, in Anny's body frame the mirror across
+the sagittal plane (the body's left side is +X)."""
+
+
+@dataclass(frozen=True)
+class MirrorMaps:
+    """Index maps of the left-right mirror of an Anny body (Anny is symmetric to 0.4 mm).
+
+    bones (J,): MAIN_BONES index of each bone's mirror; keypoints (23,): the same for the COCO +
+    feet keypoints; vertices (V,) or None: each vertex's mirror (nearest mirrored vertex of the
+    identity pose).
+    """
+
+    bones: np.ndarray
+    keypoints: np.ndarray
+    vertices: np.ndarray | None
+
+    def point_index(self, n_joints: int, n_keypoints: int, vertex_stride: int, flipped: bool) -> np.ndarray:
+        """Indices into concat(joints, keypoints, all vertices) of the target points
+        (target_points()) of a body, or of its mirror image when ``flipped``."""
+        n_vertices = len(self.vertices) if self.vertices is not None else 0
+        j, k, v = np.arange(n_joints), np.arange(n_keypoints), np.arange(0, n_vertices, vertex_stride)
+        if flipped:
+            j, k, v = self.bones[j], self.keypoints[k], self.vertices[v]
+        return np.concatenate([j, n_joints + k, n_joints + n_keypoints + v])
+
+
+def mirror_maps(body=None) -> MirrorMaps:
+    """MirrorMaps from the bone and keypoint names, and the vertex map from ``body`` when given."""
+    from hoi_pipeline.body.anny_body import MAIN_BONES
+
+    def swap(name: str) -> str:
+        return name.replace(".L", ".X").replace(".R", ".L").replace(".X", ".R").replace(
+            "left_", "X_").replace("right_", "left_").replace("X_", "right_")
+
+    bones = np.array([MAIN_BONES.index(swap(b)) for b in MAIN_BONES])
+    if body is None:
+        return MirrorMaps(bones, np.arange(23), None)
+    from scipy.spatial import cKDTree
+
+    names = list(body.keypoint_names)
+    keypoints = np.array([names.index(swap(k)) for k in names])
+    verts = body(body.identity_params()).vertices[0].detach().cpu().double().numpy()
+    _, vertices = cKDTree(verts).query(verts @ MIRROR)
+    return MirrorMaps(bones, keypoints, vertices.astype(np.int64))
+
+
 def sample_batch(data: CropSet, index: np.ndarray, size: int, jitter: bool, cfg: TrainConfig,
-                 generator) -> tuple[np.ndarray, dict]:
+                 generator, mirror: MirrorMaps | None = None) -> tuple[np.ndarray, dict]:
     """Network crops (B, S, S, 3) uint8 and targets (dict of float64 arrays) for frames ``index``.
 
     With ``jitter`` the crop's scale and centre are drawn from the torch ``generator``; targets
-    follow the jittered crop exactly (its rotation and weak camera).
+    follow the jittered crop exactly (its rotation and weak camera). With ``jitter``, cfg.flip and
+    ``mirror``, half the samples are mirrored: the crop flipped left-right, the root rotation
+    M R M, the bones M D M with left and right swapped, tx negated, the target points' x negated
+    and ``point_index`` naming, for each target point, the predicted point it must match (the
+    mirror's joint, keypoint or vertex).
     """
     import torch
 
     B = len(index)
-    u = torch.rand(B, 3, generator=generator, dtype=torch.float64).numpy() * 2 - 1 if jitter else np.zeros((B, 3))
+    u = torch.rand(B, 4, generator=generator, dtype=torch.float64).numpy() * 2 - 1 if jitter else np.zeros((B, 4))
+    flips = (u[:, 3] > 0) if (jitter and cfg.flip and mirror is not None) else np.zeros(B, bool)
     crops_u8 = np.empty((B, size, size, 3), np.uint8)
     root6, cams, Rs = np.empty((B, 3, 3)), np.empty((B, 3)), []
+    points = np.empty((B,) + data.points.shape[1:], np.float32)
     for b, i in enumerate(index):
         pre = data.crops[i]
         h = data.half_extent[i] * (1 + cfg.jitter_scale * u[b, 0])
@@ -585,9 +641,20 @@ def sample_batch(data: CropSet, index: np.ndarray, size: int, jitter: bool, cfg:
         crops_u8[b] = warp_crop(data.images[i], inner)
         full = Crop(K=local.K, R=pre.R @ local.R, size=size, K_image=pre.K_image)
         root6[b], cams[b] = crop_targets(full, data.root_R[i], data.root_t[i], data.points[i])
+        points[b] = (data.points[i] - data.root_t[i]) @ full.R  # root-relative, crop frame
         Rs.append(full.R)
-    targets = {"root_R": root6, "cam": cams, "bones_R": data.bone_R[index], "phenotypes": data.phenotypes[index],
-               "crop_R": np.stack(Rs)}
+    bones = data.bone_R[index].copy()
+    for b in np.flatnonzero(flips):
+        crops_u8[b] = crops_u8[b, :, ::-1]
+        root6[b] = MIRROR @ root6[b] @ MIRROR
+        bones[b] = MIRROR @ bones[b][mirror.bones] @ MIRROR
+        cams[b, 1] *= -1
+        points[b, :, 0] *= -1
+    targets = {"root_R": root6, "cam": cams, "bones_R": bones, "phenotypes": data.phenotypes[index],
+               "crop_R": np.stack(Rs), "points": points, "flipped": flips}
+    if mirror is not None and mirror.vertices is not None:
+        targets["point_index"] = np.stack([mirror.point_index(bones.shape[1], 23, cfg.vertex_stride, bool(f))
+                                           for f in flips])
     return crops_u8, targets
 
 
@@ -608,8 +675,10 @@ def regressor_loss(pred: dict, tgt: dict, cfg: TrainConfig, body=None) -> tuple[
     Parameters: squared Frobenius error of the root and bone rotation matrices, L1 of the
     phenotypes, L1 of (log s, tx, ty). With ``body`` and cfg.body_batch > 0, the first
     body_batch samples are posed through Anny (root at the origin of the crop frame) and add
-    L1 on root-relative 3D joints + keypoints (metres) and on their weak-perspective 2D
-    positions (normalised crop coordinates).
+    L1 on the root-relative 3D target points (joints, keypoints, every vertex_stride-th vertex:
+    target_points(), against the GT's ``tgt["points"]``, metres) and on their weak-perspective 2D
+    positions (normalised crop coordinates, the GT's under the target camera); cfg.vertex_stride
+    must be the stride the CropSet was built with.
     """
     import torch
 
@@ -625,10 +694,16 @@ def regressor_loss(pred: dict, tgt: dict, cfg: TrainConfig, body=None) -> tuple[
     if body is not None and n > 0:
         zero = torch.zeros(n, 3, dtype=pred["root_R"].dtype, device=pred["root_R"].device)
         p = pose_in_frame(body, pred["root_R"][:n], zero, pred["bones_R"][:n], pred["phenotypes"][:n])
-        with torch.no_grad():
-            g = pose_in_frame(body, tgt["root_R"][:n], zero, tgt["bones_R"][:n], tgt["phenotypes"][:n])
-        pj = torch.cat([p.joints, p.keypoints], 1)
-        gj = torch.cat([g.joints, g.keypoints], 1)
+        gj = tgt["points"][:n]
+        if "point_index" in tgt:  # the predicted point each target point matches (mirrored samples)
+            every = torch.cat([p.joints, p.keypoints, p.vertices], 1)
+            index = tgt["point_index"][:n].long()
+            pj = every.gather(1, index[..., None].expand(-1, -1, 3))
+        else:
+            pj = target_points(p.joints, p.keypoints, p.vertices, cfg.vertex_stride)
+        if pj.shape != gj.shape:
+            raise ValueError(f"target points {tuple(gj.shape)} do not match vertex_stride {cfg.vertex_stride} "
+                             f"({tuple(pj.shape)}): build the CropSet with the same stride")
         parts["joints"] = (pj - gj).abs().sum(-1).mean()
         parts["joints2d"] = (weak_project(pj, pred["cam"][:n]) - weak_project(gj, tgt["cam"][:n])).abs().sum(-1).mean()
         weights["joints"], weights["joints2d"] = cfg.w_joints, cfg.w_joints2d
@@ -671,8 +746,8 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
                     body=None, log: Callable[[str], None] = print) -> TrainResult:
     """Train ``model`` (a HumanRegressor) on ``train``; keep the state best on ``val``.
 
-    Adam with cosine decay from cfg.lr to cfg.lr_end over cfg.steps; batches, jitter and colour
-    augmentation all drawn from the torch ``generator`` (same seed -> same run on a CPU). Every
+    Adam with cosine decay from cfg.lr to cfg.lr_end over cfg.steps; batches, jitter, flips and
+    colour augmentation all drawn from the torch ``generator`` (same seed -> same run on a CPU). Every
     cfg.eval_every steps (and at the end) the model is scored on ``val``: mean root-relative joint
     error in cm (MPJPE through Anny when ``body`` is given, else the parameter loss), lower is
     better. Without val the last state is kept.
@@ -688,15 +763,17 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
     best = (math.inf, -1, copy.deepcopy(model.state_dict()))
     start = time.perf_counter()
     running: dict[str, float] = {}
+    mirror = mirror_maps(body) if cfg.flip else None
     for step in range(cfg.steps):
         model.train()
         for g in opt.param_groups:
             g["lr"] = cfg.lr_end + 0.5 * (cfg.lr - cfg.lr_end) * (1 + math.cos(math.pi * step / max(cfg.steps - 1, 1)))
         index = torch.randint(len(train), (cfg.batch_size,), generator=generator).numpy()
-        crops, tgt = sample_batch(train, index, size, True, cfg, generator)
+        crops, tgt = sample_batch(train, index, size, True, cfg, generator, mirror)
         x = torch.as_tensor(crops).permute(0, 3, 1, 2).float().div_(255.0)
         x = _colour_augment(x, generator, cfg.colour).to(device)
-        tgt_t = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in tgt.items()}
+        tgt_t = {k: torch.as_tensor(v, dtype=torch.int64 if k == "point_index" else torch.float32, device=device)
+                 for k, v in tgt.items()}
         loss, parts = regressor_loss(model(x), tgt_t, cfg, body)
         opt.zero_grad()
         loss.backward()
@@ -739,7 +816,8 @@ def evaluate_regressor(model, data: CropSet, cfg: TrainConfig, device: str = "cp
         with torch.no_grad():
             pred = model(x)
             if body is None:
-                tgt_t = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in tgt.items()}
+                tgt_t = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in tgt.items()
+                         if k != "point_index"}
                 total += float(regressor_loss(pred, tgt_t, TrainConfig(body_batch=0))[0]) * len(index)
             else:
                 zero = torch.zeros(len(index), 3, device=pred["root_R"].device)

@@ -218,7 +218,7 @@ def _toy_crop_set(n: int, size: int, rng) -> F.CropSet:
         root_R.append(axis_angle_to_matrix(np.array([-np.pi / 2, 0, 0])) @ axis_angle_to_matrix(np.array([0, 0, rng.uniform(0, 6.3)])))
         root_t.append(T)
     root_R, root_t = np.stack(root_R), np.stack(root_t)
-    points = (root_t[:, None] + rng.normal(0, 0.3, (n, 40, 3))).astype(np.float32)
+    points = (root_t[:, None] + rng.normal(0, 0.3, (n, 21 + 23 + 686, 3))).astype(np.float32)  # vertex stride 20
     return F.CropSet(images=rng.integers(0, 255, (n, P, P, 3), dtype=np.uint8), crops=crops,
                      half_extent=np.array([P / (2 * c.K[0, 0]) / 1.25 for c in crops]), root_R=root_R, root_t=root_t,
                      bone_R=axis_angle_to_matrix(rng.normal(0, 0.3, (n, 21, 3))), phenotypes=rng.uniform(0, 1, (n, 6)),
@@ -234,7 +234,7 @@ def test_a_tiny_training_run_lowers_the_loss(body):
     m = F.mean_targets(data)
     model.set_output_bias(m["root_6d"], m["bones_6d"], m["phenotypes"], m["cam"])
     cfg = F.TrainConfig(steps=60, batch_size=8, lr=3e-3, body_batch=2, eval_every=30, log_every=1000,
-                        jitter_scale=0.0, jitter_shift=0.0, colour=0.0)
+                        jitter_scale=0.0, jitter_shift=0.0, colour=0.0, flip=False)  # noise images: memorise
     result = F.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(0), body=body, log=lambda s: None)
     loss = np.array(result.history["loss"])
     assert loss[-10:].mean() < 0.5 * loss[:5].mean()
@@ -294,3 +294,38 @@ def test_metrics_on_known_transforms(body):
     assert floor < 0.015
     bent = V + np.where(V[:, 2:3] > 0.3, [0.1, 0.0, 0.0], 0.0)  # the upper body shifted by 10 cm
     assert F.chamfer_after_procrustes(bent, V, faces, np.random.default_rng(0)) > floor + 0.01
+
+
+def test_mirrored_samples_are_the_mirror_image_of_the_body(body):
+    """A flipped sample's targets, posed through Anny and gathered by point_index, give the GT
+    target points mirrored (Anny is left-right symmetric; this checks the L/R swap, M D M on the
+    bones, M R M on the root and the vertex map), and the flipped crop is the crop mirrored."""
+    rng = np.random.default_rng(11)
+    n = 2
+    R_c = np.stack([axis_angle_to_matrix(np.array([-np.pi / 2, 0.0, 0.0])) @
+                    axis_angle_to_matrix(np.array([0.0, 0.0, a])) for a in (0.5, 2.5)])
+    T = np.array([[0.3, 0.2, 3.0], [-0.4, 0.1, 2.5]])
+    bones = axis_angle_to_matrix(rng.normal(0, 0.3, (n, 21, 3)))
+    ph = rng.uniform(0.2, 0.8, (n, 6))
+    out = F.pose_in_frame(body, R_c, T, bones, ph)
+    V, J, KP = (x.double().numpy() for x in (out.vertices, out.joints, out.keypoints))
+    crops = [F.perspective_crop(project_points(V[i], K320), K320, 40, 1.5) for i in range(n)]
+    data = F.CropSet(images=rng.integers(0, 255, (n, 40, 40, 3), dtype=np.uint8), crops=crops,
+                     half_extent=np.array([40 / (2 * c.K[0, 0]) / 1.25 for c in crops]), root_R=R_c, root_t=T,
+                     bone_R=bones, phenotypes=ph, joints=J, points=F.target_points(J, KP, V, 20).astype(np.float32))
+    mirror = F.mirror_maps(body)
+    assert sorted(mirror.bones) == list(range(21)) and (mirror.bones[mirror.bones] == np.arange(21)).all()
+    cfg = F.TrainConfig(jitter_scale=0.0, jitter_shift=0.0)
+    plain, tgt0 = F.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(0), None)
+    for seed in range(20):  # find a draw that flips the first sample and not the second
+        crops_u8, tgt = F.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(seed), mirror)
+        if tgt["flipped"].tolist() == [True, False]:
+            break
+    np.testing.assert_array_equal(crops_u8[0], plain[0][:, ::-1])
+    np.testing.assert_array_equal(crops_u8[1], plain[1])
+    posed = F.pose_in_frame(body, tgt["root_R"], np.zeros((n, 3)), tgt["bones_R"], tgt["phenotypes"])
+    every = np.concatenate([x.double().numpy() for x in (posed.joints, posed.keypoints, posed.vertices)], 1)
+    gathered = np.take_along_axis(every, tgt["point_index"][..., None], 1)
+    assert np.abs(gathered - tgt["points"]).max() < 3e-3
+    np.testing.assert_allclose(tgt["points"][0, :, 0], -tgt0["points"][0, :, 0], atol=1e-6)
+    np.testing.assert_allclose(tgt["cam"][0], tgt0["cam"][0] * [1, -1, 1], atol=1e-12)
