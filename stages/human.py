@@ -170,15 +170,19 @@ def run(ctx, p: Params) -> dict:
             for name in arrays:
                 arrays[name][s:e] = res[name]
             if scorer is not None:
+                t = time.perf_counter()
                 scorer.add(s, e, res)
+                scoring[0] += time.perf_counter() - t
 
+    scoring = [0.0]  # seconds spent on metrics, kept out of the throughput
     align = {"steps": p.align_steps, "lr": p.align_lr, "vertex_stride": p.align_vertex_stride}
     fn = functools.partial(reconstruct_batch, digest, ckpt, p.device, p.threads, align)
     t1 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"human {p.split}")
-    seconds = crop_seconds + time.perf_counter() - t1
+    seconds = crop_seconds + time.perf_counter() - t1 - scoring[0]
     ctx.output().attrs.update({"split": p.split, "crop": {"size": size, "margin": margin, "source": source}})
     summary = {"split": p.split, "n": n, "crop_source": source, "seconds": round(seconds, 2),
+               "scoring_seconds": round(scoring[0], 2),
                "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
     residual = np.asarray(arrays["residual_px"][:], np.float64)
     summary["residual_px_median"] = float(np.median(residual)) if n else None

@@ -53,4 +53,4 @@ def test_overfits_four_crops():
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss) < 0.3 * first
+    assert float(loss.detach()) < 0.3 * first
