@@ -16,6 +16,7 @@ from typing import Any
 from hoi_pipeline.engine.errors import MissingInputError
 
 FORMAT = "hoi-checkpoint-1"
+_WORKER_MODULES: dict = {}  # per process: checkpoint digest -> built module
 
 
 def pick_device(requested: str = "auto") -> str:
@@ -66,3 +67,17 @@ def build(ckpt: dict, cls: type) -> Any:
     module = cls(**ckpt["config"])
     module.load_state_dict(ckpt["state"])
     return module
+
+
+def worker_module(digest: str, ckpt: dict, cls: type, device: str = "auto", threads: int = 0) -> Any:
+    """``cls`` built from ``ckpt`` once per (worker) process and kept while its tasks bring the
+    checkpoint with this ``digest``; another digest replaces it. ``threads`` > 0 sets torch's
+    CPU threads first. The module is on ``pick_device(device)``, in eval mode."""
+    if digest not in _WORKER_MODULES:
+        import torch
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        _WORKER_MODULES.clear()
+        _WORKER_MODULES[digest] = build(ckpt, cls).to(pick_device(device)).eval()
+    return _WORKER_MODULES[digest]

@@ -33,7 +33,6 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
-_MODELS: dict = {}  # per worker process: checkpoint digest -> built Detector
 
 
 @dataclass(frozen=True)
@@ -45,26 +44,13 @@ class Params:
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
 
 
-def _model(digest: str, ckpt: dict, device: str, threads: int):
-    if digest not in _MODELS:
-        import torch
-
-        from hoi_pipeline import checkpoints
-        from hoi_pipeline.models.detector import Detector
-
-        if threads > 0:
-            torch.set_num_threads(threads)
-        _MODELS.clear()
-        _MODELS[digest] = checkpoints.build(ckpt, Detector).to(checkpoints.pick_device(device)).eval()
-    return _MODELS[digest]
-
-
 def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, item) -> dict:
     """One batch of network-size images (uint8 (B, h, w, 3), K_net (B, 3, 3)) -> predictions."""
     from hoi_pipeline import checkpoints, detection
+    from hoi_pipeline.models.detector import Detector
 
     images, K_net = item
-    model = _model(digest, ckpt, device, threads)
+    model = checkpoints.worker_module(digest, ckpt, Detector, device, threads)
     return detection.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device))
 
 

@@ -44,7 +44,6 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
-_MODELS: dict = {}  # per worker process: checkpoint digest -> built HumanRegressor
 
 
 @dataclass(frozen=True)
@@ -62,29 +61,16 @@ class Params:
                          "tensors: 1 is fastest, use --scheduler processes for more cores")
 
 
-def _model(digest: str, ckpt: dict, device: str, threads: int):
-    if digest not in _MODELS:
-        import torch
-
-        from hoi_pipeline import checkpoints
-        from hoi_pipeline.models.human_regressor import HumanRegressor
-
-        if threads > 0:
-            torch.set_num_threads(threads)
-        _MODELS.clear()
-        _MODELS[digest] = checkpoints.build(ckpt, HumanRegressor).to(checkpoints.pick_device(device)).eval()
-    return _MODELS[digest]
-
-
 def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align: dict, item) -> dict:
     """One batch: (crops uint8 (B, S, S, 3), list of B fitting.Crop) -> numpy results."""
     from hoi_pipeline import checkpoints
     from hoi_pipeline.body import fitting
     from hoi_pipeline.body.anny_body import get_body
+    from hoi_pipeline.models.human_regressor import HumanRegressor
 
     crops_u8, crops = item
     dev = checkpoints.pick_device(device)
-    model = _model(digest, ckpt, device, threads)
+    model = checkpoints.worker_module(digest, ckpt, HumanRegressor, device, threads)
     pred = fitting.regress(model, crops_u8, dev)
     out = fitting.align_predictions(get_body(dev), pred, crops, fitting.AlignConfig(**align))
     out.update({"bone_R": pred["bones_R"], "phenotypes": pred["phenotypes"], "cam": pred["cam"]})
