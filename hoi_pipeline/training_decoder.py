@@ -59,11 +59,13 @@ class DecoderTrainConfig:
     """Training of the code transformer.
 
     steps, batch_size: optimisation steps and frames per step.
-    order: generation order, 'raster' (default, see docs/transformer.md) or 'random'.
+    order: generation order, 'raster' or 'random' (the stage's default: docs/reconstruction.md).
     lr, lr_final, warmup, weight_decay, grad_clip: AdamW with linear warm-up over ``warmup``
         steps, then cosine down to lr * lr_final; gradient norm clipped at grad_clip (0: off).
     eval_every, val_max: validate every so many steps (and at the end) on at most val_max frames.
     log_every: steps between progress lines.
+    token_noise: share of the input (previous) tokens replaced by random codes during training
+        (:func:`noisy_token_loss`; 0 = plain teacher forcing).
     seed: every random draw derives from it.
     """
 
@@ -78,30 +80,55 @@ class DecoderTrainConfig:
     eval_every: int = 250
     val_max: int = 256
     log_every: int = 50
+    token_noise: float = 0.0
     seed: int = 0
+
+
+def noisy_token_loss(model, codes, order, cond, rate: float, generator):
+    """Teacher-forcing cross-entropy with a share ``rate`` of the INPUT tokens (the previous
+    codes each step sees) replaced by uniform random codes; the targets stay the true codes.
+
+    Against exposure bias: a model that learnt to copy its predecessor (neighbouring cells in
+    raster order share codes) follows its own first mistake during free-running decoding; with
+    unreliable inputs it must also read the cell's own image and pose evidence.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from hoi_pipeline import conditioning as C
+
+    tokens = C.to_generation_order(codes, order)
+    n_codes = model.transformer.n_codes
+    flip = torch.rand(tokens.shape, generator=generator).to(tokens.device) < rate
+    noise = torch.randint(n_codes, tokens.shape, generator=generator).to(tokens.device)
+    logits = model(torch.where(flip, noise, tokens), order, cond)
+    return F.cross_entropy(logits.reshape(-1, n_codes), tokens.reshape(-1))
 
 
 def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_model: int = 128, n_heads: int = 4,
                  n_layers: int = 2, d_ff: int = 256, dropout: float = 0.1, token_dim: int = 64, pe_freqs: int = 4,
                  image_channels: int = 32, pose_freqs: int = 4, pose_dim: int = 32, cnn_widths=(32, 64, 128),
                  cnn_blocks: int = 1, feature_samples: int = 3, pose_scale: float = 1.0,
-                 input_size=(160, 120)) -> dict:
+                 input_size=(160, 120), box_corners: bool = False) -> dict:
     """The checkpoint ``config`` of a HOICodeModel: plain JSON values, rebuilt by :func:`build_model`.
 
     ``input_size`` (w, h) is the image size the CNN is trained (and run) at; it is not an
     argument of the module but travels with it so that decoding resizes images the same way.
+    ``box_corners``: the 8 corners of the object box join the J body joints as points whose
+    distances each cell encodes (:func:`condition`), so the transformer has J + 8 "joints".
     """
     from hoi_pipeline.models.transformer import TransformerConfig
 
     tf = TransformerConfig(n_codes=int(n_codes), cells=int(cells), d_model=d_model, n_heads=n_heads,
                            n_layers=n_layers, d_ff=d_ff, dropout=dropout, token_dim=token_dim, pe_freqs=pe_freqs,
-                           image_channels=image_channels, n_joints=int(n_joints), pose_freqs=pose_freqs,
-                           pose_dim=pose_dim)
+                           image_channels=image_channels, n_joints=int(n_joints) + 8 * bool(box_corners),
+                           pose_freqs=pose_freqs, pose_dim=pose_dim)
     if d_model % n_heads:
         raise ValueError(f"d_model {d_model} is not a multiple of n_heads {n_heads}")
     return {"transformer": tf.to_dict(), "cnn_widths": [int(w) for w in cnn_widths], "cnn_blocks": int(cnn_blocks),
             "feature_samples": int(feature_samples), "pose_scale": float(pose_scale), "padding": float(padding),
-            "input_size": [int(input_size[0]), int(input_size[1])]}
+            "input_size": [int(input_size[0]), int(input_size[1])], "box_corners": bool(box_corners),
+            "body_joints": int(n_joints)}
 
 
 def build_model(config: dict, seed: int | None = None):
@@ -117,10 +144,13 @@ def build_model(config: dict, seed: int | None = None):
                             pose_scale=config["pose_scale"], padding=config["padding"])
 
     if seed is None:
-        return make()
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return make()
+        model = make()
+    else:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            model = make()
+    model.box_corners = bool(config.get("box_corners", False))
+    return model
 
 
 def load_model(ckpt: dict, device: str = "cpu"):
@@ -130,13 +160,28 @@ def load_model(ckpt: dict, device: str = "cpu"):
     return model.to(device).eval()
 
 
+def condition(model, images, K, centre, rotation, dims, joints):
+    """Per-cell conditions (B, M, Dc) of B objects, one per image (torch tensors, see
+    HOICodeModel.condition; images (B, 3, h, w) in [0, 1]). With a ``box_corners`` model the
+    box's 8 corners (geometry/boxes.py order) are appended to the joints."""
+    import torch
+
+    from hoi_pipeline.geometry.boxes import CORNER_SIGNS
+
+    if getattr(model, "box_corners", False):
+        signs = torch.as_tensor(CORNER_SIGNS, dtype=centre.dtype, device=centre.device)
+        corners = (signs * dims[:, None] / 2) @ rotation.transpose(-1, -2) + centre[:, None]
+        joints = torch.cat([joints, corners], 1)
+    return model.condition(images, K, centre, rotation, dims, joints)
+
+
 def batch_condition(model, data: DecoderData, index, device: str):
     """Per-cell conditions (B, M, Dc) of frames ``index`` of ``data`` (one object per image)."""
     import torch
 
     images = torch.as_tensor(np.asarray(data.images[index]), device=device).permute(0, 3, 1, 2).float() / 255.0
     f = lambda a: torch.as_tensor(np.asarray(a[index], np.float32), device=device)  # noqa: E731
-    return model.condition(images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints))
+    return condition(model, images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints))
 
 
 def _codes(data: DecoderData, index, device: str):
@@ -266,7 +311,11 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
             cursor += b
             cond = batch_condition(model, train, idx, device)
             order = C.generation_order(config.order, k, b, gen).to(device)
-            loss = model.transformer.loss(_codes(train, idx, device), order, cond)
+            codes = _codes(train, idx, device)
+            if config.token_noise > 0:
+                loss = noisy_token_loss(model, codes, order, cond, config.token_noise, gen)
+            else:
+                loss = model.transformer.loss(codes, order, cond)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if config.grad_clip > 0:

@@ -106,7 +106,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     import numpy as np
     import torch
 
-    from hoi_pipeline import checkpoints, decoding, shape_prior
+    from hoi_pipeline import checkpoints, decoding, shape_prior, training_decoder
 
     device = checkpoints.pick_device(settings["device"])
     model, pvqvae = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
@@ -116,8 +116,8 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     with torch.no_grad():
         images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
         f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
-        cond = model.condition(images, f(item["K"]), f(item["centre"]), f(item["R"]), f(item["dims"]),
-                               f(item["joints"]))
+        cond = training_decoder.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
+                                          f(item["dims"]), f(item["joints"]))
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
                               temperature=settings["temperature"], samples=S, generator=gen)
@@ -194,8 +194,9 @@ def run(ctx, p: Params) -> dict:
     human = ctx.input("human") if p.box_mode == "predicted" else None
     cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human)
     J = cond_in["joints"].shape[1]
-    if J != tcfg["n_joints"]:
-        raise MissingInputError(f"decode: the transformer expects {tcfg['n_joints']} joints, got {J}")
+    expected = tf_ckpt["config"].get("body_joints", tcfg["n_joints"])
+    if J != expected:
+        raise MissingInputError(f"decode: the transformer expects {expected} body joints, got {J}")
 
     k, S = int(tcfg["cells"]), p.samples
     res = p.resolution or int(pcfg["resolution"])

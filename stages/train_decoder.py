@@ -6,9 +6,11 @@ codes of its shape (encode's ``codes`` row ``shape_index``). The transformer
 (hoi_pipeline/models/transformer.py) sees, per step, the previous token's embedding, the
 positional encodings of the current cell and of the cell it predicts next, and that next cell's
 image features and human-pose encoding; cross-entropy over the codebook
-(hoi_pipeline/training_decoder.py). Generation order: ``order`` = raster (default; why in
-docs/transformer.md) or random (AutoSDF's). Validation on the val split, best validation
-cross-entropy kept. On the GPU when one is present (checkpoints.pick_device).
+(hoi_pipeline/training_decoder.py). Generation order: ``order`` = random (AutoSDF's; the
+default) or raster; ``box_corners`` adds the box's 8 corners to the joints whose distances
+each cell encodes (default on). Both defaults are measured choices: docs/reconstruction.md.
+Validation on the val split, best validation cross-entropy kept. On the GPU when one is
+present (checkpoints.pick_device).
 
 With ``weights`` set it installs those shipped weights instead (checked against the PVQ-VAE's
 codebook size and cells, and the dataset's joint count).
@@ -38,7 +40,7 @@ CHECKPOINT = "model.pt"
 class Params:
     seed: int = 0
     weights: str = param("", path=True, help="shipped HOICodeModel checkpoint to install instead of training")
-    order: str = param("raster", help="generation order: raster | random (AutoSDF)")
+    order: str = param("random", help="generation order: random (AutoSDF; default) | raster")
     d_model: int = 128
     n_heads: int = 4
     n_layers: int = 2
@@ -53,6 +55,8 @@ class Params:
     cnn_widths: tuple[int, ...] = param((32, 64, 128), help="ImageEncoder stage widths (stride 2^len)")
     cnn_blocks: int = 1
     feature_samples: int = param(3, help="n: n x n bilinear samples per projected cell rectangle")
+    box_corners: bool = param(True, help="the box's 8 corners join the body joints as distance targets per cell")
+    token_noise: float = param(0.0, help="share of input tokens replaced by random codes in training (exposure bias)")
     input_width: int = param(160, help="CNN input width (images resized, K scaled)")
     input_height: int = param(120, help="CNN input height")
     steps: int = 3000
@@ -78,6 +82,8 @@ def _check(p: Params) -> None:
         raise ConfigError("train_decoder: steps, batch_size and eval_every must be >= 1")
     if p.d_model % p.n_heads:
         raise ConfigError(f"train_decoder: d_model {p.d_model} is not a multiple of n_heads {p.n_heads}")
+    if not 0.0 <= p.token_noise < 1.0:
+        raise ConfigError(f"train_decoder.token_noise: {p.token_noise} is not in [0, 1)")
     if p.input_width < 8 or p.input_height < 8 or not p.cnn_widths:
         raise ConfigError("train_decoder: input size must be >= 8 px and cnn_widths non-empty")
 
@@ -139,9 +145,10 @@ def run(ctx, p: Params) -> dict:
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, path, lib.MODEL)
         tf = ckpt["config"]["transformer"]
-        if (tf["n_codes"], tf["cells"], tf["n_joints"]) != (n_codes, cells, n_joints):
+        body_joints = ckpt["config"].get("body_joints", tf["n_joints"])
+        if (tf["n_codes"], tf["cells"], body_joints) != (n_codes, cells, n_joints):
             raise MissingInputError(
-                f"{p.weights}: HOICodeModel for N={tf['n_codes']}, k={tf['cells']}, J={tf['n_joints']}; the PVQ-VAE "
+                f"{p.weights}: HOICodeModel for N={tf['n_codes']}, k={tf['cells']}, J={body_joints}; the PVQ-VAE "
                 f"has N={n_codes}, k={cells} and the dataset J={n_joints} joints")
         _write_history(ctx, ckpt.get("history", {}))
         return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
@@ -159,11 +166,12 @@ def run(ctx, p: Params) -> dict:
                             n_layers=p.n_layers, d_ff=p.d_ff, dropout=p.dropout, token_dim=p.token_dim,
                             pe_freqs=p.pe_freqs, image_channels=p.image_channels, pose_freqs=p.pose_freqs,
                             pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
-                            feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=size)
+                            feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=size,
+                            box_corners=p.box_corners)
     tcfg = lib.DecoderTrainConfig(steps=p.steps, batch_size=p.batch_size, order=p.order, lr=p.lr,
                                   lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
                                   grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
-                                  log_every=p.log_every, seed=p.seed)
+                                  log_every=p.log_every, token_noise=p.token_noise, seed=p.seed)
     device = checkpoints.pick_device(p.device)
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")

@@ -98,3 +98,39 @@ def test_codes_outside_the_codebook_and_bad_orders_are_refused():
     with pytest.raises(ValueError, match="generation order"):
         T.train_decoder(_data(4, 0), _data(2, 1), _cfg(), T.DecoderTrainConfig(steps=1, order="spiral"),
                         log=lambda s: None)
+
+
+def test_token_noise_loss_is_plain_teacher_forcing_at_rate_zero_and_trains():
+    from hoi_pipeline import conditioning as C
+
+    torch.manual_seed(0)
+    model = T.build_model(_cfg(), seed=0).eval()
+    data = _data(4, 0)
+    cond = T.batch_condition(model, data, np.arange(4), "cpu")
+    codes = torch.as_tensor(data.codes)
+    order = C.generation_order("random", K_CELLS, 4, torch.Generator().manual_seed(1))
+    plain = model.transformer.loss(codes, order, cond)
+    same = T.noisy_token_loss(model, codes, order, cond, 0.0, torch.Generator().manual_seed(2))
+    noisy = T.noisy_token_loss(model, codes, order, cond, 0.5, torch.Generator().manual_seed(2))
+    assert torch.allclose(plain, same) and not torch.allclose(plain, noisy)
+    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, token_noise=0.3, seed=0)
+    _, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
+    assert hist["val_ce"][-1] < 0.6 * math.log(N_CODES)
+
+
+def test_box_corners_join_the_joints_of_the_pose_encoding():
+    cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, token_dim=8,
+                         pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,), input_size=(32, 24),
+                         box_corners=True)
+    assert cfg["transformer"]["n_joints"] == J + 8 and cfg["body_joints"] == J
+    model = T.build_model(cfg, seed=0).eval()
+    data = _data(3, 0)
+    cond = T.batch_condition(model, data, np.arange(3), "cpu")
+    assert cond.shape == (3, K_CELLS ** 3, model.transformer.cond_dim)
+    # moving a box corner (a wider box) changes the condition even with the same cube side
+    wider = data._replace(dims=np.array([[0.6, 0.6, 0.4]] * 3, np.float32))  # y 0.5 -> 0.6, same max side
+    assert not torch.allclose(cond, T.batch_condition(model, wider, np.arange(3), "cpu"))
+    plain = T.build_model(_cfg(), seed=0).eval()  # without corners the cell grid alone cannot tell
+    assert not getattr(plain, "box_corners") and plain.transformer.config.n_joints == J
+    torch.testing.assert_close(T.batch_condition(plain, data, np.arange(3), "cpu"),
+                               T.batch_condition(plain, wider, np.arange(3), "cpu"))

@@ -45,16 +45,17 @@ def test_train_decoder_checkpoint_matches_the_shape_prior_and_records_its_traini
     ckpt = checkpoints.load_checkpoint(_folder(tiny, "train_decoder") / "model.pt", "HOICodeModel")
     pv = checkpoints.load_checkpoint(_folder(tiny, "train_pvqvae") / "pvqvae.pt", "PVQVAE")
     tf = ckpt["config"]["transformer"]
-    assert (tf["n_codes"], tf["cells"], tf["n_joints"]) == (pv["config"]["n_codes"], pv["config"]["cells"], 21)
+    assert (tf["n_codes"], tf["cells"]) == (pv["config"]["n_codes"], pv["config"]["cells"])
+    assert ckpt["config"]["body_joints"] == 21 and ckpt["config"]["box_corners"] and tf["n_joints"] == 21 + 8
     assert tf["d_model"] == 32 and ckpt["config"]["input_size"] == [64, 48]
     assert ckpt["config"]["padding"] == pv["data"]["padding"]
-    assert ckpt["data"]["order"] == "raster" and ckpt["data"]["train_frames"] == 20
+    assert ckpt["data"]["order"] == "random" and ckpt["data"]["train_frames"] == 20
     h = ckpt["history"]
     assert h["eval_step"] == [15, 30] and h["step"] == [0, 10, 20, 29]
     assert ckpt["data"]["best_val_ce"] == pytest.approx(min(h["val_ce"]))
     manifest, g = tiny.artifact("train_decoder")
     s = manifest["summary"]
-    assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["order"] == "raster"
+    assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["order"] == "random"
     assert s["final_loss"] < s["uniform_ce"]  # learnt something in 30 steps
     np.testing.assert_allclose(g["history/val_ce"][:], h["val_ce"])
 
@@ -136,7 +137,7 @@ def test_top_k_decoding_is_seeded(tiny, scored):
     item = {"start": 0, "images": images, "K": K, "centre": data["test/object_box_center"][:3],
             "R": data["test/object_box_R"][:3], "dims": data["test/object_box_dims"][:3],
             "joints": data["test/human_joints"][:3]}
-    settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "raster", "strategy": "topk",
+    settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "random", "strategy": "topk",
                 "top_k": 8, "temperature": 1.0, "resolution": 0}
     run = functools.partial(stage.decode_batch, "test-digest", tf, pv)
     a, b = run(settings, item), run(settings, item)
