@@ -71,7 +71,7 @@ class DecoderTrainConfig:
 
     steps: int = 2000
     batch_size: int = 16
-    order: str = "raster"
+    order: str = "random"
     lr: float = 3e-4
     lr_final: float = 0.05
     warmup: int = 100
@@ -224,8 +224,43 @@ def evaluate(model, data: DecoderData, order_kind: str, device: str, batch: int 
     return {"ce": total / max(1, count), "accuracy": correct / max(1, count)}
 
 
+def free_run(model, data: DecoderData, order_kind: str, device: str, majority: int, batch: int = 32,
+             seed: int = 12345) -> dict:
+    """Greedy decoding of ``data`` the way the decode stage runs (KV cache, no teacher forcing).
+
+    Teacher-forced CE does not see exposure bias: a model that copies its predecessor scores
+    well there and still decodes all-empty grids. ``majority`` is the most frequent training code
+    (the empty patch, outside every shape).
+
+    Returns {"accuracy": share of cells decoded to their code, "minority_accuracy": the same over
+    cells whose code is not ``majority``, "pred_minority_share", "gt_minority_share"}.
+    """
+    import torch
+
+    from hoi_pipeline.decoding import decode, sample_orders
+
+    gen = torch.Generator().manual_seed(seed)
+    k = model.transformer.config.cells
+    hit = hit_min = n_min = pred_min = count = 0
+    with torch.no_grad():
+        for s in range(0, data.n, batch):
+            idx = np.arange(s, min(data.n, s + batch))
+            cond = batch_condition(model, data, idx, device)
+            out = decode(model, cond, sample_orders(order_kind, k, len(idx), 1, gen).to(device))
+            pred, gt = out.codes[:, 0].cpu().numpy(), np.asarray(data.codes[idx])
+            minority = gt != majority
+            hit += int((pred == gt).sum())
+            hit_min += int((pred == gt)[minority].sum())
+            n_min += int(minority.sum())
+            pred_min += int((pred != majority).sum())
+            count += gt.size
+    return {"accuracy": hit / max(1, count), "minority_accuracy": hit_min / max(1, n_min),
+            "pred_minority_share": pred_min / max(1, count), "gt_minority_share": n_min / max(1, count)}
+
+
 def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config: DecoderTrainConfig,
-                  device: str = "cpu", log: Callable[[str], None] = print) -> tuple[dict, dict]:
+                  device: str = "cpu", log: Callable[[str], None] = print,
+                  free_run_max: int = 0) -> tuple[dict, dict]:
     """Train a HOICodeModel with teacher forcing; keep the weights of the best validation CE.
 
     Args:
@@ -239,7 +274,9 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
         (checkpoint, history): checkpoint = {"config": model_cfg, "state": CPU state dict of the
         best weights, "best_step", "best_val_ce", "best_val_accuracy"}; history = lists per
         logged step ("step", "loss", "lr", "seconds") and per evaluation ("eval_step",
-        "val_ce", "val_accuracy", "train_ce" on a fixed subset of training frames).
+        "val_ce", "val_accuracy", "train_ce" on a fixed subset of training frames); with
+        ``free_run_max`` > 0 also "free_run_<metric>" (one value each) of :func:`free_run` of the
+        best weights on at most that many val frames.
     """
     import copy
 
@@ -334,6 +371,17 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
         validate(config.steps)
     if best["state"] is None:
         best.update(step=config.steps, state={kk: v.detach().cpu() for kk, v in model.state_dict().items()})
+    if free_run_max and val.n:
+        best_model = build_model(model_cfg)
+        best_model.load_state_dict(best["state"])
+        majority = int(np.bincount(np.asarray(train.codes).reshape(-1), minlength=n_codes).argmax())
+        fr = free_run(best_model.to(device).eval(), val.subset(np.arange(min(val.n, free_run_max))), config.order,
+                      device, majority)
+        for key, v in fr.items():
+            hist[f"free_run_{key}"] = [v]
+        log(f"greedy decoding of {min(val.n, free_run_max)} val frames: accuracy {fr['accuracy']:.3f}, on cells "
+            f"other than the empty code {fr['minority_accuracy']:.3f}; such cells {fr['pred_minority_share']:.3f} "
+            f"decoded vs {fr['gt_minority_share']:.3f} true")
     checkpoint = {"config": model_cfg, "state": best["state"], "best_step": int(best["step"]),
                   "best_val_ce": None if not math.isfinite(best["ce"]) else float(best["ce"]),
                   "best_val_accuracy": best["accuracy"], "train_config": asdict(config)}

@@ -68,6 +68,7 @@ class Params:
     grad_clip: float = param(1.0, help="gradient-norm clip (0 = off)")
     eval_every: int = param(250, help="steps between validations (the best is kept)")
     val_max: int = param(256, help="validate on at most this many val frames")
+    free_run_max: int = param(64, help="greedy-decode at most this many val frames with the best weights (0 = skip)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
     log_every: int = param(100, hashed=False, help="steps between progress lines")
@@ -176,7 +177,7 @@ def run(ctx, p: Params) -> dict:
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
     t0 = time.perf_counter()
-    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log)
+    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log, free_run_max=p.free_run_max)
     seconds = time.perf_counter() - t0
     n_params = sum(v.numel() for v in ckpt["state"].values())
     data_rec = {"dataset_key": ctx.input_dir("dataset").name, "encode_key": ctx.input_dir("encode").name,
@@ -192,7 +193,9 @@ def run(ctx, p: Params) -> dict:
             "frames_without_codes": data_rec["frames_without_codes"], "order": p.order, "device": device,
             "parameters": int(n_params), "best_step": ckpt["best_step"], "best_val_ce": ckpt["best_val_ce"],
             "best_val_accuracy": ckpt["best_val_accuracy"], "uniform_ce": float(np.log(n_codes)),
-            "first_loss": hist["loss"][0], "final_loss": hist["loss"][-1], "seconds": round(seconds, 2),
+            "first_loss": hist["loss"][0], "final_loss": hist["loss"][-1],
+            "val_free_run": {k[len("free_run_"):]: v[0] for k, v in hist.items() if k.startswith("free_run_")} or None,
+            "seconds": round(seconds, 2),
             "seconds_per_step": seconds / p.steps}
 
 

@@ -39,9 +39,10 @@ def _cfg():
 @pytest.fixture(scope="module")
 def trained():
     torch.set_num_threads(1)
-    cfg = T.DecoderTrainConfig(steps=60, batch_size=8, lr=3e-3, warmup=5, eval_every=20, log_every=10, seed=3)
+    cfg = T.DecoderTrainConfig(steps=60, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=20, log_every=10,
+                               seed=3)
     lines = []
-    ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lines.append)
+    ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lines.append, free_run_max=8)
     return ckpt, hist, cfg, lines
 
 
@@ -68,8 +69,8 @@ def test_the_best_validation_weights_are_kept(trained):
 
 def test_training_is_seeded(trained):
     ckpt, hist, cfg, _ = trained
-    ckpt2, hist2 = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
-    assert hist2["loss"] == hist["loss"]
+    ckpt2, hist2 = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None, free_run_max=8)
+    assert hist2["loss"] == hist["loss"] and hist2["free_run_accuracy"] == hist["free_run_accuracy"]
     for k, v in ckpt["state"].items():
         assert torch.equal(v, ckpt2["state"][k]), k
 
@@ -113,7 +114,8 @@ def test_token_noise_loss_is_plain_teacher_forcing_at_rate_zero_and_trains():
     same = T.noisy_token_loss(model, codes, order, cond, 0.0, torch.Generator().manual_seed(2))
     noisy = T.noisy_token_loss(model, codes, order, cond, 0.5, torch.Generator().manual_seed(2))
     assert torch.allclose(plain, same) and not torch.allclose(plain, noisy)
-    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, token_noise=0.3, seed=0)
+    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=40,
+                               token_noise=0.3, seed=0)
     _, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
     assert hist["val_ce"][-1] < 0.6 * math.log(N_CODES)
 
@@ -134,3 +136,20 @@ def test_box_corners_join_the_joints_of_the_pose_encoding():
     assert not getattr(plain, "box_corners") and plain.transformer.config.n_joints == J
     torch.testing.assert_close(T.batch_condition(plain, data, np.arange(3), "cpu"),
                                T.batch_condition(plain, wider, np.arange(3), "cpu"))
+
+
+def test_free_run_is_greedy_decoding_scored_against_the_codes(trained):
+    from hoi_pipeline.decoding import decode, sample_orders
+
+    ckpt, hist, _, lines = trained
+    model = T.load_model({"config": ckpt["config"], "state": ckpt["state"]})
+    val = _data(8, 1)
+    majority = int(np.bincount(_data(24, 0).codes.reshape(-1)).argmax())
+    fr = T.free_run(model, val, "raster", "cpu", majority, batch=3)
+    assert hist["free_run_accuracy"] == [pytest.approx(fr["accuracy"])]
+    out = decode(model, T.batch_condition(model, val, np.arange(8), "cpu"), sample_orders("raster", K_CELLS, 8))
+    pred = out.codes[:, 0].numpy()
+    assert fr["accuracy"] == pytest.approx((pred == val.codes).mean())
+    assert fr["gt_minority_share"] == pytest.approx((val.codes != majority).mean())
+    assert fr["pred_minority_share"] == pytest.approx((pred != majority).mean())
+    assert any("greedy decoding of 8 val frames" in line for line in lines)

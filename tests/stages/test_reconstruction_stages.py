@@ -57,6 +57,7 @@ def test_train_decoder_checkpoint_matches_the_shape_prior_and_records_its_traini
     s = manifest["summary"]
     assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["order"] == "random"
     assert s["final_loss"] < s["uniform_ce"]  # learnt something in 30 steps
+    assert set(s["val_free_run"]) == {"accuracy", "minority_accuracy", "pred_minority_share", "gt_minority_share"}
     np.testing.assert_allclose(g["history/val_ce"][:], h["val_ce"])
 
 
