@@ -396,7 +396,8 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
         checkpoint: {"format", "config" (PVQVAEConfig as dict), "train_config", "state"
         (CPU tensors), "best_step", "best_val"} - :func:`load_model` rebuilds the model.
         history: dict of 1-D numpy arrays: per logged step "step", "loss", "recon", "vq",
-        "batch_used", "restarted", "seconds" (training wall time so far); per evaluation
+        "batch_used", "restarted", "seconds" (training wall time so far), "cpu_seconds" (this
+        process's CPU time so far, all threads: the work, whatever else loads the machine); per evaluation
         "eval_step", "val_iou", "val_l1", "val_used", "val_perplexity".
     """
     import copy
@@ -431,9 +432,9 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
 
     train_t = torch.as_tensor(grids_train)
     n = len(train_t)
-    st = {"order": torch.randperm(n, generator=gen), "cursor": 0, "step": 0, "elapsed": 0.0,
+    st = {"order": torch.randperm(n, generator=gen), "cursor": 0, "step": 0, "elapsed": 0.0, "cpu": 0.0,
           "best_val": -1.0, "best_step": -1, "best_state": None, "restarted": 0,
-          "hist": {k: [] for k in ("step", "loss", "recon", "vq", "batch_used", "restarted", "seconds",
+          "hist": {k: [] for k in ("step", "loss", "recon", "vq", "batch_used", "restarted", "seconds", "cpu_seconds",
                                    "eval_step", "val_iou", "val_l1", "val_used", "val_perplexity")}}
 
     def next_batch():
@@ -477,6 +478,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             f"{cfg_m.n_codes}, perplexity {ev['perplexity']:.1f}{tag}")
 
     t0 = time.perf_counter() - st["elapsed"]
+    c0 = time.process_time() - st["cpu"]
     while st["step"] < config.steps:
         step = st["step"]
         for g in opt.param_groups:
@@ -501,7 +503,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             used = int(torch.unique(codes).numel())
             for k, v in (("step", step), ("loss", loss.item()), ("recon", recon.item()), ("vq", vq_loss.item()),
                          ("batch_used", used), ("restarted", st["restarted"]),
-                         ("seconds", time.perf_counter() - t0)):
+                         ("seconds", time.perf_counter() - t0), ("cpu_seconds", time.process_time() - c0)):
                 hist[k].append(v)
             log(f"step {step}: loss {loss.item():.4f} (L1/tau {recon.item():.4f}, vq {vq_loss.item():.4f}), "
                 f"codes in batch {used}, restarted {st['restarted']}, {time.perf_counter() - t0:.0f} s")
@@ -510,7 +512,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             evaluate(step + 1)
         st["step"] = step + 1
         if save is not None and save_every and st["step"] % save_every == 0 and st["step"] < config.steps:
-            st["elapsed"] = time.perf_counter() - t0
+            st["elapsed"], st["cpu"] = time.perf_counter() - t0, time.process_time() - c0
             save({**st, "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state()})
     evaluate(config.steps)
     if st["best_state"] is None:

@@ -15,7 +15,7 @@ Artifact:
                    validation), data = {resolution, padding, tau, train/val shape counts,
                    best_step, best_val_iou, train_config}
     data.zarr      history/<name> 1-D arrays: step, loss, recon, vq, batch_used, restarted,
-                   seconds; eval_step, val_iou, val_l1, val_used, val_perplexity
+                   seconds, cpu_seconds; eval_step, val_iou, val_l1, val_used, val_perplexity
 """
 
 from __future__ import annotations
@@ -57,14 +57,14 @@ class Params:
     lr_final: float = param(0.05, help="final learning rate / lr (cosine)")
     warmup: int = 50
     vq_weight: float = 1.0
-    sign_weight: float = param(0.1, help="weight of the occupancy cross-entropy beside L1")
+    sign_weight: float = param(0.5, help="weight of the occupancy cross-entropy beside L1")
     sign_sharpness: float = 20.0
     kmeans_init: bool = param(True, help="k-means initialisation of the codebook")
     restart_every: int = param(100, help="steps between dead-code restarts (0 = never)")
     restart_until: float = param(0.75, help="no restarts after this fraction of the steps")
     flip_x: bool = param(True, help="mirror x (left/right) as augmentation")
     eval_every: int = param(250, help="steps between validations (the best is kept)")
-    val_max: int = param(64, help="validate on at most this many val shapes")
+    val_max: int = param(64, help="validate on at most this many val shapes (spread over the categories)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
     save_every: int = param(250, hashed=False, help="steps between resume states (0 = none)")
@@ -142,7 +142,9 @@ def run(ctx, p: Params) -> dict:
         raise MissingInputError("train_pvqvae: the sdf artifact has no usable training shapes (splits train/extra)")
     sdf = g["sdf"]
     grids_train = np.stack([np.asarray(sdf[i]) for i in train_rows])  # float16: half the memory
-    grids_val = np.stack([np.asarray(sdf[i], np.float32) for i in val_rows[: p.val_max]]) if len(val_rows) else \
+    if len(val_rows) > p.val_max:  # evenly spread: rows are ordered by category
+        val_rows = val_rows[np.unique(np.linspace(0, len(val_rows) - 1, p.val_max).round().astype(int))]
+    grids_val = np.stack([np.asarray(sdf[i], np.float32) for i in val_rows]) if len(val_rows) else \
         np.zeros((0,) + (resolution,) * 3, np.float32)
     mcfg = model_config(p, resolution, tau)
     tcfg = train_config(p, mcfg)
@@ -178,7 +180,9 @@ def run(ctx, p: Params) -> dict:
             "best_step": int(ckpt["best_step"]), "best_val_iou": float(ckpt["best_val"]),
             "final_loss": history["loss"][-1], "val_codes_used": val_used, "codebook_size": p.n_codes,
             "val_perplexity": history["val_perplexity"][-1] if history["val_perplexity"] else None,
-            "seconds": seconds, "seconds_per_step": seconds / max(1, steps_run), "resumed_at": resume["step"] if resume else None}
+            "seconds": seconds, "seconds_per_step": seconds / max(1, steps_run),
+            "train_seconds": history["seconds"][-1], "cpu_seconds_per_step": history["cpu_seconds"][-1] / p.steps,
+            "threads": torch.get_num_threads(), "resumed_at": resume["step"] if resume else None}
 
 
 def _write_history(ctx, history: dict) -> None:
