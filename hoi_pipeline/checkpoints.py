@@ -9,6 +9,7 @@ whose content hash enters the key): it then validates and copies them rather tha
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -81,3 +82,60 @@ def worker_module(digest: str, ckpt: dict, cls: type, device: str = "auto", thre
         _WORKER_MODULES.clear()
         _WORKER_MODULES[digest] = build(ckpt, cls).to(pick_device(device)).eval()
     return _WORKER_MODULES[digest]
+
+
+WEIGHTS_FORMAT = "weights"
+
+
+def lineage(folder: Path) -> dict:
+    """Every artifact a stage's artifact was made from, walked through the manifests of the
+    cache it sits in: {stage: {"key", "params"}} for the artifact itself and all its ancestors."""
+    from hoi_pipeline.engine.store import MANIFEST
+
+    folder = Path(folder)
+    root = folder.parent.parent
+    out: dict = {}
+    todo = [(folder.parent.name, folder)]
+    while todo:
+        stage, art = todo.pop()
+        if stage in out:
+            continue
+        try:
+            manifest = json.loads((art / MANIFEST).read_text())
+        except (OSError, ValueError) as e:
+            raise MissingInputError(f"{art / MANIFEST}: unreadable manifest ({e})") from None
+        out[stage] = {"key": manifest["key"], "params": manifest.get("params", {})}
+        for name, rec in manifest.get("inputs", {}).items():
+            todo.append((name, root / name / rec["key"][:16]))
+    return out
+
+
+def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str, name: str) -> int:
+    """`hoi export <training stage> DIR --format weights`: copy the stage's ``checkpoint`` file
+    to DIR/<name>.pt and write DIR/<name>.json beside it: the file's sha256 and size, the
+    training summary, package versions, and the key and params of every artifact that made it
+    (:func:`lineage`), so shipped weights say which config and data produced them."""
+    from hoi_pipeline.engine.errors import PipelineError
+    from hoi_pipeline.engine.hashing import sha256_file
+    from hoi_pipeline.engine.store import MANIFEST
+
+    if fmt != WEIGHTS_FORMAT:
+        raise PipelineError(f"unknown export format {fmt!r} for a training stage (use '{WEIGHTS_FORMAT}')")
+    src = Path(folder) / checkpoint
+    load_checkpoint(src)  # refuse to ship a file that is not a checkpoint
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / f"{name}.pt"
+    shutil.copyfile(src, out)
+    manifest = json.loads((Path(folder) / MANIFEST).read_text())
+    record = {
+        "file": out.name,
+        "sha256": sha256_file(out),
+        "bytes": out.stat().st_size,
+        "stage": Path(folder).parent.name,
+        "summary": manifest.get("summary", {}),
+        "versions": manifest.get("versions", {}),
+        "made_by": lineage(folder),
+    }
+    (dest / f"{name}.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    return 2

@@ -443,3 +443,19 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     item = next(_frame_items(data, mesh, human, split, range(sample, sample + 1), False))
     figure(item, np.asarray(data[split]["image"][sample]), np.asarray(data[split]["K"][sample], np.float64),
            params.figure_size, Path(png), row)
+
+
+def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
+    """`hoi export score DIR --format report`: report.md, results.json and figures/ into DIR."""
+    import shutil
+
+    if fmt != "report":
+        raise ConfigError(f"unknown export format {fmt!r} for score (use 'report')")
+    folder, dest = Path(folder), Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    files = [folder / "report.md", folder / "results.json", *sorted((folder / "figures").glob("*.png"))]
+    for f in files:
+        out = dest / f.relative_to(folder)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(f, out)
+    return len(files)

@@ -249,3 +249,10 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     cv2.putText(img, f"step {x1:.0f}", (W - m - 60, H - m + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
                 cv2.LINE_AA)
     viz.save_png(Path(png), img)
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export train_decoder DIR --format weights`: DIR/decoder.pt and its provenance DIR/decoder.json."""
+    from hoi_pipeline import checkpoints
+
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "decoder")

@@ -142,3 +142,10 @@ def run(ctx, p: Params) -> dict:
             "best_epoch": history["best_epoch"], "val": history["best_val"], "seconds": history["seconds"],
             "seconds_per_step": round(history["seconds"] / steps, 4), "device": device,
             "final_loss": history["epochs"][-1].get("loss")}
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export train_detector DIR --format weights`: DIR/detector.pt and its provenance DIR/detector.json."""
+    from hoi_pipeline import checkpoints
+
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "detector")

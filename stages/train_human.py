@@ -161,3 +161,10 @@ def run(ctx, p: Params) -> dict:
             "first_loss": round(result.history["loss"][0], 4), "final_loss": round(float(np.mean(last)), 4),
             "seconds": round(result.seconds, 1), "seconds_per_step": round(result.seconds / p.steps, 4),
             "device": device}
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export train_human DIR --format weights`: DIR/human.pt and its provenance DIR/human.json."""
+    from hoi_pipeline import checkpoints
+
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "human")

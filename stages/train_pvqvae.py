@@ -193,3 +193,10 @@ def _write_history(ctx, history: dict) -> None:
         if a.ndim != 1:
             continue
         ctx.array(f"history/{k}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export train_pvqvae DIR --format weights`: DIR/pvqvae.pt and its provenance DIR/pvqvae.json."""
+    from hoi_pipeline import checkpoints
+
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "pvqvae")

@@ -304,6 +304,18 @@ def test_score_writes_summary_tables_results_and_figures(tiny, scored, scored_pr
     assert scored_predicted[0]["summary"]["object"]["chamfer_cm"]["n"] > 0  # top-k draws give surfaces
 
 
+def test_score_report_export_copies_tables_results_and_figures(tiny, scored, tmp_path):
+    from stages import score
+
+    folder = _folder(tiny, "score")
+    n = score.export(folder, "report", tmp_path / "out", tiny.runner().params["score"])
+    got = sorted(str(p.relative_to(tmp_path / "out")) for p in (tmp_path / "out").rglob("*") if p.is_file())
+    assert n == 4 and got == ["figures/frame_0000.png", "figures/frame_0005.png", "report.md", "results.json"]
+    assert (tmp_path / "out/report.md").read_text() == (folder / "report.md").read_text()
+    with pytest.raises(PipelineError, match="unknown export format 'pdf'"):
+        score.export(folder, "pdf", tmp_path / "x", tiny.runner().params["score"])
+
+
 def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
     """Frame 0 recomputed by hand: GT object from the shapes table, box mesh from decode's box,
     identity alignment (box_mode=gt), 2,000 samples from the stage's seed stream."""
@@ -396,3 +408,40 @@ def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance
         ref = scoring.mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
         assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
         assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
+
+
+# ------------------------------------------------------------------------------ shipped weights
+
+TRAINED = {"train_pvqvae": "pvqvae", "train_detector": "detector", "train_human": "human", "train_decoder": "decoder"}
+
+
+def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, scored, scored_predicted, tmp_path):
+    """What `make weights` and `make demo` do: export the four trained models with `hoi export
+    --format weights`, then run the pipeline with them installed: nothing downstream reruns."""
+    from typer.testing import CliRunner
+
+    from hoi_pipeline.cli import app
+    from hoi_pipeline.engine.hashing import sha256_file
+    from tests.conftest import REPO
+
+    models = tmp_path / "models"
+    for stage, name in TRAINED.items():
+        res = CliRunner().invoke(app, ["export", stage, str(models), "--format", "weights", "--profile", "tiny",
+                                       "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
+        assert res.exit_code == 0, res.output
+        record = json.loads((models / f"{name}.json").read_text())
+        assert record["sha256"] == sha256_file(models / f"{name}.pt") and record["stage"] == stage
+        assert record["made_by"][stage]["key"] == _key(tiny, stage)
+        assert record["made_by"]["dataset"]["key"] == _key(tiny, "dataset")  # the data, however far up
+        assert record["made_by"]["dataset"]["params"]["n_train"] == 20
+    assert set(json.loads((models / "pvqvae.json").read_text())["made_by"]) == {"dataset", "sdf", "train_pvqvae"}
+    sets = [f"{stage}.weights={models / name}.pt" for stage, name in TRAINED.items()] + PREDICTED
+    tiny.logs.clear()
+    tiny.run("score", sets=sets)
+    for stage in TRAINED:
+        assert any(line.startswith(f"{stage}: running") for line in tiny.logs)  # installed
+    for stage in ("encode", "detect", "human", "decode", "mesh", "score"):
+        assert any(line.startswith(f"{stage}: fresh") for line in tiny.logs), stage
+    res = CliRunner().invoke(app, ["export", "train_human", str(models), "--format", "ply", "--profile", "tiny",
+                                   "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
+    assert res.exit_code == 1 and "unknown export format 'ply'" in res.output
