@@ -110,9 +110,9 @@ def lineage(folder: Path) -> dict:
     return out
 
 
-def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str, name: str) -> int:
+def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str) -> int:
     """`hoi export <training stage> DIR --format weights`: copy the stage's ``checkpoint`` file
-    to DIR/<name>.pt and write DIR/<name>.json beside it: the file's sha256 and size, the
+    to DIR/<stage>.pt and write DIR/<stage>.json beside it: the file's sha256 and size, the
     training summary, package versions, and the key and params of every artifact that made it
     (:func:`lineage`), so shipped weights say which config and data produced them."""
     from hoi_pipeline.engine.errors import PipelineError
@@ -125,17 +125,18 @@ def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str, name: st
     load_checkpoint(src)  # refuse to ship a file that is not a checkpoint
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    out = dest / f"{name}.pt"
+    stage = Path(folder).parent.name
+    out = dest / f"{stage}.pt"
     shutil.copyfile(src, out)
     manifest = json.loads((Path(folder) / MANIFEST).read_text())
     record = {
         "file": out.name,
         "sha256": sha256_file(out),
         "bytes": out.stat().st_size,
-        "stage": Path(folder).parent.name,
+        "stage": stage,
         "summary": manifest.get("summary", {}),
         "versions": manifest.get("versions", {}),
         "made_by": lineage(folder),
     }
-    (dest / f"{name}.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    (dest / f"{stage}.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     return 2

@@ -252,7 +252,7 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_decoder DIR --format weights`: DIR/decoder.pt and its provenance DIR/decoder.json."""
+    """`hoi export train_decoder DIR --format weights`: DIR/train_decoder.pt and its lineage DIR/train_decoder.json."""
     from hoi_pipeline import checkpoints
 
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "decoder")
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)

@@ -145,7 +145,7 @@ def run(ctx, p: Params) -> dict:
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_detector DIR --format weights`: DIR/detector.pt and its provenance DIR/detector.json."""
+    """`hoi export train_detector DIR --format weights`: DIR/train_detector.pt and its lineage DIR/train_detector.json."""
     from hoi_pipeline import checkpoints
 
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "detector")
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)

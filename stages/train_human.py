@@ -164,7 +164,7 @@ def run(ctx, p: Params) -> dict:
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_human DIR --format weights`: DIR/human.pt and its provenance DIR/human.json."""
+    """`hoi export train_human DIR --format weights`: DIR/train_human.pt and its lineage DIR/train_human.json."""
     from hoi_pipeline import checkpoints
 
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "human")
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)

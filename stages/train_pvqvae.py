@@ -196,7 +196,7 @@ def _write_history(ctx, history: dict) -> None:
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_pvqvae DIR --format weights`: DIR/pvqvae.pt and its provenance DIR/pvqvae.json."""
+    """`hoi export train_pvqvae DIR --format weights`: DIR/train_pvqvae.pt and its lineage DIR/train_pvqvae.json."""
     from hoi_pipeline import checkpoints
 
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT, "pvqvae")
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)

@@ -412,11 +412,11 @@ def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance
 
 # ------------------------------------------------------------------------------ shipped weights
 
-TRAINED = {"train_pvqvae": "pvqvae", "train_detector": "detector", "train_human": "human", "train_decoder": "decoder"}
+TRAINED = ("train_pvqvae", "train_detector", "train_human", "train_decoder")
 
 
 def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, scored, scored_predicted, tmp_path):
-    """What `make weights` and `make demo` do: export the four trained models with `hoi export
+    """What `make weights` and `make demo` do: export the four trained models to weights/ with `hoi export
     --format weights`, then run the pipeline with them installed: nothing downstream reruns."""
     from typer.testing import CliRunner
 
@@ -424,24 +424,24 @@ def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, s
     from hoi_pipeline.engine.hashing import sha256_file
     from tests.conftest import REPO
 
-    models = tmp_path / "models"
-    for stage, name in TRAINED.items():
-        res = CliRunner().invoke(app, ["export", stage, str(models), "--format", "weights", "--profile", "tiny",
+    shipped = tmp_path / "weights"
+    for stage in TRAINED:
+        res = CliRunner().invoke(app, ["export", stage, str(shipped), "--format", "weights", "--profile", "tiny",
                                        "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
         assert res.exit_code == 0, res.output
-        record = json.loads((models / f"{name}.json").read_text())
-        assert record["sha256"] == sha256_file(models / f"{name}.pt") and record["stage"] == stage
+        record = json.loads((shipped / f"{stage}.json").read_text())
+        assert record["sha256"] == sha256_file(shipped / f"{stage}.pt") and record["stage"] == stage
         assert record["made_by"][stage]["key"] == _key(tiny, stage)
         assert record["made_by"]["dataset"]["key"] == _key(tiny, "dataset")  # the data, however far up
         assert record["made_by"]["dataset"]["params"]["n_train"] == 20
-    assert set(json.loads((models / "pvqvae.json").read_text())["made_by"]) == {"dataset", "sdf", "train_pvqvae"}
-    sets = [f"{stage}.weights={models / name}.pt" for stage, name in TRAINED.items()] + PREDICTED
+    assert set(json.loads((shipped / "train_pvqvae.json").read_text())["made_by"]) == {"dataset", "sdf", "train_pvqvae"}
+    sets = [f"{stage}.weights={shipped / stage}.pt" for stage in TRAINED] + PREDICTED
     tiny.logs.clear()
     tiny.run("score", sets=sets)
     for stage in TRAINED:
         assert any(line.startswith(f"{stage}: running") for line in tiny.logs)  # installed
     for stage in ("encode", "detect", "human", "decode", "mesh", "score"):
         assert any(line.startswith(f"{stage}: fresh") for line in tiny.logs), stage
-    res = CliRunner().invoke(app, ["export", "train_human", str(models), "--format", "ply", "--profile", "tiny",
+    res = CliRunner().invoke(app, ["export", "train_human", str(shipped), "--format", "ply", "--profile", "tiny",
                                    "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
     assert res.exit_code == 1 and "unknown export format 'ply'" in res.output
