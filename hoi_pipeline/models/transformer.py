@@ -165,7 +165,13 @@ class KVCache:
 
 
 class CausalSelfAttention(nn.Module):
-    """Multi-head self-attention with a causal mask, written out; optional KV cache."""
+    """Multi-head self-attention with a causal mask; optional KV cache.
+
+    Attention itself is torch's fused ``scaled_dot_product_attention``. There is no dropout on
+    the attention probabilities (dropout stays on the output projection, the MLP and the input):
+    with it torch falls back to its unfused kernel, which on the CPU made training 4x slower in
+    attention (0.79 s against 0.18 s per layer forward + backward at 16 x 512 tokens, d_model 128).
+    """
 
     def __init__(self, d_model: int, n_heads: int, dropout: float):
         super().__init__()
@@ -174,7 +180,6 @@ class CausalSelfAttention(nn.Module):
         self.n_heads, self.head_dim = n_heads, d_model // n_heads
         self.qkv = nn.Linear(d_model, 3 * d_model)
         self.proj = nn.Linear(d_model, d_model)
-        self.attn_drop = nn.Dropout(dropout)
         self.proj_drop = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor, cache: KVCache | None = None, layer: int = 0) -> torch.Tensor:
@@ -197,13 +202,13 @@ class CausalSelfAttention(nn.Module):
             cache.values[layer][:, :, start:start + T] = v
             k = cache.keys[layer][:, :, :start + T]
             v = cache.values[layer][:, :, :start + T]
-        scores = (q @ k.transpose(-1, -2)) * (1.0 / math.sqrt(self.head_dim))  # (B, H, T, start + T)
-        if T > 1:
+        if start == 0:  # positions 0 .. T - 1 over themselves
+            y = F.scaled_dot_product_attention(q, k, v, is_causal=T > 1)
+        else:  # new positions start .. start + T - 1 over every cached one up to their own
             qpos = torch.arange(start, start + T, device=x.device)[:, None]
             kpos = torch.arange(start + T, device=x.device)[None, :]
-            scores = scores.masked_fill(kpos > qpos, float("-inf"))
-        att = self.attn_drop(torch.softmax(scores, dim=-1))
-        y = (att @ v).transpose(1, 2).reshape(B, T, d)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=None if T == 1 else kpos <= qpos)
+        y = y.transpose(1, 2).reshape(B, T, d)  # (B, T, d)
         return self.proj_drop(self.proj(y))
 
 
