@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: fused attention, no dropout on attention probabilities
 CHECKPOINT = "model.pt"
 
 
