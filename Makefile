@@ -10,7 +10,7 @@ export ANNY_CACHE_DIR ?= $(CURDIR)/cache/anny
 STAGES := dataset sdf train_pvqvae encode train_detector detect train_human human \
           train_decoder decode mesh score
 
-.PHONY: install demo test bench clean $(STAGES)
+.PHONY: install demo weights test bench clean $(STAGES)
 
 install: $(VENV)/.installed
 
@@ -19,11 +19,17 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
 	touch $@
 
-# The stages that exist so far; grows to the whole pipeline (then: plain `hoi run`).
-DEMO_STAGES := dataset
-
+# The whole pipeline on the demo test split with the weights shipped under weights/.
 demo: install
-	$(HOI) run $(DEMO_STAGES) --profile demo --scheduler processes --workers 2
+	$(HOI) run --profile demo --scheduler processes --workers 2
+	$(HOI) export score out/demo --format report --profile demo
+	@cat out/demo/report.md
+	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"
+
+# Ship what `hoi run --profile small` trained: weights/<stage>.pt and <stage>.json (its lineage).
+TRAINING_STAGES := train_pvqvae train_detector train_human train_decoder
+weights: install
+	for s in $(TRAINING_STAGES); do $(HOI) export $$s weights --format weights --profile small || exit 1; done
 
 test: install
 	$(BIN)/python -m pytest -q

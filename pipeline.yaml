@@ -76,10 +76,14 @@ profiles:
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
-  # What `make demo` runs: the synthetic test split and the shipped weights.
+  # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
+  # `hoi run --profile small` trained, shipped under weights/ by `make weights`.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
-    train_pvqvae: {steps: 600, eval_every: 200}
+    train_pvqvae: {weights: weights/train_pvqvae.pt}
+    train_detector: {weights: weights/train_detector.pt}
+    train_human: {weights: weights/train_human.pt}
+    train_decoder: {weights: weights/train_decoder.pt}
     decode: {box_mode: predicted}
   # Trains everything from scratch on a 2-core CPU.
   small:
