@@ -123,6 +123,31 @@ def grid_to_mesh(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, le
     return sdf_to_mesh(sdf * scale, level * scale, box_grid(box_dims, sdf.shape[0], padding))
 
 
+def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING) -> np.ndarray:
+    """The shape of a normalised SDF grid intersected with its box: max(sdf, box SDF).
+
+    An object lies inside its 3D box by the box's definition, so whatever a decoded grid puts
+    outside the box (the grid is a cube of side max(dims) * padding: for a thin object most of
+    it is outside) is not the object. CSG intersection of the two signed distances.
+
+    Args:
+        sdf: (R, R, R) float, normalised units (metres / max(box_dims)).
+        box_dims: (3,) box side lengths in metres.
+        padding: the grid's padding.
+
+    Returns:
+        (R, R, R) float32, the same units.
+    """
+    from hoi_pipeline.geometry.sdf import box_signed_distance
+
+    sdf = np.asarray(sdf, np.float32)
+    dims = np.asarray(box_dims, np.float64)
+    scale = float(dims.max())
+    points = box_grid(dims, sdf.shape[0], padding).points() / scale
+    box = box_signed_distance(points, dims / (2.0 * scale))
+    return np.maximum(sdf, box.astype(np.float32))
+
+
 # ----------------------------------------------------------------------------- metrics
 
 

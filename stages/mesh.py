@@ -3,14 +3,17 @@
 For each frame and sample of decode's artifact, the SDF grid (normalised units, the cube of
 side max(box dims) x padding around the box centre, axis-aligned in the box frame) is meshed at
 ``level`` (shape_prior.grid_to_mesh: metres in the box frame) and placed with the box decode
-used: ``v_cam = R @ v_box + centre``. A sample whose grid never crosses the level has no
+used: ``v_cam = R @ v_box + centre``. With ``clip_to_box`` (default) each grid is first
+intersected with its box, max(sdf, box SDF): the object lies inside its box by definition, and
+in the cube of side max(dims) x padding a thin object's box leaves most of the cube outside,
+where a decoded grid may still put matter. A sample whose grid never crosses the level has no
 surface: it is recorded as failed (``ok`` False, the reason in ``error``), never a crash.
 ``selected`` names, per frame, the most likely sample that has a surface (-1: none) - the
 one score scores.
 
 Baseline "category mean shape": the mean of the normalised SDF grids of the TRAIN shapes of
 the box's category (sdf stage; GT category with box_mode=gt, detect's with predicted), meshed
-the same way and placed in the same box.
+the same way (clipped to the box too) and placed in the same box.
 
 box_mode, split and the boxes come from the decode artifact (copied to this one's attrs and
 arrays), so score sees what decode did.
@@ -52,11 +55,13 @@ class Params:
     split: str = "test"
     seed: int = 0
     level: float = param(0.0, help="iso-level of the marching cubes, normalised units (0 = the surface)")
+    clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
     chunk_size: int = param(16, hashed=False, help="grids per task")
 
 
-def mesh_one(item: dict, padding: float, level: float) -> dict:
-    """Marching cubes of one normalised grid placed through a box (runs on a worker).
+def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True) -> dict:
+    """Marching cubes of one normalised grid placed through a box (runs on a worker); with
+    ``clip_to_box`` the grid is first intersected with the box (shape_prior.clip_to_box).
 
     item: sdf (R, R, R) float, centre (3,), dims (3,), R (3, 3), label (str, for messages).
 
@@ -70,6 +75,8 @@ def mesh_one(item: dict, padding: float, level: float) -> dict:
 
     empty = {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int32), "ok": False}
     sdf = np.asarray(item["sdf"], np.float32)
+    if clip_to_box:
+        sdf = shape_prior.clip_to_box(sdf, item["dims"], padding)
     try:
         v, f = shape_prior.grid_to_mesh(sdf, item["dims"], padding, level)
     except NoSurfaceError as e:
@@ -140,7 +147,7 @@ def run(ctx, p: Params) -> dict:
     sdf = d["sdf"]
 
     t0 = time.perf_counter()
-    fn = functools.partial(mesh_one, padding=padding, level=p.level)
+    fn = functools.partial(mesh_one, padding=padding, level=p.level, clip_to_box=p.clip_to_box)
     items = [{"sdf": np.asarray(sdf[i, s]), "centre": centre[i], "dims": dims[i], "R": R[i],
               "label": f"frame {i} sample {s}"} for i in range(n) for s in range(S)]
     results = ctx.map(fn, items, chunk_size=p.chunk_size, desc=f"mesh {p.split}")
@@ -161,13 +168,14 @@ def run(ctx, p: Params) -> dict:
         else:
             base_results[i] = {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int32),
                                "ok": False, "error": f"frame {i}: {missing[c]}"}
-    fn_base = functools.partial(mesh_one, padding=sdf_padding, level=p.level)
+    fn_base = functools.partial(mesh_one, padding=sdf_padding, level=p.level, clip_to_box=p.clip_to_box)
     for (i, _), r in zip(base_items, ctx.map(fn_base, [it for _, it in base_items], chunk_size=p.chunk_size,
                                              desc="category mean")):
         base_results[i] = r
 
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": attrs["box_mode"], "samples": S, "level": p.level,
+                      "clip_to_box": p.clip_to_box,
                       "padding": padding, "strategy": attrs.get("strategy"), "decode_resolution": attrs.get("resolution")})
     _write_ragged(ctx, "object", results)
     ctx.array("object/ok", (n, S), "bool")[:] = ok

@@ -157,6 +157,22 @@ def grid_around_box(dims, resolution: int, padding: float, centre=(0.0, 0.0, 0.0
     )
 
 
+def box_signed_distance(points, half_extents) -> np.ndarray:
+    """Exact signed distance to an axis-aligned box centred at the origin.
+
+    Args:
+        points: (..., 3) float, the box's frame, any unit.
+        half_extents: (3,) half side lengths, same unit.
+
+    Returns:
+        (...) float64, negative inside (minus the distance to the nearest face), positive outside
+        (Euclidean distance to the box).
+    """
+    q = np.abs(np.asarray(points, np.float64)) - np.asarray(half_extents, np.float64)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    return outside + np.minimum(q.max(-1), 0.0)
+
+
 def truncate_sdf(sdf, tau: float):
     """SDF values clipped to [-tau, tau] (numpy array or torch tensor, any shape)."""
     return array_module(sdf).clip(sdf, -tau, tau)

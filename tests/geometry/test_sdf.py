@@ -117,3 +117,30 @@ def test_unit_sphere_normalisation_uses_the_area_weighted_centroid():
     normalised = normalise_points(torch.tensor(mesh.vertices), normalisation)
     assert torch.linalg.vector_norm(normalised, dim=1).max().item() == pytest.approx(1.0)
 
+
+
+def test_box_signed_distance_matches_the_closed_form_inside_on_and_outside():
+    from hoi_pipeline.geometry.sdf import box_signed_distance
+
+    h = np.array([0.5, 0.2, 0.1])
+    pts = np.array([[0, 0, 0], [0.5, 0, 0], [0.7, 0, 0], [0.8, 0.6, 0], [0.6, 0.3, 0.2], [0.45, 0.0, 0.05]])
+    want = [-0.1, 0.0, 0.2, np.hypot(0.3, 0.4), np.linalg.norm([0.1, 0.1, 0.1]), -0.05]
+    np.testing.assert_allclose(box_signed_distance(pts, h), want, atol=1e-12)
+    # against a naive reference: distance to densely sampled box surface, sign from containment
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-1, 1, (200, 3))
+    u = np.linspace(-1, 1, 41)
+    faces = []
+    for axis in range(3):
+        a, b = np.meshgrid(u, u, indexing="ij")
+        for sign in (-1, 1):
+            f = np.zeros((a.size, 3))
+            others = [i for i in range(3) if i != axis]
+            f[:, axis] = sign
+            f[:, others[0]], f[:, others[1]] = a.ravel(), b.ravel()
+            faces.append(f * h)
+    surface = np.concatenate(faces)
+    naive = np.linalg.norm(p[:, None] - surface[None], axis=-1).min(1)
+    inside = (np.abs(p) <= h).all(1)
+    naive = np.where(inside, -naive, naive)
+    np.testing.assert_allclose(box_signed_distance(p, h), naive, atol=0.02)  # sampling step 0.025
