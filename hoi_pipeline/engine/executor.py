@@ -46,12 +46,17 @@ class Executor:
             if self.scheduler.startswith("tcp://"):
                 self._client = Client(self.scheduler)
             else:
+                import logging
+
                 processes = self.scheduler == "processes"
+                # silence_logs: at shutdown a worker's last heartbeat can race the scheduler's
+                # exit and log a traceback; a task's own error reaches us through its future.
                 self._cluster = LocalCluster(
                     n_workers=self.workers if processes else 1,
                     threads_per_worker=1 if processes else self.workers,
                     processes=processes,
                     dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
                 )
                 self._client = Client(self._cluster)
         return self._client
