@@ -54,10 +54,21 @@ class Runner:
         self._memo = HashMemo(pipeline.cache_root / ".file-hashes.json")
 
     # --- keys -----------------------------------------------------------------------------------
-    def _external_hash(self, stage: str, field: str, value: str) -> str:
+    def _resolve_path(self, value: str) -> Path:
+        """A path param's value: relative paths are relative to pipeline.yaml's folder."""
         path = Path(value).expanduser()
-        if not path.is_absolute():
-            path = self.pipeline.path.resolve().parent / path
+        return path if path.is_absolute() else self.pipeline.path.resolve().parent / path
+
+    def _stage_params(self, name: str):
+        """The stage's params as its run() sees them: path params resolved (the key keeps the
+        value as written, plus the content hash), so a run from another folder opens the same files."""
+        p = self.params[name]
+        paths = {f.name: str(self._resolve_path(getattr(p, f.name)))
+                 for f in dataclasses.fields(p) if is_path(f) and getattr(p, f.name)}
+        return dataclasses.replace(p, **paths) if paths else p
+
+    def _external_hash(self, stage: str, field: str, value: str) -> str:
+        path = self._resolve_path(value)
         if not path.exists():
             raise MissingInputError(f"{stage}.{field}: '{value}' does not exist")
         if str(path) not in self._path_hashes:
@@ -157,7 +168,7 @@ class Runner:
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
-                summary = spec.module.run(ctx, self.params[name]) or {}
+                summary = spec.module.run(ctx, self._stage_params(name)) or {}
             except PipelineError:
                 raise
             except Exception as e:

@@ -66,6 +66,19 @@ def test_external_file_content_enters_the_key(toy):
     assert toy.run(sets=[f"total.extra={extra}"]) == {"source": 0, "double": 0, "total": 1}
 
 
+def test_a_relative_path_param_names_the_same_file_from_any_working_directory(toy, tmp_path, monkeypatch):
+    (toy.root / "extra.txt").write_text("beside pipeline.yaml")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    toy.run(sets=["total.extra=extra.txt"])
+    runner = toy.runner(sets=["total.extra=extra.txt"])
+    state, _ = runner.artifact("total")
+    manifest = runner.store.manifest("total", state.key)
+    assert manifest["summary"]["extra"] == "beside pipeline.yaml"  # the stage opened the same file
+    assert manifest["params"]["extra"] == "extra.txt"  # the key keeps the value as written
+
+
 def test_crash_leaves_no_complete_artifact_and_rerun_resumes_chunks(toy):
     # n=6 in chunks of 2: chunk 0 (items 0, 1) finishes, chunk 1 fails on item 3
     with pytest.raises(StageFailed, match="injected failure at item 3"):

@@ -1,6 +1,7 @@
 """Engine-test stage: sums the upstream values; also reads an optional external file."""
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -21,4 +22,5 @@ def run(ctx, p: Params) -> dict:
     values = np.asarray(ctx.input("double")["values"][:])
     total = float(values.sum() + p.offset)
     ctx.output_path("total.txt").write_text(f"{total}\n")
-    return {"total": total}
+    extra = Path(p.extra) if p.extra else None
+    return {"total": total, "extra": extra.read_text() if extra and extra.is_file() else None}
