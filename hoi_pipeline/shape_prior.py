@@ -123,7 +123,7 @@ def grid_to_mesh(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, le
     return sdf_to_mesh(sdf * scale, level * scale, box_grid(box_dims, sdf.shape[0], padding))
 
 
-def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING) -> np.ndarray:
+def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, tau: float = DEFAULT_TAU) -> np.ndarray:
     """The shape of a normalised SDF grid intersected with its box: max(sdf, box SDF).
 
     An object lies inside its 3D box by the box's definition, so whatever a decoded grid puts
@@ -134,6 +134,8 @@ def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING) -> 
         sdf: (R, R, R) float, normalised units (metres / max(box_dims)).
         box_dims: (3,) box side lengths in metres.
         padding: the grid's padding.
+        tau: the grid's truncation: the box's distance is truncated the same way, so no
+            level above tau gains a surface.
 
     Returns:
         (R, R, R) float32, the same units.
@@ -144,8 +146,8 @@ def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING) -> 
     dims = np.asarray(box_dims, np.float64)
     scale = float(dims.max())
     points = box_grid(dims, sdf.shape[0], padding).points() / scale
-    box = box_signed_distance(points, dims / (2.0 * scale))
-    return np.maximum(sdf, box.astype(np.float32))
+    box = np.minimum(box_signed_distance(points, dims / (2.0 * scale)), float(tau)).astype(np.float32)
+    return np.maximum(sdf, box)
 
 
 # ----------------------------------------------------------------------------- metrics

@@ -45,7 +45,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError, PipelineError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: the box SDF of clip_to_box truncated at the grid's tau
 FORMATS = ("ply", "obj")
 TRAIN_SPLIT = 0
 
@@ -59,9 +59,10 @@ class Params:
     chunk_size: int = param(16, hashed=False, help="grids per task")
 
 
-def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True) -> dict:
+def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True, tau: float = 0.1) -> dict:
     """Marching cubes of one normalised grid placed through a box (runs on a worker); with
-    ``clip_to_box`` the grid is first intersected with the box (shape_prior.clip_to_box).
+    ``clip_to_box`` the grid is first intersected with the box (shape_prior.clip_to_box; ``tau``
+    the grid's truncation).
 
     item: sdf (R, R, R) float, centre (3,), dims (3,), R (3, 3), label (str, for messages).
 
@@ -76,7 +77,7 @@ def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True)
     empty = {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int32), "ok": False}
     sdf = np.asarray(item["sdf"], np.float32)
     if clip_to_box:
-        sdf = shape_prior.clip_to_box(sdf, item["dims"], padding)
+        sdf = shape_prior.clip_to_box(sdf, item["dims"], padding, tau)
     try:
         v, f = shape_prior.grid_to_mesh(sdf, item["dims"], padding, level)
     except NoSurfaceError as e:
@@ -147,7 +148,8 @@ def run(ctx, p: Params) -> dict:
     sdf = d["sdf"]
 
     t0 = time.perf_counter()
-    fn = functools.partial(mesh_one, padding=padding, level=p.level, clip_to_box=p.clip_to_box)
+    fn = functools.partial(mesh_one, padding=padding, level=p.level, clip_to_box=p.clip_to_box,
+                           tau=float(d["sdf"].attrs["tau"]))
     items = [{"sdf": np.asarray(sdf[i, s]), "centre": centre[i], "dims": dims[i], "R": R[i],
               "label": f"frame {i} sample {s}"} for i in range(n) for s in range(S)]
     results = ctx.map(fn, items, chunk_size=p.chunk_size, desc=f"mesh {p.split}")
@@ -168,7 +170,8 @@ def run(ctx, p: Params) -> dict:
         else:
             base_results[i] = {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int32),
                                "ok": False, "error": f"frame {i}: {missing[c]}"}
-    fn_base = functools.partial(mesh_one, padding=sdf_padding, level=p.level, clip_to_box=p.clip_to_box)
+    fn_base = functools.partial(mesh_one, padding=sdf_padding, level=p.level, clip_to_box=p.clip_to_box,
+                                tau=float(sdf_group["sdf"].attrs["tau"]))
     for (i, _), r in zip(base_items, ctx.map(fn_base, [it for _, it in base_items], chunk_size=p.chunk_size,
                                              desc="category mean")):
         base_results[i] = r

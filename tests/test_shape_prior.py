@@ -159,7 +159,7 @@ def test_clip_to_box_keeps_what_is_inside_the_box_and_removes_the_rest():
     R, padding, tau = 32, 1.2, 0.1
     dims = np.array([0.6, 0.2, 0.4])  # a thin box: most of the 0.72 m cube lies outside it
     full = np.full((R, R, R), -tau, np.float32)  # a grid that is matter everywhere
-    clipped = shape_prior.clip_to_box(full, dims, padding)
+    clipped = shape_prior.clip_to_box(full, dims, padding, tau)
     v, _ = shape_prior.grid_to_mesh(clipped, dims, padding)
     voxel = 0.6 * padding / R
     np.testing.assert_allclose(v.max(0), dims / 2, atol=voxel / 2 + 1e-6)  # the mesh is the box
@@ -167,7 +167,8 @@ def test_clip_to_box_keeps_what_is_inside_the_box_and_removes_the_rest():
     # a shape well inside its box is untouched near its surface
     pts = shape_prior.box_grid(dims, R, padding).points() / dims.max()
     ball = (np.linalg.norm(pts, axis=-1) - 0.12).astype(np.float32)
-    out = shape_prior.clip_to_box(ball, dims, padding)
+    out = shape_prior.clip_to_box(ball, dims, padding, tau)
     near = np.abs(ball) < 0.03
     np.testing.assert_array_equal(out[near], ball[near])
     assert (out >= ball).all()  # an intersection only removes matter
+    assert out.max() <= max(ball.max(), 0.1)  # truncated like the grid: no level above tau gains a surface
