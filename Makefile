@@ -19,17 +19,17 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
 	touch $@
 
-# The whole pipeline on the demo test split with the weights shipped under weights/.
+# The whole pipeline on the demo test split with the weights shipped under models/.
 demo: install
 	$(HOI) run --profile demo --scheduler processes --workers 2
 	$(HOI) export score out/demo --format report --profile demo
 	@cat out/demo/report.md
 	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"
 
-# Ship what `hoi run --profile small` trained: weights/<stage>.pt and <stage>.json (its lineage).
+# Ship what `hoi run --profile small` trained: models/<stage>.pt and <stage>.json (its lineage).
 TRAINING_STAGES := train_pvqvae train_detector train_human train_decoder
 weights: install
-	for s in $(TRAINING_STAGES); do $(HOI) export $$s weights --format weights --profile small || exit 1; done
+	for s in $(TRAINING_STAGES); do $(HOI) export $$s models --format weights --profile small || exit 1; done
 
 test: install
 	$(BIN)/python -m pytest -q

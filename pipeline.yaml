@@ -77,13 +77,13 @@ profiles:
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
   # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
-  # `hoi run --profile small` trained, shipped under weights/ by `make weights`.
+  # `hoi run --profile small` trained, shipped under models/ by `make weights`.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
-    train_pvqvae: {weights: weights/train_pvqvae.pt}
-    train_detector: {weights: weights/train_detector.pt}
-    train_human: {weights: weights/train_human.pt}
-    train_decoder: {weights: weights/train_decoder.pt}
+    train_pvqvae: {weights: models/train_pvqvae.pt}
+    train_detector: {weights: models/train_detector.pt}
+    train_human: {weights: models/train_human.pt}
+    train_decoder: {weights: models/train_decoder.pt}
     decode: {box_mode: predicted, strategy: topk, top_k: 30}
   # Trains everything from scratch on a 2-core CPU.
   small:

@@ -1,7 +1,7 @@
 """Benchmark: seconds per image of the inference stages together (detect + human + decode + mesh +
 score) on the demo split, 2 dask workers x 1 torch thread (aim <= 2 s per image on 2 cores).
 
-Weights, in this order: ``--weights DIR`` (or the repository's ``weights/``) holding
+Weights, in this order: ``--weights DIR`` (or the repository's ``models/``) holding
 train_pvqvae.pt, train_detector.pt, train_human.pt and train_decoder.pt (what `make demo` ships);
 otherwise the tiny profile trains a set into the bench cache first (seconds; tiny models, so the
 transformer and the regressor are smaller than the shipped ones - the JSON says which). Then the
@@ -40,7 +40,7 @@ def _runner(cache: Path, profile: str, sets: list[str], scheduler: str, workers:
 
 
 def _weights(args, cache: Path, log) -> tuple[dict[str, Path], str]:
-    folder = args.weights or (REPO / "weights")
+    folder = args.weights or (REPO / "models")
     files = {stage: Path(folder) / f"{stage}.pt" for stage in TRAINING}
     if all(f.is_file() for f in files.values()):
         return files, f"shipped ({folder})"

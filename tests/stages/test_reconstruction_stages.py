@@ -416,7 +416,7 @@ TRAINED = ("train_pvqvae", "train_detector", "train_human", "train_decoder")
 
 
 def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, scored, scored_predicted, tmp_path):
-    """What `make weights` and `make demo` do: export the four trained models to weights/ with `hoi export
+    """What `make weights` and `make demo` do: export the four trained models to models/ with `hoi export
     --format weights`, then run the pipeline with them installed: nothing downstream reruns."""
     from typer.testing import CliRunner
 
