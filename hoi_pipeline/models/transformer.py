@@ -169,8 +169,8 @@ class CausalSelfAttention(nn.Module):
 
     Attention itself is torch's fused ``scaled_dot_product_attention``. There is no dropout on
     the attention probabilities (dropout stays on the output projection, the MLP and the input):
-    with it torch falls back to its unfused kernel, which on the CPU made training 4x slower in
-    attention (0.79 s against 0.18 s per layer forward + backward at 16 x 512 tokens, d_model 128).
+    with it torch falls back to its unfused kernel: 7x slower forward + backward on the CPU at the
+    small profile's sizes (bench/attention.py, docs/transformer.md).
     """
 
     def __init__(self, d_model: int, n_heads: int, dropout: float):
