@@ -8,6 +8,7 @@ transformer over the k^3 codebook indices of an object's box. Each training exam
     centre (3,), R (3, 3), dims (3,)   the GT object box, camera frame, metres
     joints (J, 3)                  the GT body joints, camera frame, metres
     codes (k^3,)                   the PVQ-VAE codes of the frame's shape (encode), CELL order
+    category ()                    the object's category id (read by category-conditioned models)
 
 Step input, generation order and loss are the model's (docs/transformer.md): cross-entropy over
 the codebook of every cell given the cells before it in the generation order (``raster`` or
@@ -44,6 +45,7 @@ class DecoderData(NamedTuple):
     dims: np.ndarray  # (N, 3) float, m
     joints: np.ndarray  # (N, J, 3) float, m
     codes: np.ndarray  # (N, M) int, cell order
+    category: np.ndarray | None = None  # (N,) int category ids; None: no category known
 
     @property
     def n(self) -> int:
@@ -51,7 +53,7 @@ class DecoderData(NamedTuple):
         return len(self.images)
 
     def subset(self, index) -> "DecoderData":
-        return DecoderData(*(np.asarray(a)[index] for a in self))
+        return DecoderData(*(None if a is None else np.asarray(a)[index] for a in self))
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,8 @@ class DecoderTrainConfig:
     log_every: steps between progress lines.
     token_noise: share of the input (previous) tokens replaced by random codes during training
         (:func:`noisy_token_loss`; 0 = plain teacher forcing).
+    cell_loss_weight: weight of the auxiliary per-cell loss (models with a cell head; the
+        transformer's cross-entropy has weight 1).
     seed: every random draw derives from it.
     """
 
@@ -81,6 +85,7 @@ class DecoderTrainConfig:
     val_max: int = 256
     log_every: int = 50
     token_noise: float = 0.0
+    cell_loss_weight: float = 0.5
     seed: int = 0
 
 
@@ -109,20 +114,24 @@ def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_m
                  n_layers: int = 2, d_ff: int = 256, dropout: float = 0.1, token_dim: int = 64, pe_freqs: int = 4,
                  image_channels: int = 32, pose_freqs: int = 4, pose_dim: int = 32, cnn_widths=(32, 64, 128),
                  cnn_blocks: int = 1, feature_samples: int = 3, pose_scale: float = 1.0,
-                 input_size=(160, 120), box_corners: bool = False) -> dict:
+                 input_size=(160, 120), box_corners: bool = False, n_categories: int = 0, category_dim: int = 16,
+                 cell_head: bool = False) -> dict:
     """The checkpoint ``config`` of a HOICodeModel: plain JSON values, rebuilt by :func:`build_model`.
 
     ``input_size`` (w, h) is the image size the CNN is trained (and run) at; it is not an
     argument of the module but travels with it so that decoding resizes images the same way.
     ``box_corners``: the 8 corners of the object box join the J body joints as points whose
     distances each cell encodes (:func:`condition`), so the transformer has J + 8 "joints".
+    ``n_categories`` > 0 adds the object category to every cell's condition; ``cell_head`` adds
+    the auxiliary per-cell classifier (TransformerConfig).
     """
     from hoi_pipeline.models.transformer import TransformerConfig
 
     tf = TransformerConfig(n_codes=int(n_codes), cells=int(cells), d_model=d_model, n_heads=n_heads,
                            n_layers=n_layers, d_ff=d_ff, dropout=dropout, token_dim=token_dim, pe_freqs=pe_freqs,
                            image_channels=image_channels, n_joints=int(n_joints) + 8 * bool(box_corners),
-                           pose_freqs=pose_freqs, pose_dim=pose_dim)
+                           pose_freqs=pose_freqs, pose_dim=pose_dim, n_categories=int(n_categories),
+                           category_dim=int(category_dim), cell_head=bool(cell_head))
     if d_model % n_heads:
         raise ValueError(f"d_model {d_model} is not a multiple of n_heads {n_heads}")
     return {"transformer": tf.to_dict(), "cnn_widths": [int(w) for w in cnn_widths], "cnn_blocks": int(cnn_blocks),
@@ -160,10 +169,16 @@ def load_model(ckpt: dict, device: str = "cpu"):
     return model.to(device).eval()
 
 
-def condition(model, images, K, centre, rotation, dims, joints):
+def uses_category(model) -> bool:
+    """Whether the model's conditions carry the object category."""
+    return model.transformer.category_emb is not None
+
+
+def condition(model, images, K, centre, rotation, dims, joints, category=None):
     """Per-cell conditions (B, M, Dc) of B objects, one per image (torch tensors, see
     HOICodeModel.condition; images (B, 3, h, w) in [0, 1]). With a ``box_corners`` model the
-    box's 8 corners (geometry/boxes.py order) are appended to the joints."""
+    box's 8 corners (geometry/boxes.py order) are appended to the joints. ``category`` (B,) is
+    read by category-conditioned models only (:func:`uses_category`), which require it."""
     import torch
 
     from hoi_pipeline.geometry.boxes import CORNER_SIGNS
@@ -172,7 +187,13 @@ def condition(model, images, K, centre, rotation, dims, joints):
         signs = torch.as_tensor(CORNER_SIGNS, dtype=centre.dtype, device=centre.device)
         corners = (signs * dims[:, None] / 2) @ rotation.transpose(-1, -2) + centre[:, None]
         joints = torch.cat([joints, corners], 1)
-    return model.condition(images, K, centre, rotation, dims, joints)
+    if uses_category(model):
+        if category is None:
+            raise ValueError("the model is conditioned on the object category, and none was given")
+        category = torch.as_tensor(np.asarray(category), dtype=torch.long, device=centre.device)
+    else:
+        category = None
+    return model.condition(images, K, centre, rotation, dims, joints, category=category)
 
 
 def batch_condition(model, data: DecoderData, index, device: str):
@@ -181,7 +202,9 @@ def batch_condition(model, data: DecoderData, index, device: str):
 
     images = torch.as_tensor(np.asarray(data.images[index]), device=device).permute(0, 3, 1, 2).float() / 255.0
     f = lambda a: torch.as_tensor(np.asarray(a[index], np.float32), device=device)  # noqa: E731
-    return condition(model, images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints))
+    category = None if data.category is None else np.asarray(data.category)[index]
+    return condition(model, images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints),
+                     category)
 
 
 def _codes(data: DecoderData, index, device: str):
@@ -191,7 +214,9 @@ def _codes(data: DecoderData, index, device: str):
 
 
 def evaluate(model, data: DecoderData, order_kind: str, device: str, batch: int = 32, seed: int = 12345) -> dict:
-    """Teacher-forced cross-entropy (nats per cell) and top-1 accuracy of the codes of ``data``.
+    """Teacher-forced cross-entropy (nats per cell) and top-1 accuracy of the codes of ``data``
+    (``ce``, ``accuracy``); for a model with a cell head also the head's (``cell_ce``,
+    ``cell_accuracy``).
 
     A random order is drawn from ``seed`` (the same for every call), so evaluations compare.
     The model runs in eval mode (its mode is restored).
@@ -205,7 +230,8 @@ def evaluate(model, data: DecoderData, order_kind: str, device: str, batch: int 
     model.eval()
     gen = torch.Generator().manual_seed(seed)
     k = model.transformer.config.cells
-    total, correct, count = 0.0, 0, 0
+    has_cell_head = model.transformer.cell_head is not None
+    total, correct, count, cell_total, cell_correct = 0.0, 0, 0, 0.0, 0
     try:
         with torch.no_grad():
             for s in range(0, data.n, batch):
@@ -219,9 +245,17 @@ def evaluate(model, data: DecoderData, order_kind: str, device: str, batch: int 
                                                reduction="sum"))
                 correct += int((logits.argmax(-1) == tokens).sum())
                 count += tokens.numel()
+                if has_cell_head:
+                    cell = model.transformer.cell_logits(cond)
+                    cell_total += float(F.cross_entropy(cell.reshape(-1, cell.shape[-1]), codes.reshape(-1),
+                                                        reduction="sum"))
+                    cell_correct += int((cell.argmax(-1) == codes).sum())
     finally:
         model.train(was)
-    return {"ce": total / max(1, count), "accuracy": correct / max(1, count)}
+    out = {"ce": total / max(1, count), "accuracy": correct / max(1, count)}
+    if has_cell_head:
+        out.update(cell_ce=cell_total / max(1, count), cell_accuracy=cell_correct / max(1, count))
+    return out
 
 
 def free_run(model, data: DecoderData, order_kind: str, device: str, majority: int, batch: int = 32,
@@ -313,6 +347,8 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
 
         hist = {key: [] for key in ("step", "loss", "lr", "seconds", "eval_step", "val_ce", "val_accuracy",
                                     "train_ce")}
+        if model.transformer.cell_head is not None:
+            hist["val_cell_ce"], hist["val_cell_accuracy"] = [], []
         best = {"ce": math.inf, "accuracy": None, "step": -1, "state": None}
         perm, cursor = torch.randperm(n, generator=gen), 0
 
@@ -328,13 +364,18 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
             ev = evaluate(model, val, config.order, device)
             hist["val_ce"].append(ev["ce"])
             hist["val_accuracy"].append(ev["accuracy"])
+            cell = ""
+            if "cell_ce" in ev:
+                hist["val_cell_ce"].append(ev["cell_ce"])
+                hist["val_cell_accuracy"].append(ev["cell_accuracy"])
+                cell = f", cell head CE {ev['cell_ce']:.4f} accuracy {ev['cell_accuracy']:.3f}"
             tag = ""
             if ev["ce"] < best["ce"]:
                 best.update(ce=ev["ce"], accuracy=ev["accuracy"], step=step,
                             state=copy.deepcopy({kk: v.detach().cpu() for kk, v in model.state_dict().items()}))
                 tag = " (best)"
             log(f"step {step}: val CE {ev['ce']:.4f}, val accuracy {ev['accuracy']:.3f}, "
-                f"train CE {tr['ce']:.4f}{tag}")
+                f"train CE {tr['ce']:.4f}{cell}{tag}")
 
         t0 = time.perf_counter()
         running = []
@@ -353,6 +394,8 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                 loss = noisy_token_loss(model, codes, order, cond, config.token_noise, gen)
             else:
                 loss = model.transformer.loss(codes, order, cond)
+            if model.transformer.cell_head is not None and config.cell_loss_weight > 0:
+                loss = loss + config.cell_loss_weight * model.transformer.cell_loss(codes, cond)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if config.grad_clip > 0:

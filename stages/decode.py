@@ -101,7 +101,8 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     """One batch of objects (runs on a worker; the item carries its inputs by value).
 
     item: images (B, h, w, 3) uint8 at the CNN size, K (B, 3, 3), centre (B, 3), R (B, 3, 3),
-    dims (B, 3), joints (B, J, 3), start (index of the first object, seeds the draws).
+    dims (B, 3), joints (B, J, 3), category (B,) (read by category-conditioned models), start
+    (index of the first object, seeds the draws).
     """
     import numpy as np
     import torch
@@ -117,7 +118,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
         images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
         f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
         cond = training_decoder.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
-                                          f(item["dims"]), f(item["joints"]))
+                                          f(item["dims"]), f(item["joints"]), item["category"])
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
                               temperature=settings["temperature"], samples=S, generator=gen)
@@ -232,7 +233,8 @@ def run(ctx, p: Params) -> dict:
         e = min(n, s + p.batch)
         images, K = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
         items.append({"start": s, "images": images, "K": K.astype(np.float32), "centre": cond_in["centre"][s:e],
-                      "R": cond_in["R"][s:e], "dims": cond_in["dims"][s:e], "joints": cond_in["joints"][s:e]})
+                      "R": cond_in["R"][s:e], "dims": cond_in["dims"][s:e], "joints": cond_in["joints"][s:e],
+                      "category": cond_in["category"][s:e].astype(np.int64)})
 
     def write(start: int, results: list[dict]) -> None:
         for j, r in enumerate(results):

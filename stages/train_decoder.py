@@ -9,6 +9,11 @@ image features and human-pose encoding; cross-entropy over the codebook
 (hoi_pipeline/training_decoder.py). Generation order: ``order`` = random (AutoSDF's; the
 default) or raster; ``box_corners`` adds the box's 8 corners to the joints whose distances
 each cell encodes (default on). Both defaults are measured choices: docs/reconstruction.md.
+``category`` adds a learned embedding of the object's category to every cell's condition
+(Cube R-CNN predicts the category with the box; the category-mean baseline uses it too);
+``cell_head`` trains an auxiliary classifier of each cell's code from its condition alone,
+and ``token_noise`` replaces a share of the input tokens with random codes: both against the
+exposure bias that made free-running decoding collapse to empty grids (docs/reconstruction.md).
 Validation on the val split, best validation cross-entropy kept. On the GPU when one is
 present (checkpoints.pick_device).
 
@@ -32,7 +37,7 @@ from dataclasses import dataclass
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 2  # 2: fused attention, no dropout on attention probabilities
+VERSION = 3  # 2: fused attention, no dropout on attention probabilities; 3: category, cell head
 CHECKPOINT = "model.pt"
 
 
@@ -56,7 +61,11 @@ class Params:
     cnn_blocks: int = 1
     feature_samples: int = param(3, help="n: n x n bilinear samples per projected cell rectangle")
     box_corners: bool = param(True, help="the box's 8 corners join the body joints as distance targets per cell")
-    token_noise: float = param(0.0, help="share of input tokens replaced by random codes in training (exposure bias)")
+    category: bool = param(True, help="condition every cell on the object category (GT in training, detect's at inference)")
+    category_dim: int = param(16, help="size of the category embedding")
+    cell_head: bool = param(True, help="auxiliary per-cell classifier of the code from the cell's condition alone")
+    cell_loss_weight: float = param(0.5, help="weight of the cell head's cross-entropy in the training loss")
+    token_noise: float = param(0.1, help="share of input tokens replaced by random codes in training (exposure bias)")
     input_width: int = param(160, help="CNN input width (images resized, K scaled)")
     input_height: int = param(120, help="CNN input height")
     steps: int = 3000
@@ -83,6 +92,8 @@ def _check(p: Params) -> None:
         raise ConfigError("train_decoder: steps, batch_size and eval_every must be >= 1")
     if p.d_model % p.n_heads:
         raise ConfigError(f"train_decoder: d_model {p.d_model} is not a multiple of n_heads {p.n_heads}")
+    if p.cell_loss_weight < 0:
+        raise ConfigError(f"train_decoder.cell_loss_weight: {p.cell_loss_weight} < 0")
     if not 0.0 <= p.token_noise < 1.0:
         raise ConfigError(f"train_decoder.token_noise: {p.token_noise} is not in [0, 1)")
     if p.input_width < 8 or p.input_height < 8 or not p.cnn_widths:
@@ -117,7 +128,7 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
     d = DecoderData(np.concatenate(images), np.concatenate(K).astype(np.float32),
                     np.asarray(g["object_box_center"][:], np.float32), np.asarray(g["object_box_R"][:], np.float32),
                     np.asarray(g["object_box_dims"][:], np.float32), np.asarray(g["human_joints"][:], np.float32),
-                    frame_codes.astype(np.int64))
+                    frame_codes.astype(np.int64), np.asarray(g["category"][:], np.int64))
     return d.subset(keep), int(n - len(keep))
 
 
@@ -128,6 +139,7 @@ def run(ctx, p: Params) -> dict:
     import torch
 
     from hoi_pipeline import checkpoints, training_decoder as lib
+    from hoi_pipeline.data.categories import CATEGORIES
 
     _check(p)
     if p.threads:
@@ -168,11 +180,13 @@ def run(ctx, p: Params) -> dict:
                             pe_freqs=p.pe_freqs, image_channels=p.image_channels, pose_freqs=p.pose_freqs,
                             pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
                             feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=size,
-                            box_corners=p.box_corners)
+                            box_corners=p.box_corners, n_categories=len(CATEGORIES) if p.category else 0,
+                            category_dim=p.category_dim, cell_head=p.cell_head)
     tcfg = lib.DecoderTrainConfig(steps=p.steps, batch_size=p.batch_size, order=p.order, lr=p.lr,
                                   lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
                                   grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
-                                  log_every=p.log_every, token_noise=p.token_noise, seed=p.seed)
+                                  log_every=p.log_every, token_noise=p.token_noise,
+                                  cell_loss_weight=p.cell_loss_weight, seed=p.seed)
     device = checkpoints.pick_device(p.device)
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")

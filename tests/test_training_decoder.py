@@ -153,3 +153,31 @@ def test_free_run_is_greedy_decoding_scored_against_the_codes(trained):
     assert fr["gt_minority_share"] == pytest.approx((val.codes != majority).mean())
     assert fr["pred_minority_share"] == pytest.approx((pred != majority).mean())
     assert any("greedy decoding of 8 val frames" in line for line in lines)
+
+
+def test_a_category_model_learns_codes_the_image_does_not_show():
+    """Grey images: only the category says which pattern the codes hold. The cell head, which
+    sees no previous token, must read it from the condition."""
+    torch.set_num_threads(1)
+
+    def grey(n, seed):
+        d = _data(n, seed)
+        category = (d.codes[:, 0] >= 4).astype(np.int64)  # pattern B <-> category 1
+        return d._replace(images=np.full_like(d.images, 128), category=category)
+
+    cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.0,
+                         token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
+                         input_size=(32, 24), n_categories=2, category_dim=4, cell_head=True)
+    tcfg = T.DecoderTrainConfig(steps=120, batch_size=8, order="random", lr=1e-2, warmup=5, eval_every=40,
+                                log_every=20, cell_loss_weight=1.0, token_noise=0.1, seed=0)
+    val = grey(8, 1)
+    ckpt, hist = T.train_decoder(grey(24, 0), val, cfg, tcfg, log=lambda line: None)
+    model = T.load_model(ckpt)
+    ev = T.evaluate(model, val, "random", "cpu")
+    assert ev["cell_accuracy"] > 0.95 and ev["accuracy"] > 0.95
+    assert hist["val_cell_ce"][-1] < 0.5 * math.log(N_CODES)
+    with pytest.raises(ValueError, match="category"):
+        T.batch_condition(model, val._replace(category=None), np.arange(2), "cpu")
+    blind_cfg = {**cfg, "transformer": {**cfg["transformer"], "n_categories": 0}}  # the control: no category
+    blind, _ = T.train_decoder(grey(24, 0), val, blind_cfg, tcfg, log=lambda line: None)
+    assert T.evaluate(T.load_model(blind), val, "random", "cpu")["cell_accuracy"] < 0.6

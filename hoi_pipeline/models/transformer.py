@@ -9,7 +9,8 @@ entries, C image-feature channels, J body joints, d = d_model, H heads, dh = d /
                          (k, k, k) grid of docs/CONVENTIONS.md (``codes3d.reshape(B, -1)``)
     order       (B, M)   int64 permutation of [0, M): ``order[b, t]`` = cell generated at step t
     tokens      (B, T)   int64 codes in GENERATION order: ``tokens[b, t]`` = code of ``order[b, t]``
-    cond        (B, M, Dc)  per-cell condition in CELL order, Dc = C + pose_dim
+    category    (B,)     int64 object category id (models with n_categories > 0 only)
+    cond        (B, M, Dc)  per-cell condition in CELL order, Dc = C + pose_dim (+ category_dim)
                          (:meth:`CodeTransformer.encode_condition`)
     logits      (B, T, N)   row t = distribution of the code of cell ``order[b, t]`` given
                          ``tokens[b, :t]`` (and the conditions); it never sees ``tokens[b, t:]``
@@ -119,6 +120,12 @@ class TransformerConfig:
     image_channels: C, per-cell image features (the ImageEncoder's out_channels).
     n_joints: J body joints; pose_freqs: Fourier frequencies per distance; pose_dim: size of
         the linear layer's output on the J * (2 pose_freqs + 1) distance features.
+    n_categories, category_dim: with n_categories > 0 every cell's condition also carries a
+        learned embedding (category_dim) of the object's category (GT in training, the
+        detector's at inference), the class Cube R-CNN predicts with the box.
+    cell_head: a per-cell classifier of the code from the cell's condition and position alone
+        (no previous tokens), trained as an auxiliary loss (:meth:`CodeTransformer.cell_loss`)
+        so that the condition has to carry the shape, not only the context.
     """
 
     n_codes: int = 256
@@ -134,6 +141,9 @@ class TransformerConfig:
     n_joints: int = 24
     pose_freqs: int = 4
     pose_dim: int = 32
+    n_categories: int = 0
+    category_dim: int = 16
+    cell_head: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -250,7 +260,12 @@ class CodeTransformer(nn.Module):
         self.token_emb = nn.Embedding(cfg.n_codes + 1, cfg.token_dim)
         self.pose_in_dim = cond_lib.fourier_dim(cfg.n_joints, cfg.pose_freqs)
         self.pose_proj = nn.Linear(self.pose_in_dim, cfg.pose_dim)
-        self.cond_dim = cfg.image_channels + cfg.pose_dim
+        self.category_emb = nn.Embedding(cfg.n_categories, cfg.category_dim) if cfg.n_categories > 0 else None
+        self.cond_dim = cfg.image_channels + cfg.pose_dim + (cfg.category_dim if cfg.n_categories > 0 else 0)
+        self.cell_head = None
+        if cfg.cell_head:
+            self.cell_head = nn.Sequential(nn.Linear(self.cond_dim + pe_dim, cfg.d_ff), nn.GELU(),
+                                           nn.Linear(cfg.d_ff, cfg.n_codes))
         self.in_proj = nn.Linear(cfg.token_dim + 2 * pe_dim + self.cond_dim, cfg.d_model)
         self.in_drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList(Block(cfg.d_model, cfg.n_heads, cfg.d_ff, cfg.dropout) for _ in range(cfg.n_layers))
@@ -269,17 +284,42 @@ class CodeTransformer(nn.Module):
 
     # -- conditioning
 
-    def encode_condition(self, image_features: torch.Tensor, pose_features: torch.Tensor) -> torch.Tensor:
-        """Per-cell condition: [image features | linear layer on the pose Fourier features].
+    def encode_condition(self, image_features: torch.Tensor, pose_features: torch.Tensor,
+                         category: torch.Tensor | None = None) -> torch.Tensor:
+        """Per-cell condition: [image features | linear layer on the pose Fourier features
+        | category embedding (models with n_categories > 0)].
 
         Args:
             image_features: (B, M, C) (:func:`hoi_pipeline.conditioning.sample_cell_features`).
             pose_features: (B, M, J * (2 pose_freqs + 1)) (:func:`hoi_pipeline.conditioning.pose_features`).
+            category: (B,) int64 category ids in [0, n_categories); required iff the model has
+                categories.
 
         Returns:
-            cond (B, M, C + pose_dim), cell order.
+            cond (B, M, Dc), cell order.
         """
-        return torch.cat([image_features, self.pose_proj(pose_features)], -1)
+        parts = [image_features, self.pose_proj(pose_features)]
+        if self.category_emb is not None:
+            if category is None:
+                raise ValueError("this model is conditioned on the object category: pass category (B,)")
+            emb = self.category_emb(torch.as_tensor(category, dtype=torch.long, device=image_features.device))
+            parts.append(emb[:, None].expand(-1, image_features.shape[1], -1))
+        elif category is not None:
+            raise ValueError("this model has no category embedding (n_categories = 0); pass category=None")
+        return torch.cat(parts, -1)
+
+    def cell_logits(self, cond: torch.Tensor) -> torch.Tensor:
+        """The auxiliary per-cell head: cond (B, M, Dc) cell order -> logits (B, M, N), each cell
+        from its own condition and positional encoding only."""
+        if self.cell_head is None:
+            raise ValueError("this model has no cell head (TransformerConfig.cell_head is False)")
+        pe = self.cell_pe.expand(cond.shape[0], -1, -1)
+        return self.cell_head(torch.cat([cond, pe], -1))
+
+    def cell_loss(self, codes: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy (mean over B x M) of the cell head against codes (B, M), cell order."""
+        logits = self.cell_logits(cond)
+        return F.cross_entropy(logits.reshape(-1, self.n_codes), codes.reshape(-1))
 
     # -- shared input construction
 
@@ -390,7 +430,7 @@ class HOICodeModel(nn.Module):
         self.image_encoder = ImageEncoder(cnn_widths, cnn_blocks, cfg.image_channels)
         self.feature_samples, self.pose_scale, self.padding = int(feature_samples), float(pose_scale), float(padding)
 
-    def condition(self, images, K, centre, rotation, dims, joints, image_index=None) -> torch.Tensor:
+    def condition(self, images, K, centre, rotation, dims, joints, image_index=None, category=None) -> torch.Tensor:
         """Per-cell conditions of objects; the CNN runs once per image.
 
         Args:
@@ -399,6 +439,7 @@ class HOICodeModel(nn.Module):
             centre, rotation, dims: (B, 3), (B, 3, 3), (B, 3) object boxes, camera frame, metres.
             joints: (B, J, 3) body joints, camera frame, metres.
             image_index: (B,) int64 image of each object (default: object b is in image b).
+            category: (B,) int64 object categories (models with n_categories > 0 only).
 
         Returns:
             cond (B, M, Dc) cell order.
@@ -413,7 +454,7 @@ class HOICodeModel(nn.Module):
         img, pose = cond_lib.object_conditions(
             fmap, (images.shape[-1], images.shape[-2]), K, centre, rotation, side, self.transformer.config.cells,
             joints, self.feature_samples, self.transformer.config.pose_freqs, self.pose_scale)
-        return self.transformer.encode_condition(img, pose)
+        return self.transformer.encode_condition(img, pose, category)
 
     def forward(self, tokens, order, cond):
         """See :meth:`CodeTransformer.forward`."""

@@ -143,3 +143,37 @@ def test_full_model_runs_the_cnn_once_per_image_and_trains_end_to_end():
     loss.backward()
     assert model.image_encoder.stem[0].weight.grad.abs().sum() > 0
     assert model.transformer.pose_proj.weight.grad.abs().sum() > 0
+
+
+def test_category_embedding_is_required_and_changes_every_cell_of_its_object():
+    torch.manual_seed(0)
+    model = CodeTransformer(TINY, n_categories=4, category_dim=5).eval()
+    assert model.cond_dim == 6 + 8 + 5
+    g = torch.Generator().manual_seed(1)
+    image, pose = torch.randn(2, M, 6, generator=g), torch.randn(2, M, model.pose_in_dim, generator=g)
+    a = model.encode_condition(image, pose, torch.tensor([0, 1]))
+    b = model.encode_condition(image, pose, torch.tensor([0, 2]))
+    torch.testing.assert_close(a[0], b[0])  # object 0 kept its category
+    assert not torch.allclose(a[1, :, -5:], b[1, :, -5:])  # object 1's embedding moved, in every cell
+    torch.testing.assert_close(a[1, :, :-5], b[1, :, :-5])  # the image and pose parts did not
+    with pytest.raises(ValueError, match="category"):
+        model.encode_condition(image, pose)
+    with pytest.raises(ValueError, match="no category"):
+        _model().encode_condition(image, pose, torch.tensor([0, 1]))
+
+
+def test_cell_head_reads_only_its_own_cell():
+    torch.manual_seed(0)
+    model = CodeTransformer(TINY, cell_head=True).eval()
+    _, _, cond = _inputs(model)
+    base = model.cell_logits(cond)
+    assert base.shape == (3, M, 32)
+    moved = cond.clone()
+    moved[1, 7] += 1.0
+    diff = (model.cell_logits(moved) - base).abs().amax(-1)
+    assert diff[1, 7] > 0 and diff[1, :7].max() == 0 and diff[1, 8:].max() == 0 and diff[[0, 2]].max() == 0
+    codes = torch.randint(0, 32, (3, M), generator=torch.Generator().manual_seed(2))
+    assert model.cell_loss(codes, cond).item() == pytest.approx(torch.nn.functional.cross_entropy(
+        base.reshape(-1, 32), codes.reshape(-1)).item())
+    with pytest.raises(ValueError, match="cell head"):
+        _model().cell_logits(cond)
