@@ -10,7 +10,7 @@ the image resized to the CNN's input size, one CNN pass per image, per-cell cond
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
 with a KV cache, all objects x samples of a batch together, greedy or top-k sampling
 (``samples=S`` hypotheses per object; for a random generation order each sample draws its own
-order). The S hypotheses are sorted by their log-probability under the model, most likely
+order; ``cell_weight`` > 0 mixes in the cell head's condition-only distribution per step). The S hypotheses are sorted by their log-probability under the model, most likely
 first. The codes go through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
 (shape_prior.codes_to_sdf), which `mesh` places in the camera frame through the same box.
 
@@ -32,7 +32,7 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
                                        frame, m) - GT or detect's, per box_mode
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
-    attrs: split, box_mode, strategy, top_k, temperature, samples, order, resolution, padding,
+    attrs: split, box_mode, strategy, top_k, cell_weight, temperature, samples, order, resolution, padding,
            tau, n_codes, cells
 
 Summary: split, box_mode, n, samples, strategy, order, codes_used, log_prob_mean, seconds,
@@ -62,6 +62,7 @@ class Params:
     top_k: int = param(30, help="top-k: sample among the k most likely codes (AutoSDF: 30)")
     temperature: float = param(1.0, help="top-k: softmax temperature")
     samples: int = param(1, help="S hypotheses per object")
+    cell_weight: float = param(0.0, help="w: add w x the cell head's log-probabilities to each step's logits (0 = off)")
     seed: int = param(0, help="seeds the top-k draws and random generation orders")
     resolution: int = param(0, help="voxels per axis of the decoded SDF (0 = the PVQ-VAE's R)")
     batch: int = param(8, help="objects decoded together (hashed: the draws of a batch share one generator)")
@@ -82,6 +83,8 @@ def _check(p: Params) -> None:
         raise ConfigError("decode: samples, top_k and batch must be >= 1 and temperature > 0")
     if p.resolution < 0:
         raise ConfigError(f"decode.resolution: {p.resolution} < 0")
+    if p.cell_weight < 0:
+        raise ConfigError(f"decode.cell_weight: {p.cell_weight} < 0")
 
 
 def _models(digest: str, tf_ckpt: dict, pv_ckpt: dict, device: str, threads: int):
@@ -121,7 +124,8 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
                                           f(item["dims"]), f(item["joints"]), item["category"])
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
-                              temperature=settings["temperature"], samples=S, generator=gen)
+                              temperature=settings["temperature"], samples=S, generator=gen,
+                              cell_weight=settings["cell_weight"])
     log_prob = out.log_prob.cpu().numpy()
     rank = np.argsort(-log_prob, axis=1, kind="stable")
     codes = np.take_along_axis(out.codes.cpu().numpy(), rank[..., None], 1)
@@ -182,6 +186,9 @@ def run(ctx, p: Params) -> dict:
     if (tcfg["n_codes"], tcfg["cells"]) != (pcfg["n_codes"], pcfg["cells"]):
         raise MissingInputError(f"decode: the transformer is for N={tcfg['n_codes']}, k={tcfg['cells']}, the "
                                 f"PVQ-VAE has N={pcfg['n_codes']}, k={pcfg['cells']}")
+    if p.cell_weight > 0 and not tcfg.get("cell_head", False):
+        raise ConfigError(f"decode.cell_weight={p.cell_weight}: the transformer in {tf_path} has no cell head "
+                          "(train it with train_decoder.cell_head=true, or set decode.cell_weight=0)")
     padding = float(pv_ckpt["data"]["padding"])
     if abs(float(tf_ckpt["config"]["padding"]) - padding) > 1e-9:
         raise MissingInputError(f"decode: the transformer's cell grid has padding {tf_ckpt['config']['padding']}, "
@@ -206,6 +213,7 @@ def run(ctx, p: Params) -> dict:
 
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": p.box_mode, "strategy": p.strategy, "top_k": p.top_k,
+                      "cell_weight": p.cell_weight,
                       "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
     box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
@@ -246,7 +254,8 @@ def run(ctx, p: Params) -> dict:
             sdf[s0:e0] = r["sdf"]
 
     settings = {"device": p.device, "threads": p.threads, "seed": p.seed, "samples": S, "order": order_kind,
-                "strategy": p.strategy, "top_k": p.top_k, "temperature": p.temperature, "resolution": res}
+                "strategy": p.strategy, "top_k": p.top_k, "temperature": p.temperature, "resolution": res,
+                "cell_weight": p.cell_weight}
     fn = functools.partial(decode_batch, digest, tf_ckpt, pv_ckpt, settings)
     t0 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"decode {p.split} ({p.box_mode})")

@@ -97,3 +97,26 @@ def test_decode_takes_the_full_model_and_checks_order_shape(setup):
     assert torch.equal(out.codes[:, 0], out.codes[:, 1])  # greedy, shared order: identical samples
     with pytest.raises(ValueError, match="order"):
         decode(full, cond, order[:2])
+
+
+def test_cell_weight_mixes_in_the_cell_head_and_dominates_when_large():
+    torch.manual_seed(0)
+    model = CodeTransformer(CFG, cell_head=True)
+    g = torch.Generator().manual_seed(1)
+    cond = model.encode_condition(torch.randn(2, M, 6, generator=g), torch.randn(2, M, model.pose_in_dim, generator=g))
+    with torch.no_grad():
+        model.cell_head[-1].weight.mul_(50.0)  # a confident cell head
+    order = sample_orders("random", K, 2, 1, torch.Generator().manual_seed(2))
+    plain = decode(model, cond, order)
+    assert torch.equal(decode(model, cond, order, cell_weight=0.0).codes, plain.codes)
+    led = decode(model, cond, order, cell_weight=1e4)
+    with torch.no_grad():
+        assert torch.equal(led.codes[:, 0], model.cell_logits(cond).argmax(-1))
+    assert not torch.equal(led.codes, plain.codes)
+    cached, full = decode(model, cond, order, cell_weight=0.7), decode(model, cond, order, cell_weight=0.7,
+                                                                        use_cache=False)
+    assert torch.equal(cached.codes, full.codes)
+    with pytest.raises(ValueError, match="cell head"):
+        decode(CodeTransformer(CFG), cond[..., :CodeTransformer(CFG).cond_dim], order, cell_weight=0.5)
+    with pytest.raises(ValueError, match=">= 0"):
+        decode(model, cond, order, cell_weight=-1.0)

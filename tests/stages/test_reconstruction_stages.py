@@ -56,7 +56,8 @@ def test_train_decoder_checkpoint_matches_the_shape_prior_and_records_its_traini
     manifest, g = tiny.artifact("train_decoder")
     s = manifest["summary"]
     assert s["train_frames"] == 20 and s["val_frames"] == 4 and s["order"] == "random"
-    assert s["final_loss"] < s["uniform_ce"]  # learnt something in 30 steps
+    # learnt something in 30 steps (the training loss adds the cell head's CE; val CE is the transformer's)
+    assert s["best_val_ce"] < s["uniform_ce"] and s["final_loss"] < s["first_loss"]
     assert set(s["val_free_run"]) == {"accuracy", "minority_accuracy", "pred_minority_share", "gt_minority_share"}
     np.testing.assert_allclose(g["history/val_ce"][:], h["val_ce"])
 
@@ -137,15 +138,18 @@ def test_top_k_decoding_is_seeded(tiny, scored):
     images, K = resize_images(np.asarray(data["test/image"][:3]), np.asarray(data["test/K"][:3]), (64, 48))
     item = {"start": 0, "images": images, "K": K, "centre": data["test/object_box_center"][:3],
             "R": data["test/object_box_R"][:3], "dims": data["test/object_box_dims"][:3],
-            "joints": data["test/human_joints"][:3]}
+            "joints": data["test/human_joints"][:3], "category": np.asarray(data["test/category"][:3], np.int64)}
     settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "random", "strategy": "topk",
-                "top_k": 8, "temperature": 1.0, "resolution": 0}
+                "top_k": 8, "temperature": 1.0, "resolution": 0, "cell_weight": 0.0}
     run = functools.partial(stage.decode_batch, "test-digest", tf, pv)
     a, b = run(settings, item), run(settings, item)
     np.testing.assert_array_equal(a["codes"], b["codes"])
     c = run({**settings, "seed": 1}, item)
     assert not np.array_equal(a["codes"], c["codes"])
     assert a["codes"].shape == (3, 3, 8, 8, 8) and a["sdf"].dtype == np.float16
+    assert tf["config"]["transformer"]["cell_head"] and tf["config"]["transformer"]["n_categories"] == 20
+    mixed = run({**settings, "cell_weight": 1.0}, item)  # the cell head mixed in: seeded too
+    np.testing.assert_array_equal(mixed["codes"], run({**settings, "cell_weight": 1.0}, item)["codes"])
 
 
 # ------------------------------------------------------------------------------ mesh
