@@ -3,7 +3,8 @@
 Per image (hoi_pipeline/body/fitting.py): the person crop (a perspective crop around the human
 3D box's projection, or the person mask's bounding box, as the regressor was trained), the
 HumanRegressor (train_human's model.pt) -> Anny parameters in the crop camera and a weak-
-perspective camera; Anny poses the body; the closed form places it in the image camera
+perspective camera (with ``flip_test``, the default, averaged with the regression of the
+mirrored crop, mirrored back); Anny poses the body; the closed form places it in the image camera
 (PARE / SPIN / CLIFF, turned by the crop's rotation); Adam over R (6D) and t then makes its
 projection with the real K reproduce the regressor's own (weak-perspective) projection of the
 joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No keypoint head:
@@ -51,6 +52,7 @@ class Params:
     split: str = "test"
     seed: int = param(0, help="seeds the Chamfer surface samples")
     crop_source: str = param("", help="'' = as trained | box | mask")
+    flip_test: bool = param(True, help="average the regression of the crop and of its mirror image (mirrored back)")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
@@ -61,7 +63,7 @@ class Params:
                          "tensors: 1 is fastest, use --scheduler processes for more cores")
 
 
-def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align: dict, item) -> dict:
+def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align: dict, flip_test: bool, item) -> dict:
     """One batch: (crops uint8 (B, S, S, 3), list of B fitting.Crop) -> numpy results."""
     from hoi_pipeline import checkpoints
     from hoi_pipeline.body import fitting
@@ -71,7 +73,7 @@ def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align:
     crops_u8, crops = item
     dev = checkpoints.pick_device(device)
     model = checkpoints.worker_module(digest, ckpt, HumanRegressor, device, threads)
-    pred = fitting.regress(model, crops_u8, dev)
+    pred = fitting.regress(model, crops_u8, dev, flip_test=flip_test)
     out = fitting.align_predictions(get_body(dev), pred, crops, fitting.AlignConfig(**align))
     out.update({"bone_R": pred["bones_R"], "phenotypes": pred["phenotypes"], "cam": pred["cam"]})
     return out
@@ -162,7 +164,7 @@ def run(ctx, p: Params) -> dict:
 
     scoring = [0.0]  # seconds spent on metrics, kept out of the throughput
     align = {"steps": p.align_steps, "lr": p.align_lr, "vertex_stride": p.align_vertex_stride}
-    fn = functools.partial(reconstruct_batch, digest, ckpt, p.device, p.threads, align)
+    fn = functools.partial(reconstruct_batch, digest, ckpt, p.device, p.threads, align, p.flip_test)
     t1 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"human {p.split}")
     seconds = crop_seconds + time.perf_counter() - t1 - scoring[0]

@@ -414,14 +414,43 @@ class AlignConfig:
     vertex_stride: int = 20  # every k-th vertex joins the joints and keypoints as 2D targets
 
 
-def regress(model, crops_uint8: np.ndarray, device: str = "cpu") -> dict[str, np.ndarray]:
-    """Run the regressor on (B, S, S, 3) uint8 crops: dict of float64 numpy outputs."""
+def regress(model, crops_uint8: np.ndarray, device: str = "cpu", flip_test: bool = False) -> dict[str, np.ndarray]:
+    """Run the regressor on (B, S, S, 3) uint8 crops: float64 numpy root_R (B, 3, 3) crop frame,
+    bones_R (B, J, 3, 3), phenotypes (B, 6), cam (B, 3) = (s, tx, ty).
+
+    With ``flip_test`` the mirrored crops are regressed too, their outputs mirrored back (the
+    inverse of the training flip: root ``M R M``, bones ``M D[swap] M``, tx negated) and averaged
+    with the direct ones (rotations: the mean matrix projected onto SO(3); s geometric mean;
+    tx, ty and phenotypes arithmetic): the usual test-time flip of HMR / PARE. The result is
+    exactly mirror-equivariant: flipping the crop mirrors the output (tested).
+    """
     import torch
 
+    keys = ("root_R", "bones_R", "phenotypes", "cam")
     x = torch.as_tensor(crops_uint8, device=device).permute(0, 3, 1, 2).float() / 255.0
     with torch.no_grad():
-        out = model(x)
-    return {k: v.detach().cpu().double().numpy() for k, v in out.items()}
+        out = {k: v.detach().cpu().double().numpy() for k, v in model(x).items() if k in keys}
+        if not flip_test:
+            return out
+        back = {k: v.detach().cpu().double().numpy() for k, v in model(x.flip(-1)).items() if k in keys}
+    swap = mirror_maps().bones
+    back["root_R"] = MIRROR @ back["root_R"] @ MIRROR
+    back["bones_R"] = MIRROR @ back["bones_R"][:, swap] @ MIRROR
+    back["cam"] = back["cam"] * np.array([1.0, -1.0, 1.0])
+    cam = 0.5 * (out["cam"] + back["cam"])
+    cam[:, 0] = np.sqrt(out["cam"][:, 0] * back["cam"][:, 0])
+    return {"root_R": mean_rotation(out["root_R"], back["root_R"]),
+            "bones_R": mean_rotation(out["bones_R"], back["bones_R"]),
+            "phenotypes": 0.5 * (out["phenotypes"] + back["phenotypes"]), "cam": cam}
+
+
+def mean_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rotation nearest (Frobenius) to the mean of rotations a, b (..., 3, 3): the chordal
+    L2 mean, symmetric in a and b."""
+    U, _, Vt = np.linalg.svd(0.5 * (a + b))
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
 
 
 def align_predictions(body, pred: dict, crops: list[Crop], cfg: AlignConfig = AlignConfig()) -> dict:

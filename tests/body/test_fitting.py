@@ -329,3 +329,33 @@ def test_mirrored_samples_are_the_mirror_image_of_the_body(body):
     assert np.abs(gathered - tgt["points"]).max() < 3e-3
     np.testing.assert_allclose(tgt["points"][0, :, 0], -tgt0["points"][0, :, 0], atol=1e-6)
     np.testing.assert_allclose(tgt["cam"][0], tgt0["cam"][0] * [1, -1, 1], atol=1e-12)
+
+
+def test_flip_test_is_mirror_equivariant_and_returns_rotations():
+    """Averaging a crop's regression with its mirror's (mirrored back) makes the regressor exactly
+    mirror-equivariant: the flipped crop gives the mirrored output. A wrong un-mirroring (a
+    missing bone swap, tx not negated) breaks it for a random network."""
+    from hoi_pipeline.models.human_regressor import HumanRegressor
+
+    torch.manual_seed(0)
+    model = HumanRegressor(input_size=32, width=8, hidden=32).eval()
+    crops = np.random.default_rng(0).integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
+    a = F.regress(model, crops, flip_test=True)
+    b = F.regress(model, crops[:, :, ::-1].copy(), flip_test=True)
+    swap = F.mirror_maps().bones
+    M = F.MIRROR
+    np.testing.assert_allclose(b["root_R"], M @ a["root_R"] @ M, atol=1e-5)
+    np.testing.assert_allclose(b["bones_R"], M @ a["bones_R"][:, swap] @ M, atol=1e-5)
+    np.testing.assert_allclose(b["cam"], a["cam"] * [1, -1, 1], atol=1e-6)
+    np.testing.assert_allclose(b["phenotypes"], a["phenotypes"], atol=1e-6)
+    for R in (a["root_R"], a["bones_R"]):
+        np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+        np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
+    plain = F.regress(model, crops)
+    assert set(plain) == set(a) and not np.allclose(plain["root_R"], a["root_R"])
+
+
+def test_mean_rotation_of_two_rotations_is_the_geodesic_midpoint():
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    Ra, Rb = axis_angle_to_matrix(axis * 0.2), axis_angle_to_matrix(axis * 1.0)
+    np.testing.assert_allclose(F.mean_rotation(Ra, Rb), axis_angle_to_matrix(axis * 0.6), atol=1e-12)
