@@ -123,6 +123,30 @@ def grid_to_mesh(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, le
     return sdf_to_mesh(sdf * scale, level * scale, box_grid(box_dims, sdf.shape[0], padding))
 
 
+def consensus_ranking(grids: np.ndarray, level: float = 0.0) -> np.ndarray:
+    """Samples of one object ranked by agreement with the others, highest first.
+
+    The minimum-Bayes-risk choice among S sampled shapes: each sample's score is its mean
+    occupancy IoU (voxels below ``level``) with the other S - 1; ties keep the given order.
+    Sampling from the transformer's distribution gives shapes whose log-probability favours
+    sparse grids (the empty code is the most frequent), so the most likely sample is often not
+    the best one; the consensus is the sample nearest to the distribution's centre.
+
+    Args:
+        grids: (S, R, R, R) SDF grids of one object (e.g. clip_to_box'd), any units.
+        level: occupancy threshold, the same units.
+
+    Returns:
+        (S,) int64 sample indices.
+    """
+    occ = (np.asarray(grids) < level).reshape(len(grids), -1).astype(np.float32)
+    inter = occ @ occ.T
+    size = occ.sum(1)
+    iou = inter / np.maximum(size[:, None] + size[None] - inter, 1.0)
+    np.fill_diagonal(iou, 0.0)
+    return np.argsort(-iou.sum(1), kind="stable").astype(np.int64)
+
+
 def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, tau: float = DEFAULT_TAU) -> np.ndarray:
     """The shape of a normalised SDF grid intersected with its box: max(sdf, box SDF).
 

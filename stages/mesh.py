@@ -8,8 +8,10 @@ intersected with its box, max(sdf, box SDF): the object lies inside its box by d
 in the cube of side max(dims) x padding a thin object's box leaves most of the cube outside,
 where a decoded grid may still put matter. A sample whose grid never crosses the level has no
 surface: it is recorded as failed (``ok`` False, the reason in ``error``), never a crash.
-``selected`` names, per frame, the most likely sample that has a surface (-1: none) - the
-one score scores.
+``selected`` names, per frame, the sample score scores (-1: none has a surface): with
+``select=consensus`` (default) the sample with a surface that agrees most with the others
+(mean occupancy IoU of the clipped grids, shape_prior.consensus_ranking: the minimum-Bayes-risk
+choice), with ``select=likely`` the most likely one with a surface.
 
 Baseline "category mean shape": the mean of the normalised SDF grids of the TRAIN shapes of
 the box's category (sdf stage; GT category with box_mode=gt, detect's with predicted), meshed
@@ -28,7 +30,7 @@ offsets (docs/CONVENTIONS.md), camera frame, metres:
     category_mean/vertices, category_mean/faces, category_mean/vertex_offsets,
     category_mean/face_offsets (N + 1,), category_mean/ok (N,) bool, category_mean/error (N,) str
     box/center (N, 3), box/dims (N, 3), box/R (N, 3, 3) float32, category (N,) int16   (decode's)
-    attrs: split, box_mode, samples, level, padding
+    attrs: split, box_mode, samples, level, select, padding
 
 `hoi export mesh DIR --format ply|obj` writes per frame the object mesh (the selected sample,
 and every other sample with a surface) and the human mesh the reconstruction goes with (GT
@@ -47,6 +49,7 @@ from hoi_pipeline.engine.params import param
 
 VERSION = 2  # 2: the box SDF of clip_to_box truncated at the grid's tau
 FORMATS = ("ply", "obj")
+SELECTIONS = ("consensus", "likely")
 TRAIN_SPLIT = 0
 
 
@@ -56,6 +59,7 @@ class Params:
     seed: int = 0
     level: float = param(0.0, help="iso-level of the marching cubes, normalised units (0 = the surface)")
     clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
+    select: str = param("consensus", help="the sample scored: consensus (agrees most with the others) | likely")
     chunk_size: int = param(16, hashed=False, help="grids per task")
 
 
@@ -135,6 +139,10 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline.data.categories import CATEGORY_NAMES
 
+    from hoi_pipeline import shape_prior
+
+    if p.select not in SELECTIONS:
+        raise ConfigError(f"mesh.select: '{p.select}' is not one of {', '.join(SELECTIONS)}")
     d = ctx.input("decode")
     attrs = dict(d.attrs)
     if attrs.get("split") != p.split:
@@ -156,7 +164,17 @@ def run(ctx, p: Params) -> dict:
     seconds = time.perf_counter() - t0
     ok = np.array([r["ok"] for r in results], bool).reshape(n, S)
     errors = [r["error"] for r in results]
-    selected = np.array([int(np.flatnonzero(row)[0]) if row.any() else -1 for row in ok], np.int16)
+    tau = float(d["sdf"].attrs["tau"])
+    selected = np.full(n, -1, np.int16)
+    for i in range(n):
+        ranking = np.arange(S)  # decode sorted the samples by log-probability
+        if p.select == "consensus":
+            grids = [items[i * S + s]["sdf"].astype(np.float32) for s in range(S)]
+            if p.clip_to_box:
+                grids = [shape_prior.clip_to_box(grid, dims[i], padding, tau) for grid in grids]
+            ranking = shape_prior.consensus_ranking(np.stack(grids), p.level)
+        usable = [int(s) for s in ranking if ok[i, s]]
+        selected[i] = usable[0] if usable else -1
 
     sdf_group = ctx.input("sdf")
     grids, missing = category_mean_grids(sdf_group, category)
@@ -178,13 +196,15 @@ def run(ctx, p: Params) -> dict:
 
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": attrs["box_mode"], "samples": S, "level": p.level,
+                      "select": p.select,
                       "clip_to_box": p.clip_to_box,
                       "padding": padding, "strategy": attrs.get("strategy"), "decode_resolution": attrs.get("resolution")})
     _write_ragged(ctx, "object", results)
     ctx.array("object/ok", (n, S), "bool")[:] = ok
     ctx.array("object/error", (n * S,), str)[:] = np.array(errors if errors else [], dtype=str)
     ctx.array("object/log_prob", (n, S), "float64", attrs={"units": "nats", "doc": "decode's, sorted"})[:] = log_prob
-    ctx.array("selected", (n,), "int16", attrs={"doc": "most likely sample with a surface; -1: none"})[:] = selected
+    doc = {"consensus": "sample with a surface agreeing most with the others", "likely": "most likely sample with a surface"}
+    ctx.array("selected", (n,), "int16", attrs={"doc": f"{doc[p.select]}; -1: none"})[:] = selected
     _write_ragged(ctx, "category_mean", base_results)
     ctx.array("category_mean/ok", (n,), "bool")[:] = np.array([r["ok"] for r in base_results], bool)
     ctx.array("category_mean/error", (n,), str)[:] = np.array([r["error"] for r in base_results], dtype=str)

@@ -172,3 +172,18 @@ def test_clip_to_box_keeps_what_is_inside_the_box_and_removes_the_rest():
     np.testing.assert_array_equal(out[near], ball[near])
     assert (out >= ball).all()  # an intersection only removes matter
     assert out.max() <= max(ball.max(), 0.1)  # truncated like the grid: no level above tau gains a surface
+
+
+def test_consensus_ranking_puts_the_sample_most_like_the_others_first():
+    from hoi_pipeline.shape_prior import consensus_ranking
+
+    R = 8
+    x = np.arange(R)[:, None, None] + np.zeros((R, R, R))
+    half = x - 3.5  # occupied: x < 3.5 (half the grid)
+    near = x - 4.5  # a little more
+    other = 3.5 - x  # the other half
+    grids = np.stack([other, half, near, half + 0.0])
+    ranking = consensus_ranking(grids)
+    assert set(ranking[:2]) == {1, 3} and ranking[-1] == 0  # the two equal halves lead, the odd one is last
+    assert list(consensus_ranking(np.stack([half, other]))) == [0, 1]  # two samples: a tie keeps the order
+    assert list(consensus_ranking(half[None])) == [0]

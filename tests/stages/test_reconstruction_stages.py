@@ -192,6 +192,29 @@ def test_mesh_places_each_surface_in_its_box_and_records_the_rest_as_failed(tiny
         assert len(f) and np.linalg.norm(v.mean(0) - corners.mean(0)) < np.asarray(d["box/dims"][0]).max()
 
 
+def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
+    from hoi_pipeline import shape_prior
+
+    four = ["decode.strategy=topk", "decode.top_k=8", "decode.samples=4"]
+    tiny.run("mesh", sets=four)
+    tiny.run("mesh", sets=four + ["mesh.select=likely"])
+    _, m = tiny.artifact("mesh", sets=four)
+    _, likely = tiny.artifact("mesh", sets=four + ["mesh.select=likely"])
+    _, d = tiny.artifact("decode", sets=four)
+    ok = np.asarray(m["object/ok"][:])
+    tau, padding = float(d["sdf"].attrs["tau"]), float(m.attrs["padding"])
+    for i in range(ok.shape[0]):
+        dims = np.asarray(d["box/dims"][i], np.float64)
+        grids = np.stack([shape_prior.clip_to_box(np.asarray(d["sdf"][i, s], np.float32), dims, padding, tau)
+                          for s in range(4)])
+        want = [int(s) for s in shape_prior.consensus_ranking(grids) if ok[i, s]]
+        assert int(m["selected"][i]) == (want[0] if want else -1)
+        assert int(likely["selected"][i]) == (int(np.flatnonzero(ok[i])[0]) if ok[i].any() else -1)
+    assert m.attrs["select"] == "consensus" and likely.attrs["select"] == "likely"
+    with pytest.raises(PipelineError, match="mesh.select"):
+        tiny.run("mesh", sets=four + ["mesh.select=best"])
+
+
 def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):
     from stages.mesh import mesh_one
 

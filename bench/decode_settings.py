@@ -1,0 +1,134 @@
+"""Benchmark: object Chamfer of decoding settings on the first N test frames, GT boxes, one run.
+
+Reads a profile's trained artifacts (dataset, train_pvqvae, train_decoder, mesh's category-free
+inputs) through the Runner; nothing is trained or written to the cache. For each setting
+(strategy, top_k, temperature, samples, cell_weight) it decodes the same N frames with the
+decode stage's own batch function, meshes them with the mesh stage's (the most likely sample
+with a surface, clipped to the box) and scores them against the GT object with the score
+stage's sampling (GT boxes: no body alignment), fewer surface samples than the stage (default
+3,000) so that a sweep is quick. It chooses settings; the numbers to report come from
+``hoi inspect score``. The box baseline on the same frames is printed as the reference.
+
+Run: python bench/decode_settings.py --profile small --frames 200 \
+         --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
+     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus]: the sample kept is the most
+      likely one with a surface, or the one agreeing most with the others (mean occupancy IoU))
+The last stdout line is the summary as JSON.
+"""
+
+import argparse
+import functools
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _artifact(runner, stage: str) -> Path:
+    state, folder = runner.artifact(stage)
+    if folder is None:
+        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
+    return folder
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="small")
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--samples-per-mesh", type=int, default=3000)
+    ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+
+    import torch
+    import zarr
+
+    from hoi_pipeline import checkpoints, scoring, shape_prior
+    from hoi_pipeline.detection import resize_images
+    from hoi_pipeline.engine.config import load_pipeline, resolve_params
+    from hoi_pipeline.engine.runner import Runner
+    from stages.decode import boxes_and_joints, decode_batch
+    from stages.mesh import mesh_one
+    from stages.score import GTSurface
+
+    torch.set_num_threads(args.threads)
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
+                    log=lambda line: None)
+    tf_path = _artifact(runner, "train_decoder") / "model.pt"
+    pv_path = _artifact(runner, "train_pvqvae") / "pvqvae.pt"
+    data = zarr.open_group(str(_artifact(runner, "dataset") / "data.zarr"), mode="r")
+    tf = checkpoints.load_checkpoint(tf_path, "HOICodeModel")
+    pv = checkpoints.load_checkpoint(pv_path, "PVQVAE")
+    digest = hashlib.sha256(tf_path.read_bytes() + pv_path.read_bytes()).hexdigest()
+    padding, tau = float(pv["data"]["padding"]), float(pv["config"]["tau"])
+
+    g = data["test"]
+    n = min(args.frames, g["image"].shape[0])
+    cond = boxes_and_joints(data, "test", "gt")
+    size = tuple(tf["config"]["input_size"])
+    items = []
+    for s in range(0, n, 8):
+        e = min(n, s + 8)
+        images, K = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
+        items.append({"start": s, "images": images, "K": K.astype(np.float32), "centre": cond["centre"][s:e],
+                      "R": cond["R"][s:e], "dims": cond["dims"][s:e], "joints": cond["joints"][s:e],
+                      "category": cond["category"][s:e].astype(np.int64)})
+    shapes = data["shapes"]
+    voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
+    gts = []
+    for i in range(n):
+        si = int(g["shape_index"][i])
+        v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
+        Ro, to = np.asarray(g["object_R"][i], np.float64), np.asarray(g["object_t"][i], np.float64)
+        gts.append(GTSurface(v @ Ro.T + to, np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
+                             [0, i], args.samples_per_mesh, scoring.FSCORE_THRESHOLD_M))
+    box = [gts[i].distance(scoring.box_mesh(cond["centre"][i], cond["dims"][i], cond["R"][i]))["chamfer_cm"]
+           for i in range(n)]
+    print(f"{n} test frames, GT boxes; box baseline {np.mean(box):.2f} cm")
+
+    results = []
+    for text in args.setting or ["topk:30:1.0:1:0"]:
+        strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
+        select = rest[0] if rest else "likely"
+        settings = {"device": "cpu", "threads": args.threads, "seed": 0, "samples": int(samples),
+                    "order": tf["data"].get("order", "random"), "strategy": strategy, "top_k": int(top_k),
+                    "temperature": float(temperature), "resolution": 0, "cell_weight": float(cell_weight)}
+        run = functools.partial(decode_batch, digest, tf, pv, settings)
+        t0 = time.perf_counter()
+        chamfer, failed = [], 0
+        for item in items:
+            out = run(item)
+            for j in range(len(out["log_prob"])):
+                i = item["start"] + j
+                mesh = None
+                ranking = range(int(samples))  # most likely first
+                if select == "consensus":
+                    grids = [shape_prior.clip_to_box(grid, item["dims"][j], padding, tau)
+                             for grid in out["sdf"][j].astype(np.float32)]
+                    ranking = shape_prior.consensus_ranking(np.stack(grids))
+                for s in ranking:  # the first sample with a surface, as mesh selects
+                    m = mesh_one({"sdf": out["sdf"][j, s], "centre": item["centre"][j], "dims": item["dims"][j],
+                                  "R": item["R"][j], "label": f"frame {i}"}, padding, 0.0, True, tau)
+                    if m["ok"]:
+                        mesh = m
+                        break
+                if mesh is None:
+                    failed += 1
+                    continue
+                chamfer.append(gts[i].distance((mesh["vertices"], mesh["faces"]))["chamfer_cm"])
+        row = {"setting": text, "chamfer_cm_mean": round(float(np.mean(chamfer)), 3),
+               "chamfer_cm_median": round(float(np.median(chamfer)), 3), "failed": failed,
+               "seconds": round(time.perf_counter() - t0, 1)}
+        results.append(row)
+        print(json.dumps(row))
+    print(json.dumps({"bench": "decode_settings", "profile": args.profile, "frames": n,
+                      "box_baseline_cm": round(float(np.mean(box)), 3), "results": results}))
+
+
+if __name__ == "__main__":
+    main()
