@@ -84,7 +84,7 @@ profiles:
     train_detector: {weights: models/train_detector.pt}
     train_human: {weights: models/train_human.pt}
     train_decoder: {weights: models/train_decoder.pt}
-    decode: {box_mode: predicted, strategy: topk, top_k: 30}
+    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8}
   # Trains everything from scratch on a 2-core CPU.
   small:
     dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34}  # 34 + 8 + 8 per category: 1,000 shapes
@@ -93,7 +93,7 @@ profiles:
     train_decoder: {steps: 3000, batch_size: 16}
     train_detector: {epochs: 40, eval_every: 2}
     train_human: {steps: 15000, eval_every: 500}  # 0.20-0.22 s/step on one core: 50-55 min
-    decode: {strategy: topk, top_k: 30}  # greedy collapses to empty grids (docs/reconstruction.md)
+    decode: {strategy: topk, top_k: 30, samples: 8}  # mesh keeps the consensus sample (docs/reconstruction.md)
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
@@ -101,5 +101,5 @@ profiles:
     sdf: {resolution: 64}
     train_pvqvae: {n_codes: 512, code_dim: 256, encoder: conv, enc_width: 64, dec_channels: 128, dec_upsample: 2, mlp_hidden: 128, steps: 40000, batch_size: 32, points_per_shape: 16384, eval_every: 2000, val_max: 256, save_every: 1000}
     train_decoder: {order: random, d_model: 768, n_heads: 12, n_layers: 12, d_ff: 256, dropout: 0.1, token_dim: 256, image_channels: 256, pose_dim: 128, cnn_widths: [64, 128, 256, 512], cnn_blocks: 2, input_width: 320, input_height: 240, steps: 100000, batch_size: 32, lr: 1.0e-4, warmup: 2000, eval_every: 5000, val_max: 1000}
-    decode: {batch: 32, strategy: topk, top_k: 30}
+    decode: {batch: 32, strategy: topk, top_k: 30, samples: 8}
     score: {figures: 12}

@@ -1,15 +1,17 @@
 """Benchmark: object Chamfer of decoding settings on the first N test frames, GT boxes, one run.
 
-Reads a profile's trained artifacts (dataset, train_pvqvae, train_decoder, mesh's category-free
-inputs) through the Runner; nothing is trained or written to the cache. For each setting
+Brings a profile's dataset, train_pvqvae and train_decoder up to date through the Runner (the
+default, demo, installs the shipped weights and synthesises its 100 test frames in seconds;
+``--profile small`` reuses what `hoi run --profile small` trained, and would train it if
+missing), then writes nothing more to the cache. For each setting
 (strategy, top_k, temperature, samples, cell_weight) it decodes the same N frames with the
-decode stage's own batch function, meshes them with the mesh stage's (the most likely sample
-with a surface, clipped to the box) and scores them against the GT object with the score
+decode stage's own batch function, meshes them with the mesh stage's (clipped to the box; the
+sample kept as mesh.select would keep it) and scores them against the GT object with the score
 stage's sampling (GT boxes: no body alignment), fewer surface samples than the stage (default
 3,000) so that a sweep is quick. It chooses settings; the numbers to report come from
 ``hoi inspect score``. The box baseline on the same frames is printed as the reference.
 
-Run: python bench/decode_settings.py --profile small --frames 200 \
+Run: python bench/decode_settings.py --profile small --frames 300 \
          --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
      (strategy:top_k:temperature:samples:cell_weight[:likely|consensus]: the sample kept is the most
       likely one with a surface, or the one agreeing most with the others (mean occupancy IoU))
@@ -37,8 +39,8 @@ def _artifact(runner, stage: str) -> Path:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="small")
-    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--profile", default="demo")
+    ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--samples-per-mesh", type=int, default=3000)
     ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
     ap.add_argument("--threads", type=int, default=1)
@@ -59,6 +61,7 @@ def main() -> None:
     pipe = load_pipeline(REPO / "pipeline.yaml")
     runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
                     log=lambda line: None)
+    runner.run(["dataset", "train_pvqvae", "train_decoder"])
     tf_path = _artifact(runner, "train_decoder") / "model.pt"
     pv_path = _artifact(runner, "train_pvqvae") / "pvqvae.pt"
     data = zarr.open_group(str(_artifact(runner, "dataset") / "data.zarr"), mode="r")
@@ -92,7 +95,7 @@ def main() -> None:
     print(f"{n} test frames, GT boxes; box baseline {np.mean(box):.2f} cm")
 
     results = []
-    for text in args.setting or ["topk:30:1.0:1:0"]:
+    for text in args.setting or ["topk:30:1.0:1:0", "topk:30:1.0:8:0:likely", "topk:30:1.0:8:0:consensus"]:
         strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
         select = rest[0] if rest else "likely"
         settings = {"device": "cpu", "threads": args.threads, "seed": 0, "samples": int(samples),
