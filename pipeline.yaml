@@ -92,7 +92,7 @@ profiles:
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
     train_detector: {epochs: 40, eval_every: 2}
-    train_human: {steps: 15000, eval_every: 500}  # 0.20-0.22 s/step on one core: 50-55 min
+    train_human: {steps: 14000, eval_every: 500}  # 0.20-0.21 s/step on one core: 48 min (15,000 measured worse)
     decode: {strategy: topk, top_k: 30, samples: 8}  # mesh keeps the consensus sample (docs/reconstruction.md)
   # Paper-sized settings, for a GPU machine.
   paper:
