@@ -111,9 +111,8 @@ def main() -> None:
                 mesh = None
                 ranking = range(int(samples))  # most likely first
                 if select == "consensus":
-                    grids = [shape_prior.clip_to_box(grid, item["dims"][j], padding, tau)
-                             for grid in out["sdf"][j].astype(np.float32)]
-                    ranking = shape_prior.consensus_ranking(np.stack(grids))
+                    grids = shape_prior.clip_to_box(out["sdf"][j].astype(np.float32), item["dims"][j], padding, tau)
+                    ranking = shape_prior.consensus_ranking(grids)
                 for s in ranking:  # the first sample with a surface, as mesh selects
                     m = mesh_one({"sdf": out["sdf"][j, s], "centre": item["centre"][j], "dims": item["dims"][j],
                                   "R": item["R"][j], "label": f"frame {i}"}, padding, 0.0, True, tau)

@@ -155,21 +155,22 @@ def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, tau
     it is outside) is not the object. CSG intersection of the two signed distances.
 
     Args:
-        sdf: (R, R, R) float, normalised units (metres / max(box_dims)).
+        sdf: (..., R, R, R) float, normalised units (metres / max(box_dims)): one grid, or a
+            stack of grids of the same box (the box's distance is computed once).
         box_dims: (3,) box side lengths in metres.
         padding: the grid's padding.
         tau: the grid's truncation: the box's distance is truncated the same way, so no
             level above tau gains a surface.
 
     Returns:
-        (R, R, R) float32, the same units.
+        (..., R, R, R) float32, the same units.
     """
     from hoi_pipeline.geometry.sdf import box_signed_distance
 
     sdf = np.asarray(sdf, np.float32)
     dims = np.asarray(box_dims, np.float64)
     scale = float(dims.max())
-    points = box_grid(dims, sdf.shape[0], padding).points() / scale
+    points = box_grid(dims, sdf.shape[-1], padding).points() / scale
     box = np.minimum(box_signed_distance(points, dims / (2.0 * scale)), float(tau)).astype(np.float32)
     return np.maximum(sdf, box)
 

@@ -156,23 +156,22 @@ def run(ctx, p: Params) -> dict:
     sdf = d["sdf"]
 
     t0 = time.perf_counter()
-    fn = functools.partial(mesh_one, padding=padding, level=p.level, clip_to_box=p.clip_to_box,
-                           tau=float(d["sdf"].attrs["tau"]))
+    tau = float(d["sdf"].attrs["tau"])
+    fn = functools.partial(mesh_one, padding=padding, level=p.level, clip_to_box=p.clip_to_box, tau=tau)
     items = [{"sdf": np.asarray(sdf[i, s]), "centre": centre[i], "dims": dims[i], "R": R[i],
               "label": f"frame {i} sample {s}"} for i in range(n) for s in range(S)]
     results = ctx.map(fn, items, chunk_size=p.chunk_size, desc=f"mesh {p.split}")
     seconds = time.perf_counter() - t0
     ok = np.array([r["ok"] for r in results], bool).reshape(n, S)
     errors = [r["error"] for r in results]
-    tau = float(d["sdf"].attrs["tau"])
     selected = np.full(n, -1, np.int16)
     for i in range(n):
         ranking = np.arange(S)  # decode sorted the samples by log-probability
         if p.select == "consensus":
-            grids = [items[i * S + s]["sdf"].astype(np.float32) for s in range(S)]
+            grids = np.stack([items[i * S + s]["sdf"] for s in range(S)]).astype(np.float32)
             if p.clip_to_box:
-                grids = [shape_prior.clip_to_box(grid, dims[i], padding, tau) for grid in grids]
-            ranking = shape_prior.consensus_ranking(np.stack(grids), p.level)
+                grids = shape_prior.clip_to_box(grids, dims[i], padding, tau)
+            ranking = shape_prior.consensus_ranking(grids, p.level)
         usable = [int(s) for s in ranking if ok[i, s]]
         selected[i] = usable[0] if usable else -1
 

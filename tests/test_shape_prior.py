@@ -187,3 +187,15 @@ def test_consensus_ranking_puts_the_sample_most_like_the_others_first():
     assert set(ranking[:2]) == {1, 3} and ranking[-1] == 0  # the two equal halves lead, the odd one is last
     assert list(consensus_ranking(np.stack([half, other]))) == [0, 1]  # two samples: a tie keeps the order
     assert list(consensus_ranking(half[None])) == [0]
+
+
+def test_clip_to_box_of_a_stack_equals_clipping_each_grid():
+    from hoi_pipeline.shape_prior import clip_to_box
+
+    grids = np.random.default_rng(0).normal(0, 0.05, (3, 8, 8, 8)).astype(np.float32)
+    dims = np.array([0.6, 0.3, 0.2])
+    stacked = clip_to_box(grids, dims, 1.1, 0.1)
+    assert stacked.shape == grids.shape
+    for g, c in zip(grids, stacked):
+        np.testing.assert_array_equal(c, clip_to_box(g, dims, 1.1, 0.1))
+    assert not np.array_equal(stacked, grids)  # the box removed something
