@@ -63,6 +63,7 @@ class Params:
     body_batch: int = param(8, help="samples per step posed through Anny for the joint losses (0 = off)")
     vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints in the weak-camera fit and joint losses")
     eval_every: int = param(250, help="steps between validation passes (the best one is kept)")
+    ema: float = param(0.0, help="decay of a moving average of the weights, which is validated and kept (0 = off)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(1, hashed=False, help="torch CPU threads (0 = torch's default). On the shared 2-core "
                          "machine 2 threads made a step 13x slower than 1")
@@ -142,7 +143,7 @@ def run(ctx, p: Params) -> dict:
         steps=p.steps, batch_size=p.batch_size, lr=p.lr, lr_end=p.lr_end, weight_decay=p.weight_decay,
         jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, flip=p.flip, w_root=p.w_root,
         w_bones=p.w_bones, w_phenotypes=p.w_phenotypes, w_cam=p.w_cam, w_joints=p.w_joints,
-        w_joints2d=p.w_joints2d, body_batch=p.body_batch, vertex_stride=p.vertex_stride, eval_every=p.eval_every,
+        w_joints2d=p.w_joints2d, body_batch=p.body_batch, vertex_stride=p.vertex_stride, eval_every=p.eval_every, ema=p.ema,
         log_every=max(1, min(100, p.steps // 10)))
     body = get_body(device) if p.body_batch > 0 or val is not None else None
     ctx.log(f"training on {len(train)} frames ({0 if val is None else len(val)} val) at {p.input_size} px on {device}")

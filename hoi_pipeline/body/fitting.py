@@ -591,6 +591,7 @@ class TrainConfig:
     body_batch: int = 8  # samples per step posed through Anny for the joint losses; 0 = off
     eval_every: int = 200
     log_every: int = 50
+    ema: float = 0.0  # decay of an exponential moving average of the weights, validated and kept (0 = off)
 
 
 MIRROR = np.diag([-1.0, 1.0, 1.0])
@@ -780,6 +781,10 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
     cfg.eval_every steps (and at the end) the model is scored on ``val``: mean root-relative joint
     error in cm (MPJPE through Anny when ``body`` is given, else the parameter loss), lower is
     better. Without val the last state is kept.
+
+    With ``cfg.ema`` = d > 0 the weights' exponential moving average (w_ema <- d w_ema + (1 - d) w
+    after every step; BatchNorm statistics copied from the live model) is what is validated and
+    kept: it smooths the last steps' noise, a usual gain for regressors.
     """
     import copy
 
@@ -787,9 +792,11 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
 
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ema = copy.deepcopy(model) if cfg.ema > 0 else None
+    kept = model if ema is None else ema  # the model validated and returned
     size = model.input_size
     history: dict[str, list] = {"step": [], "loss": [], "val_step": [], "val": []}
-    best = (math.inf, -1, copy.deepcopy(model.state_dict()))
+    best = (math.inf, -1, copy.deepcopy(kept.state_dict()))
     start = time.perf_counter()
     running: dict[str, float] = {}
     mirror = mirror_maps(body) if cfg.flip else None
@@ -807,6 +814,8 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         opt.zero_grad()
         loss.backward()
         opt.step()
+        if ema is not None:
+            _ema_update(ema, model, cfg.ema)
         history["step"].append(step)
         history["loss"].append(float(loss.detach()))
         for k, v in parts.items():
@@ -817,16 +826,27 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
                 f"{(time.perf_counter() - start) / (step + 1):.3f} s/step")
             running = {}
         if val is not None and len(val) and ((step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps):
-            score = evaluate_regressor(model, val, cfg, device, body)
+            score = evaluate_regressor(kept, val, cfg, device, body)
             history["val_step"].append(step + 1)
             history["val"].append(score)
             log(f"val @ {step + 1}: {score:.3f}" + (" (best)" if score < best[0] else ""))
             if score < best[0]:
-                best = (score, step + 1, copy.deepcopy(model.state_dict()))
+                best = (score, step + 1, copy.deepcopy(kept.state_dict()))
     if val is None or not len(val):
-        best = (float("nan"), cfg.steps, copy.deepcopy(model.state_dict()))
+        best = (float("nan"), cfg.steps, copy.deepcopy(kept.state_dict()))
     return TrainResult(best_state=best[2], best_step=best[1], best_val=best[0], history=history,
                        seconds=time.perf_counter() - start)
+
+
+def _ema_update(ema, model, decay: float) -> None:
+    """w_ema <- decay w_ema + (1 - decay) w for parameters; buffers (BatchNorm statistics) copied."""
+    import torch
+
+    with torch.no_grad():
+        for e, p in zip(ema.parameters(), model.parameters()):
+            e.lerp_(p, 1.0 - decay)
+        for e, b in zip(ema.buffers(), model.buffers()):
+            e.copy_(b)
 
 
 def evaluate_regressor(model, data: CropSet, cfg: TrainConfig, device: str = "cpu", body=None,

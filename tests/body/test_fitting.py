@@ -256,6 +256,36 @@ def test_training_is_seeded():
     assert losses[0] == losses[1]
 
 
+def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
+    from hoi_pipeline.models.human_regressor import HumanRegressor
+
+    data = _toy_crop_set(6, 32, np.random.default_rng(8))
+    torch.manual_seed(0)
+    model = HumanRegressor(input_size=32, width=8, hidden=32)
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+    decay = 0.9
+    cfg = F.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=decay)
+    r = F.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
+    live = model.state_dict()
+    params = {n for n, _ in model.named_parameters()}
+    moved = 0
+    for name in params:
+        # 3 updates from w0 towards w1, w2, w3: the EMA lies strictly between the start and the live weights
+        kept, w0, w3 = r.best_state[name], start[name], live[name]
+        assert not torch.allclose(kept, w3) or torch.allclose(w0, w3)
+        moved += int(not torch.allclose(w0, w3))
+    assert moved > 0
+    for name, buf in model.named_buffers():
+        assert torch.equal(r.best_state[name], buf)
+
+    # the update itself: w_ema <- d w_ema + (1 - d) w
+    a, b = HumanRegressor(input_size=32, width=8, hidden=32), HumanRegressor(input_size=32, width=8, hidden=32)
+    before = [p.detach().clone() for p in a.parameters()]
+    F._ema_update(a, b, decay)
+    for e0, e1, w in zip(before, a.parameters(), b.parameters()):
+        torch.testing.assert_close(e1, decay * e0 + (1 - decay) * w)
+
+
 def test_jittered_targets_follow_the_crop():
     """A jittered crop's targets are those of the same body seen in that crop: the weak camera
     puts the root's image point where the crop sees it (to the weak fit's accuracy)."""
