@@ -4,7 +4,13 @@ Per frame of ``split``: the object box and the body joints the transformer is co
 
 - ``box_mode=gt``: the GT object box and the GT body joints of the dataset (as in training);
 - ``box_mode=predicted``: detect's object box and human's aligned body joints (the inference
-  pipeline of the paper: Cube R-CNN boxes, PARE bodies);
+  pipeline of the paper: Cube R-CNN boxes, PARE bodies). With ``anchor=human`` (the default)
+  the object box is first moved along its ray by the ratio of the body's depth to detect's
+  human-box depth, z_body / z_human_box (z_body: the centre of the box of detect's human
+  orientation around the aligned body's vertices). The detector's depth of the object relative
+  to the human in the same image is better than either absolute depth, and the object is scored
+  relative to the reconstructed body (score aligns the body to the GT, and the object with it),
+  so the box is placed in the body's scale; its dims (metric) are kept;
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
@@ -29,11 +35,12 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
                                        voxel centres of the cube [-padding/2, padding/2]^3 of
                                        the box frame, negative inside, clamped to +-tau
     box/center (N, 3), box/dims (N, 3), box/R (N, 3, 3) float32   the box decoded in (camera
-                                       frame, m) - GT or detect's, per box_mode
+                                       frame, m) - GT or detect's (anchored), per box_mode
+    box/anchor_scale (N,) float32      the anchor's depth ratio applied to detect's centre (1 = none)
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
-    attrs: split, box_mode, strategy, top_k, cell_weight, temperature, samples, order, resolution, padding,
-           tau, n_codes, cells
+    attrs: split, box_mode, anchor, strategy, top_k, cell_weight, temperature, samples, order, resolution,
+           padding, tau, n_codes, cells
 
 Summary: split, box_mode, n, samples, strategy, order, codes_used, log_prob_mean, seconds,
 seconds_per_object.
@@ -50,6 +57,7 @@ from hoi_pipeline.engine.params import param
 
 VERSION = 1
 BOX_MODES = ("gt", "predicted")
+ANCHORS = ("human", "none")
 STRATEGIES = ("greedy", "topk")
 _MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer model, PVQ-VAE)
 
@@ -58,6 +66,7 @@ _MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer mod
 class Params:
     split: str = "test"
     box_mode: str = param("gt", help="gt: GT boxes and GT body joints | predicted: detect's boxes, human's joints")
+    anchor: str = param("human", help="predicted boxes: human (object depth scaled by body / detect human depth) | none")
     strategy: str = param("greedy", help="greedy | topk")
     top_k: int = param(30, help="top-k: sample among the k most likely codes (AutoSDF: 30)")
     temperature: float = param(1.0, help="top-k: softmax temperature")
@@ -77,6 +86,8 @@ def _check(p: Params) -> None:
         raise ConfigError(f"decode.split: '{p.split}' is not one of {', '.join(SPLITS)}")
     if p.box_mode not in BOX_MODES:
         raise ConfigError(f"decode.box_mode: '{p.box_mode}' is not one of {', '.join(BOX_MODES)}")
+    if p.anchor not in ANCHORS:
+        raise ConfigError(f"decode.anchor: '{p.anchor}' is not one of {', '.join(ANCHORS)}")
     if p.strategy not in STRATEGIES:
         raise ConfigError(f"decode.strategy: '{p.strategy}' is not one of {', '.join(STRATEGIES)}")
     if p.samples < 1 or p.top_k < 1 or p.batch < 1 or not p.temperature > 0:
@@ -138,8 +149,32 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
             "order": orders.astype(np.int16), "sdf": sdf.reshape(B, S, res, res, res).astype(np.float16)}
 
 
-def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None) -> dict:
-    """The boxes, categories and joints decoding is conditioned on, per frame of ``split``."""
+def anchor_scale(human_box_centre, human_box_R, body_vertices) -> "np.ndarray":
+    """Per frame, the factor moving detect's object box centre into the reconstructed body's depth.
+
+    Args:
+        human_box_centre: (N, 3) detect's human box centres, camera frame, m (z > 0).
+        human_box_R: (N, 3, 3) detect's human box rotations, box -> camera.
+        body_vertices: (N, V, 3) the aligned body's vertices, camera frame, m.
+
+    Returns:
+        (N,) float64 z_body / z_human_box, z_body the depth of the centre of the box of
+        orientation human_box_R around the body's vertices (the detector's human-box definition).
+    """
+    import numpy as np
+
+    from hoi_pipeline.geometry.boxes import box_from_points
+
+    z_det = np.asarray(human_box_centre, np.float64)[:, 2]
+    if len(body_vertices) != len(z_det):
+        raise ValueError(f"anchor_scale: {len(z_det)} human boxes, {len(body_vertices)} bodies")
+    centre, _ = box_from_points(np.asarray(body_vertices, np.float64), np.asarray(human_box_R, np.float64))
+    return centre[:, 2] / z_det
+
+
+def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, anchor: str = "none") -> dict:
+    """The boxes, categories and joints decoding is conditioned on, per frame of ``split``
+    (``anchor`` applies to predicted boxes: see the module doc)."""
     import numpy as np
 
     g = data[split]
@@ -152,7 +187,7 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None) -
                 "dims": np.asarray(g["object_box_dims"][:], np.float32),
                 "R": np.asarray(g["object_box_R"][:], np.float32),
                 "category": np.asarray(g["category"][:], np.int16),
-                "joints": np.asarray(g["human_joints"][:], np.float32)}
+                "joints": np.asarray(g["human_joints"][:], np.float32), "anchor_scale": np.ones(n, np.float32)}
     for name, art, field in (("detect", detect, "object/center"), ("human", human, "joints")):
         got = art.attrs.get("split")
         if got != split:
@@ -160,11 +195,20 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None) -
                               f"(or use --split {split})")
         if art[field].shape[0] != n:
             raise MissingInputError(f"decode: {name} has {art[field].shape[0]} frames, split '{split}' has {n}")
-    return {"centre": np.asarray(detect["object/center"][:], np.float32),
+    centre = np.asarray(detect["object/center"][:], np.float64)
+    scale = np.ones(n)
+    if anchor == "human":
+        scale = anchor_scale(detect["human/center"][:], detect["human/R"][:], human["vertices"][:])
+        bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))
+        if len(bad):
+            raise MissingInputError(f"decode: anchor=human gives no positive depth ratio on frames "
+                                    f"{bad[:10].tolist()} (detect's human box depth or human's vertices); "
+                                    "use decode.anchor=none")
+    return {"centre": (centre * scale[:, None]).astype(np.float32),
             "dims": np.asarray(detect["object/dims"][:], np.float32),
             "R": np.asarray(detect["object/R"][:], np.float32),
             "category": np.asarray(detect["category"][:], np.int16),
-            "joints": np.asarray(human["joints"][:], np.float32)}
+            "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32)}
 
 
 def run(ctx, p: Params) -> dict:
@@ -200,7 +244,7 @@ def run(ctx, p: Params) -> dict:
     n = g["image"].shape[0]
     detect = ctx.input("detect") if p.box_mode == "predicted" else None
     human = ctx.input("human") if p.box_mode == "predicted" else None
-    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human)
+    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human, p.anchor)
     J = cond_in["joints"].shape[1]
     expected = tf_ckpt["config"].get("body_joints", tcfg["n_joints"])
     if J != expected:
@@ -212,7 +256,8 @@ def run(ctx, p: Params) -> dict:
     size = tuple(tf_ckpt["config"]["input_size"])
 
     out = ctx.output()
-    out.attrs.update({"split": p.split, "box_mode": p.box_mode, "strategy": p.strategy, "top_k": p.top_k,
+    out.attrs.update({"split": p.split, "box_mode": p.box_mode, "anchor": p.anchor if p.box_mode == "predicted" else "none",
+                      "strategy": p.strategy, "top_k": p.top_k,
                       "cell_weight": p.cell_weight,
                       "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
@@ -222,6 +267,9 @@ def run(ctx, p: Params) -> dict:
     ctx.array("box/dims", (n, 3), "float32", attrs={"units": "m", "frame": "box", "doc": box_doc})[:] = cond_in["dims"]
     ctx.array("box/R", (n, 3, 3), "float32", attrs={"units": "1", "frame": "box->camera", "doc": box_doc})[:] = \
         cond_in["R"]
+    ctx.array("box/anchor_scale", (n,), "float32", attrs={"units": "1", "doc": "depth ratio applied to "
+                                                          "detect's centre (1: GT boxes or anchor=none)"})[:] = \
+        cond_in["anchor_scale"]
     ctx.array("category", (n,), "int16", attrs={"doc": "category of the box (GT or detect's)"})[:] = \
         cond_in["category"]
     ctx.array("joints", (n, J, 3), "float32", attrs={"units": "m", "frame": "camera",
@@ -262,7 +310,8 @@ def run(ctx, p: Params) -> dict:
     seconds = time.perf_counter() - t0
     all_codes = np.asarray(codes[:])
     lp = np.asarray(log_prob[:])
-    return {"split": p.split, "box_mode": p.box_mode, "n": n, "samples": S, "strategy": p.strategy,
+    return {"split": p.split, "box_mode": p.box_mode, "n": n,
+            "anchor_scale_median": float(np.median(cond_in["anchor_scale"])) if n else None, "samples": S, "strategy": p.strategy,
             "order": order_kind, "resolution": res,
             "codes_used": int(len(np.unique(all_codes))) if all_codes.size else 0, "codebook_size": int(pcfg["n_codes"]),
             "log_prob_mean": float(lp[:, 0].mean()) if n else None, "seconds": round(seconds, 3),

@@ -9,6 +9,8 @@ import pytest
 
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
+from hoi_pipeline.geometry.boxes import box_from_points
+from stages.decode import anchor_scale
 
 PREDICTED = ["decode.box_mode=predicted", "decode.strategy=topk", "decode.top_k=5", "decode.samples=2"]
 NO_SURFACE = ["mesh.level=0.5"]  # above tau = 0.1: no grid can cross it
@@ -109,9 +111,13 @@ def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tin
     _, d = tiny.artifact("decode", sets=PREDICTED)
     _, det = tiny.artifact("detect")
     _, hum = tiny.artifact("human")
-    assert d.attrs["box_mode"] == "predicted" and d["codes"].shape[1] == 2
-    for f in ("center", "dims", "R"):
+    assert d.attrs["box_mode"] == "predicted" and d.attrs["anchor"] == "human" and d["codes"].shape[1] == 2
+    for f in ("dims", "R"):
         np.testing.assert_array_equal(d[f"box/{f}"][:], det[f"object/{f}"][:])
+    # anchor=human: detect's centre moved along its ray by the body / detect human-box depth ratio
+    scale = anchor_scale(det["human/center"][:], det["human/R"][:], hum["vertices"][:])
+    np.testing.assert_allclose(d["box/anchor_scale"][:], scale, rtol=1e-6)
+    np.testing.assert_allclose(d["box/center"][:], det["object/center"][:] * scale[:, None], rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(d["category"][:], det["category"][:])
     np.testing.assert_array_equal(d["joints"][:], hum["joints"][:])
     lp = np.asarray(d["log_prob"][:])
@@ -123,6 +129,31 @@ def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tin
     tiny.run("score")
     tiny.run("score", sets=PREDICTED)
     assert sum(line.startswith("score: fresh") for line in tiny.logs) == 2
+
+
+def test_anchor_scale_is_the_body_box_depth_over_the_detected_human_depth():
+    rng = np.random.default_rng(4)
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    R = np.stack([np.eye(3), np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])])
+    body = rng.normal(size=(2, 50, 3)) * 0.3 + np.array([0.2, 0.1, 3.0])
+    centre, _ = box_from_points(body, R)
+    detected = centre * np.array([[1, 1, 1.25], [1, 1, 0.8]])  # the detector 25 % too far, 20 % too near
+    np.testing.assert_allclose(anchor_scale(detected, R, body), [1 / 1.25, 1 / 0.8])
+    # a body exactly at detect's depth leaves the box where it is
+    np.testing.assert_allclose(anchor_scale(centre, R, body), [1.0, 1.0])
+    with pytest.raises(ValueError, match="2 human boxes, 1 bodies"):
+        anchor_scale(centre, R, body[:1])
+
+
+def test_decode_anchor_none_keeps_detect_boxes_and_a_bad_anchor_is_refused(tiny, scored_predicted):
+    sets = PREDICTED + ["decode.anchor=none"]
+    tiny.run("decode", sets=sets)
+    _, d = tiny.artifact("decode", sets=sets)
+    _, det = tiny.artifact("detect")
+    np.testing.assert_array_equal(d["box/center"][:], det["object/center"][:])
+    np.testing.assert_array_equal(d["box/anchor_scale"][:], 1.0)
+    with pytest.raises(PipelineError, match="decode.anchor: 'pelvis'"):
+        tiny.run("decode", sets=PREDICTED + ["decode.anchor=pelvis"])
 
 
 def test_top_k_decoding_is_seeded(tiny, scored):
