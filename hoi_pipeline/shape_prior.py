@@ -123,18 +123,22 @@ def grid_to_mesh(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, le
     return sdf_to_mesh(sdf * scale, level * scale, box_grid(box_dims, sdf.shape[0], padding))
 
 
-def consensus_ranking(grids: np.ndarray, level: float = 0.0) -> np.ndarray:
+def consensus_ranking(grids: np.ndarray, level: float = 0.0, fill_weight: float = 0.0) -> np.ndarray:
     """Samples of one object ranked by agreement with the others, highest first.
 
     The minimum-Bayes-risk choice among S sampled shapes: each sample's score is its mean
-    occupancy IoU (voxels below ``level``) with the other S - 1; ties keep the given order.
-    Sampling from the transformer's distribution gives shapes whose log-probability favours
-    sparse grids (the empty code is the most frequent), so the most likely sample is often not
-    the best one; the consensus is the sample nearest to the distribution's centre.
+    occupancy IoU (voxels below ``level``) with the other S - 1, plus ``fill_weight`` x
+    log(1 + its occupied voxels); ties keep the given order. Sampling from the transformer's
+    distribution gives shapes whose log-probability favours sparse grids (the empty code is the
+    most frequent), so the most likely sample is often not the best one; the consensus is the
+    sample nearest to the distribution's centre. The fill term leans towards the fuller of the
+    samples that agree: the free-running transformer leaves too many cells empty
+    (docs/reconstruction.md), so a missing part is the commoner error than an extra one.
 
     Args:
         grids: (S, R, R, R) SDF grids of one object (e.g. clip_to_box'd), any units.
         level: occupancy threshold, the same units.
+        fill_weight: >= 0, weight of the log occupied-voxel count (0: pure consensus).
 
     Returns:
         (S,) int64 sample indices.
@@ -144,7 +148,8 @@ def consensus_ranking(grids: np.ndarray, level: float = 0.0) -> np.ndarray:
     size = occ.sum(1)
     iou = inter / np.maximum(size[:, None] + size[None] - inter, 1.0)
     np.fill_diagonal(iou, 0.0)
-    return np.argsort(-iou.sum(1), kind="stable").astype(np.int64)
+    score = iou.sum(1) / max(len(grids) - 1, 1) + fill_weight * np.log1p(size)
+    return np.argsort(-score, kind="stable").astype(np.int64)
 
 
 def clip_to_box(sdf: np.ndarray, box_dims, padding: float = DEFAULT_PADDING, tau: float = DEFAULT_TAU) -> np.ndarray:

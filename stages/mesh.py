@@ -11,7 +11,8 @@ surface: it is recorded as failed (``ok`` False, the reason in ``error``), never
 ``selected`` names, per frame, the sample score scores (-1: none has a surface): with
 ``select=consensus`` (default) the sample with a surface that agrees most with the others
 (mean occupancy IoU of the clipped grids, shape_prior.consensus_ranking: the minimum-Bayes-risk
-choice), with ``select=likely`` the most likely one with a surface.
+choice; ``fill_weight`` > 0 adds that weight x log(1 + occupied voxels), leaning to the fuller
+of agreeing samples), with ``select=likely`` the most likely one with a surface.
 
 Baseline "category mean shape": the mean of the normalised SDF grids of the TRAIN shapes of
 the box's category (sdf stage; GT category with box_mode=gt, detect's with predicted), meshed
@@ -30,7 +31,7 @@ offsets (docs/CONVENTIONS.md), camera frame, metres:
     category_mean/vertices, category_mean/faces, category_mean/vertex_offsets,
     category_mean/face_offsets (N + 1,), category_mean/ok (N,) bool, category_mean/error (N,) str
     box/center (N, 3), box/dims (N, 3), box/R (N, 3, 3) float32, category (N,) int16   (decode's)
-    attrs: split, box_mode, samples, level, select, padding
+    attrs: split, box_mode, samples, level, select, fill_weight, padding
 
 `hoi export mesh DIR --format ply|obj` writes per frame the object mesh (the selected sample,
 and every other sample with a surface) and the human mesh the reconstruction goes with (GT
@@ -60,6 +61,7 @@ class Params:
     level: float = param(0.0, help="iso-level of the marching cubes, normalised units (0 = the surface)")
     clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
     select: str = param("consensus", help="the sample scored: consensus (agrees most with the others) | likely")
+    fill_weight: float = param(0.0, help="consensus: + this x log(1 + occupied voxels) per sample (favours fuller shapes)")
     chunk_size: int = param(16, hashed=False, help="grids per task")
 
 
@@ -171,7 +173,7 @@ def run(ctx, p: Params) -> dict:
             grids = np.stack([items[i * S + s]["sdf"] for s in range(S)]).astype(np.float32)
             if p.clip_to_box:
                 grids = shape_prior.clip_to_box(grids, dims[i], padding, tau)
-            ranking = shape_prior.consensus_ranking(grids, p.level)
+            ranking = shape_prior.consensus_ranking(grids, p.level, p.fill_weight)
         usable = [int(s) for s in ranking if ok[i, s]]
         selected[i] = usable[0] if usable else -1
 
@@ -195,7 +197,7 @@ def run(ctx, p: Params) -> dict:
 
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": attrs["box_mode"], "samples": S, "level": p.level,
-                      "select": p.select,
+                      "select": p.select, "fill_weight": p.fill_weight,
                       "clip_to_box": p.clip_to_box,
                       "padding": padding, "strategy": attrs.get("strategy"), "decode_resolution": attrs.get("resolution")})
     _write_ragged(ctx, "object", results)

@@ -189,6 +189,20 @@ def test_consensus_ranking_puts_the_sample_most_like_the_others_first():
     assert list(consensus_ranking(half[None])) == [0]
 
 
+def test_consensus_fill_weight_turns_the_choice_to_the_fuller_of_agreeing_samples():
+    from hoi_pipeline.shape_prior import consensus_ranking
+
+    R = 8
+    x = np.arange(R)[:, None, None] + np.zeros((R, R, R))
+    grids = np.stack([x - 3.5, x - 4.5, x - 2.5])  # 4, 5 and 3 of 8 slabs occupied
+    # mean IoU with the others: 4 slabs (0.8 + 0.75) / 2, 5 slabs (0.8 + 0.6) / 2, 3 slabs (0.75 + 0.6) / 2
+    assert list(consensus_ranking(grids)) == [0, 1, 2]
+    # log1p(5 * 64) - log1p(4 * 64) = 0.222 outweighs the IoU gap 0.075 once the weight passes 0.34
+    assert list(consensus_ranking(grids, fill_weight=0.3)) == [0, 1, 2]
+    assert list(consensus_ranking(grids, fill_weight=0.4))[:2] == [1, 0]
+    assert consensus_ranking(grids, fill_weight=100.0)[0] == 1  # the weight alone: the fullest
+
+
 def test_clip_to_box_of_a_stack_equals_clipping_each_grid():
     from hoi_pipeline.shape_prior import clip_to_box
 
