@@ -1,4 +1,4 @@
-"""Benchmark: object Chamfer of decoding settings on the first N test frames, GT boxes, one run.
+"""Benchmark: object Chamfer of decoding settings on the first N frames of a split (default test), GT boxes, one run.
 
 Brings a profile's dataset, train_pvqvae and train_decoder up to date through the Runner (the
 default, demo, installs the shipped weights and synthesises its 100 test frames in seconds;
@@ -13,8 +13,9 @@ stage's sampling (GT boxes: no body alignment), fewer surface samples than the s
 
 Run: python bench/decode_settings.py --profile small --frames 300 \
          --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
-     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus]: the sample kept is the most
-      likely one with a surface, or the one agreeing most with the others (mean occupancy IoU))
+     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus[:fill_weight]]: the sample
+      kept is the most likely one with a surface, or the one agreeing most with the others (mean
+      occupancy IoU, plus fill_weight x log(1 + occupied voxels): mesh.fill_weight))
 The last stdout line is the summary as JSON.
 """
 
@@ -41,6 +42,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="demo")
     ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--split", default="test", help="choose settings on val, report on test")
     ap.add_argument("--samples-per-mesh", type=int, default=3000)
     ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
     ap.add_argument("--threads", type=int, default=1)
@@ -70,9 +72,9 @@ def main() -> None:
     digest = hashlib.sha256(tf_path.read_bytes() + pv_path.read_bytes()).hexdigest()
     padding, tau = float(pv["data"]["padding"]), float(pv["config"]["tau"])
 
-    g = data["test"]
+    g = data[args.split]
     n = min(args.frames, g["image"].shape[0])
-    cond = boxes_and_joints(data, "test", "gt")
+    cond = boxes_and_joints(data, args.split, "gt")
     size = tuple(tf["config"]["input_size"])
     items = []
     for s in range(0, n, 8):
@@ -92,12 +94,13 @@ def main() -> None:
                              [0, i], args.samples_per_mesh, scoring.FSCORE_THRESHOLD_M))
     box = [gts[i].distance(scoring.box_mesh(cond["centre"][i], cond["dims"][i], cond["R"][i]))["chamfer_cm"]
            for i in range(n)]
-    print(f"{n} test frames, GT boxes; box baseline {np.mean(box):.2f} cm")
+    print(f"{n} {args.split} frames, GT boxes; box baseline {np.mean(box):.2f} cm")
 
     results = []
     for text in args.setting or ["topk:30:1.0:1:0", "topk:30:1.0:8:0:likely", "topk:30:1.0:8:0:consensus"]:
         strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
         select = rest[0] if rest else "likely"
+        fill_weight = float(rest[1]) if len(rest) > 1 else 0.0
         settings = {"device": "cpu", "threads": args.threads, "seed": 0, "samples": int(samples),
                     "order": tf["data"].get("order", "random"), "strategy": strategy, "top_k": int(top_k),
                     "temperature": float(temperature), "resolution": 0, "cell_weight": float(cell_weight)}
@@ -112,7 +115,7 @@ def main() -> None:
                 ranking = range(int(samples))  # most likely first
                 if select == "consensus":
                     grids = shape_prior.clip_to_box(out["sdf"][j].astype(np.float32), item["dims"][j], padding, tau)
-                    ranking = shape_prior.consensus_ranking(grids)
+                    ranking = shape_prior.consensus_ranking(grids, 0.0, fill_weight)
                 for s in ranking:  # the first sample with a surface, as mesh selects
                     m = mesh_one({"sdf": out["sdf"][j, s], "centre": item["centre"][j], "dims": item["dims"][j],
                                   "R": item["R"][j], "label": f"frame {i}"}, padding, 0.0, True, tau)
@@ -128,7 +131,7 @@ def main() -> None:
                "seconds": round(time.perf_counter() - t0, 1)}
         results.append(row)
         print(json.dumps(row))
-    print(json.dumps({"bench": "decode_settings", "profile": args.profile, "frames": n,
+    print(json.dumps({"bench": "decode_settings", "profile": args.profile, "split": args.split, "frames": n,
                       "box_baseline_cm": round(float(np.mean(box)), 3), "results": results}))
 
 
