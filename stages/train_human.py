@@ -63,7 +63,8 @@ class Params:
     body_batch: int = param(8, help="samples per step posed through Anny for the joint losses (0 = off)")
     vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints in the weak-camera fit and joint losses")
     eval_every: int = param(250, help="steps between validation passes (the best one is kept)")
-    ema: float = param(0.0, help="decay of a moving average of the weights, which is validated and kept (0 = off)")
+    ema: float = param(0.0, omit_default=True,
+                       help="decay of a moving average of the weights, which is validated and kept (0 = off)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(1, hashed=False, help="torch CPU threads (0 = torch's default). On the shared 2-core "
                          "machine 2 threads made a step 13x slower than 1")

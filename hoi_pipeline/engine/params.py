@@ -7,6 +7,10 @@ the cache key:
 - ``hashed=False``: execution detail that cannot change the output (workers, device).
 - ``path=True``: the value names an external file or folder; its *content* hash enters the key,
   so editing the file reruns the stage and moving it does not.
+- ``omit_default=True``: for a param added to a stage that already has artifacts, whose default
+  reproduces what the stage did before it existed: while it holds that default it stays out of
+  the key, so adding it leaves those artifacts fresh; any other value enters the key. (Its
+  default must then never change: that would change the output without changing the key.)
 """
 
 from __future__ import annotations
@@ -15,9 +19,10 @@ import dataclasses
 from typing import Any
 
 
-def param(default: Any, *, hashed: bool = True, path: bool = False, help: str = "") -> Any:
+def param(default: Any, *, hashed: bool = True, path: bool = False, omit_default: bool = False,
+          help: str = "") -> Any:
     """A dataclass field with the runner's metadata (see the module docstring)."""
-    meta = {"hashed": hashed, "path": path, "help": help}
+    meta = {"hashed": hashed, "path": path, "omit_default": omit_default, "help": help}
     if isinstance(default, (list, dict, set)):
         raise TypeError("mutable defaults are not allowed in frozen params; use a tuple")
     return dataclasses.field(default=default, metadata=meta)
@@ -25,6 +30,13 @@ def param(default: Any, *, hashed: bool = True, path: bool = False, help: str = 
 
 def is_hashed(field: dataclasses.Field) -> bool:
     return field.metadata.get("hashed", True)
+
+
+def in_key(field: dataclasses.Field, value: Any) -> bool:
+    """Whether this value of the field enters the cache key."""
+    if not is_hashed(field):
+        return False
+    return not (field.metadata.get("omit_default", False) and value == field.default)
 
 
 def is_path(field: dataclasses.Field) -> bool:

@@ -24,7 +24,7 @@ from .context import StageContext
 from .errors import MissingInputError, PipelineError, StageFailed
 from .executor import Executor
 from .hashing import HashMemo, sha256_json, sha256_tree
-from .params import as_dict, is_hashed, is_path
+from .params import as_dict, in_key, is_path
 from .store import STORE_FORMAT_VERSION, ArtifactStore
 
 FRESH, STALE, MISSING, PENDING = "fresh", "stale", "missing", "pending"
@@ -82,7 +82,7 @@ class Runner:
         hashed, external = {}, {}
         for f in dataclasses.fields(p):
             value = getattr(p, f.name)
-            if not is_hashed(f):
+            if not in_key(f, value):
                 continue
             hashed[f.name] = list(value) if isinstance(value, tuple) else value
             if is_path(f) and value:

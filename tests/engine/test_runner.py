@@ -36,6 +36,17 @@ def test_what_reruns_after_a_change(toy, sets, expected):
     assert toy.run(sets=sets) == expected
 
 
+def test_an_omit_default_param_at_its_default_stays_out_of_the_key(toy):
+    runner = toy.runner()
+    runner.run()
+    hashes = {"source": runner.state("source", {}).key}
+    assert "offset" not in runner.key_material("double", hashes)["params"]  # as before the param existed
+    assert "factor" in runner.key_material("double", hashes)["params"]
+    assert toy.run(sets=["double.offset=0.5"]) == {"source": 0, "double": 1, "total": 1}
+    assert toy.runner(["double.offset=0.5"]).key_material("double", hashes)["params"]["offset"] == 0.5
+    assert toy.run(sets=["double.offset=0.0"]) == NONE  # back at the default: the first artifacts
+
+
 def test_reason_for_rerun_is_reported(toy):
     toy.run()
     toy.logs.clear()
@@ -100,7 +111,7 @@ def test_manifest_records_key_params_inputs_summary_timings_versions(toy):
     st = toy.runner().plan()[1]
     m = json.loads((toy.cache / "double" / st.key[:16] / "manifest.json").read_text())
     assert m["key"] == st.key
-    assert m["params"] == {"factor": 2.0}
+    assert m["params"] == {"factor": 2.0, "offset": 0.0}  # every param is recorded, keyed or not
     assert set(m["inputs"]) == {"source"} and len(m["inputs"]["source"]["content_hash"]) == 64
     assert m["summary"] == {"n": 6}
     assert m["timings"]["seconds"] >= 0

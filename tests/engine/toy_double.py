@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hoi_pipeline.engine.params import param
 from tests.engine.toy_stages import _count
 
 VERSION = 1
@@ -12,11 +13,12 @@ VERSION = 1
 @dataclass(frozen=True)
 class Params:
     factor: float = 2.0
+    offset: float = param(0.0, omit_default=True, help="added to every value; out of the key at 0")
 
 
-def times(x: float, factor: float) -> float:
+def times(x: float, factor: float, offset: float) -> float:
     _count("double.items")
-    return x * factor
+    return x * factor + offset
 
 
 def run(ctx, p: Params) -> dict:
@@ -24,6 +26,6 @@ def run(ctx, p: Params) -> dict:
 
     _count("double.runs")
     values = np.asarray(ctx.input("source")["values"][:])
-    out = ctx.map(functools.partial(times, factor=p.factor), values.tolist(), chunk_size=3)
+    out = ctx.map(functools.partial(times, factor=p.factor, offset=p.offset), values.tolist(), chunk_size=3)
     ctx.array("values", shape=values.shape, dtype="float64")[:] = np.asarray(out)
     return {"n": len(out)}
