@@ -13,9 +13,10 @@ stage's sampling (GT boxes: no body alignment), fewer surface samples than the s
 
 Run: python bench/decode_settings.py --profile small --frames 300 \
          --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
-     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus[:fill_weight]]: the sample
-      kept is the most likely one with a surface, or the one agreeing most with the others (mean
-      occupancy IoU, plus fill_weight x log(1 + occupied voxels): mesh.fill_weight))
+     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus[:fill_weight[:empty_bias]]]:
+      the sample kept is the most likely one with a surface, or the one agreeing most with the
+      others (mean occupancy IoU, plus fill_weight x log(1 + occupied voxels): mesh.fill_weight);
+      empty_bias as decode.empty_bias)
 The last stdout line is the summary as JSON.
 """
 
@@ -101,9 +102,11 @@ def main() -> None:
         strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
         select = rest[0] if rest else "likely"
         fill_weight = float(rest[1]) if len(rest) > 1 else 0.0
+        empty_bias = float(rest[2]) if len(rest) > 2 else 0.0
         settings = {"device": "cpu", "threads": args.threads, "seed": 0, "samples": int(samples),
                     "order": tf["data"].get("order", "random"), "strategy": strategy, "top_k": int(top_k),
-                    "temperature": float(temperature), "resolution": 0, "cell_weight": float(cell_weight)}
+                    "temperature": float(temperature), "resolution": 0, "cell_weight": float(cell_weight),
+                    "empty_bias": empty_bias}
         run = functools.partial(decode_batch, digest, tf, pv, settings)
         t0 = time.perf_counter()
         chamfer, failed = [], 0

@@ -75,7 +75,7 @@ def _transformer(model):
 @torch.no_grad()
 def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy = "greedy", top_k: int = 30,
            temperature: float = 1.0, samples: int = 1, generator: torch.Generator | None = None,
-           use_cache: bool = True, cell_weight: float = 0.0) -> Decoded:
+           use_cache: bool = True, cell_weight: float = 0.0, code_bias: torch.Tensor | None = None) -> Decoded:
     """Decode S code grids per object.
 
     Args:
@@ -92,6 +92,9 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
             autoregressive distribution and the cell's own condition-only one, so that decoding
             cannot drift away from what the cell's evidence says. ``log_prob`` is then that of
             the combined distribution.
+        code_bias: (N,) or None, added to every step's logits (e.g. a negative value at the
+            empty cell's code to correct free-running decoding's excess of empty cells);
+            ``log_prob`` is then that of the biased distribution.
 
     Returns:
         :class:`Decoded`.
@@ -128,6 +131,8 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
             if cell_prior is not None:
                 cell = flat_order[:, t]
                 logits = logits + cell_prior[torch.arange(BS, device=cond.device), cell]
+            if code_bias is not None:
+                logits = logits + code_bias
             prev = choose(logits, strategy, top_k, temperature, generator)
             tokens[:, t] = prev
             log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]

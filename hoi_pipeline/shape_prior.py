@@ -364,6 +364,17 @@ def encode_sdf(model, grids, device: str = "cpu", batch: int = 32) -> np.ndarray
     return np.concatenate(out) if out else np.zeros((0, k, k, k), np.int16)
 
 
+def empty_code(model, device: str = "cpu") -> int:
+    """The code the PVQ-VAE gives a cell with no matter (an SDF grid at +tau everywhere): the
+    commonest code of the corpus, the one free-running decoding over-produces."""
+    R, tau = model.cfg.resolution, model.cfg.tau
+    codes = encode_sdf(model, np.full((1, R, R, R), tau, np.float32), device)
+    values = np.unique(codes)
+    if len(values) != 1:
+        raise ValueError(f"the PVQ-VAE encodes an empty grid to {len(values)} different codes")
+    return int(values[0])
+
+
 def codes_to_sdf(model, codes, resolution: int | None = None, device: str = "cpu", batch: int = 8) -> np.ndarray:
     """Decode codebook indices to SDF grids.
 

@@ -16,8 +16,10 @@ the image resized to the CNN's input size, one CNN pass per image, per-cell cond
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
 with a KV cache, all objects x samples of a batch together, greedy or top-k sampling
 (``samples=S`` hypotheses per object; for a random generation order each sample draws its own
-order; ``cell_weight`` > 0 mixes in the cell head's condition-only distribution per step). The S hypotheses are sorted by their log-probability under the model, most likely
-first. The codes go through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
+order; ``cell_weight`` > 0 mixes in the cell head's condition-only distribution per step;
+``empty_bias`` > 0 lowers the logit of the empty cell's code, shape_prior.empty_code). The S
+hypotheses are sorted by their log-probability under the model, most likely first. The codes go
+through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
 (shape_prior.codes_to_sdf), which `mesh` places in the camera frame through the same box.
 
 box_mode is a parameter of this stage only: mesh and score read it from this artifact, so
@@ -39,7 +41,7 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
     box/anchor_scale (N,) float32      the anchor's depth ratio applied to detect's centre (1 = none)
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
-    attrs: split, box_mode, anchor, strategy, top_k, cell_weight, temperature, samples, order, resolution,
+    attrs: split, box_mode, anchor, strategy, top_k, cell_weight, empty_bias, temperature, samples, order, resolution,
            padding, tau, n_codes, cells
 
 Summary: split, box_mode, n, samples, strategy, order, codes_used, log_prob_mean, seconds,
@@ -72,6 +74,7 @@ class Params:
     temperature: float = param(1.0, help="top-k: softmax temperature")
     samples: int = param(1, help="S hypotheses per object")
     cell_weight: float = param(0.0, help="w: add w x the cell head's log-probabilities to each step's logits (0 = off)")
+    empty_bias: float = param(0.0, help="b: subtract b from the logit of the empty cell's code at every step (0 = off)")
     seed: int = param(0, help="seeds the top-k draws and random generation orders")
     resolution: int = param(0, help="voxels per axis of the decoded SDF (0 = the PVQ-VAE's R)")
     batch: int = param(8, help="objects decoded together (hashed: the draws of a batch share one generator)")
@@ -134,9 +137,13 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
         cond = training_decoder.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
                                           f(item["dims"]), f(item["joints"]), item["category"])
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
+        bias = None
+        if settings.get("empty_bias", 0.0):
+            bias = torch.zeros(model.transformer.config.n_codes, device=device)
+            bias[shape_prior.empty_code(pvqvae, device)] = -float(settings["empty_bias"])
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
                               temperature=settings["temperature"], samples=S, generator=gen,
-                              cell_weight=settings["cell_weight"])
+                              cell_weight=settings["cell_weight"], code_bias=bias)
     log_prob = out.log_prob.cpu().numpy()
     rank = np.argsort(-log_prob, axis=1, kind="stable")
     codes = np.take_along_axis(out.codes.cpu().numpy(), rank[..., None], 1)
@@ -258,7 +265,7 @@ def run(ctx, p: Params) -> dict:
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": p.box_mode, "anchor": p.anchor if p.box_mode == "predicted" else "none",
                       "strategy": p.strategy, "top_k": p.top_k,
-                      "cell_weight": p.cell_weight,
+                      "cell_weight": p.cell_weight, "empty_bias": p.empty_bias,
                       "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
     box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
@@ -303,7 +310,7 @@ def run(ctx, p: Params) -> dict:
 
     settings = {"device": p.device, "threads": p.threads, "seed": p.seed, "samples": S, "order": order_kind,
                 "strategy": p.strategy, "top_k": p.top_k, "temperature": p.temperature, "resolution": res,
-                "cell_weight": p.cell_weight}
+                "cell_weight": p.cell_weight, "empty_bias": p.empty_bias}
     fn = functools.partial(decode_batch, digest, tf_ckpt, pv_ckpt, settings)
     t0 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"decode {p.split} ({p.box_mode})")

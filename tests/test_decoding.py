@@ -120,3 +120,20 @@ def test_cell_weight_mixes_in_the_cell_head_and_dominates_when_large():
         decode(CodeTransformer(CFG), cond[..., :CodeTransformer(CFG).cond_dim], order, cell_weight=0.5)
     with pytest.raises(ValueError, match=">= 0"):
         decode(model, cond, order, cell_weight=-1.0)
+
+
+def test_code_bias_shifts_the_logits_and_can_rule_a_code_out(setup):
+    model, cond = setup
+    order = sample_orders("random", K, 3, 1, torch.Generator().manual_seed(2))
+    plain = decode(model, cond, order)
+    assert torch.equal(decode(model, cond, order, code_bias=torch.zeros(CFG.n_codes)).codes, plain.codes)
+    common = int(plain.codes.flatten().mode().values)
+    bias = torch.zeros(CFG.n_codes)
+    bias[common] = -1e4
+    ruled_out = decode(model, cond, order, code_bias=bias)
+    assert (ruled_out.codes != common).all() and (plain.codes == common).any()
+    # a greedy step with the bias is the argmax of the biased teacher-forced logits, cached or not
+    assert torch.equal(ruled_out.codes, decode(model, cond, order, code_bias=bias, use_cache=False).codes)
+    boosted = bias.clone()
+    boosted[common] = 1e4
+    assert (decode(model, cond, order, code_bias=boosted).codes == common).all()

@@ -213,3 +213,11 @@ def test_clip_to_box_of_a_stack_equals_clipping_each_grid():
     for g, c in zip(grids, stacked):
         np.testing.assert_array_equal(c, clip_to_box(g, dims, 1.1, 0.1))
     assert not np.array_equal(stacked, grids)  # the box removed something
+
+
+def test_empty_code_is_the_code_of_a_grid_without_matter():
+    model = sp.build_model(TINY_MODEL).eval()
+    R, tau = model.cfg.resolution, model.cfg.tau
+    code = sp.empty_code(model)
+    assert isinstance(code, int) and 0 <= code < TINY_MODEL.n_codes
+    assert (sp.encode_sdf(model, np.full((2, R, R, R), tau, np.float32)) == code).all()

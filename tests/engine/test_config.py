@@ -23,6 +23,8 @@ def test_layers_apply_in_order(toy):
         ({"sets": ["source.n=abc"]}, "source.n: expected int, got 'abc'"),
         ({"sets": ["source.n=1.5"]}, "source.n: expected int, got 1.5"),
         ({"sets": ["source.n"]}, "expected stage.param=value"),
+        ({"sets": ["source.scale=.nan"]}, "source.scale: expected a finite number, got nan"),
+        ({"sets": ["source.scale=-.inf"]}, "source.scale: expected a finite number, got -inf"),
         ({"profile": "huge"}, "unknown profile 'huge'; valid profiles: tiny, big"),
     ],
 )

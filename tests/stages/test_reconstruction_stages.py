@@ -156,6 +156,19 @@ def test_decode_anchor_none_keeps_detect_boxes_and_a_bad_anchor_is_refused(tiny,
         tiny.run("decode", sets=PREDICTED + ["decode.anchor=pelvis"])
 
 
+def test_decode_empty_bias_rules_out_the_empty_cell_code(tiny, scored):
+    from hoi_pipeline import shape_prior
+
+    sets = ["decode.empty_bias=10000.0"]
+    tiny.run("decode", sets=sets)
+    _, d = tiny.artifact("decode", sets=sets)
+    _, plain = tiny.artifact("decode")
+    _, pv_folder = tiny.runner().artifact("train_pvqvae")
+    empty = shape_prior.empty_code(shape_prior.load_model(checkpoints.load_checkpoint(pv_folder / "pvqvae.pt", "PVQVAE")))
+    assert d.attrs["empty_bias"] == 10000.0
+    assert (np.asarray(plain["codes"][:]) == empty).any() and not (np.asarray(d["codes"][:]) == empty).any()
+
+
 def test_top_k_decoding_is_seeded(tiny, scored):
     import functools
 
