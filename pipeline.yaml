@@ -84,7 +84,8 @@ profiles:
     train_detector: {weights: models/train_detector.pt}
     train_human: {weights: models/train_human.pt}
     train_decoder: {weights: models/train_decoder.pt}
-    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8}
+    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0}
+    mesh: {fill_weight: 0.5}
   # Trains everything from scratch on a 2-core CPU.
   small:
     dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34}  # 34 + 8 + 8 per category: 1,000 shapes
@@ -93,7 +94,10 @@ profiles:
     train_decoder: {steps: 3000, batch_size: 16}
     train_detector: {epochs: 40, eval_every: 2}
     train_human: {steps: 14000, eval_every: 500}  # 0.20-0.21 s/step on one core: 48 min (15,000 measured worse)
-    decode: {strategy: topk, top_k: 30, samples: 8}  # mesh keeps the consensus sample (docs/reconstruction.md)
+    # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
+    # many cells empty; mesh keeps the consensus sample, leaning to the fuller (docs/reconstruction.md)
+    decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0}
+    mesh: {fill_weight: 0.5}
   # Paper-sized settings, for a GPU machine.
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
