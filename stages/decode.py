@@ -44,8 +44,8 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
     attrs: split, box_mode, anchor, strategy, top_k, cell_weight, empty_bias, temperature, samples, order, resolution,
            padding, tau, n_codes, cells
 
-Summary: split, box_mode, n, samples, strategy, order, codes_used, log_prob_mean, seconds,
-seconds_per_object.
+Summary: split, box_mode, n, anchor_scale_median, samples, strategy, order, codes_used,
+log_prob_mean, seconds, seconds_per_object.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ VERSION = 1
 BOX_MODES = ("gt", "predicted")
 ANCHORS = ("human", "none")
 STRATEGIES = ("greedy", "topk")
-_MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer model, PVQ-VAE)
+_MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer model, PVQ-VAE, its empty code)
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,8 @@ def _models(digest: str, tf_ckpt: dict, pv_ckpt: dict, device: str, threads: int
         if threads > 0:
             torch.set_num_threads(threads)
         _MODELS.clear()
-        _MODELS[digest] = (training_decoder.load_model(tf_ckpt, device), shape_prior.load_model(pv_ckpt, device))
+        pvqvae = shape_prior.load_model(pv_ckpt, device)
+        _MODELS[digest] = (training_decoder.load_model(tf_ckpt, device), pvqvae, shape_prior.empty_code(pvqvae, device))
     return _MODELS[digest]
 
 
@@ -127,7 +128,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     from hoi_pipeline import checkpoints, decoding, shape_prior, training_decoder
 
     device = checkpoints.pick_device(settings["device"])
-    model, pvqvae = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
+    model, pvqvae, empty = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
     gen = torch.Generator().manual_seed(int(settings["seed"]) * 1_000_003 + int(item["start"]))
     B, S = len(item["images"]), int(settings["samples"])
     k = model.transformer.config.cells
@@ -140,7 +141,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
         bias = None
         if settings.get("empty_bias", 0.0):
             bias = torch.zeros(model.transformer.config.n_codes, device=device)
-            bias[shape_prior.empty_code(pvqvae, device)] = -float(settings["empty_bias"])
+            bias[empty] = -float(settings["empty_bias"])
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
                               temperature=settings["temperature"], samples=S, generator=gen,
                               cell_weight=settings["cell_weight"], code_bias=bias)
@@ -318,7 +319,8 @@ def run(ctx, p: Params) -> dict:
     all_codes = np.asarray(codes[:])
     lp = np.asarray(log_prob[:])
     return {"split": p.split, "box_mode": p.box_mode, "n": n,
-            "anchor_scale_median": float(np.median(cond_in["anchor_scale"])) if n else None, "samples": S, "strategy": p.strategy,
+            "anchor_scale_median": float(np.median(cond_in["anchor_scale"])) if n else None,
+            "samples": S, "strategy": p.strategy,
             "order": order_kind, "resolution": res,
             "codes_used": int(len(np.unique(all_codes))) if all_codes.size else 0, "codebook_size": int(pcfg["n_codes"]),
             "log_prob_mean": float(lp[:, 0].mean()) if n else None, "seconds": round(seconds, 3),
