@@ -145,6 +145,8 @@ def run(ctx, p: Params) -> dict:
 
     if p.select not in SELECTIONS:
         raise ConfigError(f"mesh.select: '{p.select}' is not one of {', '.join(SELECTIONS)}")
+    if p.fill_weight < 0:
+        raise ConfigError(f"mesh.fill_weight: {p.fill_weight} < 0")
     d = ctx.input("decode")
     attrs = dict(d.attrs)
     if attrs.get("split") != p.split:

@@ -784,7 +784,8 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
 
     With ``cfg.ema`` = d > 0 the weights' exponential moving average (w_ema <- d w_ema + (1 - d) w
     after every step; BatchNorm statistics copied from the live model) is what is validated and
-    kept: it smooths the last steps' noise, a usual gain for regressors.
+    kept. It smooths the last steps' noise; on the small profile with d = 0.999 it trailed the
+    plain weights at every validation (docs/human.md), so it is off by default.
     """
     import copy
 

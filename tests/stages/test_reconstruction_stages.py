@@ -242,8 +242,11 @@ def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
     four = ["decode.strategy=topk", "decode.top_k=8", "decode.samples=4"]
     tiny.run("mesh", sets=four)
     tiny.run("mesh", sets=four + ["mesh.select=likely"])
+    fuller = four + ["mesh.fill_weight=1000000.0"]  # the weight alone decides: the fullest grid
+    tiny.run("mesh", sets=fuller)
     _, m = tiny.artifact("mesh", sets=four)
     _, likely = tiny.artifact("mesh", sets=four + ["mesh.select=likely"])
+    _, full = tiny.artifact("mesh", sets=fuller)
     _, d = tiny.artifact("decode", sets=four)
     ok = np.asarray(m["object/ok"][:])
     tau, padding = float(d["sdf"].attrs["tau"]), float(m.attrs["padding"])
@@ -254,9 +257,17 @@ def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
         want = [int(s) for s in shape_prior.consensus_ranking(grids) if ok[i, s]]
         assert int(m["selected"][i]) == (want[0] if want else -1)
         assert int(likely["selected"][i]) == (int(np.flatnonzero(ok[i])[0]) if ok[i].any() else -1)
+        want_full = [int(s) for s in shape_prior.consensus_ranking(grids, 0.0, 1e6) if ok[i, s]]
+        assert int(full["selected"][i]) == (want_full[0] if want_full else -1)
+        if want_full:
+            occupied = (grids < 0).reshape(4, -1).sum(1)
+            assert occupied[want_full[0]] == occupied[ok[i]].max()
     assert m.attrs["select"] == "consensus" and likely.attrs["select"] == "likely"
+    assert m.attrs["fill_weight"] == 0.0 and full.attrs["fill_weight"] == 1e6
     with pytest.raises(PipelineError, match="mesh.select"):
         tiny.run("mesh", sets=four + ["mesh.select=best"])
+    with pytest.raises(PipelineError, match="mesh.fill_weight: -1.0 < 0"):
+        tiny.run("mesh", sets=four + ["mesh.fill_weight=-1.0"])
 
 
 def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):
