@@ -1,0 +1,94 @@
+"""Benchmark: where detect's object boxes sit relative to the reconstructed body, with and without
+decode's body anchor (decode.anchor=human), on a profile's test split. One run, no training.
+
+Brings the profile's dataset, detect and human up to date through the Runner (``--profile
+small`` reuses what `hoi run --profile small` made; the default, demo, installs the shipped
+weights and synthesises its 100 test frames), then reports, per frame of the split:
+
+- the relative depth errors |z / z_gt - 1| of detect's object and human boxes and of their ratio
+  z_object / z_human (the ratio is what the anchor uses);
+- the object-box centre error (cm) after the BEHAVE alignment - the similarity Procrustes of
+  human's body onto the GT body, applied to the object as score applies it - for detect's centre
+  and for the anchored centre (stages.decode.anchor_scale);
+- the projected centre error of detect's object box (px) and its sideways part at the GT depth.
+
+Run: python bench/anchor.py --profile small
+The last stdout line is the summary as JSON.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _group(runner, stage: str):
+    import zarr
+
+    state, folder = runner.artifact(stage)
+    if folder is None:
+        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
+    return zarr.open_group(str(folder / "data.zarr"), mode="r")
+
+
+def _stats(x: np.ndarray) -> dict:
+    return {"mean": round(float(np.mean(x)), 3), "median": round(float(np.median(x)), 3)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="demo")
+    ap.add_argument("--frames", type=int, default=0, help="first N test frames (0 = all)")
+    args = ap.parse_args()
+
+    from hoi_pipeline.engine.config import load_pipeline, resolve_params
+    from hoi_pipeline.engine.runner import Runner
+    from hoi_pipeline.geometry.camera import project_points
+    from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
+    from stages.decode import anchor_scale
+
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
+                    log=lambda line: None)
+    runner.run(["dataset", "detect", "human"])
+    g = _group(runner, "dataset")["test"]
+    det, hum = _group(runner, "detect"), _group(runner, "human")
+    n = g["image"].shape[0] if args.frames <= 0 else min(args.frames, g["image"].shape[0])
+
+    centre = np.asarray(det["object/center"][:n], np.float64)
+    human_centre = np.asarray(det["human/center"][:n], np.float64)
+    gt_centre = np.asarray(g["object_box_center"][:n], np.float64)
+    gt_human = np.asarray(g["human_box_center"][:n], np.float64)
+    body = np.asarray(hum["vertices"][:n], np.float64)
+    gt_body = np.asarray(g["human_vertices"][:n], np.float64)
+    K = np.asarray(g["K"][:n], np.float64)
+
+    scale = anchor_scale(human_centre, det["human/R"][:n], body)
+    anchored = centre * scale[:, None]
+    errors = {"detect": [], "anchored": []}
+    for i in range(n):
+        sim = similarity_procrustes(body[i], gt_body[i])
+        for name, c in (("detect", centre[i]), ("anchored", anchored[i])):
+            errors[name].append(np.linalg.norm(apply_similarity(c[None], sim)[0] - gt_centre[i]) * 100.0)
+
+    z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
+    uv = project_points(centre, K)
+    uv_gt = project_points(gt_centre, K)
+    sideways = np.linalg.norm(centre / z[:, None] * zg[:, None] - gt_centre, axis=1) * 100.0
+    summary = {
+        "bench": "anchor", "profile": args.profile, "frames": n,
+        "depth_rel_err": {"object": _stats(np.abs(z / zg - 1)), "human": _stats(np.abs(zh / zhg - 1)),
+                          "object_over_human": _stats(np.abs((z / zh) / (zg / zhg) - 1))},
+        "centre_err_after_body_alignment_cm": {k: _stats(np.asarray(v)) for k, v in errors.items()},
+        "projected_centre_err_px": _stats(np.linalg.norm(uv - uv_gt, axis=1)),
+        "sideways_err_cm": _stats(sideways),
+        "anchor_scale": _stats(scale),
+    }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
