@@ -1,0 +1,125 @@
+"""Benchmark: where the body regressor's error is, on the first N test frames of a profile.
+
+Brings the profile's dataset, train_human and detect up to date through the Runner (``--profile
+small`` reuses what `hoi run --profile small` made; the default, demo, installs the shipped
+weights), then regresses the bodies as the human stage does (perspective crop, flip test,
+alignment into the camera; hoi_pipeline/body/fitting.py) and scores them with the human stage's
+metric (Chamfer after similarity Procrustes, PA-MPJPE), for:
+
+- crops: around the GT human box's projection (the stage's default) and around detect's human box
+  (the image-only input);
+- crop margin (``--margins``): the side of the crop over the box's extent (trained at 1.2);
+- part swaps, from the GT-box crops: the regressed pose with the GT phenotypes, the GT pose with
+  the regressed phenotypes, the regressed pose with the mean phenotypes of the frames - which
+  part of the body the error is in.
+
+Run: python bench/human_ablations.py --profile small --frames 300
+The last stdout line is the summary as JSON.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _folder(runner, stage: str) -> Path:
+    state, folder = runner.artifact(stage)
+    if folder is None:
+        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
+    return folder
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", default="demo")
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--margins", type=float, nargs="*", default=[1.1, 1.3])
+    ap.add_argument("--surface-samples", type=int, default=5000)
+    args = ap.parse_args()
+
+    import torch
+    import zarr
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.body import fitting
+    from hoi_pipeline.body.anny_body import get_body
+    from hoi_pipeline.engine.config import load_pipeline, resolve_params
+    from hoi_pipeline.engine.runner import Runner
+    from hoi_pipeline.models.human_regressor import HumanRegressor
+
+    torch.set_num_threads(1)
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
+                    log=lambda line: None)
+    runner.run(["dataset", "train_human", "detect"])
+    ckpt = checkpoints.load_checkpoint(_folder(runner, "train_human") / "model.pt", "HumanRegressor")
+    model = HumanRegressor(**ckpt["config"])
+    model.load_state_dict(ckpt["state"])
+    model.eval()
+    size = int(ckpt["config"]["input_size"])
+    margin = float(ckpt["data"].get("crop", {}).get("margin", 1.2))
+    g = zarr.open_group(str(_folder(runner, "dataset") / "data.zarr"), mode="r")["test"]
+    det = zarr.open_group(str(_folder(runner, "detect") / "data.zarr"), mode="r")
+    n = min(args.frames, g["image"].shape[0])
+    body = get_body("cpu")
+    faces = np.asarray(body.faces)
+    images, K = np.asarray(g["image"][:n]), np.asarray(g["K"][:n])
+    gt_vertices = np.asarray(g["human_vertices"][:n], np.float64)
+    gt_joints = np.asarray(g["human_joints"][:n], np.float64)
+    boxes = {"gt_box": [np.asarray(g[f"human_box_{f}"][:n]) for f in ("center", "dims", "R")],
+             "detect_box": [np.asarray(det[f"human/{f}"][:n]) for f in ("center", "dims", "R")]}
+
+    def crops_of(box, m):
+        crops, pixels = [], np.empty((n, size, size, 3), np.uint8)
+        for i in range(n):
+            c = fitting.perspective_crop(fitting.box_points(box[0][i], box[1][i], box[2][i], K[i]), K[i], size, m)
+            pixels[i] = fitting.warp_crop(images[i], c)
+            crops.append(c)
+        return pixels, crops
+
+    def scores(vertices, joints) -> dict:
+        rng = np.random.default_rng(0)  # the same surface samples for every row
+        chamfer = [fitting.chamfer_after_procrustes(vertices[i], gt_vertices[i], faces, rng, args.surface_samples)
+                   for i in range(n)]
+        return {"chamfer_cm": round(float(np.mean(chamfer)) * 100, 3),
+                "pa_mpjpe_cm": round(float(np.mean(fitting.pa_mpjpe(joints, gt_joints))) * 100, 3)}
+
+    def reposed(pred, crops, bones, phenotypes):
+        root = np.stack([c.R for c in crops]) @ pred["root_R"]  # crop frame -> camera frame
+        with torch.no_grad():
+            out = fitting.pose_in_frame(body, root, np.zeros((n, 3)), bones, phenotypes)
+        return out.vertices.double().numpy(), out.joints.double().numpy()
+
+    rows = {}
+    for name, box in boxes.items():
+        for m in [margin] + [x for x in args.margins if x != margin]:
+            if name == "detect_box" and m != margin:
+                continue
+            pixels, crops = crops_of(box, m)
+            pred = fitting.regress(model, pixels, "cpu", flip_test=True)
+            label = f"{name}, margin {m}"
+            if m == margin:
+                aligned = fitting.align_predictions(body, pred, crops)
+                rows[label] = scores(aligned["vertices"], aligned["joints"])
+                rows[label]["residual_px_median"] = round(float(np.median(aligned["residual_px"])), 3)
+            else:
+                rows[label] = scores(*reposed(pred, crops, pred["bones_R"], pred["phenotypes"]))
+            print(json.dumps({label: rows[label]}), flush=True)
+            if name == "gt_box" and m == margin:
+                gt_bones, gt_pheno = np.asarray(g["human_bone_R"][:n]), np.asarray(g["human_phenotypes"][:n])
+                swaps = {"regressed pose, GT phenotypes": (pred["bones_R"], gt_pheno),
+                         "GT pose, regressed phenotypes": (gt_bones, pred["phenotypes"]),
+                         "regressed pose, mean phenotypes": (pred["bones_R"],
+                                                             np.repeat(gt_pheno.mean(0, keepdims=True), n, 0))}
+                for swap, (bones, pheno) in swaps.items():
+                    rows[f"gt_box, {swap}"] = scores(*reposed(pred, crops, bones, pheno))
+                    print(json.dumps({f"gt_box, {swap}": rows[f"gt_box, {swap}"]}), flush=True)
+    print(json.dumps({"bench": "human_ablations", "profile": args.profile, "frames": n, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
