@@ -35,7 +35,7 @@ test: install
 	$(BIN)/python -m pytest -q
 
 bench: install
-	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # One target per stage: `make sdf PROFILE=small` runs sdf and whatever stale stages it needs.
 $(STAGES): install

@@ -18,20 +18,7 @@ The last stdout line is the summary as JSON.
 
 import argparse
 import json
-from pathlib import Path
-
 import numpy as np
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _group(runner, stage: str):
-    import zarr
-
-    state, folder = runner.artifact(stage)
-    if folder is None:
-        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
-    return zarr.open_group(str(folder / "data.zarr"), mode="r")
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -44,18 +31,16 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=0, help="first N test frames (0 = all)")
     args = ap.parse_args()
 
-    from hoi_pipeline.engine.config import load_pipeline, resolve_params
-    from hoi_pipeline.engine.runner import Runner
+    import zarr
+
+    from _profile import artifact_folders
     from hoi_pipeline.geometry.camera import project_points
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from stages.decode import anchor_scale
 
-    pipe = load_pipeline(REPO / "pipeline.yaml")
-    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
-                    log=lambda line: None)
-    runner.run(["dataset", "detect", "human"])
-    g = _group(runner, "dataset")["test"]
-    det, hum = _group(runner, "detect"), _group(runner, "human")
+    folders = artifact_folders(args.profile, ["dataset", "detect", "human"])
+    det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
+    g = data["test"]
     n = g["image"].shape[0] if args.frames <= 0 else min(args.frames, g["image"].shape[0])
 
     centre = np.asarray(det["object/center"][:n], np.float64)

@@ -25,18 +25,8 @@ import functools
 import hashlib
 import json
 import time
-from pathlib import Path
 
 import numpy as np
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _artifact(runner, stage: str) -> Path:
-    state, folder = runner.artifact(stage)
-    if folder is None:
-        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
-    return folder
 
 
 def main() -> None:
@@ -54,20 +44,16 @@ def main() -> None:
 
     from hoi_pipeline import checkpoints, scoring, shape_prior
     from hoi_pipeline.detection import resize_images
-    from hoi_pipeline.engine.config import load_pipeline, resolve_params
-    from hoi_pipeline.engine.runner import Runner
+    from _profile import artifact_folders
     from stages.decode import boxes_and_joints, decode_batch
     from stages.mesh import mesh_one
     from stages.score import GTSurface
 
     torch.set_num_threads(args.threads)
-    pipe = load_pipeline(REPO / "pipeline.yaml")
-    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
-                    log=lambda line: None)
-    runner.run(["dataset", "train_pvqvae", "train_decoder"])
-    tf_path = _artifact(runner, "train_decoder") / "model.pt"
-    pv_path = _artifact(runner, "train_pvqvae") / "pvqvae.pt"
-    data = zarr.open_group(str(_artifact(runner, "dataset") / "data.zarr"), mode="r")
+    folders = artifact_folders(args.profile, ["dataset", "train_pvqvae", "train_decoder"])
+    tf_path = folders["train_decoder"] / "model.pt"
+    pv_path = folders["train_pvqvae"] / "pvqvae.pt"
+    data = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")
     tf = checkpoints.load_checkpoint(tf_path, "HOICodeModel")
     pv = checkpoints.load_checkpoint(pv_path, "PVQVAE")
     digest = hashlib.sha256(tf_path.read_bytes() + pv_path.read_bytes()).hexdigest()

@@ -19,18 +19,7 @@ The last stdout line is the summary as JSON.
 
 import argparse
 import json
-from pathlib import Path
-
 import numpy as np
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _folder(runner, stage: str) -> Path:
-    state, folder = runner.artifact(stage)
-    if folder is None:
-        raise SystemExit(f"{stage}: no artifact for this profile ({state.status}: {state.reason}); run it first")
-    return folder
 
 
 def main() -> None:
@@ -47,23 +36,19 @@ def main() -> None:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.body import fitting
     from hoi_pipeline.body.anny_body import get_body
-    from hoi_pipeline.engine.config import load_pipeline, resolve_params
-    from hoi_pipeline.engine.runner import Runner
+    from _profile import artifact_folders
     from hoi_pipeline.models.human_regressor import HumanRegressor
 
     torch.set_num_threads(1)
-    pipe = load_pipeline(REPO / "pipeline.yaml")
-    runner = Runner(pipe, resolve_params(pipe, profile=args.profile, sets=[]), scheduler="sync", workers=1,
-                    log=lambda line: None)
-    runner.run(["dataset", "train_human", "detect"])
-    ckpt = checkpoints.load_checkpoint(_folder(runner, "train_human") / "model.pt", "HumanRegressor")
+    folders = artifact_folders(args.profile, ["dataset", "train_human", "detect"])
+    ckpt = checkpoints.load_checkpoint(folders["train_human"] / "model.pt", "HumanRegressor")
     model = HumanRegressor(**ckpt["config"])
     model.load_state_dict(ckpt["state"])
     model.eval()
     size = int(ckpt["config"]["input_size"])
     margin = float(ckpt["data"].get("crop", {}).get("margin", 1.2))
-    g = zarr.open_group(str(_folder(runner, "dataset") / "data.zarr"), mode="r")["test"]
-    det = zarr.open_group(str(_folder(runner, "detect") / "data.zarr"), mode="r")
+    g = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")["test"]
+    det = zarr.open_group(str(folders["detect"] / "data.zarr"), mode="r")
     n = min(args.frames, g["image"].shape[0])
     body = get_body("cpu")
     faces = np.asarray(body.faces)

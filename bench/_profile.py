@@ -1,0 +1,24 @@
+"""Shared by the benches: a profile's artifacts, brought up to date through the Runner."""
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def artifact_folders(profile: str, stages: list[str]) -> dict[str, Path]:
+    """Run ``stages`` of ``profile`` (and the stale stages they need; sync, quiet) and return each
+    one's artifact folder. Exits naming the stage if one has no artifact."""
+    from hoi_pipeline.engine.config import load_pipeline, resolve_params
+    from hoi_pipeline.engine.runner import Runner
+
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    runner = Runner(pipe, resolve_params(pipe, profile=profile, sets=[]), scheduler="sync", workers=1,
+                    log=lambda line: None)
+    runner.run(list(stages))
+    folders = {}
+    for stage in stages:
+        state, folder = runner.artifact(stage)
+        if folder is None:
+            raise SystemExit(f"{stage}: no artifact for profile {profile} ({state.status}: {state.reason}); run it first")
+        folders[stage] = folder
+    return folders
