@@ -139,7 +139,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
                                           f(item["dims"]), f(item["joints"]), item["category"])
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         bias = None
-        if settings.get("empty_bias", 0.0):
+        if settings["empty_bias"]:
             bias = torch.zeros(model.transformer.config.n_codes, device=device)
             bias[empty] = -float(settings["empty_bias"])
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
@@ -206,7 +206,9 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
     centre = np.asarray(detect["object/center"][:], np.float64)
     scale = np.ones(n)
     if anchor == "human":
-        scale = anchor_scale(detect["human/center"][:], detect["human/R"][:], human["vertices"][:])
+        chunk = 256  # the vertices (N, V, 3) are read a chunk at a time: 13,718 per body
+        scale = np.concatenate([anchor_scale(detect["human/center"][s:s + chunk], detect["human/R"][s:s + chunk],
+                                             human["vertices"][s:s + chunk]) for s in range(0, n, chunk)] or [scale])
         bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))
         if len(bad):
             raise MissingInputError(f"decode: anchor=human gives no positive depth ratio on frames "

@@ -278,6 +278,20 @@ def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     for name, buf in model.named_buffers():
         assert torch.equal(r.best_state[name], buf)
 
+    # the limits: a decay near 0 keeps the live weights, a decay near 1 the initial ones
+    def trained(d):
+        torch.manual_seed(0)
+        m = HumanRegressor(input_size=32, width=8, hidden=32)
+        c = F.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=d)
+        return m, F.train_regressor(m, data, None, c, torch.Generator().manual_seed(3), log=lambda s: None)
+
+    m, r = trained(1e-12)
+    for name, p in m.named_parameters():
+        torch.testing.assert_close(r.best_state[name], p.detach())
+    m, r = trained(1.0 - 1e-12)
+    for name, _ in m.named_parameters():
+        torch.testing.assert_close(r.best_state[name], start[name])
+
     # the update itself: w_ema <- d w_ema + (1 - d) w
     a, b = HumanRegressor(input_size=32, width=8, hidden=32), HumanRegressor(input_size=32, width=8, hidden=32)
     before = [p.detach().clone() for p in a.parameters()]

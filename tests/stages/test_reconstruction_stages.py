@@ -184,7 +184,7 @@ def test_top_k_decoding_is_seeded(tiny, scored):
             "R": data["test/object_box_R"][:3], "dims": data["test/object_box_dims"][:3],
             "joints": data["test/human_joints"][:3], "category": np.asarray(data["test/category"][:3], np.int64)}
     settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "random", "strategy": "topk",
-                "top_k": 8, "temperature": 1.0, "resolution": 0, "cell_weight": 0.0}
+                "top_k": 8, "temperature": 1.0, "resolution": 0, "cell_weight": 0.0, "empty_bias": 0.0}
     run = functools.partial(stage.decode_batch, "test-digest", tf, pv)
     a, b = run(settings, item), run(settings, item)
     np.testing.assert_array_equal(a["codes"], b["codes"])
