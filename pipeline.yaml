@@ -93,7 +93,8 @@ profiles:
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
     train_detector: {epochs: 40, eval_every: 2}
-    train_human: {steps: 14000, eval_every: 500}  # 0.20-0.21 s/step on one core: 48 min (15,000 measured worse)
+    # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min (docs/human.md)
+    train_human: {steps: 20000, eval_every: 500, threads: 2}
     # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
     # many cells empty; mesh keeps the consensus sample, leaning to the fuller (docs/reconstruction.md)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0}
