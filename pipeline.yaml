@@ -41,7 +41,7 @@ stages:
   human:
     module: stages.human
     description: Regress the body and align it into the real camera.
-    inputs: [dataset, train_human]
+    inputs: [dataset, train_human, detect]  # detect: for crop_source=detect
     outputs: [vertices, joints, keypoints2d, residual_px]
   train_decoder:
     module: stages.train_decoder
@@ -77,12 +77,14 @@ profiles:
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
   # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
-  # `hoi run --profile small` trained, shipped under models/ by `make weights`.
+  # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
+  # K alone: predicted boxes, and the body cropped around detect's human box.
   demo:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
     train_human: {weights: models/train_human.pt}
+    human: {crop_source: detect}
     train_decoder: {weights: models/train_decoder.pt}
     decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0}
     mesh: {fill_weight: 0.5}

@@ -1,7 +1,8 @@
 """Stage `human`: regress the body in every image of one split and align it into the real camera.
 
 Per image (hoi_pipeline/body/fitting.py): the person crop (a perspective crop around the human
-3D box's projection, or the person mask's bounding box, as the regressor was trained), the
+3D box's projection, or the person mask's bounding box, as the regressor was trained; with
+``crop_source=detect`` around detect's human box, so the body comes from the image alone), the
 HumanRegressor (train_human's model.pt) -> Anny parameters in the crop camera and a weak-
 perspective camera (with ``flip_test``, the default, averaged with the regression of the
 mirrored crop, mirrored back); Anny poses the body; the closed form places it in the image camera
@@ -51,7 +52,8 @@ VERSION = 1
 class Params:
     split: str = "test"
     seed: int = param(0, help="seeds the Chamfer surface samples")
-    crop_source: str = param("", help="'' = as trained | box | mask")
+    crop_source: str = param("", help="'' = as trained | box (the dataset's human box) | mask | detect "
+                             "(detect's human box: from the image alone)")
     flip_test: bool = param(True, help="average the regression of the crop and of its mirror image (mirrored back)")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
@@ -79,20 +81,40 @@ def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align:
     return out
 
 
-def make_crops(g, start: int, end: int, source: str, size: int, margin: float):
-    """Crops of frames [start, end) of a dataset split group: (uint8 (B, S, S, 3), [Crop])."""
+CROP_SOURCES = ("", "box", "mask", "detect")
+
+
+def make_crops(g, start: int, end: int, source: str, size: int, margin: float, detect=None):
+    """Crops of frames [start, end) of a dataset split group: (uint8 (B, S, S, 3), [Crop]).
+
+    ``source`` 'detect' crops around the human boxes of ``detect`` (detect's data.zarr group, same
+    split) instead of the dataset's, so nothing but the image and K is read from the dataset."""
     import numpy as np
 
     from hoi_pipeline.body import fitting
 
-    fields = ["image", "K", "human_box_center", "human_box_dims", "human_box_R"] + (["human_mask"] if source == "mask" else [])
+    box = ("human_box_center", "human_box_dims", "human_box_R")
+    fields = ["image", "K"] + ([] if source == "detect" else list(box)) + (["human_mask"] if source == "mask" else [])
     frames = {f: np.asarray(g[f][start:end]) for f in fields}
+    if source == "detect":
+        frames.update({f: np.asarray(detect[f"human/{f.rsplit('_', 1)[1]}"][start:end]) for f in box})
+        source = "box"
     crops, pixels = [], np.empty((end - start, size, size, 3), np.uint8)
     for i in range(end - start):
         c = fitting.perspective_crop(fitting.frame_crop_points(frames, i, source), frames["K"][i], size, margin)
         pixels[i] = fitting.warp_crop(frames["image"][i], c)
         crops.append(c)
     return pixels, crops
+
+
+def _detect_boxes(ctx, split: str, n: int):
+    """detect's artifact, checked to hold the human boxes of the same split."""
+    detect = ctx.input("detect")
+    got = detect.attrs.get("split")
+    if got != split or "human/center" not in detect or detect["human/center"].shape[0] != n:
+        raise MissingInputError(f"human: crop_source=detect needs detect's boxes of split '{split}' ({n} frames), "
+                                f"but detect ran on split '{got}'; set detect.split={split} as well")
+    return detect
 
 
 def run(ctx, p: Params) -> dict:
@@ -108,8 +130,8 @@ def run(ctx, p: Params) -> dict:
         raise ConfigError(f"human.split: '{p.split}' is not one of {', '.join(SPLITS)}")
     if p.batch_size < 1 or p.align_steps < 0 or p.align_vertex_stride < 1 or p.chamfer_samples < 1:
         raise ConfigError("human: batch_size >= 1, align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
-    if p.crop_source not in ("", "box", "mask"):
-        raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box or mask")
+    if p.crop_source not in CROP_SOURCES:
+        raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box, mask or detect")
     ckpt_path = ctx.input_dir("train_human") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
@@ -123,7 +145,9 @@ def run(ctx, p: Params) -> dict:
     size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
 
     t0 = time.perf_counter()
-    items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin) for s in range(0, n, p.batch_size)]
+    detect = _detect_boxes(ctx, p.split, n) if source == "detect" else None
+    items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
+             for s in range(0, n, p.batch_size)]
     crop_seconds = time.perf_counter() - t0
     V = 13718
     arrays = {}

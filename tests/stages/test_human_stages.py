@@ -89,6 +89,29 @@ def test_mask_crops_give_other_crops(tiny, humans):
     assert not np.allclose(g["crop_K"][:], humans[1]["crop_K"][:])
 
 
+def test_detect_crops_follow_detects_human_boxes(tiny, humans):
+    from stages.human import make_crops
+
+    sets = ["human.crop_source=detect"]
+    tiny.run("human", sets=sets)
+    manifest, g = tiny.artifact("human", sets=sets)
+    assert manifest["summary"]["crop_source"] == "detect"
+    _, data = tiny.artifact("dataset")
+    _, det = tiny.artifact("detect")
+    n = data["test/image"].shape[0]
+    frames = {"image": data["test/image"][:], "K": data["test/K"][:],
+              **{f"human_box_{k}": det[f"human/{k}"][:] for k in ("center", "dims", "R")}}
+    _, crops = make_crops(frames, 0, n, "box", 32, 1.2)
+    np.testing.assert_allclose(g["crop_K"][:], np.stack([c.K for c in crops]), rtol=1e-5)
+    np.testing.assert_allclose(g["crop_R"][:], np.stack([c.R for c in crops]), atol=1e-6)
+    assert not np.allclose(g["crop_K"][:], humans[1]["crop_K"][:])  # not the dataset's boxes
+
+
+def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
+    with pytest.raises(PipelineError, match="crop_source=detect needs detect's boxes of split 'val'"):
+        tiny.run("human", sets=["human.crop_source=detect", "human.split=val"])
+
+
 def test_human_picture_has_the_overlay_and_the_side_view(tiny, humans, tmp_path):
     import cv2
 
