@@ -93,11 +93,12 @@ def make_crops(g, start: int, end: int, source: str, size: int, margin: float, d
 
     from hoi_pipeline.body import fitting
 
-    box = ("human_box_center", "human_box_dims", "human_box_R")
-    fields = ["image", "K"] + ([] if source == "detect" else list(box)) + (["human_mask"] if source == "mask" else [])
+    parts = ("center", "dims", "R")
+    box = [] if source == "detect" else [f"human_box_{k}" for k in parts]
+    fields = ["image", "K"] + box + (["human_mask"] if source == "mask" else [])
     frames = {f: np.asarray(g[f][start:end]) for f in fields}
     if source == "detect":
-        frames.update({f: np.asarray(detect[f"human/{f.rsplit('_', 1)[1]}"][start:end]) for f in box})
+        frames.update({f"human_box_{k}": np.asarray(detect[f"human/{k}"][start:end]) for k in parts})
         source = "box"
     crops, pixels = [], np.empty((end - start, size, size, 3), np.uint8)
     for i in range(end - start):
