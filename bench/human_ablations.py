@@ -38,6 +38,7 @@ def main() -> None:
     from hoi_pipeline.body.anny_body import get_body
     from _profile import artifact_folders
     from hoi_pipeline.models.human_regressor import HumanRegressor
+    from stages.human import make_crops
 
     torch.set_num_threads(1)
     folders = artifact_folders(args.profile, ["dataset", "train_human", "detect"])
@@ -55,16 +56,12 @@ def main() -> None:
     images, K = np.asarray(g["image"][:n]), np.asarray(g["K"][:n])
     gt_vertices = np.asarray(g["human_vertices"][:n], np.float64)
     gt_joints = np.asarray(g["human_joints"][:n], np.float64)
-    boxes = {"gt_box": [np.asarray(g[f"human_box_{f}"][:n]) for f in ("center", "dims", "R")],
-             "detect_box": [np.asarray(det[f"human/{f}"][:n]) for f in ("center", "dims", "R")]}
+    parts = ("center", "dims", "R")
+    boxes = {"gt_box": {f"human_box_{f}": np.asarray(g[f"human_box_{f}"][:n]) for f in parts},
+             "detect_box": {f"human_box_{f}": np.asarray(det[f"human/{f}"][:n]) for f in parts}}
 
-    def crops_of(box, m):
-        crops, pixels = [], np.empty((n, size, size, 3), np.uint8)
-        for i in range(n):
-            c = fitting.perspective_crop(fitting.box_points(box[0][i], box[1][i], box[2][i], K[i]), K[i], size, m)
-            pixels[i] = fitting.warp_crop(images[i], c)
-            crops.append(c)
-        return pixels, crops
+    def crops_of(box: dict, m: float):  # the human stage's crops, around the given boxes
+        return make_crops({"image": images, "K": K, **box}, 0, n, "box", size, m)
 
     def scores(vertices, joints) -> dict:
         rng = np.random.default_rng(0)  # the same surface samples for every row
