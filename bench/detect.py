@@ -4,13 +4,14 @@ The model is the one `train_detector` builds with the small profile's parameters
 or a trained checkpoint given with --checkpoint. Timed per batch of 32 dataset-size images
 (320 x 240 uint8, BEHAVE k1 intrinsics): resize to the network input, ray channels, forward
 pass and decoding of both boxes and the category (what `detect` does per batch, less reading
-the store). Best of a few repeats, after a warm-up, so that other load on a shared machine
+the store), with the mirror-image pass and the merge when the profile's `detect.flip_test` is on
+(the default; --no-flip-test times one pass). Best of a few repeats, after a warm-up, so that other load on a shared machine
 counts as little as possible. It also times one thread: on a machine whose cores are busy
 with other jobs, two OpenMP threads wait on each other at every barrier and can be 5x slower
 than one, so the one-thread number shows what the model costs when the two-thread number is
 spoiled by load. The last stdout line is the summary as JSON.
 
-Run: python bench/detect.py [--checkpoint cache/train_detector/<key>/model.pt] [--threads 2]
+Run: python bench/detect.py [--checkpoint cache/train_detector/<key>/model.pt] [--threads 2] [--no-flip-test]
 """
 
 import argparse
@@ -31,10 +32,14 @@ BATCH = 32
 IMAGE_SIZE = (320, 240)
 
 
-def small_profile_config() -> dict:
+def small_profile_params():
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
 
-    p = resolve_params(load_pipeline(REPO / "pipeline.yaml"), profile="small")["train_detector"]
+    return resolve_params(load_pipeline(REPO / "pipeline.yaml"), profile="small")
+
+
+def small_profile_config() -> dict:
+    p = small_profile_params()["train_detector"]
     return {"input_size": (p.input_width, p.input_height), "stem": p.stem, "stem_stride": p.stem_stride, "widths": p.widths,
             "blocks": p.blocks, "out_stride": p.out_stride, "head_width": p.head_width}
 
@@ -44,7 +49,10 @@ def main() -> None:
     ap.add_argument("--checkpoint", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--flip-test", action=argparse.BooleanOptionalAction, default=None,
+                    help="time the mirror-image pass too (default: the small profile's detect.flip_test)")
     args = ap.parse_args()
+    flip_test = small_profile_params()["detect"].flip_test if args.flip_test is None else args.flip_test
     if args.checkpoint:
         from hoi_pipeline import checkpoints
 
@@ -62,7 +70,7 @@ def main() -> None:
         t0 = time.perf_counter()
         small, K_net = detection.resize_images(images, K, model.input_size)
         t1 = time.perf_counter()
-        detection.predict(model, small, K_net, batch_size=BATCH)
+        detection.predict(model, small, K_net, batch_size=BATCH, flip_test=flip_test)
         return time.perf_counter() - t0, time.perf_counter() - t1
 
     def timed(threads: int) -> list[tuple[float, float]]:
@@ -75,7 +83,8 @@ def main() -> None:
     total = min(r[0] for r in runs)
     model_only = min(r[1] for r in runs)
     result = {
-        "bench": "detect", "batch": BATCH, "threads": args.threads, "input_size": list(model.input_size),
+        "bench": "detect", "batch": BATCH, "threads": args.threads, "flip_test": flip_test,
+        "input_size": list(model.input_size),
         "params_M": round(sum(p.numel() for p in model.parameters()) / 1e6, 3),
         "images_per_s": round(BATCH / total, 1), "images_per_s_forward_decode": round(BATCH / model_only, 1),
         "images_per_s_median": round(BATCH / float(np.median([r[0] for r in runs])), 1),

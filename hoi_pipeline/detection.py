@@ -47,6 +47,7 @@ from hoi_pipeline.geometry.boxes import (
     rotation_error_deg,
     virtual_from_metric_depth,
 )
+from hoi_pipeline.geometry.rotation import mean_rotation
 
 WHO = ("human", "object")
 """The two boxes of a frame, in the order of the heatmap channels."""
@@ -548,15 +549,77 @@ def predict_batch(model, x, K_net) -> dict:
     return res
 
 
-def predict(model, images: np.ndarray, K_net: np.ndarray, batch_size: int = 32, device: str = "cpu") -> dict:
+def mirror_intrinsics(K_net: np.ndarray, width: int) -> np.ndarray:
+    """K (..., 3, 3) of the left-right mirrored image of the given width: cx -> w - 1 - cx."""
+    K = np.array(K_net, copy=True)
+    K[..., 0, 2] = (width - 1) - K[..., 0, 2]
+    return K
+
+
+def average_with_mirror(pred: dict, mirrored: dict) -> dict:
+    """Merge the predictions of images and of their left-right mirrors (test-time augmentation).
+
+    ``mirrored`` is taken back to the original image first (centre F c, rotation F R F with F =
+    diag(-1, 1, 1), as in :func:`flip_batch`). Then, per box: the ray the mean of the two rays'
+    (x/z, y/z), depth the geometric mean, rotation the SVD projection of the sum of the two, dims
+    the geometric mean; category scores and heatmap scores are averaged. For an object the
+    mirrored description is first turned by the symmetry rotation S of the (averaged) category
+    that brings it nearest the other (R S, dims |S|^T d), so that two descriptions of the same
+    symmetric box are not averaged into a wrong one.
+
+    Args:
+        pred, mirrored: :func:`predict` outputs for the same N frames, numpy.
+
+    Returns:
+        a dict like :func:`predict`'s (float32; category int16).
+    """
+    flip = np.array([-1.0, 1.0, 1.0])
+    F_ = np.diag(flip)
+    out = {}
+    scores = (np.asarray(pred["category_scores"], np.float64) + np.asarray(mirrored["category_scores"], np.float64)) / 2
+    category = scores.argmax(1) if len(scores) else np.zeros(0, int)
+    out["category"], out["category_scores"] = category, scores
+    for who in WHO:
+        c1 = np.asarray(pred[f"{who}_center"], np.float64)
+        c2 = np.asarray(mirrored[f"{who}_center"], np.float64) * flip
+        z = np.sqrt(c1[:, 2] * c2[:, 2])
+        ray = (c1[:, :2] / c1[:, 2:] + c2[:, :2] / c2[:, 2:]) / 2
+        out[f"{who}_center"] = np.concatenate([ray * z[:, None], z[:, None]], 1)
+        R1 = np.asarray(pred[f"{who}_R"], np.float64)
+        R2 = F_ @ np.asarray(mirrored[f"{who}_R"], np.float64) @ F_
+        d1 = np.asarray(pred[f"{who}_dims"], np.float64)
+        d2 = np.array(mirrored[f"{who}_dims"], np.float64)  # a copy: re-described in place below
+        kinds = ["none"] * len(R1) if who == "human" else [CATEGORIES[c].symmetry for c in category]
+        for kind in set(kinds):
+            rows = np.array([k == kind for k in kinds], bool)
+            S = np.stack(symmetry_rotations(kind))                                   # (m, 3, 3)
+            turned = R2[rows][:, None] @ S[None]                                     # (n, m, 3, 3)
+            best = np.linalg.norm(turned - R1[rows][:, None], axis=(2, 3)).argmin(1)
+            R2[rows] = turned[np.arange(len(best)), best]
+            d2[rows] = np.einsum("nji,nj->ni", np.abs(S[best]), d2[rows])
+        out[f"{who}_R"] = mean_rotation(R1, R2)
+        out[f"{who}_dims"] = np.sqrt(d1 * d2)
+        out[f"{who}_score"] = (np.asarray(pred[f"{who}_score"], np.float64) + np.asarray(mirrored[f"{who}_score"])) / 2
+    return {k: v.astype(np.int16) if k == "category" else v.astype(np.float32) for k, v in out.items()}
+
+
+def predict(model, images: np.ndarray, K_net: np.ndarray, batch_size: int = 32, device: str = "cpu",
+            flip_test: bool = False) -> dict:
     """Predict boxes for images already at the network input size.
 
     Args:
         model: the Detector; images (N, h, w, 3) uint8; K_net (N, 3, 3).
+        flip_test: also run the left-right mirrored images and merge the two
+            (:func:`average_with_mirror`; twice the cost).
 
     Returns:
         numpy arrays as :func:`predict_batch` (float32; category int16).
     """
+    if flip_test:
+        images = np.asarray(images)
+        mirrored = predict(model, images[:, :, ::-1], mirror_intrinsics(K_net, images.shape[2]), batch_size, device)
+        return average_with_mirror(predict(model, images, K_net, batch_size, device), mirrored)
+
     import torch
 
     model.eval()

@@ -1,8 +1,9 @@
 """Stage `detect`: the human's and the object's 3D boxes in every image of one dataset split.
 
 Runs the trained Detector (train_detector's model.pt) on the images of ``split`` (synthetic or
-BEHAVE-read: any image size, the detector resizes and reads the intrinsics), then scores the
-boxes against that split's GT boxes.
+BEHAVE-read: any image size, the detector resizes and reads the intrinsics), with ``flip_test``
+(the default) also on their mirror images, the two predictions merged
+(detection.average_with_mirror), then scores the boxes against that split's GT boxes.
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -39,19 +40,21 @@ VERSION = 1
 class Params:
     split: str = "test"
     seed: int = 0
+    flip_test: bool = param(True, help="average the predictions of the image and of its mirror image, mirrored back (2x cost)")
     batch_size: int = param(32, hashed=False, help="images per forward pass (and per task)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
 
 
-def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, item) -> dict:
+def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, flip_test: bool, item) -> dict:
     """One batch of network-size images (uint8 (B, h, w, 3), K_net (B, 3, 3)) -> predictions."""
     from hoi_pipeline import checkpoints, detection
     from hoi_pipeline.models.detector import Detector
 
     images, K_net = item
     model = checkpoints.worker_module(digest, ckpt, Detector, device, threads)
-    return detection.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device))
+    return detection.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device),
+                             flip_test=flip_test)
 
 
 def run(ctx, p: Params) -> dict:
@@ -105,7 +108,7 @@ def run(ctx, p: Params) -> dict:
             arrays["category"][s:e] = res["category"]
             arrays["category_scores"][s:e] = res["category_scores"]
 
-    fn = functools.partial(_detect_batch, digest, ckpt, p.device, p.threads)
+    fn = functools.partial(_detect_batch, digest, ckpt, p.device, p.threads, p.flip_test)
     t0 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"detect {p.split}")
     seconds = time.perf_counter() - t0

@@ -324,6 +324,64 @@ def test_predict_shapes_including_no_images(data):
     assert empty["human_center"].shape == (0, 3) and empty["category_scores"].shape == (0, 20)
 
 
+def _as_prediction(data, category) -> dict:
+    pred = {k: np.asarray(v, np.float64) for k, v in data.boxes.items()}
+    n = len(category)
+    pred["category"] = np.asarray(category)
+    pred["category_scores"] = np.eye(20)[category]
+    pred["human_score"] = pred["object_score"] = np.full(n, 0.9)
+    return pred
+
+
+def _mirrored(pred: dict) -> dict:
+    """The prediction for the mirror image that is consistent with pred (as flip_batch maps boxes)."""
+    F_ = np.diag([-1.0, 1.0, 1.0])
+    out = dict(pred)
+    for who in D.WHO:
+        out[f"{who}_center"] = pred[f"{who}_center"] * np.diag(F_)
+        out[f"{who}_R"] = F_ @ pred[f"{who}_R"] @ F_
+    return out
+
+
+def test_mirror_average_of_a_consistent_pair_is_the_prediction_even_across_a_symmetry_turn(data):
+    n = len(data)
+    pred = _as_prediction(data, np.full(n, category_id("stool")))  # z4: quarter turns about z
+    mirrored = _mirrored(pred)
+    # the mirror pass describes the same square box a quarter turn on, with its x and y sides swapped
+    mirrored["object_R"] = mirrored["object_R"] @ rot_z(90)
+    mirrored["object_dims"] = mirrored["object_dims"][:, [1, 0, 2]]
+    out = D.average_with_mirror(pred, mirrored)
+    for who in D.WHO:
+        np.testing.assert_allclose(out[f"{who}_center"], pred[f"{who}_center"], atol=1e-5)
+        np.testing.assert_allclose(out[f"{who}_dims"], pred[f"{who}_dims"], atol=1e-5)
+        np.testing.assert_allclose(out[f"{who}_R"], pred[f"{who}_R"], atol=1e-5)
+    assert out["category"].dtype == np.int16 and (out["category"] == pred["category"]).all()
+
+
+def test_mirror_average_takes_the_geometric_mean_depth_and_the_mean_ray(data):
+    pred = _as_prediction(data, np.full(len(data), category_id("chairwood")))
+    mirrored = _mirrored(pred)
+    mirrored["human_center"] = mirrored["human_center"] * 1.21  # same ray, depth x 1.21
+    mirrored["human_dims"] = mirrored["human_dims"] * 1.44
+    out = D.average_with_mirror(pred, mirrored)
+    np.testing.assert_allclose(out["human_center"], pred["human_center"] * 1.1, rtol=1e-5)
+    np.testing.assert_allclose(out["human_dims"], pred["human_dims"] * 1.2, rtol=1e-5)
+
+
+def test_flip_test_prediction_is_mirror_equivariant(data):
+    model = toy_model(data)
+    mirror_K = D.mirror_intrinsics(data.K_net, W)
+    a = D.predict(model, data.images, data.K_net, flip_test=True)
+    b = _mirrored(D.predict(model, data.images[:, :, ::-1], mirror_K, flip_test=True))
+    plain = D.predict(model, data.images, data.K_net)
+    np.testing.assert_allclose(a["category_scores"], b["category_scores"], atol=1e-5)
+    for k in ("human_center", "human_dims", "human_R", "object_center"):
+        np.testing.assert_allclose(a[k], b[k], atol=1e-4)
+    assert not np.allclose(a["human_center"], plain["human_center"], atol=1e-4)
+    empty = D.predict(model, data.images[:0], data.K_net[:0], flip_test=True)
+    assert empty["object_R"].shape == (0, 3, 3)
+
+
 def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)

@@ -36,6 +36,7 @@ import numpy as np
 
 from hoi_pipeline.geometry.boxes import box_corners, ray_rotation
 from hoi_pipeline.geometry.camera import project_points
+from hoi_pipeline.geometry.rotation import mean_rotation
 
 ROOT_JOINT = 0  # MAIN_BONES[0] = spine05, the pelvis centre and the root bone's head
 ALIGN_DTYPE = "float32"  # torch dtype of the alignment (float64 is 1.6x slower on CPU, no more accurate at 1 mm)
@@ -442,15 +443,6 @@ def regress(model, crops_uint8: np.ndarray, device: str = "cpu", flip_test: bool
     return {"root_R": mean_rotation(out["root_R"], back["root_R"]),
             "bones_R": mean_rotation(out["bones_R"], back["bones_R"]),
             "phenotypes": 0.5 * (out["phenotypes"] + back["phenotypes"]), "cam": cam}
-
-
-def mean_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation nearest (Frobenius) to the mean of rotations a, b (..., 3, 3): the chordal
-    L2 mean, symmetric in a and b."""
-    U, _, Vt = np.linalg.svd(0.5 * (a + b))
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
 
 
 def align_predictions(body, pred: dict, crops: list[Crop], cfg: AlignConfig = AlignConfig()) -> dict:

@@ -138,3 +138,21 @@ def geodesic_angle(rotation_a, rotation_b):
     )
     sin = _norm(sin_x2) / 2.0
     return xp.arctan2(sin, cos)
+
+
+def mean_rotation(rotation_a, rotation_b):
+    """The rotation nearest (Frobenius) to the mean of two rotations: the chordal L2 mean,
+    symmetric in a and b. numpy only (SVD).
+
+    Args:
+        rotation_a, rotation_b: (..., 3, 3) rotation matrices.
+
+    Returns:
+        (..., 3, 3) float64 rotation matrices.
+    """
+    import numpy as np
+
+    U, _, Vt = np.linalg.svd(0.5 * (np.asarray(rotation_a, np.float64) + np.asarray(rotation_b, np.float64)))
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt

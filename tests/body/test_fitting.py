@@ -397,9 +397,3 @@ def test_flip_test_is_mirror_equivariant_and_returns_rotations():
         np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
     plain = F.regress(model, crops)
     assert set(plain) == set(a) and not np.allclose(plain["root_R"], a["root_R"])
-
-
-def test_mean_rotation_of_two_rotations_is_the_geodesic_midpoint():
-    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-    Ra, Rb = axis_angle_to_matrix(axis * 0.2), axis_angle_to_matrix(axis * 1.0)
-    np.testing.assert_allclose(F.mean_rotation(Ra, Rb), axis_angle_to_matrix(axis * 0.6), atol=1e-12)

@@ -9,6 +9,7 @@ from hoi_pipeline.geometry.rotation import (
     axis_angle_to_matrix,
     geodesic_angle,
     matrix_to_rotation_6d,
+    mean_rotation,
     rotation_6d_to_matrix,
 )
 
@@ -101,3 +102,11 @@ def test_geodesic_angle_gradient_finite_at_identity():
     angle = geodesic_angle(rotation, torch.eye(3, dtype=torch.float64))
     (gradient,) = torch.autograd.grad(angle, rotation)
     assert torch.isfinite(gradient).all()
+
+
+def test_mean_rotation_of_two_rotations_is_the_geodesic_midpoint():
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    Ra, Rb = axis_angle_to_matrix(axis * 0.2), axis_angle_to_matrix(axis * 1.0)
+    np.testing.assert_allclose(mean_rotation(Ra, Rb), axis_angle_to_matrix(axis * 0.6), atol=1e-12)
+    np.testing.assert_allclose(mean_rotation(Rb, Ra), mean_rotation(Ra, Rb), atol=1e-12)
+
