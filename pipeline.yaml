@@ -41,7 +41,7 @@ stages:
   human:
     module: stages.human
     description: Regress the body and align it into the real camera.
-    inputs: [dataset, train_human, detect]  # detect: for crop_source=detect
+    inputs: [dataset, train_human, detect]  # detect: read for crop_source=detect only (stages/human.py inputs_used)
     outputs: [vertices, joints, keypoints2d, residual_px]
   train_decoder:
     module: stages.train_decoder
@@ -51,7 +51,7 @@ stages:
   decode:
     module: stages.decode
     description: Decode each object's codes (KV-cache sampling) and its SDF through the PVQ-VAE decoder.
-    inputs: [dataset, train_pvqvae, train_decoder, detect, human]
+    inputs: [dataset, train_pvqvae, train_decoder, detect, human]  # detect, human: for box_mode=predicted only
     outputs: [codes, log_prob, sdf, box]
   mesh:
     module: stages.mesh

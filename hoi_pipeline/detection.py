@@ -17,7 +17,7 @@ The library behind the `train_detector` and `detect` stages: it knows nothing of
   prediction and GT for the rest; L1 over corners), Chamfer over corners for the rotation
   group, and the joint corner loss (all predicted) taken as the minimum over the descriptions
   of the GT box that the category's symmetry makes equivalent.
-- Training (:func:`train`): AdamW, warm-up + cosine, flips and colour jitter, seeded
+- Training (:func:`train`): AdamW, warm-up + cosine, flips, zoom (K follows) and colour jitter, seeded
   torch.Generator; best state on the validation split. Evaluation (:func:`evaluate`): exact
   3D IoU, centre and rotation errors (modulo symmetry), category accuracy.
 
@@ -751,6 +751,7 @@ class TrainConfig:
     warmup_frac: float = 0.03
     flip: bool = True
     colour_jitter: float = 0.2
+    zoom: float = 0.0
     eval_every: int = 1
     radius: int = 1
     weights: LossWeights = LossWeights()
@@ -792,6 +793,53 @@ def flip_batch(batch: dict, flip) -> dict:
         R = batch[f"{who}_R"]
         out[f"{who}_R"] = torch.where(f, F_ @ R @ F_, R)
     return out
+
+
+def zoom_batch(batch: dict, scale, centre) -> dict:
+    """Zoom the images by ``scale`` (B,) about the pixels ``centre`` (B, 2), and K with them (torch).
+
+    A pixel u goes to u' = s (u - c) + c, so K' = A K with A = [[s, 0, (1 - s) c_u], [0, s,
+    (1 - s) c_v], [0, 0, 1]]: the same camera with a longer (s > 1) or shorter focal length, so
+    the 3D boxes do not change; the regression targets (projected centres, virtual depth) follow
+    from K' by construction. Pixels from outside the image are black. Bilinear resampling.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    images = batch["images"]
+    b, h, w, _ = images.shape
+    s = scale.to(images.device, torch.float32)
+    c = centre.to(images.device, torch.float32)
+    A = torch.zeros(b, 3, 3, device=images.device)
+    A[:, 0, 0] = A[:, 1, 1] = s
+    A[:, :2, 2] = (1 - s[:, None]) * c
+    A[:, 2, 2] = 1
+    # output pixel u' samples the input at u = (u' - c) / s + c; align_corners=True puts pixel
+    # centre i at -1 + 2 i / (n - 1), the convention of flip_batch's w - 1 - u
+    u = torch.arange(w, device=images.device, dtype=torch.float32)
+    v = torch.arange(h, device=images.device, dtype=torch.float32)
+    src_u = (u[None] - c[:, :1]) / s[:, None] + c[:, :1]                     # (B, w)
+    src_v = (v[None] - c[:, 1:]) / s[:, None] + c[:, 1:]                     # (B, h)
+    grid = torch.stack([(2 * src_u / (w - 1) - 1)[:, None, :].expand(b, h, w),
+                        (2 * src_v / (h - 1) - 1)[:, :, None].expand(b, h, w)], -1)
+    warped = F.grid_sample(images.permute(0, 3, 1, 2).float(), grid, mode="bilinear", padding_mode="zeros",
+                           align_corners=True)
+    out = dict(batch)
+    out["images"] = warped.round().clamp(0, 255).to(images.dtype).permute(0, 2, 3, 1).contiguous()
+    out["K_net"] = A @ batch["K_net"]
+    return out
+
+
+def _random_zoom(batch: dict, amount: float, generator) -> dict:
+    """Zoom each image by exp(U(-amount, amount)) about a uniform point of its central half."""
+    import torch
+
+    if amount <= 0:
+        return batch
+    b, h, w, _ = batch["images"].shape
+    scale = torch.exp((torch.rand(b, generator=generator) * 2 - 1) * amount)
+    centre = (torch.rand(b, 2, generator=generator) * 0.5 + 0.25) * torch.tensor([w - 1.0, h - 1.0])
+    return zoom_batch(batch, scale, centre)
 
 
 def _colour_jitter(x, amount: float, generator):
@@ -855,6 +903,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             batch = _batch_tensors(train_set, idx, device)
             if cfg.flip:
                 batch = flip_batch(batch, (torch.rand(len(idx), generator=generator) < 0.5).to(device))
+            batch = _random_zoom(batch, cfg.zoom, generator)
             x = _colour_jitter(network_input(batch["images"], batch["K_net"]), cfg.colour_jitter, generator)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)

@@ -221,6 +221,12 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
             "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32)}
 
 
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """detect and human are read only for predicted boxes: GT-box decoding stays fresh when they change."""
+    gt = ("dataset", "train_pvqvae", "train_decoder")
+    return gt + ("detect", "human") if p.box_mode == "predicted" else gt
+
+
 def run(ctx, p: Params) -> dict:
     import hashlib
     import time

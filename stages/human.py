@@ -108,6 +108,11 @@ def make_crops(g, start: int, end: int, source: str, size: int, margin: float, d
     return pixels, crops
 
 
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """detect is read only for crop_source=detect: otherwise a new detector leaves human fresh."""
+    return ("dataset", "train_human", "detect") if p.crop_source == "detect" else ("dataset", "train_human")
+
+
 def _detect_boxes(ctx, split: str, n: int):
     """detect's artifact, checked to hold the human boxes of the same split."""
     detect = ctx.input("detect")

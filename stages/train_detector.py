@@ -44,6 +44,8 @@ class Params:
     weight_decay: float = 1e-4
     flip: bool = param(True, help="random left-right mirroring (image, K and boxes)")
     colour_jitter: float = 0.2
+    zoom: float = param(0.0, omit_default=True, help="random zoom by exp(U(-a, a)) about a point near the "
+                        "image centre, K zoomed with it (0 = off)")
     eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
     w_heatmap: float = 1.0
     w_category: float = 1.0
@@ -128,7 +130,7 @@ def run(ctx, p: Params) -> dict:
         model = Detector(**config)
     cfg = detection.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
-        colour_jitter=p.colour_jitter, eval_every=p.eval_every,
+        colour_jitter=p.colour_jitter, zoom=p.zoom, eval_every=p.eval_every,
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)

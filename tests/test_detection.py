@@ -260,6 +260,39 @@ def test_flip_mirrors_images_intrinsics_and_boxes_consistently(batch):
         torch.testing.assert_close(z1, torch.where(flip[:, None], z0 * torch.tensor([-1.0, 1.0, 1.0]), z0))
 
 
+def test_zoom_moves_the_image_and_the_intrinsics_together(data, batch):
+    scale = torch.tensor([1.25, 0.8] * (len(batch["category"]) // 2))
+    centre = torch.tensor([[W / 2 - 3.0, H / 2 + 2.0]]).expand(len(scale), 2)
+    out = D.zoom_batch(batch, scale, centre)
+    for k in ("object_centre", "object_dims", "object_R", "category"):
+        assert torch.equal(out[k], batch[k])  # the 3D boxes stay: only the camera changed
+    torch.testing.assert_close(out["K_net"][:, 0, 0], batch["K_net"][:, 0, 0] * scale)
+    def red_box(image):
+        img = image.numpy().astype(int)
+        ys, xs = np.nonzero((img[..., 0] > 150) & (img[..., 2] < 100))
+        return np.array([xs.min(), ys.min()]), np.array([xs.max(), ys.max()])
+
+    checked = 0
+    for i in range(len(scale)):
+        s, c = float(scale[i]), centre[i].numpy()
+        corners = box_corners(batch["object_centre"][i].double(), batch["object_dims"][i].double(),
+                              batch["object_R"][i].double())
+        uv = project_points(corners, batch["K_net"][i].double()).numpy()
+        uv_zoomed = project_points(corners, out["K_net"][i].double()).numpy()
+        np.testing.assert_allclose(uv_zoomed, s * (uv - c) + c, atol=1e-3)  # u' = s (u - c) + c
+        lo, hi = red_box(batch["images"][i])
+        lo_z, hi_z = s * (lo - c) + c, s * (hi - c) + c
+        if lo_z.min() < 1 or hi_z[0] > W - 2 or hi_z[1] > H - 2:
+            continue  # partly outside the zoomed image
+        lo2, hi2 = red_box(out["images"][i])  # the drawn rectangle moved with the same map
+        np.testing.assert_allclose(lo2, lo_z, atol=1.0)
+        np.testing.assert_allclose(hi2, hi_z, atol=1.0)
+        checked += 1
+    assert checked >= 3
+    same = D.zoom_batch(batch, torch.ones(len(scale)), centre)
+    assert torch.equal(same["images"], batch["images"]) and torch.allclose(same["K_net"], batch["K_net"])
+
+
 # --- metrics -----------------------------------------------------------------------------------------
 
 def test_evaluate_perfect_and_symmetric_predictions(data):

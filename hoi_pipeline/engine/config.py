@@ -67,25 +67,6 @@ class Pipeline:
             raise ConfigError(f"unknown stage '{name}'; valid stages: {', '.join(self.stages)}")
         return self.stages[name]
 
-    def upstream_closure(self, targets: Iterable[str]) -> list[str]:
-        """The targets and every stage they depend on, in pipeline order."""
-        needed: set[str] = set()
-        todo = [self.stage(t).name for t in targets]
-        while todo:
-            name = todo.pop()
-            if name not in needed:
-                needed.add(name)
-                todo.extend(self.stages[name].inputs)
-        return [n for n in self.stages if n in needed]
-
-    def downstream_of(self, name: str) -> list[str]:
-        """Stages that depend on ``name``, directly or not, in pipeline order."""
-        affected = {name}
-        for n, spec in self.stages.items():
-            if any(i in affected for i in spec.inputs):
-                affected.add(n)
-        return [n for n in self.stages if n in affected and n != name]
-
 
 def _read_yaml(path: Path) -> Any:
     try:

@@ -41,7 +41,8 @@ class StageContext:
         """Folder of the upstream artifact ``name`` (for files beside data.zarr, e.g. weights)."""
         if name not in self._inputs:
             raise MissingInputError(
-                f"stage '{self.stage}' reads '{name}', which pipeline.yaml does not list among its inputs"
+                f"stage '{self.stage}' reads '{name}', which is not among its inputs (pipeline.yaml, or "
+                "the stage's inputs_used for these params)"
             )
         return self._inputs[name]
 

@@ -5,6 +5,11 @@ store format version, its hashed params, the content hash of every external file
 ``path=True`` params name, and the content hash of each upstream artifact. Keying on upstream
 *content* (not upstream keys) means an upstream rerun that reproduces identical bytes leaves
 every downstream stage fresh, as in DVC.
+
+Only the inputs a stage reads with its params count: a stage module may define
+``inputs_used(p) -> tuple[str, ...]``, a subset of its pipeline.yaml inputs (decode with GT boxes
+reads neither detect nor human), so that retraining the detector leaves GT-box experiments
+fresh. Without it every declared input is used.
 """
 
 from __future__ import annotations
@@ -76,6 +81,30 @@ class Runner:
             self._memo.save()
         return self._path_hashes[str(path)]
 
+    def used_inputs(self, name: str) -> tuple[str, ...]:
+        """The declared inputs the stage reads with its params, in pipeline.yaml's order."""
+        spec = self.pipeline.stages[name]
+        chooser = getattr(spec.module, "inputs_used", None)
+        if chooser is None:
+            return tuple(spec.inputs)
+        used = set(chooser(self.params[name]))
+        unknown = used - set(spec.inputs)
+        if unknown:
+            raise PipelineError(f"stage '{name}': inputs_used names {', '.join(sorted(unknown))}, which "
+                                f"pipeline.yaml does not list among its inputs ({', '.join(spec.inputs)})")
+        return tuple(i for i in spec.inputs if i in used)
+
+    def closure(self, targets: Iterable[str]) -> list[str]:
+        """The targets and every stage whose output they read, in pipeline order."""
+        needed: set[str] = set()
+        todo = [self.pipeline.stage(t).name for t in targets]
+        while todo:
+            name = todo.pop()
+            if name not in needed:
+                needed.add(name)
+                todo.extend(self.used_inputs(name))
+        return [n for n in self.pipeline.stages if n in needed]
+
     def key_material(self, name: str, upstream_hashes: dict[str, str]) -> dict:
         spec = self.pipeline.stages[name]
         p = self.params[name]
@@ -93,12 +122,11 @@ class Runner:
             "format": STORE_FORMAT_VERSION,
             "params": hashed,
             "external": external,
-            "inputs": {i: upstream_hashes[i] for i in spec.inputs},
+            "inputs": {i: upstream_hashes[i] for i in self.used_inputs(name)},
         }
 
     def state(self, name: str, upstream_hashes: dict[str, str]) -> StageState:
-        spec = self.pipeline.stages[name]
-        waiting = [i for i in spec.inputs if i not in upstream_hashes]
+        waiting = [i for i in self.used_inputs(name) if i not in upstream_hashes]
         if waiting:
             return StageState(name, PENDING, f"waits for {', '.join(waiting)}")
         material = self.key_material(name, upstream_hashes)
@@ -112,7 +140,7 @@ class Runner:
 
     def plan(self, targets: Iterable[str] | None = None) -> list[StageState]:
         """State of every stage the targets need, assuming nothing is run."""
-        names = self.pipeline.upstream_closure(targets or self.pipeline.stages)
+        names = self.closure(targets or self.pipeline.stages)
         hashes: dict[str, str] = {}
         states = []
         for name in names:
@@ -124,7 +152,7 @@ class Runner:
 
     # --- running ----------------------------------------------------------------------------------
     def run(self, targets: Iterable[str] | None = None, force: Iterable[str] = (), dry_run: bool = False) -> list[StageState]:
-        names = self.pipeline.upstream_closure(targets or self.pipeline.stages)
+        names = self.closure(targets or self.pipeline.stages)
         forced = set(force)
         if dry_run:
             states = self.plan(names)
@@ -134,7 +162,7 @@ class Runner:
                 self.log(f"{st.name}: {verb} ({why})")
             return states
         for name in names:  # a missing external file fails before anything runs
-            self.key_material(name, dict.fromkeys(self.pipeline.stages[name].inputs, ""))
+            self.key_material(name, dict.fromkeys(self.used_inputs(name), ""))
         hashes: dict[str, str] = {}
         keys: dict[str, str] = {}
         done = []
@@ -164,7 +192,8 @@ class Runner:
                 self.store.set_current(name, st.key)
                 return
             workdir = self.store.open_partial(name, st.key)
-            inputs = {i: self.store.artifact_dir(i, keys[i]) for i in spec.inputs}
+            used = self.used_inputs(name)
+            inputs = {i: self.store.artifact_dir(i, keys[i]) for i in used}
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
@@ -184,7 +213,7 @@ class Runner:
                 "key": st.key,
                 "key_material": st.material,
                 "params": as_dict(self.params[name]),
-                "inputs": {i: {"key": keys[i], "content_hash": hashes[i]} for i in spec.inputs},
+                "inputs": {i: {"key": keys[i], "content_hash": hashes[i]} for i in used},
                 "summary": _jsonable(summary),
                 "content_hash": self.store.content_hash(workdir),
                 "timings": {"started": started, "seconds": round(seconds, 3)},
@@ -220,8 +249,13 @@ def _explain(old: dict, new: dict) -> str:
     for k in sorted(set(old.get("external", {})) | set(new["external"])):
         if old.get("external", {}).get(k) != new["external"].get(k):
             reasons.append(f"file of {k} changed")
-    for k in sorted(set(old.get("inputs", {})) | set(new["inputs"])):
-        if old.get("inputs", {}).get(k) != new["inputs"].get(k):
+    oi, ni = old.get("inputs", {}), new["inputs"]
+    for k in sorted(set(oi) | set(ni)):
+        if k not in ni:
+            reasons.append(f"input {k} not read")
+        elif k not in oi:
+            reasons.append(f"input {k} now read")
+        elif oi[k] != ni[k]:
             reasons.append(f"input {k} changed")
     return "; ".join(reasons) or "key differs"
 

@@ -5,7 +5,8 @@ import shutil
 
 import pytest
 
-from hoi_pipeline.engine.errors import StageFailed
+from hoi_pipeline.engine.errors import MissingInputError, PipelineError, StageFailed
+from tests.engine.toy_stages import count
 
 ALL = {"source": 1, "double": 1, "total": 1}
 NONE = {"source": 0, "double": 0, "total": 0}
@@ -147,3 +148,39 @@ def test_external_folder_hash_is_memoised_and_tracks_edits(toy, monkeypatch):
     (folder / "b.bin").write_bytes(b"3" * 101)
     assert toy.run(sets=sets) == {"source": 0, "double": 0, "total": 1}
     assert reads == ["b.bin"]
+
+
+PICK = """
+  pick:
+    module: tests.engine.toy_pick
+    description: reads total only when asked
+    inputs: [double, total]
+    outputs: [values]
+"""
+
+
+def test_an_input_the_params_do_not_read_neither_runs_nor_enters_the_key(toy):
+    toy.yaml.write_text(toy.yaml.read_text().replace("profiles:", PICK.lstrip("\n") + "profiles:"))
+
+    def run_pick(*sets):
+        before = count("pick.runs", toy.counters), toy.runs()["total"]
+        toy.runner(sets).run(["pick"])
+        return count("pick.runs", toy.counters) - before[0], toy.runs()["total"] - before[1]
+
+    assert toy.runner().closure(["pick"]) == ["source", "double", "pick"]
+    assert toy.runner(["pick.with_total=true"]).closure(["pick"]) == ["source", "double", "total", "pick"]
+    # without the total: total never runs, and a change of it leaves pick fresh
+    assert run_pick() == (1, 0)
+    assert run_pick("total.offset=1") == (0, 0)
+    manifest = json.loads(next((toy.cache / "pick").glob("*/manifest.json")).read_text())
+    assert set(manifest["inputs"]) == {"double"} and set(manifest["key_material"]["inputs"]) == {"double"}
+    # with it: total runs first, enters the key, and a change of it reruns pick
+    toy.logs.clear()
+    assert run_pick("pick.with_total=true") == (1, 1)
+    assert any("pick: running (param with_total: false -> true; input total now read)" in line for line in toy.logs)
+    assert run_pick("pick.with_total=true", "total.offset=1") == (1, 1)
+    assert run_pick("pick.with_total=true", "total.offset=1") == (0, 0)
+    with pytest.raises(MissingInputError, match="'pick' reads 'total', which is not among its inputs"):
+        run_pick("pick.peek=true")
+    with pytest.raises(PipelineError, match="inputs_used names source"):
+        toy.runner(["pick.undeclared=true"]).run(["pick"])
