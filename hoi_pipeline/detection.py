@@ -577,7 +577,7 @@ def average_with_mirror(pred: dict, mirrored: dict) -> dict:
     F_ = np.diag(flip)
     out = {}
     scores = (np.asarray(pred["category_scores"], np.float64) + np.asarray(mirrored["category_scores"], np.float64)) / 2
-    category = scores.argmax(1) if len(scores) else np.zeros(0, int)
+    category = scores.argmax(1)
     out["category"], out["category_scores"] = category, scores
     for who in WHO:
         c1 = np.asarray(pred[f"{who}_center"], np.float64)

@@ -1,8 +1,8 @@
 """Rotation representations: 6D (Zhou et al. 2019), axis-angle, matrices, geodesic angle.
 
-Every function takes numpy arrays or torch tensors (batched over any leading dims ``...``),
-returns the same kind with the same float dtype and device, and is differentiable under torch
-autograd (including at the identity rotation).
+Every function but :func:`mean_rotation` (numpy only) takes numpy arrays or torch tensors
+(batched over any leading dims ``...``), returns the same kind with the same float dtype and
+device, and is differentiable under torch autograd (including at the identity rotation).
 
 Rotation matrices act on column vectors: ``x' = R @ x``. Angles are in radians.
 
