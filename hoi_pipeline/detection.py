@@ -26,7 +26,6 @@ Units: metres, camera frame (OpenCV); pixels at the network input resolution ("n
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 import time
@@ -752,6 +751,8 @@ class TrainConfig:
     flip: bool = True
     colour_jitter: float = 0.2
     zoom: float = 0.0
+    erase: float = 0.0
+    amp: bool = False
     eval_every: int = 1
     radius: int = 1
     weights: LossWeights = LossWeights()
@@ -842,6 +843,37 @@ def _random_zoom(batch: dict, amount: float, generator) -> dict:
     return zoom_batch(batch, scale, centre)
 
 
+def random_erase(x, probability: float, generator, area=(0.02, 0.2)):
+    """Cutout: with ``probability`` per image, fill one random rectangle of the RGB channels of x
+    (B, 5, h, w) with uniform noise in [-0.5, 0.5] (the normalised pixel range).
+
+    The rectangle covers a share U(area) of the image with aspect exp(U(-log 3, log 3)) and a
+    uniform centre, clipped to the image. The ray channels and the targets are untouched: the
+    camera and the boxes do not change, part of the scene is hidden, as by an occluder; the
+    network learns to read a box from what is left (BEHAVE's objects are often half hidden by the
+    person).
+    """
+    import torch
+
+    if probability <= 0:
+        return x
+    b, _, h, w = x.shape
+    on = torch.rand(b, generator=generator) < probability
+    share = area[0] + torch.rand(b, generator=generator) * (area[1] - area[0])
+    aspect = torch.exp((torch.rand(b, generator=generator) * 2 - 1) * math.log(3.0))
+    rh = (share * h * w / aspect).sqrt().clamp(max=h)
+    rw = (share * h * w * aspect).sqrt().clamp(max=w)
+    cy, cx = torch.rand(b, generator=generator) * h, torch.rand(b, generator=generator) * w
+    v = torch.arange(h, dtype=torch.float32)[None, :, None]
+    u = torch.arange(w, dtype=torch.float32)[None, None, :]
+    inside = ((v - cy[:, None, None]).abs() <= rh[:, None, None] / 2) & \
+             ((u - cx[:, None, None]).abs() <= rw[:, None, None] / 2) & on[:, None, None]  # (B, h, w)
+    noise = torch.rand(b, 3, h, w, generator=generator) - 0.5
+    inside = inside[:, None].to(x.device)
+    rgb = torch.where(inside, noise.to(x.device, x.dtype), x[:, :3])
+    return torch.cat([rgb, x[:, 3:]], 1)
+
+
 def _colour_jitter(x, amount: float, generator):
     """Brightness, contrast and per-channel gain jitter of the RGB channels of x (B, 5, h, w)."""
     import torch
@@ -860,6 +892,26 @@ def _colour_jitter(x, amount: float, generator):
     return torch.cat([rgb.clamp(0, 1) - 0.5, x[:, 3:]], 1)
 
 
+def forward(model, x, amp: bool = False) -> dict:
+    """The Detector's raw outputs for x (B, 5, h, w), float32. With ``amp`` the network runs
+    under bfloat16 autocast in channels-last layout (2.2x faster forward + backward than float32
+    on a CPU with AMX / AVX-512 BF16, docs/detection.md; slower on one without) and its outputs
+    are cast back, so that the decoding and the losses stay in float32."""
+    import torch
+
+    if not amp:
+        return model(x)
+    with torch.autocast(x.device.type, dtype=torch.bfloat16):
+        out = model(x.contiguous(memory_format=torch.channels_last))
+    return {k: v.float() for k, v in out.items()}
+
+
+def _cpu_state(model) -> dict:
+    """A detached CPU copy of the model's state, in the default (NCHW) layout whatever the
+    training layout, so that checkpoints do not depend on ``amp``'s channels-last."""
+    return {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
+
+
 def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: TrainConfig, generator,
           device: str = "cpu", log: Callable[[str], None] = print) -> tuple[dict, dict]:
     """Train the detector; keep the state with the best validation score.
@@ -876,6 +928,8 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     import torch
 
     model.to(device)
+    if cfg.amp:  # oneDNN's bf16 convolutions want NHWC
+        model.to(memory_format=torch.channels_last)
     n = len(train_set)
     steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
     total_steps = cfg.epochs * steps_per_epoch
@@ -905,9 +959,10 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                 batch = flip_batch(batch, (torch.rand(len(idx), generator=generator) < 0.5).to(device))
             batch = _random_zoom(batch, cfg.zoom, generator)
             x = _colour_jitter(network_input(batch["images"], batch["K_net"]), cfg.colour_jitter, generator)
+            x = random_erase(x, cfg.erase, generator)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss, parts = detection_loss(model(x), batch, model, cfg.weights, cfg.radius)
+            loss, parts = detection_loss(forward(model, x, cfg.amp), batch, model, cfg.weights, cfg.radius)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
@@ -926,7 +981,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             score = val_score(summary)
             record["val_score"] = score
             if score > best:
-                best, best_state = score, copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
+                best, best_state = score, _cpu_state(model)
                 history["best_epoch"], history["best_val"] = epoch + 1, record["val"]
         history["epochs"].append(record)
         msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s)"
@@ -936,7 +991,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                     f" centre obj {v['object']['center_err_cm_median']:.1f} cm cat {v['category_accuracy']:.2f}")
         log(msg)
     if best_state is None:
-        best_state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+        best_state = _cpu_state(model)
         history["best_epoch"] = cfg.epochs
     history["seconds"] = round(time.perf_counter() - t0, 1)
     return best_state, history

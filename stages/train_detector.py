@@ -46,6 +46,10 @@ class Params:
     colour_jitter: float = 0.2
     zoom: float = param(0.0, omit_default=True, help="random zoom by exp(U(-a, a)) about a point near the "
                         "image centre, K zoomed with it (0 = off)")
+    erase: float = param(0.0, omit_default=True, help="probability per image of a cutout rectangle of noise "
+                         "(2-20 % of the image; 0 = off)")
+    amp: bool = param(False, omit_default=True, help="bfloat16 autocast, channels-last (fast on CPUs with "
+                      "AMX / AVX-512 BF16 and on GPUs; changes the numbers, so it is hashed)")
     eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
     w_heatmap: float = 1.0
     w_category: float = 1.0
@@ -68,6 +72,8 @@ def _check(p: Params) -> None:
                           f"is not a multiple of out_stride {p.out_stride}")
     if len(p.widths) != 4 or len(p.blocks) != 4 or min(p.blocks) < 1:
         raise ConfigError("train_detector.widths/blocks: need 4 stage widths and 4 block counts >= 1")
+    if not 0.0 <= p.erase <= 1.0:
+        raise ConfigError(f"train_detector.erase: {p.erase} is not a probability in [0, 1]")
     if p.epochs < 1 or p.batch_size < 2:
         raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
 
@@ -130,7 +136,7 @@ def run(ctx, p: Params) -> dict:
         model = Detector(**config)
     cfg = detection.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
-        colour_jitter=p.colour_jitter, zoom=p.zoom, eval_every=p.eval_every,
+        colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase, amp=p.amp, eval_every=p.eval_every,
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)

@@ -293,6 +293,25 @@ def test_zoom_moves_the_image_and_the_intrinsics_together(data, batch):
     assert torch.equal(same["images"], batch["images"]) and torch.allclose(same["K_net"], batch["K_net"])
 
 
+def test_random_erase_hides_one_rectangle_of_rgb_only():
+    x = torch.full((200, 5, H, W), 0.7)  # outside the noise's [-0.5, 0.5]: every erased pixel shows
+    assert torch.equal(D.random_erase(x, 0.0, torch.Generator().manual_seed(0)), x)
+    out = D.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
+    assert torch.equal(out[:, 3:], x[:, 3:])  # the ray channels: the camera is unchanged
+    erased = out[:, :3] != x[:, :3]
+    assert torch.equal(erased[:, 0], erased[:, 1]) and torch.equal(erased[:, 0], erased[:, 2])
+    share = erased[:, 0].float().mean((1, 2))
+    assert share.min() > 0 and share.max() <= 0.2 + 0.05  # clipped at the border, 1-pixel rounding
+    assert share.median() > 0.05  # most rectangles lie mostly inside the image
+    for m in erased[:, 0]:  # one axis-aligned rectangle: its bounding box is filled
+        ys, xs = torch.nonzero(m, as_tuple=True)
+        assert m[ys.min():ys.max() + 1, xs.min():xs.max() + 1].all()
+    again = D.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
+    assert torch.equal(out, again)  # seeded
+    half = D.random_erase(x, 0.5, torch.Generator().manual_seed(1))
+    assert 0.35 < (half[:, :3] != x[:, :3]).flatten(1).any(1).float().mean() < 0.65
+
+
 # --- metrics -----------------------------------------------------------------------------------------
 
 def test_evaluate_perfect_and_symmetric_predictions(data):
@@ -431,3 +450,24 @@ def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     assert [e["loss"] for e in runs[1][1]["epochs"]] == losses
     for k in runs[0][0]:
         assert torch.equal(runs[0][0][k], runs[1][0][k]), k
+
+
+def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32():
+    torch.set_num_threads(1)
+    train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
+    cfg = D.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4, amp=True)
+    runs = [D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
+                    log=lambda m: None) for _ in range(2)]
+    losses = [e["loss"] for e in runs[0][1]["epochs"]]
+    assert losses[-1] < 0.75 * losses[0], losses
+    assert [e["loss"] for e in runs[1][1]["epochs"]] == losses
+    for k, v in runs[0][0].items():
+        assert torch.equal(v, runs[1][0][k]), k
+        assert v.is_contiguous() and (not v.is_floating_point() or v.dtype == torch.float32), k
+    x = D.network_input(torch.from_numpy(train_set.images[:4]), torch.from_numpy(train_set.K_net[:4]).float())
+    model = toy_model(train_set).eval()
+    with torch.no_grad():
+        full, mixed = model(x), D.forward(model, x, amp=True)
+    for k in full:  # the same network: bf16 rounding only
+        assert mixed[k].dtype == torch.float32
+        torch.testing.assert_close(mixed[k], full[k], atol=0.1 * float(full[k].abs().max()) + 1e-3, rtol=0.05)

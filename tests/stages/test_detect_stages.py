@@ -119,6 +119,11 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
         tiny.run("train_detector", sets=[f"train_detector.weights={bad}"])
 
 
+def test_an_erase_probability_outside_0_1_is_refused_before_training(tiny):
+    with pytest.raises(PipelineError, match=r"train_detector.erase: 1.5 is not a probability"):
+        tiny.run("train_detector", sets=["train_detector.erase=1.5"])
+
+
 def test_behave_read_data_through_both_stages(tmp_path_factory):
     from tests.conftest import Project
     from tests.data.test_behave import write_fixture

@@ -1,0 +1,95 @@
+"""Benchmark: detector training speed, float32 against bfloat16 autocast (train_detector.amp), in one run.
+
+The model is built from a checkpoint's config (architecture and priors; the shipped small-profile
+detector by default) with fresh weights. The frames are random images at the checkpoint's input
+size (160 x 120 for the small profile) with BEHAVE k1 intrinsics and plausible boxes (a person 3 m in front of
+the camera, an object beside them): a training step's cost does not depend on what the pixels
+show. Each setting runs `detection.train` for one epoch of ``--steps`` batches of 32 (flip, zoom,
+colour jitter, forward, the losses, backward, AdamW: the real loop), after a warm-up epoch; best
+of ``--repeats``, so that other load on a shared machine counts as little as possible. amp is
+fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs.
+
+Run: python bench/train_detector.py [--checkpoint models/train_detector.pt] [--threads 2]
+The last stdout line is the summary as JSON.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hoi_pipeline import checkpoints, detection
+from hoi_pipeline.geometry.camera import behave_k1_intrinsics
+from hoi_pipeline.models.detector import Detector
+
+REPO = Path(__file__).resolve().parents[1]
+BATCH = 32
+SMALL_TRAIN_FRAMES = 5000  # the small profile's training split, for the per-epoch estimate
+
+
+def random_frames(n: int, size: tuple[int, int], seed: int = 0) -> detection.DetectionSet:
+    rng = np.random.default_rng(seed)
+    upright = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    human = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(0.0, 0.3, n), rng.uniform(2.5, 3.5, n)], 1)
+    boxes = {"human_center": human, "human_dims": np.tile([0.5, 0.35, 1.7], (n, 1)),
+             "human_R": np.repeat(upright[None], n, 0),
+             "object_center": human + rng.uniform(-0.5, 0.5, (n, 3)), "object_dims": np.tile([0.5, 0.4, 0.45], (n, 1)),
+             "object_R": np.repeat(upright[None], n, 0)}
+    images = rng.integers(0, 256, (n, size[1], size[0], 3), dtype=np.uint8)
+    K = np.repeat(behave_k1_intrinsics(*size)[None], n, 0)
+    return detection.DetectionSet(images, K, boxes, rng.integers(0, 20, n))
+
+
+def cpu_has_bf16() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", type=Path, default=REPO / "models" / "train_detector.pt")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    ckpt = checkpoints.load_checkpoint(args.checkpoint, "Detector")
+    frames = random_frames(args.steps * BATCH, tuple(ckpt["config"]["input_size"]))
+
+    def seconds_per_step(amp: bool) -> float:
+        cfg = detection.TrainConfig(epochs=1, zoom=0.2, amp=amp)
+        best = float("inf")
+        for r in range(args.repeats + 1):  # the first is the warm-up
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(0)
+                model = Detector(**ckpt["config"])
+            t0 = time.perf_counter()
+            detection.train(model, frames, None, cfg, torch.Generator().manual_seed(r), log=lambda m: None)
+            if r:
+                best = min(best, (time.perf_counter() - t0) / args.steps)
+        return best
+
+    fp32, amp = seconds_per_step(False), seconds_per_step(True)
+    steps_per_epoch = -(-SMALL_TRAIN_FRAMES // BATCH)
+    result = {
+        "bench": "train_detector", "batch": BATCH, "threads": args.threads, "steps": args.steps,
+        "input_size": ckpt["config"]["input_size"], "cpu_bf16": cpu_has_bf16(),
+        "seconds_per_step_fp32": round(fp32, 4), "seconds_per_step_amp": round(amp, 4),
+        "speedup_amp": round(fp32 / amp, 2),
+        "epoch_seconds_small_fp32": round(fp32 * steps_per_epoch, 1),
+        "epoch_seconds_small_amp": round(amp * steps_per_epoch, 1),
+        "checkpoint": str(args.checkpoint),
+    }
+    print(f"training step, batch {BATCH}, {args.threads} threads: float32 {fp32:.3f} s, bf16 autocast {amp:.3f} s "
+          f"({fp32 / amp:.2f}x)")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
