@@ -166,9 +166,16 @@ def test_anny_identity_pose_seen_by_an_opencv_camera(body):
     assert uv[0, 1] < K320[1, 2] < uv[1, 1]  # nose above, ankle below the principal point
 
 
-def test_camera_frame_root_poses_the_body_in_the_camera(body):
-    """Posing with camera_frame_root equals posing in the world then world_to_camera."""
-    from hoi_pipeline.body.anny_body import world_to_camera
+def test_camera_frame_root_poses_the_body_in_the_camera():
+    """Posing with camera_frame_root equals posing in the world then world_to_camera.
+
+    In float64, so that the check is of the frame algebra and not of float32 rounding (which
+    depends on the CPU's kernels: 8e-5 m on one host). Vertices and joints agree to 1e-15 m;
+    anny's keypoint regression weights sum to 1 only to float32 precision, so its keypoints follow
+    a rigid motion to ~1e-6 m, not exactly."""
+    from hoi_pipeline.body.anny_body import AnnyBody, world_to_camera
+
+    body = AnnyBody(dtype=torch.float64)
 
     rng = np.random.default_rng(5)
     R_w = axis_angle_to_matrix(np.array([0.0, 0.0, 2.0]))
@@ -179,8 +186,10 @@ def test_camera_frame_root_poses_the_body_in_the_camera(body):
     world = F.pose_in_frame(body, R_w[None], t_w[None], bones, ph)
     R_c, t_c = F.camera_frame_root(R_w, t_w, R_cw, t_cw)
     cam = F.pose_in_frame(body, R_c[None], t_c[None], bones, ph)
-    for a, b in ((world.vertices, cam.vertices), (world.joints, cam.joints), (world.keypoints, cam.keypoints)):
-        np.testing.assert_allclose(world_to_camera(a[0].double().numpy(), R_cw, t_cw), b[0].double().numpy(), atol=2e-5)
+    for a, b, atol in ((world.vertices, cam.vertices, 1e-10), (world.joints, cam.joints, 1e-10),
+                       (world.keypoints, cam.keypoints, 1e-5)):
+        assert a.dtype == torch.float64
+        np.testing.assert_allclose(world_to_camera(a[0].numpy(), R_cw, t_cw), b[0].numpy(), rtol=0, atol=atol)
 
 
 def test_perfect_predictions_align_close_to_the_truth(body):
