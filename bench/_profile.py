@@ -5,14 +5,22 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def artifact_folders(profile: str, stages: list[str]) -> dict[str, Path]:
-    """Run ``stages`` of ``profile`` (and the stale stages they need; sync, quiet) and return each
-    one's artifact folder. Exits naming the stage if one has no artifact."""
+def add_set_option(ap) -> None:
+    """``--set stage.param=value`` (repeatable), as in `hoi run`: e.g. a training stage's
+    ``weights`` so that the bench installs shipped weights instead of training."""
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                    help="parameter override, as hoi run --set (repeatable)")
+
+
+def artifact_folders(profile: str, stages: list[str], sets: list[str] = ()) -> dict[str, Path]:
+    """Run ``stages`` of ``profile`` with the ``sets`` overrides (and the stale stages they need;
+    sync, quiet) and return each one's artifact folder. Exits naming the stage if one has no
+    artifact."""
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
     from hoi_pipeline.engine.runner import Runner
 
     pipe = load_pipeline(REPO / "pipeline.yaml")
-    runner = Runner(pipe, resolve_params(pipe, profile=profile, sets=[]), scheduler="sync", workers=1,
+    runner = Runner(pipe, resolve_params(pipe, profile=profile, sets=list(sets)), scheduler="sync", workers=1,
                     log=lambda line: None)
     runner.run(list(stages))
     folders = {}

@@ -12,13 +12,16 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   and for the anchored centre (stages.decode.anchor_scale);
 - the projected centre error of detect's object box (px) and its sideways part at the GT depth.
 
-Run: python bench/anchor.py --profile small
+Run: python bench/anchor.py --profile small [--set train_detector.weights=models/train_detector.pt ...]
+(``--set`` as in `hoi run`: shipped weights instead of training, for a fresh cache)
 The last stdout line is the summary as JSON.
 """
 
 import argparse
 import json
 import numpy as np
+
+from _profile import add_set_option, artifact_folders
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -29,16 +32,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="demo")
     ap.add_argument("--frames", type=int, default=0, help="first N test frames (0 = all)")
+    add_set_option(ap)
     args = ap.parse_args()
 
     import zarr
 
-    from _profile import artifact_folders
     from hoi_pipeline.geometry.camera import project_points
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from stages.decode import anchor_scale
 
-    folders = artifact_folders(args.profile, ["dataset", "detect", "human"])
+    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], args.sets)
     det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
     g = data["test"]
     n = g["image"].shape[0] if args.frames <= 0 else min(args.frames, g["image"].shape[0])

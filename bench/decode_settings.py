@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from _profile import add_set_option, artifact_folders
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -37,6 +39,7 @@ def main() -> None:
     ap.add_argument("--samples-per-mesh", type=int, default=3000)
     ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
     ap.add_argument("--threads", type=int, default=1)
+    add_set_option(ap)
     args = ap.parse_args()
 
     import torch
@@ -44,13 +47,12 @@ def main() -> None:
 
     from hoi_pipeline import checkpoints, scoring, shape_prior
     from hoi_pipeline.detection import resize_images
-    from _profile import artifact_folders
     from stages.decode import boxes_and_joints, decode_batch
     from stages.mesh import mesh_one
     from stages.score import GTSurface
 
     torch.set_num_threads(args.threads)
-    folders = artifact_folders(args.profile, ["dataset", "train_pvqvae", "train_decoder"])
+    folders = artifact_folders(args.profile, ["dataset", "train_pvqvae", "train_decoder"], args.sets)
     tf_path = folders["train_decoder"] / "model.pt"
     pv_path = folders["train_pvqvae"] / "pvqvae.pt"
     data = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")

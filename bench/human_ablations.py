@@ -21,6 +21,8 @@ import argparse
 import json
 import numpy as np
 
+from _profile import add_set_option, artifact_folders
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -28,6 +30,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--margins", type=float, nargs="*", default=[1.1, 1.3])
     ap.add_argument("--surface-samples", type=int, default=5000)
+    add_set_option(ap)
     args = ap.parse_args()
 
     import torch
@@ -36,12 +39,11 @@ def main() -> None:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.body import fitting
     from hoi_pipeline.body.anny_body import get_body
-    from _profile import artifact_folders
     from hoi_pipeline.models.human_regressor import HumanRegressor
     from stages.human import make_crops
 
     torch.set_num_threads(1)
-    folders = artifact_folders(args.profile, ["dataset", "train_human", "detect"])
+    folders = artifact_folders(args.profile, ["dataset", "train_human", "detect"], args.sets)
     ckpt = checkpoints.load_checkpoint(folders["train_human"] / "model.pt", "HumanRegressor")
     model = HumanRegressor(**ckpt["config"])
     model.load_state_dict(ckpt["state"])
