@@ -7,7 +7,8 @@ the camera, an object beside them): a training step's cost does not depend on wh
 show. Each setting runs `detection.train` for one epoch of ``--steps`` batches of 32 (flip, zoom,
 colour jitter, forward, the losses, backward, AdamW: the real loop), after a warm-up epoch; best
 of ``--repeats``, so that other load on a shared machine counts as little as possible. amp is
-fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs.
+fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs;
+the stage trains in float32 elsewhere (checkpoints.native_bf16), and this bench forces bf16 to show why.
 
 Run: python bench/train_detector.py [--checkpoint models/train_detector.pt] [--threads 2]
 The last stdout line is the summary as JSON.
@@ -43,14 +44,6 @@ def random_frames(n: int, size: tuple[int, int], seed: int = 0) -> detection.Det
     return detection.DetectionSet(images, K, boxes, rng.integers(0, 20, n))
 
 
-def cpu_has_bf16() -> bool:
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", type=Path, default=REPO / "models" / "train_detector.pt")
@@ -79,7 +72,7 @@ def main() -> None:
     steps_per_epoch = -(-SMALL_TRAIN_FRAMES // BATCH)
     result = {
         "bench": "train_detector", "batch": BATCH, "threads": args.threads, "steps": args.steps,
-        "input_size": ckpt["config"]["input_size"], "cpu_bf16": cpu_has_bf16(),
+        "input_size": ckpt["config"]["input_size"], "cpu_bf16": checkpoints.native_bf16("cpu"),
         "seconds_per_step_fp32": round(fp32, 4), "seconds_per_step_amp": round(amp, 4),
         "speedup_amp": round(fp32 / amp, 2),
         "epoch_seconds_small_fp32": round(fp32 * steps_per_epoch, 1),

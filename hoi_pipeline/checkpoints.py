@@ -29,6 +29,22 @@ def pick_device(requested: str = "auto") -> str:
     return requested
 
 
+def native_bf16(device: str) -> bool:
+    """Whether ``device`` ('cpu', 'cuda', 'cuda:1') does bfloat16 math in hardware: a CUDA GPU
+    that supports it, or a CPU with AMX or AVX-512 BF16 units (Linux /proc/cpuinfo flags; False
+    where they cannot be read). Elsewhere bf16 autocast is emulated and slower than float32:
+    0.14x on an AVX2-only CPU (bench/train_detector.py)."""
+    import torch
+
+    if str(device).startswith("cuda"):
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
 def save_checkpoint(path: Path, *, model: str, config: dict, state: dict, history: dict, data: dict) -> None:
     """Write a checkpoint (state tensors moved to the CPU, so it loads anywhere)."""
     import torch

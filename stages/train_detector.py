@@ -48,8 +48,9 @@ class Params:
                         "image centre, K zoomed with it (0 = off)")
     erase: float = param(0.0, omit_default=True, help="probability per image of a cutout rectangle of noise "
                          "(2-20 % of the image; 0 = off)")
-    amp: bool = param(False, omit_default=True, help="bfloat16 autocast, channels-last (fast on CPUs with "
-                      "AMX / AVX-512 BF16 and on GPUs; changes the numbers, so it is hashed)")
+    amp: bool = param(False, omit_default=True, help="bfloat16 autocast, channels-last, where the device does "
+                      "bf16 in hardware (GPUs, CPUs with AMX / AVX-512 BF16); float32 elsewhere, where bf16 "
+                      "is emulated and slower. The precision used is in the summary")
     eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
     w_heatmap: float = 1.0
     w_category: float = 1.0
@@ -136,11 +137,15 @@ def run(ctx, p: Params) -> dict:
         model = Detector(**config)
     cfg = detection.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
-        colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase, amp=p.amp, eval_every=p.eval_every,
+        colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
+        amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every,
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)
-    ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}")
+    if p.amp and not cfg.amp:
+        ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
+    ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
+            f"{'bf16 autocast' if cfg.amp else 'float32'}")
     state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log)
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,
@@ -149,6 +154,7 @@ def run(ctx, p: Params) -> dict:
     return {"train_frames": len(train_set), "val_frames": len(val_set), "epochs": p.epochs,
             "best_epoch": history["best_epoch"], "val": history["best_val"], "seconds": history["seconds"],
             "seconds_per_step": round(history["seconds"] / steps, 4), "device": device,
+            "precision": "bf16 autocast" if cfg.amp else "float32",
             "final_loss": history["epochs"][-1].get("loss")}
 
 

@@ -124,6 +124,18 @@ def test_an_erase_probability_outside_0_1_is_refused_before_training(tiny):
         tiny.run("train_detector", sets=["train_detector.erase=1.5"])
 
 
+@pytest.mark.parametrize("native", [False, True])
+def test_amp_trains_in_bf16_only_where_the_device_has_bf16_units(tiny, monkeypatch, native):
+    """Emulated bf16 is slower than float32 (0.14x on an AVX2 CPU), so amp falls back there."""
+    monkeypatch.setattr(checkpoints, "native_bf16", lambda device: native)
+    sets = ["train_detector.amp=true", "train_detector.epochs=1", f"train_detector.seed={10 + native}"]
+    tiny.run("train_detector", sets=sets)
+    summary = _manifest(tiny, "train_detector", sets=sets)["summary"]
+    assert summary["precision"] == ("bf16 autocast" if native else "float32")
+    if not native:
+        assert any("has no bf16 units" in line for line in tiny.logs)
+
+
 def test_behave_read_data_through_both_stages(tmp_path_factory):
     from tests.conftest import Project
     from tests.data.test_behave import write_fixture
