@@ -12,7 +12,7 @@ def add_set_option(ap) -> None:
                     help="parameter override, as hoi run --set (repeatable)")
 
 
-def artifact_folders(profile: str, stages: list[str], sets: list[str] = ()) -> dict[str, Path]:
+def artifact_folders(profile: str, stages: list[str], sets: tuple[str, ...] | list[str] = ()) -> dict[str, Path]:
     """Run ``stages`` of ``profile`` with the ``sets`` overrides (and the stale stages they need;
     sync, quiet) and return each one's artifact folder. Exits naming the stage if one has no
     artifact."""
