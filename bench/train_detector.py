@@ -1,4 +1,4 @@
-"""Benchmark: detector training speed, float32 against bfloat16 autocast (train_detector.amp), in one run.
+"""Benchmark: detector training speed, float32 (NCHW and channels-last) against bfloat16 autocast, in one run.
 
 The model is built from a checkpoint's config (architecture and priors; the shipped small-profile
 detector by default) with fresh weights. The frames are random images at the checkpoint's input
@@ -6,7 +6,9 @@ size (160 x 120 for the small profile) with BEHAVE k1 intrinsics and plausible b
 the camera, an object beside them): a training step's cost does not depend on what the pixels
 show. Each setting runs `detection.train` for one epoch of ``--steps`` batches of 32 (flip, zoom,
 colour jitter, forward, the losses, backward, AdamW: the real loop), after a warm-up epoch; best
-of ``--repeats``, so that other load on a shared machine counts as little as possible. amp is
+of ``--repeats``, so that other load on a shared machine counts as little as possible. Float32
+trains channels-last on the CPU (detection.TrainConfig.channels_last); the NCHW run is the
+baseline that shows what the layout buys. amp is
 fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs;
 the stage trains in float32 elsewhere (checkpoints.native_bf16), and this bench forces bf16 to show why.
 
@@ -55,8 +57,8 @@ def main() -> None:
     ckpt = checkpoints.load_checkpoint(args.checkpoint, "Detector")
     frames = random_frames(args.steps * BATCH, tuple(ckpt["config"]["input_size"]))
 
-    def seconds_per_step(amp: bool) -> float:
-        cfg = detection.TrainConfig(epochs=1, zoom=0.2, amp=amp)
+    def seconds_per_step(amp: bool, channels_last: bool = True) -> float:
+        cfg = detection.TrainConfig(epochs=1, zoom=0.2, amp=amp, channels_last=channels_last)
         best = float("inf")
         for r in range(args.repeats + 1):  # the first is the warm-up
             with torch.random.fork_rng(devices=[]):
@@ -68,19 +70,20 @@ def main() -> None:
                 best = min(best, (time.perf_counter() - t0) / args.steps)
         return best
 
-    fp32, amp = seconds_per_step(False), seconds_per_step(True)
+    nchw, fp32, amp = seconds_per_step(False, channels_last=False), seconds_per_step(False), seconds_per_step(True)
     steps_per_epoch = -(-SMALL_TRAIN_FRAMES // BATCH)
     result = {
         "bench": "train_detector", "batch": BATCH, "threads": args.threads, "steps": args.steps,
         "input_size": ckpt["config"]["input_size"], "cpu_bf16": checkpoints.native_bf16("cpu"),
+        "seconds_per_step_fp32_nchw": round(nchw, 4),
         "seconds_per_step_fp32": round(fp32, 4), "seconds_per_step_amp": round(amp, 4),
-        "speedup_amp": round(fp32 / amp, 2),
+        "speedup_channels_last": round(nchw / fp32, 2), "speedup_amp": round(fp32 / amp, 2),
         "epoch_seconds_small_fp32": round(fp32 * steps_per_epoch, 1),
         "epoch_seconds_small_amp": round(amp * steps_per_epoch, 1),
         "checkpoint": str(args.checkpoint),
     }
-    print(f"training step, batch {BATCH}, {args.threads} threads: float32 {fp32:.3f} s, bf16 autocast {amp:.3f} s "
-          f"({fp32 / amp:.2f}x)")
+    print(f"training step, batch {BATCH}, {args.threads} threads: float32 NCHW {nchw:.3f} s, channels-last "
+          f"{fp32:.3f} s ({nchw / fp32:.2f}x), bf16 autocast {amp:.3f} s ({fp32 / amp:.2f}x of channels-last)")
     print(json.dumps(result))
 
 

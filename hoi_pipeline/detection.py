@@ -753,6 +753,7 @@ class TrainConfig:
     zoom: float = 0.0
     erase: float = 0.0
     amp: bool = False
+    channels_last: bool = True  # NHWC on the CPU (always with amp); off only to measure against
     eval_every: int = 1
     radius: int = 1
     weights: LossWeights = LossWeights()
@@ -892,17 +893,23 @@ def _colour_jitter(x, amount: float, generator):
     return torch.cat([rgb.clamp(0, 1) - 0.5, x[:, 3:]], 1)
 
 
-def forward(model, x, amp: bool = False) -> dict:
-    """The Detector's raw outputs for x (B, 5, h, w), float32. With ``amp`` the network runs
-    under bfloat16 autocast in channels-last layout (2.2x faster forward + backward than float32
-    on a CPU with AMX / AVX-512 BF16, docs/detection.md; slower on one without) and its outputs
-    are cast back, so that the decoding and the losses stay in float32."""
+def forward(model, x, amp: bool = False, channels_last: bool = False) -> dict:
+    """The Detector's raw outputs for x (B, 5, h, w), float32.
+
+    ``channels_last`` feeds x in NHWC layout (the model should be converted too): oneDNN's CPU
+    convolutions are faster so, 1.3x for a float32 forward + backward of the small-profile
+    network on an AVX2-only CPU (docs/detection.md). With ``amp`` the network runs under bfloat16
+    autocast, always channels-last (2.2x faster than float32 on a CPU with AMX / AVX-512 BF16;
+    slower on one without), and its outputs are cast back, so that the decoding and the losses
+    stay in float32."""
     import torch
 
+    if amp or channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
     if not amp:
         return model(x)
     with torch.autocast(x.device.type, dtype=torch.bfloat16):
-        out = model(x.contiguous(memory_format=torch.channels_last))
+        out = model(x)
     return {k: v.float() for k, v in out.items()}
 
 
@@ -928,7 +935,9 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     import torch
 
     model.to(device)
-    if cfg.amp:  # oneDNN's bf16 convolutions want NHWC
+    # oneDNN's convolutions want NHWC: on the CPU in float32 too (not assumed for CUDA float32)
+    channels_last = cfg.amp or (cfg.channels_last and torch.device(device).type == "cpu")
+    if channels_last:
         model.to(memory_format=torch.channels_last)
     n = len(train_set)
     steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
@@ -962,7 +971,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             x = random_erase(x, cfg.erase, generator)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss, parts = detection_loss(forward(model, x, cfg.amp), batch, model, cfg.weights, cfg.radius)
+            loss, parts = detection_loss(forward(model, x, cfg.amp, channels_last), batch, model, cfg.weights, cfg.radius)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)

@@ -450,6 +450,20 @@ def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     assert [e["loss"] for e in runs[1][1]["epochs"]] == losses
     for k in runs[0][0]:
         assert torch.equal(runs[0][0][k], runs[1][0][k]), k
+        assert runs[0][0][k].is_contiguous(), k  # trained channels-last, saved NCHW
+
+
+def test_channels_last_forward_matches_the_default_layout():
+    """Training runs NHWC on the CPU (faster); it is the same network to float32 rounding."""
+    torch.set_num_threads(1)
+    data = toy_set(4, seed=5)
+    x = D.network_input(torch.from_numpy(data.images), torch.from_numpy(data.K_net).float())
+    model = toy_model(data).eval()
+    with torch.no_grad():
+        nchw = D.forward(model, x)
+        nhwc = D.forward(model.to(memory_format=torch.channels_last), x, channels_last=True)
+    for k in nchw:
+        torch.testing.assert_close(nhwc[k], nchw[k], atol=1e-4, rtol=1e-4)
 
 
 def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32():
