@@ -897,8 +897,8 @@ def forward(model, x, amp: bool = False, channels_last: bool = False) -> dict:
     """The Detector's raw outputs for x (B, 5, h, w), float32.
 
     ``channels_last`` feeds x in NHWC layout (the model should be converted too): oneDNN's CPU
-    convolutions are faster so, 1.3x for a float32 forward + backward of the small-profile
-    network on an AVX2-only CPU (docs/detection.md). With ``amp`` the network runs under bfloat16
+    convolutions are faster so, 1.19x per float32 training step of the small-profile network on
+    an AVX2-only CPU (bench/train_detector.py, docs/detection.md). With ``amp`` the network runs under bfloat16
     autocast, always channels-last (2.2x faster than float32 on a CPU with AMX / AVX-512 BF16;
     slower on one without), and its outputs are cast back, so that the decoding and the losses
     stay in float32."""
