@@ -82,20 +82,19 @@ class GTSurface:
     def distance(self, pred: tuple, transform=None) -> dict:
         """{"chamfer_cm", "fscore"} of a (vertices, faces) prediction, ``transform`` applied to it."""
         import numpy as np
-        from scipy.spatial import cKDTree
 
-        from hoi_pipeline.geometry.chamfer import sample_surface
+        from hoi_pipeline.geometry.chamfer import nearest_tree, sample_surface
         from hoi_pipeline.geometry.procrustes import apply_similarity
 
         rng = np.random.default_rng(self.seed)
         p = sample_surface(*pred, self.n, rng)
         if self.points is None:
             self.points = sample_surface(*self.mesh, self.n, rng)
-            self.tree = cKDTree(self.points)
+            self.tree = nearest_tree(self.points)
         if transform is not None:
             p = apply_similarity(p, transform)
         d_pg = self.tree.query(p)[0]
-        d_gp = cKDTree(p).query(self.points)[0]
+        d_gp = nearest_tree(p).query(self.points)[0]
         precision, recall = float((d_pg <= self.threshold).mean()), float((d_gp <= self.threshold).mean())
         f = 0.0 if precision + recall == 0.0 else 2.0 * precision * recall / (precision + recall)
         return {"chamfer_cm": 100.0 * float(d_pg.mean() + d_gp.mean()), "fscore": f}

@@ -42,6 +42,16 @@ def sample_surface(vertices, faces, n_samples: int, rng: np.random.Generator) ->
     )
 
 
+def nearest_tree(points) -> cKDTree:
+    """A KD-tree over (M, D) points for exact nearest-neighbour queries.
+
+    Larger leaves and uncompacted node boxes: the exact same distances as scipy's defaults,
+    1.4-3x faster for 10,000 surface samples queried from a reconstruction some centimetres off
+    (measured in the ninth session, docs/results.md), the case of every Chamfer here.
+    """
+    return cKDTree(np.asarray(points, dtype=np.float64), leafsize=64, compact_nodes=False)
+
+
 def nearest_neighbour_distances(query, reference) -> np.ndarray:
     """Distance from each query point to its nearest reference point.
 
@@ -51,9 +61,7 @@ def nearest_neighbour_distances(query, reference) -> np.ndarray:
     Returns:
         (N,) float64 L2 distances, the points' units.
     """
-    distances, _ = cKDTree(np.asarray(reference, dtype=np.float64)).query(
-        np.asarray(query, dtype=np.float64)
-    )
+    distances, _ = nearest_tree(reference).query(np.asarray(query, dtype=np.float64))
     return distances
 
 

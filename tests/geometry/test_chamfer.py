@@ -6,6 +6,7 @@ from hoi_pipeline.geometry.chamfer import (
     chamfer_distance,
     f_score,
     nearest_neighbour_distances,
+    nearest_tree,
     sample_surface,
 )
 from hoi_pipeline.geometry.sdf import EmptyMeshError, signed_distance
@@ -28,6 +29,20 @@ def test_nearest_neighbours_and_chamfer_match_a_naive_reference():
     recall = (naive_nn(gt, pred) <= threshold).mean()
     expected_f = 2 * precision * recall / (precision + recall)
     assert f_score(pred, gt, threshold) == pytest.approx(expected_f)
+
+
+def test_the_tuned_tree_gives_exactly_scipys_default_distances():
+    """nearest_tree only trades leaf size and node boxes for speed: distances bit for bit."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(1)
+    box = trimesh.creation.box((0.5, 0.4, 0.3))
+    sphere = trimesh.creation.icosphere(3, radius=0.25)
+    gt = sample_surface(box.vertices, box.faces, 5000, rng)
+    pred = sample_surface(sphere.vertices, sphere.faces, 5000, rng) + [0.2, -0.1, 0.15]  # some cm off
+    fast = nearest_tree(gt).query(pred)[0]
+    assert np.array_equal(fast, cKDTree(gt).query(pred)[0])
+    np.testing.assert_allclose(fast[:500], naive_nn(pred[:500], gt), atol=1e-12)
 
 
 def test_parallel_planes_at_distance_d_give_2d():
