@@ -261,13 +261,23 @@ def human_meshes(folder: Path):
     return human["vertices"], faces
 
 
-def row_mesh(g, prefix: str, row: int):
-    """(vertices (V, 3) float64, faces (F, 3) int64) of row ``row`` of a ragged mesh table."""
+def row_meshes(g, prefix: str, rows: range) -> list[tuple]:
+    """[(vertices (V, 3) float64, faces (F, 3) int64)] of the contiguous ``rows`` of a ragged
+    mesh table, read with one slice per array (a zarr read per row costs milliseconds)."""
     import numpy as np
 
-    voff, foff = g[f"{prefix}/vertex_offsets"], g[f"{prefix}/face_offsets"]
-    v0, v1, f0, f1 = int(voff[row]), int(voff[row + 1]), int(foff[row]), int(foff[row + 1])
-    return np.asarray(g[f"{prefix}/vertices"][v0:v1], np.float64), np.asarray(g[f"{prefix}/faces"][f0:f1], np.int64)
+    a, b = rows.start, rows.stop
+    voff = np.asarray(g[f"{prefix}/vertex_offsets"][a:b + 1], np.int64)
+    foff = np.asarray(g[f"{prefix}/face_offsets"][a:b + 1], np.int64)
+    vertices = np.asarray(g[f"{prefix}/vertices"][voff[0]:voff[-1]], np.float64)
+    faces = np.asarray(g[f"{prefix}/faces"][foff[0]:foff[-1]], np.int64)
+    return [(vertices[voff[k] - voff[0]:voff[k + 1] - voff[0]], faces[foff[k] - foff[0]:foff[k + 1] - foff[0]])
+            for k in range(b - a)]
+
+
+def row_mesh(g, prefix: str, row: int):
+    """(vertices (V, 3) float64, faces (F, 3) int64) of row ``row`` of a ragged mesh table."""
+    return row_meshes(g, prefix, range(row, row + 1))[0]
 
 
 def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:

@@ -169,7 +169,7 @@ def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
     arrays are read as one slice each, not row by row through their chunks)."""
     import numpy as np
 
-    from stages.mesh import row_mesh
+    from stages.mesh import row_meshes
 
     g = data[split]
     shapes = data["shapes"]
@@ -185,6 +185,8 @@ def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
     gt_bodies = np.asarray(g["human_vertices"][a:b], np.float64)
     pred_bodies = np.asarray(human["vertices"][a:b], np.float64)
     errors = [str(e) for e in np.asarray(mesh["object/error"][a * S:b * S]).tolist()]
+    objects = row_meshes(mesh, "object", range(a * S, b * S))  # row j * S + s: sample s of frame a + j
+    means = row_meshes(mesh, "category_mean", rows)
     for j, i in enumerate(rows):
         si = int(frame["shape_index"][j])
         v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
@@ -193,12 +195,11 @@ def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
         yield {"index": i, "box_mode": box_mode, "up": frame["R_cw"][j].astype(np.float64)[:, 2],
                "gt_vertices": v @ Ro.T + to, "gt_faces": np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
                "gt_body": gt_bodies[j], "pred_body": pred_bodies[j], "body_faces": body_faces,
-               "pred": row_mesh(mesh, "object", i * S + sel) if sel >= 0 else None,
+               "pred": objects[j * S + sel] if sel >= 0 else None,
                "pred_error": "" if sel >= 0 else "; ".join(errors[j * S:(j + 1) * S]),
-               "others": [row_mesh(mesh, "object", i * S + s) for s in range(S)
-                          if with_others and s != sel and ok[j, s]],
+               "others": [objects[j * S + s] for s in range(S) if with_others and s != sel and ok[j, s]],
                "box": (box[0][j], box[1][j], box[2][j]),
-               "mean": row_mesh(mesh, "category_mean", i) if mean_ok[j] else None,
+               "mean": means[j] if mean_ok[j] else None,
                "mean_error": "" if mean_ok[j] else str(mesh["category_mean/error"][i])}
 
 

@@ -205,6 +205,28 @@ def _row(g, prefix, row):
     return row_mesh(g, prefix, row)
 
 
+def test_row_meshes_reads_a_range_of_a_ragged_table_row_by_row_equal():
+    import zarr
+
+    from stages.mesh import row_meshes
+
+    rng = np.random.default_rng(0)
+    sizes = [(4, 2), (0, 0), (7, 5), (3, 1), (5, 3)]  # (vertices, faces) per row; row 1 has no surface
+    meshes = [(rng.normal(size=(nv, 3)), rng.integers(0, max(nv, 1), (nf, 3))) for nv, nf in sizes]
+    g = zarr.open_group(zarr.storage.MemoryStore(), mode="w")
+    g["m/vertex_offsets"] = np.cumsum([0] + [nv for nv, _ in sizes]).astype(np.int64)
+    g["m/face_offsets"] = np.cumsum([0] + [nf for _, nf in sizes]).astype(np.int64)
+    g["m/vertices"] = np.concatenate([v for v, _ in meshes]).astype(np.float32)
+    g["m/faces"] = np.concatenate([f for _, f in meshes]).astype(np.int32)
+    got = row_meshes(g, "m", range(1, 4))
+    assert len(got) == 3
+    for (v, f), (v_ref, f_ref) in zip(got, meshes[1:4]):
+        np.testing.assert_array_equal(v, v_ref.astype(np.float32).astype(np.float64))
+        np.testing.assert_array_equal(f, f_ref)
+        assert v.dtype == np.float64 and f.dtype == np.int64
+    np.testing.assert_array_equal(_row(g, "m", 4)[0], meshes[4][0].astype(np.float32))
+
+
 def test_mesh_places_each_surface_in_its_box_and_records_the_rest_as_failed(tiny, scored_predicted):
     from hoi_pipeline.geometry.boxes import box_corners
 
