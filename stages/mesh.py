@@ -298,10 +298,11 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
     for i in range(n):
         out = Path(dest) / f"frame_{i:04d}"
         out.mkdir(parents=True, exist_ok=True)
+        samples = row_meshes(g, "object", range(i * S, (i + 1) * S))
         for s in range(S):
             if not ok[i, s]:
                 continue
-            v, f = row_mesh(g, "object", i * S + s)
+            v, f = samples[s]
             name = "object" if s == selected[i] else f"object_s{s}"
             trimesh.Trimesh(v, f, process=False).export(out / f"{name}.{fmt}")
             count += 1
