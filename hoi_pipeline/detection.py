@@ -898,7 +898,7 @@ def forward(model, x, amp: bool = False, channels_last: bool = False) -> dict:
 
     ``channels_last`` feeds x in NHWC layout (the model should be converted too): oneDNN's CPU
     convolutions are faster so, 1.19x per float32 training step of the small-profile network on
-    an AVX2-only CPU (bench/train_detector.py, docs/detection.md). With ``amp`` the network runs under bfloat16
+    an AVX2-only CPU (bench/train_detector.py). With ``amp`` the network runs under bfloat16
     autocast, always channels-last (2.2x faster than float32 on a CPU with AMX / AVX-512 BF16;
     slower on one without), and its outputs are cast back, so that the decoding and the losses
     stay in float32."""

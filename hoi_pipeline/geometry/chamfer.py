@@ -45,9 +45,9 @@ def sample_surface(vertices, faces, n_samples: int, rng: np.random.Generator) ->
 def nearest_tree(points) -> cKDTree:
     """A KD-tree over (M, D) points for exact nearest-neighbour queries.
 
-    Larger leaves and uncompacted node boxes: the exact same distances as scipy's defaults,
-    1.4-3x faster for 10,000 surface samples queried from a reconstruction some centimetres off
-    (measured in the ninth session, docs/results.md), the case of every Chamfer here.
+    Larger leaves and uncompacted node boxes: the exact same distances as scipy's defaults
+    (tested), 1.85x faster over the demo's pairs of 10,000 surface samples, whose reconstructions
+    lie some centimetres off their GT (bench/chamfer.py; docs/reconstruction.md).
     """
     return cKDTree(np.asarray(points, dtype=np.float64), leafsize=64, compact_nodes=False)
 
