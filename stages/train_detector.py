@@ -38,6 +38,8 @@ class Params:
     blocks: tuple[int, ...] = param((1, 1, 1, 1), help="basic blocks per backbone stage")
     out_stride: int = param(8, help="stride of the heatmap and regression grid (2 or 4 x stem_stride)")
     head_width: int = param(64, help="channels of the neck and heads")
+    shared_head: bool = param(False, omit_default=True, help="one 3x3 conv shared by the four heads (each keeps "
+                              "its 1x1 output conv): about 1.3x faster training steps")
     epochs: int = 30
     batch_size: int = 32
     lr: float = 2e-3
@@ -131,7 +133,8 @@ def run(ctx, p: Params) -> dict:
         virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
     config = {"input_size": [p.input_width, p.input_height], "stem": p.stem, "stem_stride": p.stem_stride,
               "widths": list(p.widths),
-              "blocks": list(p.blocks), "out_stride": p.out_stride, "head_width": p.head_width, **priors}
+              "blocks": list(p.blocks), "out_stride": p.out_stride, "head_width": p.head_width,
+              "shared_head": p.shared_head, **priors}
     with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
         torch.manual_seed(p.seed)
         model = Detector(**config)

@@ -121,17 +121,21 @@ class Backbone(nn.Module):
 
 
 class Head(nn.Module):
-    """3x3 conv + ReLU + 1x1 conv: (B, c, h, w) -> (B, out, h, w)."""
+    """3x3 conv + ReLU + 1x1 conv: (B, c, h, w) -> (B, out, h, w).
 
-    def __init__(self, c: int, out: int, bias: float = 0.0):
+    With ``own_conv=False`` the 1x1 conv alone: the 3x3 conv + ReLU is the Detector's shared
+    ``head_trunk``.
+    """
+
+    def __init__(self, c: int, out: int, bias: float = 0.0, own_conv: bool = True):
         super().__init__()
-        self.conv = nn.Conv2d(c, c, 3, 1, 1)
+        self.conv = nn.Conv2d(c, c, 3, 1, 1) if own_conv else None
         self.out = nn.Conv2d(c, out, 1)
         nn.init.normal_(self.out.weight, std=1e-3)
         nn.init.constant_(self.out.bias, bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(F.relu(self.conv(x), inplace=True))
+        return self.out(x if self.conv is None else F.relu(self.conv(x), inplace=True))
 
 
 class Detector(nn.Module):
@@ -146,6 +150,8 @@ class Detector(nn.Module):
         out_stride: stride of the output grid: 2 or 4 times stem_stride (4 or 8 with the
             default stem).
         head_width: channels of the neck and the heads.
+        shared_head: one 3x3 conv + ReLU shared by the four heads, each then its own 1x1 conv
+            (the four 3x3 convs are about half the network's FLOPs at the small profile's size).
         n_categories: object categories C.
         human_mean_dims: (3,) mean human box dims in metres (training split).
         object_mean_dims: (C, 3) mean object box dims per category in metres (training split).
@@ -161,6 +167,7 @@ class Detector(nn.Module):
         blocks: tuple[int, ...] = (1, 1, 1, 1),
         out_stride: int = 8,
         head_width: int = 64,
+        shared_head: bool = False,
         n_categories: int = N_CATEGORIES,
         human_mean_dims: tuple[float, ...] = (0.6, 0.5, 1.6),
         object_mean_dims: tuple[tuple[float, ...], ...] | None = None,
@@ -184,10 +191,14 @@ class Detector(nn.Module):
         self.smooth = nn.Sequential(nn.Conv2d(head_width + 2, head_width, 3, 1, 1, bias=False), _bn(head_width),
                                     nn.ReLU(inplace=True))
         self.context = nn.Linear(widths[-1], head_width)
-        self.heatmap = Head(head_width, 2, bias=0.0)
-        self.human = Head(head_width, HUMAN_CHANNELS)
-        self.object = Head(head_width, 9 + 3 * n_categories)
-        self.category = Head(head_width, n_categories)
+        self.head_trunk = None
+        if shared_head:
+            self.head_trunk = nn.Sequential(nn.Conv2d(head_width, head_width, 3, 1, 1), nn.ReLU(inplace=True))
+        own = not shared_head
+        self.heatmap = Head(head_width, 2, bias=0.0, own_conv=own)
+        self.human = Head(head_width, HUMAN_CHANNELS, own_conv=own)
+        self.object = Head(head_width, 9 + 3 * n_categories, own_conv=own)
+        self.category = Head(head_width, n_categories, own_conv=own)
         with torch.no_grad():
             for head in (self.human, self.object):
                 head.out.bias[3:9] = torch.tensor(UPRIGHT_6D)
@@ -217,5 +228,7 @@ class Detector(nn.Module):
         context = self.context(feats[-1].mean((2, 3)))[:, :, None, None]
         rays = F.avg_pool2d(x[:, 3:5], self.out_stride)
         y = self.smooth(torch.cat([F.relu(top + context), rays], 1))
+        if self.head_trunk is not None:
+            y = self.head_trunk(y)
         return {"heatmap": self.heatmap(y), "human": self.human(y), "object": self.object(y),
                 "category": self.category(y)}

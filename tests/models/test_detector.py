@@ -45,9 +45,10 @@ def test_input_size_not_a_multiple_of_16_works_and_wrong_input_is_refused():
         Detector(**SMALL, object_mean_dims=((0.1, 0.2, 0.3),))
 
 
-def test_priors_are_buffers_and_a_checkpoint_rebuilds_the_same_model(tmp_path):
+@pytest.mark.parametrize("shared_head", [False, True])
+def test_priors_are_buffers_and_a_checkpoint_rebuilds_the_same_model(tmp_path, shared_head):
     mean = [[0.1 * (i + 1), 0.2, 0.3] for i in range(20)]
-    config = dict(SMALL, human_mean_dims=[0.5, 0.4, 1.7], object_mean_dims=mean, log_depth_mean=2.5)
+    config = dict(SMALL, shared_head=shared_head, human_mean_dims=[0.5, 0.4, 1.7], object_mean_dims=mean, log_depth_mean=2.5)
     model = Detector(**config).eval()
     assert torch.allclose(model.object_mean_dims[3], torch.tensor([0.4, 0.2, 0.3]))
     assert model.log_depth_mean == 2.5
@@ -61,8 +62,9 @@ def test_priors_are_buffers_and_a_checkpoint_rebuilds_the_same_model(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
-def test_every_parameter_gets_a_gradient():
-    model = Detector(**SMALL).train()
+@pytest.mark.parametrize("shared_head", [False, True])
+def test_every_parameter_gets_a_gradient(shared_head):
+    model = Detector(**SMALL, shared_head=shared_head).train()
     out = model(_input(model, b=4))
     sum(v.square().mean() for v in out.values()).backward()
     missing = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
@@ -79,3 +81,16 @@ def test_rotation_bias_starts_upright():
     # box z (up) = camera -y, box x = camera x, box y (back) = camera +z
     expected = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     assert torch.allclose(R, expected.expand_as(R), atol=0.05)
+
+
+def test_a_shared_head_replaces_the_four_3x3_convs_by_one():
+    separate, shared = Detector(**SMALL).eval(), Detector(**SMALL, shared_head=True).eval()
+    x = _input(separate, b=2)
+    with torch.no_grad():
+        a, b = separate(x), shared(x)
+    assert {k: v.shape for k, v in a.items()} == {k: v.shape for k, v in b.items()}
+    heads = (shared.heatmap, shared.human, shared.object, shared.category)
+    assert all(h.conv is None for h in heads) and separate.head_trunk is None
+    conv3 = 16 * 16 * 9 + 16  # one 3x3 conv of head_width channels, with its bias
+    n = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+    assert n(separate) - n(shared) == 3 * conv3
