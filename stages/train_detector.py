@@ -39,7 +39,8 @@ class Params:
     out_stride: int = param(8, help="stride of the heatmap and regression grid (2 or 4 x stem_stride)")
     head_width: int = param(64, help="channels of the neck and heads")
     shared_head: bool = param(False, omit_default=True, help="one 3x3 conv shared by the four heads (each keeps "
-                              "its 1x1 output conv): about 1.3x faster training steps")
+                              "its 1x1 output conv): 1.1-1.4x faster training steps, 0.013 less object IoU "
+                              "on the small profile (docs/detection.md)")
     epochs: int = 30
     batch_size: int = 32
     lr: float = 2e-3

@@ -48,7 +48,8 @@ def test_input_size_not_a_multiple_of_16_works_and_wrong_input_is_refused():
 @pytest.mark.parametrize("shared_head", [False, True])
 def test_priors_are_buffers_and_a_checkpoint_rebuilds_the_same_model(tmp_path, shared_head):
     mean = [[0.1 * (i + 1), 0.2, 0.3] for i in range(20)]
-    config = dict(SMALL, shared_head=shared_head, human_mean_dims=[0.5, 0.4, 1.7], object_mean_dims=mean, log_depth_mean=2.5)
+    config = dict(SMALL, shared_head=shared_head, human_mean_dims=[0.5, 0.4, 1.7], object_mean_dims=mean,
+                  log_depth_mean=2.5)
     model = Detector(**config).eval()
     assert torch.allclose(model.object_mean_dims[3], torch.tensor([0.4, 0.2, 0.3]))
     assert model.log_depth_mean == 2.5
@@ -92,5 +93,5 @@ def test_a_shared_head_replaces_the_four_3x3_convs_by_one():
     heads = (shared.heatmap, shared.human, shared.object, shared.category)
     assert all(h.conv is None for h in heads) and separate.head_trunk is None
     conv3 = 16 * 16 * 9 + 16  # one 3x3 conv of head_width channels, with its bias
-    n = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
-    assert n(separate) - n(shared) == 3 * conv3
+    n_separate, n_shared = (sum(p.numel() for p in m.parameters()) for m in (separate, shared))
+    assert n_separate - n_shared == 3 * conv3
