@@ -1,4 +1,4 @@
-"""Benchmark: detector training speed, float32 (NCHW and channels-last) against bfloat16 autocast and a shared head, in one run.
+"""Benchmark: detector training step speed (float32 NCHW and channels-last, bf16 autocast, head layouts), in one run.
 
 The model is built from a checkpoint's config (architecture and priors; the shipped small-profile
 detector by default) with fresh weights. The frames are random images at the checkpoint's input
