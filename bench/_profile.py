@@ -5,11 +5,24 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def add_set_option(ap) -> None:
-    """``--set stage.param=value`` (repeatable), as in `hoi run`: e.g. a training stage's
-    ``weights`` so that the bench installs shipped weights instead of training."""
+def profile_parser(doc: str, frames: int):
+    """An argparse parser with the options the per-split benches share: ``--profile`` (demo),
+    ``--frames`` (first N frames of the split, 0 = all) and ``--set``; described by doc's first line."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--profile", default="demo")
+    ap.add_argument("--frames", type=int, default=frames, help="first N frames of the split (0 = all)")
+    # As in `hoi run`: e.g. a training stage's weights, so that the bench installs shipped weights
+    # instead of training.
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="STAGE.PARAM=VALUE",
                     help="parameter override, as hoi run --set (repeatable)")
+    return ap
+
+
+def first_n(frames: int, total: int) -> int:
+    """How many of a split's ``total`` frames ``--frames`` asks for (0 or less: all)."""
+    return total if frames <= 0 else min(frames, total)
 
 
 def artifact_folders(profile: str, stages: list[str], sets: tuple[str, ...] | list[str] = ()) -> dict[str, Path]:

@@ -17,11 +17,10 @@ Run: python bench/anchor.py --profile small [--set train_detector.weights=models
 The last stdout line is the summary as JSON.
 """
 
-import argparse
 import json
 import numpy as np
 
-from _profile import add_set_option, artifact_folders
+from _profile import artifact_folders, first_n, profile_parser
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -29,10 +28,7 @@ def _stats(x: np.ndarray) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=0, help="first N test frames (0 = all)")
-    add_set_option(ap)
+    ap = profile_parser(__doc__, frames=0)
     args = ap.parse_args()
 
     import zarr
@@ -44,7 +40,7 @@ def main() -> None:
     folders = artifact_folders(args.profile, ["dataset", "detect", "human"], args.sets)
     det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
     g = data["test"]
-    n = g["image"].shape[0] if args.frames <= 0 else min(args.frames, g["image"].shape[0])
+    n = first_n(args.frames, g["image"].shape[0])
 
     centre = np.asarray(det["object/center"][:n], np.float64)
     human_centre = np.asarray(det["human/center"][:n], np.float64)

@@ -13,22 +13,18 @@ Run: python bench/chamfer.py [--profile demo] [--frames 50] [--set STAGE.PARAM=V
 The last stdout line is the summary as JSON.
 """
 
-import argparse
 import json
 import time
 
 import numpy as np
 
-from _profile import add_set_option, artifact_folders
+from _profile import artifact_folders, first_n, profile_parser
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=50)
+    ap = profile_parser(__doc__, frames=50)
     ap.add_argument("--samples", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=3)
-    add_set_option(ap)
     args = ap.parse_args()
 
     import zarr
@@ -39,7 +35,7 @@ def main() -> None:
 
     folders = artifact_folders(args.profile, ["dataset", "mesh", "human"], args.sets)
     data, mesh, human = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("dataset", "mesh", "human"))
-    n = min(args.frames, mesh["object/ok"].shape[0])
+    n = first_n(args.frames, mesh["object/ok"].shape[0])
     pairs = []
     rng = np.random.default_rng(0)
     for item in _frame_items(data, mesh, human, "test", range(n), False):

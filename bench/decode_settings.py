@@ -20,7 +20,6 @@ Run: python bench/decode_settings.py --profile small --frames 300 \
 The last stdout line is the summary as JSON.
 """
 
-import argparse
 import functools
 import hashlib
 import json
@@ -28,18 +27,15 @@ import time
 
 import numpy as np
 
-from _profile import add_set_option, artifact_folders
+from _profile import artifact_folders, first_n, profile_parser
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=100)
+    ap = profile_parser(__doc__, frames=100)
     ap.add_argument("--split", default="test", help="choose settings on val, report on test")
     ap.add_argument("--samples-per-mesh", type=int, default=3000)
     ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
     ap.add_argument("--threads", type=int, default=1)
-    add_set_option(ap)
     args = ap.parse_args()
 
     import torch
@@ -62,7 +58,7 @@ def main() -> None:
     padding, tau = float(pv["data"]["padding"]), float(pv["config"]["tau"])
 
     g = data[args.split]
-    n = min(args.frames, g["image"].shape[0])
+    n = first_n(args.frames, g["image"].shape[0])
     cond = boxes_and_joints(data, args.split, "gt")
     size = tuple(tf["config"]["input_size"])
     items = []

@@ -24,12 +24,11 @@ Run: python bench/detect_errors.py --profile small [--set train_detector.weights
 The last stdout line is the summary as JSON.
 """
 
-import argparse
 import json
 
 import numpy as np
 
-from _profile import add_set_option, artifact_folders
+from _profile import artifact_folders, first_n, profile_parser
 
 WHO = ("human", "object")
 
@@ -107,10 +106,7 @@ def _scale_row(gt: dict, det: dict, log_err: np.ndarray) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=0, help="first N test frames (0 = all)")
-    add_set_option(ap)
+    ap = profile_parser(__doc__, frames=0)
     args = ap.parse_args()
 
     import zarr
@@ -118,8 +114,7 @@ def main() -> None:
     folders = artifact_folders(args.profile, ["dataset", "detect"], args.sets)
     data = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")
     det_store = zarr.open_group(str(folders["detect"] / "data.zarr"), mode="r")
-    total = data["test"]["category"].shape[0]
-    n = total if args.frames <= 0 else min(args.frames, total)
+    n = first_n(args.frames, data["test"]["category"].shape[0])
     gt = gt_boxes(data["test"], n)
     det = {w: tuple(np.asarray(det_store[f"{w}/{k}"][:n], np.float64) for k in ("center", "dims", "R")) for w in WHO}
 

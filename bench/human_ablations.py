@@ -17,20 +17,16 @@ Run: python bench/human_ablations.py --profile small --frames 300
 The last stdout line is the summary as JSON.
 """
 
-import argparse
 import json
 import numpy as np
 
-from _profile import add_set_option, artifact_folders
+from _profile import artifact_folders, first_n, profile_parser
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=100)
+    ap = profile_parser(__doc__, frames=100)
     ap.add_argument("--margins", type=float, nargs="*", default=[1.1, 1.3])
     ap.add_argument("--surface-samples", type=int, default=5000)
-    add_set_option(ap)
     args = ap.parse_args()
 
     import torch
@@ -52,7 +48,7 @@ def main() -> None:
     margin = float(ckpt["data"].get("crop", {}).get("margin", 1.2))
     g = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")["test"]
     det = zarr.open_group(str(folders["detect"] / "data.zarr"), mode="r")
-    n = min(args.frames, g["image"].shape[0])
+    n = first_n(args.frames, g["image"].shape[0])
     body = get_body("cpu")
     faces = np.asarray(body.faces)
     images, K = np.asarray(g["image"][:n]), np.asarray(g["K"][:n])
