@@ -1,9 +1,9 @@
 """Benchmark: where detect's boxes lose 3D IoU, and how much a scale error alone costs. One run.
 
 Brings the profile's dataset and detect up to date through the Runner (``--profile small``
-reuses what `hoi run --profile small` made; the default, demo, installs the shipped detector and
-synthesises its 100 test frames, and has no training split for table 3), then reports, on the test split, mean 3D IoU of
-the human and object boxes in three tables:
+reuses what `hoi run --profile small` made; the default, demo, installs the shipped detector,
+synthesises its 100 test frames and has no training split for table 3), then reports, on the
+test split, mean 3D IoU of the human and object boxes in three tables:
 
 1. parts: detect's boxes with one part replaced by the GT's - the depth (kept on detect's ray),
    the ray (keeping detect's depth), the whole centre, the dims, the rotation, centre and dims.
@@ -30,19 +30,22 @@ import numpy as np
 
 from _profile import artifact_folders, first_n, profile_parser
 
-WHO = ("human", "object")
+from hoi_pipeline.body.anny_body import MAIN_BONES
+from hoi_pipeline.detection import WHO
 
-# Heads of the body's rigid bones (indices into MAIN_BONES): spine05-spine03-spine01-neck01-head,
-# hip-knee-ankle of each leg, shoulder-elbow and elbow-wrist of each arm (the forearm twist bone
-# lowerarm02 lies on the rigid forearm, so elbow-wrist is one length).
-RIGID_BONES = ((0, 1), (1, 2), (2, 3), (3, 4), (15, 16), (16, 17), (18, 19), (19, 20),
-               (6, 7), (7, 9), (11, 12), (12, 14))
+# Pairs of joints (MAIN_BONES heads) joined by one rigid bone chain: the spine to the head, the
+# legs, the arms. The forearm twist bone lowerarm02 lies on the rigid forearm, so elbow-wrist is
+# one length.
+RIGID_BONES = (("spine05", "spine03"), ("spine03", "spine01"), ("spine01", "neck01"), ("neck01", "head"),
+               *((f"upperleg01.{s}", f"lowerleg01.{s}") for s in "LR"), *((f"lowerleg01.{s}", f"foot.{s}") for s in "LR"),
+               *((f"upperarm01.{s}", f"lowerarm01.{s}") for s in "LR"), *((f"lowerarm01.{s}", f"wrist.{s}") for s in "LR"))
 
 
 def body_length(joints: np.ndarray) -> np.ndarray:
     """(N,) metres: summed lengths of the rigid bones, from (N, J, 3) MAIN_BONES heads; the same
     in every pose, and times s when the body is scaled by s."""
-    return sum(np.linalg.norm(joints[:, a] - joints[:, b], axis=1) for a, b in RIGID_BONES)
+    index = {name: i for i, name in enumerate(MAIN_BONES)}
+    return sum(np.linalg.norm(joints[:, index[a]] - joints[:, index[b]], axis=1) for a, b in RIGID_BONES)
 
 
 def gt_boxes(g, n: int) -> dict:
