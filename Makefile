@@ -7,7 +7,7 @@ PROFILE ?= demo
 # Anny builds a cache on first construction (about a minute); keep it inside the project.
 export ANNY_CACHE_DIR ?= $(CURDIR)/cache/anny
 
-STAGES := dataset sdf train_pvqvae encode train_detector detect train_human human \
+STAGES := dataset detector_frames sdf train_pvqvae encode train_detector detect train_human human \
           train_decoder decode mesh score
 
 .PHONY: install demo weights test bench clean $(STAGES)

@@ -8,6 +8,15 @@ stages:
     module: stages.dataset
     description: Synthetic HOI frames (Anny bodies + procedural objects, ray-cast) or BEHAVE, per split, and the shapes table.
     outputs: [shapes, train, val, test]
+  # More training frames for the detector alone (the scale it must read from the body improves
+  # with data, docs/detection.md): the dataset stage with another seed, so other shapes and people.
+  # Read only when train_detector.extra_frames is on; the other stages never see these frames.
+  detector_frames:
+    module: stages.dataset
+    description: Extra synthetic training frames (another seed), read by train_detector with extra_frames only.
+    optional: true
+    params: {seed: 1, n_val: 0, n_test: 0}
+    outputs: [shapes, train, val, test]
   sdf:
     module: stages.sdf
     description: Truncated signed distance grids of every shape (libigl, winding-number signs).
@@ -26,7 +35,7 @@ stages:
   train_detector:
     module: stages.train_detector
     description: Train the single-stage 3D box detector (human and object boxes, category).
-    inputs: [dataset]
+    inputs: [dataset, detector_frames]  # detector_frames: read for extra_frames only (inputs_used)
     outputs: [model.pt]
   detect:
     module: stages.detect

@@ -66,7 +66,7 @@ def _fail(e: Exception) -> None:
 
 @app.command()
 def run(
-    stages: Optional[List[str]] = typer.Argument(None, help="Stages to bring up to date (default: all)."),
+    stages: Optional[List[str]] = typer.Argument(None, help="Stages to bring up to date (default: all but the optional ones)."),
     profile: Optional[str] = ProfileOpt,
     split: Optional[str] = SplitOpt,
     set_: Optional[List[str]] = SetOpt,
@@ -80,7 +80,7 @@ def run(
     """Run stages (and the stale stages they need), skipping what is fresh."""
     try:
         runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers)
-        targets = stages or list(runner.pipeline.stages)
+        targets = stages or runner.pipeline.default_targets
         for t in targets:
             runner.pipeline.stage(t)
         runner.run(targets, force=targets if force else (), dry_run=dry_run)
@@ -115,7 +115,8 @@ def stages(pipeline: str = PipelineOpt) -> None:
         _fail(e)
     for spec in pipe.stages.values():
         typer.echo(f"{spec.name:<16} {spec.description}")
-        typer.echo(f"{'':<16} inputs: {', '.join(spec.inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}")
+        typer.echo(f"{'':<16} inputs: {', '.join(spec.inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}"
+                   + ("   (optional: runs when named or read)" if spec.optional else ""))
 
 
 @app.command()

@@ -1,7 +1,8 @@
 """Stage `train_detector`: train the single-stage 3D box detector (human and object boxes, category).
 
-Reads the dataset's train and val splits (images, K, human and object boxes, category), fits
-the per-class mean dims and the depth prior on train, trains hoi_pipeline.models.detector's
+Reads the dataset's train and val splits (images, K, human and object boxes, category), with
+``extra_frames`` also the train split of ``detector_frames`` (more frames from another generator
+seed, for the detector only), fits the per-class mean dims and the depth prior on train, trains hoi_pipeline.models.detector's
 Detector from scratch (hoi_pipeline/detection.py: losses, loop) and keeps the state that scores
 best on val (object + human mean 3D IoU). With ``weights`` set it installs those shipped weights
 instead of training.
@@ -10,7 +11,8 @@ Artifact:
 
     model.pt       checkpoint (hoi_pipeline/checkpoints.py): model "Detector", config = the
                    Detector's kwargs including the priors, history = per-epoch losses and val
-                   metrics, data = the dataset artifact it was trained on and the frame counts
+                   metrics, data = the dataset (and detector_frames) artifacts it was trained on
+                   and the frame counts
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ class Params:
     seed: int = 0
     weights: str = param("", path=True, help="shipped Detector checkpoint to install instead of training")
     n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
+    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
+                               "(frames of other shapes and people, made for the detector alone)")
     input_width: int = param(160, help="network input width in pixels (a multiple of out_stride)")
     input_height: int = param(120, help="network input height in pixels (a multiple of out_stride)")
     stem: int = param(16, help="channels of the stem")
@@ -82,6 +86,11 @@ def _check(p: Params) -> None:
         raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
 
 
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """detector_frames is read only to train with extra_frames, not to install shipped weights."""
+    return ("dataset", "detector_frames") if p.extra_frames and not p.weights else ("dataset",)
+
+
 def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk: int = 256):
     """A dataset split as a DetectionSet at the network input size (images resized in chunks)."""
     import numpy as np
@@ -100,6 +109,17 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
         images[s:e], K_net[s:e] = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
     boxes = {f"{who}_{k}": np.asarray(g[f"{who}_box_{k}"][:n], np.float64) for who in WHO for k in ("center", "dims", "R")}
     return DetectionSet(images, K_net, boxes, np.asarray(g["category"][:n]).astype(np.int64))
+
+
+def concat_sets(a, b):
+    """Two DetectionSets as one, a's frames first."""
+    import numpy as np
+
+    from hoi_pipeline.detection import DetectionSet
+
+    return DetectionSet(np.concatenate([a.images, b.images]), np.concatenate([a.K_net, b.K_net]),
+                        {k: np.concatenate([a.boxes[k], b.boxes[k]]) for k in a.boxes},
+                        np.concatenate([a.category, b.category]))
 
 
 def run(ctx, p: Params) -> dict:
@@ -124,6 +144,8 @@ def run(ctx, p: Params) -> dict:
     data = ctx.input("dataset")
     train_set = load_split(data, "train", size, p.n_train)
     val_set = load_split(data, "val", size)
+    if p.extra_frames:
+        train_set = concat_sets(train_set, load_split(ctx.input("detector_frames"), "train", size))
     if len(train_set) < 2:
         raise MissingInputError("train_detector: the dataset has fewer than 2 training frames; train on a "
                                 "profile with training data, or set train_detector.weights to shipped weights")
@@ -153,7 +175,8 @@ def run(ctx, p: Params) -> dict:
     state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log)
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,
-        data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train_set), "val_frames": len(val_set)})
+        data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train_set), "val_frames": len(val_set),
+              **({"detector_frames": ctx.input_dir("detector_frames").name} if p.extra_frames else {})})
     steps = max(1, history["steps"])
     return {"train_frames": len(train_set), "val_frames": len(val_set), "epochs": p.epochs,
             "best_epoch": history["best_epoch"], "val": history["best_val"], "seconds": history["seconds"],

@@ -21,7 +21,7 @@ import yaml
 
 from .errors import ConfigError
 
-_STAGE_KEYS = {"module", "description", "inputs", "outputs", "params"}
+_STAGE_KEYS = {"module", "description", "inputs", "outputs", "params", "optional"}
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,9 @@ class StageSpec:
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     defaults: dict = field(default_factory=dict, hash=False, compare=False)
+    # Optional stages run only when named, or when a stage that runs reads them (inputs_used):
+    # a whole-pipeline run leaves out, e.g., the detector's extra frames unless the detector asks.
+    optional: bool = False
 
     @cached_property
     def module(self) -> types.ModuleType:
@@ -61,6 +64,11 @@ class Pipeline:
     cache_root: Path
     stages: dict[str, StageSpec]
     profiles: dict[str, dict]
+
+    @property
+    def default_targets(self) -> list[str]:
+        """What a run that names no stage brings up to date: every stage but the optional ones."""
+        return [n for n, s in self.stages.items() if not s.optional]
 
     def stage(self, name: str) -> StageSpec:
         if name not in self.stages:
@@ -101,6 +109,9 @@ def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | N
         if "module" not in body:
             raise ConfigError(f"{path}: stage '{name}' names no module")
         inputs = tuple(body.get("inputs") or ())
+        optional = body.get("optional", False)
+        if not isinstance(optional, bool):
+            raise ConfigError(f"{path}: stage '{name}': optional must be true or false, got {optional!r}")
         for i in inputs:
             if i not in stages:
                 raise ConfigError(f"{path}: stage '{name}' takes input '{i}', which is not a stage defined before it")
@@ -111,6 +122,7 @@ def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | N
             inputs=inputs,
             outputs=tuple(body.get("outputs") or ()),
             defaults=dict(body.get("params") or {}),
+            optional=optional,
         )
     profiles = doc.get("profiles") or {}
     if not isinstance(profiles, dict):

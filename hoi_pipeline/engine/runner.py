@@ -140,7 +140,7 @@ class Runner:
 
     def plan(self, targets: Iterable[str] | None = None) -> list[StageState]:
         """State of every stage the targets need, assuming nothing is run."""
-        names = self.closure(targets or self.pipeline.stages)
+        names = self.closure(targets or self.pipeline.default_targets)
         hashes: dict[str, str] = {}
         states = []
         for name in names:
@@ -152,7 +152,7 @@ class Runner:
 
     # --- running ----------------------------------------------------------------------------------
     def run(self, targets: Iterable[str] | None = None, force: Iterable[str] = (), dry_run: bool = False) -> list[StageState]:
-        names = self.closure(targets or self.pipeline.stages)
+        names = self.closure(targets or self.pipeline.default_targets)
         forced = set(force)
         if dry_run:
             states = self.plan(names)

@@ -44,6 +44,9 @@ def test_bad_pipeline_files(tmp_path):
     bad.write_text("stages:\n  a:\n    module: x\n    colour: red\n")
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['colour'\]"):
         load_pipeline(bad)
+    bad.write_text("stages:\n  a:\n    module: x\n    optional: maybe\n")
+    with pytest.raises(ConfigError, match="stage 'a': optional must be true or false, got 'maybe'"):
+        load_pipeline(bad)
     with pytest.raises(ConfigError, match="cannot read"):
         load_pipeline(tmp_path / "nope.yaml")
 

@@ -184,3 +184,13 @@ def test_an_input_the_params_do_not_read_neither_runs_nor_enters_the_key(toy):
         run_pick("pick.peek=true")
     with pytest.raises(PipelineError, match="inputs_used names source"):
         toy.runner(["pick.undeclared=true"]).run(["pick"])
+
+
+def test_an_optional_stage_runs_only_when_named_or_read(toy):
+    text = toy.yaml.read_text().replace("profiles:", PICK.lstrip("\n") + "profiles:")
+    toy.yaml.write_text(text.replace("    description: sums them\n", "    description: sums them\n    optional: true\n"))
+    assert toy.runner().pipeline.default_targets == ["source", "double", "pick"]
+    assert toy.run() == {"source": 1, "double": 1, "total": 0}
+    assert toy.run(sets=["pick.with_total=true"]) == {"source": 0, "double": 0, "total": 1}
+    assert toy.run("total", sets=["total.offset=1"]) == {"source": 0, "double": 0, "total": 1}
+

@@ -112,6 +112,28 @@ def test_shipped_weights_are_installed_instead_of_training(tiny, detected, tmp_p
     np.testing.assert_array_equal(g_shipped["object/center"][:], g["object/center"][:])
 
 
+EXTRA = ["train_detector.extra_frames=true", "train_detector.epochs=1", "detector_frames.n_train=6",
+         "detector_frames.shapes_per_category=1", "detector_frames.image_width=128", "detector_frames.image_height=96"]
+
+
+def test_extra_frames_join_the_training_split_of_the_detector_alone(tiny, detected):
+    tiny.logs.clear()
+    tiny.run("detect", sets=EXTRA)
+    assert any(line.startswith("detector_frames: running") for line in tiny.logs)
+    manifest = _manifest(tiny, "train_detector", sets=EXTRA)
+    assert manifest["summary"]["train_frames"] == 20 + 6 and set(manifest["inputs"]) == {"dataset", "detector_frames"}
+    _, data = tiny.artifact("dataset")
+    _, extra = tiny.artifact("detector_frames", sets=EXTRA)
+    ckpt = checkpoints.load_checkpoint(_model_path(tiny, sets=EXTRA), "Detector")
+    assert ckpt["data"]["detector_frames"] == manifest["inputs"]["detector_frames"]["key"][:16]
+    both = np.concatenate([np.asarray(g["train/human_box_dims"][:], np.float64) for g in (data, extra)])
+    np.testing.assert_allclose(ckpt["config"]["human_mean_dims"], both.mean(0), rtol=1e-5)
+    # the other stages never read them, nor does installing shipped weights
+    runner = tiny.runner(sets=EXTRA)
+    assert "detector_frames" not in runner.closure(["human", "train_decoder", "score"])
+    assert "detector_frames" not in tiny.runner(sets=EXTRA + ["train_detector.weights=x.pt"]).closure(["detect"])
+
+
 def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
     bad = tmp_path / "not-a-model.pt"
     bad.write_bytes(b"hello")
