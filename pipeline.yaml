@@ -103,10 +103,12 @@ profiles:
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
-    # 2 free threads, bf16 autocast (amp) on a CPU with AMX: 18-22 s per epoch, 120 epochs in 40 min;
-    # without bf16 units amp trains float32 (channels-last): 34-37 s per epoch, 73 min on an AVX2-only
-    # CPU; zoom against over-fitting (docs/detection.md)
-    train_detector: {epochs: 120, eval_every: 2, zoom: 0.2, amp: true, threads: 2}
+    # 5,000 more frames of other shapes and people for the detector: more data, not more steps
+    detector_frames: {n_train: 5000, shapes_per_category: 34}
+    # 2 free threads, bf16 autocast (amp) on a CPU with AMX: 18-22 s per 157 steps, 18,840 steps in
+    # 40 min; without bf16 units amp trains float32 (channels-last): 34-37 s per 157 steps, 73 min on
+    # an AVX2-only CPU; zoom against over-fitting (docs/detection.md)
+    train_detector: {epochs: 60, extra_frames: true, eval_every: 2, zoom: 0.2, amp: true, threads: 2}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, threads: 2}
     # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
