@@ -738,6 +738,12 @@ class DetectionSet:
     def gt(self) -> dict:
         return {**self.boxes, "category": self.category}
 
+    def joined(self, other: "DetectionSet") -> "DetectionSet":
+        """This set's frames, then the other's (both at the same network input size)."""
+        return DetectionSet(np.concatenate([self.images, other.images]), np.concatenate([self.K_net, other.K_net]),
+                            {k: np.concatenate([self.boxes[k], other.boxes[k]]) for k in self.boxes},
+                            np.concatenate([self.category, other.category]))
+
 
 @dataclass(frozen=True)
 class TrainConfig:

@@ -2,8 +2,8 @@
 
 Reads the dataset's train and val splits (images, K, human and object boxes, category), with
 ``extra_frames`` also the train split of ``detector_frames`` (more frames from another generator
-seed, for the detector only), fits the per-class mean dims and the depth prior on train, trains hoi_pipeline.models.detector's
-Detector from scratch (hoi_pipeline/detection.py: losses, loop) and keeps the state that scores
+seed, for the detector only), fits the per-class mean dims and the depth prior on train, trains
+hoi_pipeline.models.detector's Detector from scratch (hoi_pipeline/detection.py: losses, loop) and keeps the state that scores
 best on val (object + human mean 3D IoU). With ``weights`` set it installs those shipped weights
 instead of training.
 
@@ -111,17 +111,6 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
     return DetectionSet(images, K_net, boxes, np.asarray(g["category"][:n]).astype(np.int64))
 
 
-def concat_sets(a, b):
-    """Two DetectionSets as one, a's frames first."""
-    import numpy as np
-
-    from hoi_pipeline.detection import DetectionSet
-
-    return DetectionSet(np.concatenate([a.images, b.images]), np.concatenate([a.K_net, b.K_net]),
-                        {k: np.concatenate([a.boxes[k], b.boxes[k]]) for k in a.boxes},
-                        np.concatenate([a.category, b.category]))
-
-
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
 
@@ -145,7 +134,7 @@ def run(ctx, p: Params) -> dict:
     train_set = load_split(data, "train", size, p.n_train)
     val_set = load_split(data, "val", size)
     if p.extra_frames:
-        train_set = concat_sets(train_set, load_split(ctx.input("detector_frames"), "train", size))
+        train_set = train_set.joined(load_split(ctx.input("detector_frames"), "train", size))
     if len(train_set) < 2:
         raise MissingInputError("train_detector: the dataset has fewer than 2 training frames; train on a "
                                 "profile with training data, or set train_detector.weights to shipped weights")

@@ -193,4 +193,3 @@ def test_an_optional_stage_runs_only_when_named_or_read(toy):
     assert toy.run() == {"source": 1, "double": 1, "total": 0}
     assert toy.run(sets=["pick.with_total=true"]) == {"source": 0, "double": 0, "total": 1}
     assert toy.run("total", sets=["total.offset=1"]) == {"source": 0, "double": 0, "total": 1}
-
