@@ -9,7 +9,12 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   z_object / z_human (the ratio is what the anchor uses);
 - the object-box centre error (cm) after the BEHAVE alignment - the similarity Procrustes of
   human's body onto the GT body, applied to the object as score applies it - for detect's centre
-  and for the anchored centre (stages.decode.anchor_scale);
+  and for the anchored centre (stages.decode.anchor_scale), and for two references that bound
+  what a better detector can give: the GT centre itself (what the body's own placement error
+  does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
+  ratio (a perfect relative depth);
+- the rotation of that alignment (degrees): the body's orientation error, which moves the object
+  with it by that angle times its distance from the body;
 - the projected centre error of detect's object box (px) and its sideways part at the GT depth.
 
 Run: python bench/anchor.py --profile small [--set train_detector.weights=models/train_detector.pt ...]
@@ -52,13 +57,17 @@ def main() -> None:
 
     scale = anchor_scale(human_centre, det["human/R"][:n], body)
     anchored = centre * scale[:, None]
-    errors = {"detect": [], "anchored": []}
+    z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
+    gt_ratio = centre * (scale * zh * (zg / zhg) / z)[:, None]  # detect's ray, z_body x the GT ratio
+    placements = {"detect": centre, "anchored": anchored, "anchored_gt_ratio": gt_ratio, "gt_centre": gt_centre}
+    errors = {name: [] for name in placements}
+    body_rotation_deg = []
     for i in range(n):
         sim = similarity_procrustes(body[i], gt_body[i])
-        for name, c in (("detect", centre[i]), ("anchored", anchored[i])):
-            errors[name].append(np.linalg.norm(apply_similarity(c[None], sim)[0] - gt_centre[i]) * 100.0)
+        body_rotation_deg.append(np.degrees(np.arccos(np.clip((np.trace(sim.rotation) - 1) / 2, -1.0, 1.0))))
+        for name, c in placements.items():
+            errors[name].append(np.linalg.norm(apply_similarity(c[i][None], sim)[0] - gt_centre[i]) * 100.0)
 
-    z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
     uv = project_points(centre, K)
     uv_gt = project_points(gt_centre, K)
     sideways = np.linalg.norm(centre / z[:, None] * zg[:, None] - gt_centre, axis=1) * 100.0
@@ -67,6 +76,7 @@ def main() -> None:
         "depth_rel_err": {"object": _stats(np.abs(z / zg - 1)), "human": _stats(np.abs(zh / zhg - 1)),
                           "object_over_human": _stats(np.abs((z / zh) / (zg / zhg) - 1))},
         "centre_err_after_body_alignment_cm": {k: _stats(np.asarray(v)) for k, v in errors.items()},
+        "body_alignment_rotation_deg": _stats(np.asarray(body_rotation_deg)),
         "projected_centre_err_px": _stats(np.linalg.norm(uv - uv_gt, axis=1)),
         "sideways_err_cm": _stats(sideways),
         "anchor_scale": _stats(scale),

@@ -10,6 +10,7 @@ whose content hash enters the key): it then validates and copies them rather tha
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,29 @@ def save_checkpoint(path: Path, *, model: str, config: dict, state: dict, histor
     cpu_state = {k: v.detach().cpu() if hasattr(v, "detach") else v for k, v in state.items()}
     torch.save({"format": FORMAT, "model": model, "config": config, "state": cpu_state,
                 "history": history, "data": data}, path)
+
+
+def save_train_state(path: Path, state: dict) -> None:
+    """Write a training loop's resumable state (tensors, numbers, lists, dicts) atomically: a run
+    killed while writing leaves the previous state, never a torn file."""
+    import torch
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_train_state(path: Path | None) -> dict | None:
+    """The state :func:`save_train_state` wrote at ``path``, or None where there is none."""
+    import torch
+
+    if path is None or not Path(path).exists():
+        return None
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - a damaged state is reported with its file, never half-used
+        raise MissingInputError(f"{path}: unreadable training state ({type(e).__name__}: {e}); delete it to "
+                                "train from the start") from e
 
 
 def load_checkpoint(path: Path, model: str | None = None) -> dict:

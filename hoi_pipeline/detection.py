@@ -34,6 +34,7 @@ from typing import Callable
 
 import numpy as np
 
+from hoi_pipeline import checkpoints
 from hoi_pipeline.data.categories import CATEGORIES, CATEGORY_NAMES
 from hoi_pipeline.geometry.boxes import (
     CORNER_SIGNS,
@@ -926,13 +927,17 @@ def _cpu_state(model) -> dict:
 
 
 def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: TrainConfig, generator,
-          device: str = "cpu", log: Callable[[str], None] = print) -> tuple[dict, dict]:
+          device: str = "cpu", log: Callable[[str], None] = print, state_path=None) -> tuple[dict, dict]:
     """Train the detector; keep the state with the best validation score.
 
     Args:
         model: a Detector (moved to ``device``).
         train_set, val_set: the splits; without a val set the last state is kept.
         cfg: optimisation settings; generator: torch.Generator (CPU) for order and augmentation.
+        state_path: where the loop saves its state after every epoch (model, optimiser, generator,
+            best state, history); a state found there is resumed from, which continues the run
+            exactly as if it had not been stopped. The caller keys the path by everything that
+            shapes the run (the stage passes a file in its partial folder, named by its key).
 
     Returns:
         (best state dict on the CPU, history {"epochs": [...], "best_epoch", "best_val",
@@ -959,8 +964,17 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
 
     history: dict = {"epochs": [], "best_epoch": None, "best_val": None, "steps": total_steps}
     best_state, best = None, -math.inf
-    t0, step = time.perf_counter(), 0
-    for epoch in range(cfg.epochs):
+    start, step, elapsed = 0, 0, 0.0
+    resumed = checkpoints.load_train_state(state_path)
+    if resumed is not None:
+        model.load_state_dict(resumed["model"])
+        opt.load_state_dict(resumed["optimizer"])
+        generator.set_state(resumed["generator"])
+        start, step, elapsed = resumed["epoch"], resumed["step"], resumed["seconds"]
+        best_state, best, history = resumed["best_state"], resumed["best"], resumed["history"]
+        log(f"resuming after epoch {start} of {cfg.epochs} ({state_path})")
+    t0 = time.perf_counter()
+    for epoch in range(start, cfg.epochs):
         model.train()
         order = torch.randperm(n, generator=generator).numpy()
         sums: dict[str, float] = {}
@@ -999,6 +1013,11 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                 best, best_state = score, _cpu_state(model)
                 history["best_epoch"], history["best_val"] = epoch + 1, record["val"]
         history["epochs"].append(record)
+        if state_path is not None:
+            checkpoints.save_train_state(state_path, {
+                "epoch": epoch + 1, "step": step, "seconds": elapsed + time.perf_counter() - t0,
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": generator.get_state(),
+                "best_state": best_state, "best": best, "history": history})
         msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s)"
         if "val" in record:
             v = record["val"]
@@ -1008,5 +1027,5 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     if best_state is None:
         best_state = _cpu_state(model)
         history["best_epoch"] = cfg.epochs
-    history["seconds"] = round(time.perf_counter() - t0, 1)
+    history["seconds"] = round(elapsed + time.perf_counter() - t0, 1)
     return best_state, history

@@ -161,7 +161,8 @@ def run(ctx, p: Params) -> dict:
         ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
     ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
             f"{'bf16 autocast' if cfg.amp else 'float32'}")
-    state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log)
+    state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
+                                     state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,
         data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train_set), "val_frames": len(val_set),

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from hoi_pipeline import detection as D
 from hoi_pipeline.data.categories import CATEGORY_NAMES, category_id
+from hoi_pipeline.engine.errors import MissingInputError
 from hoi_pipeline.geometry.boxes import box_corners, rotation_error_deg, virtual_from_metric_depth
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, pixel_rays, project_points
 from hoi_pipeline.models.detector import Detector
@@ -451,6 +452,43 @@ def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     for k in runs[0][0]:
         assert torch.equal(runs[0][0][k], runs[1][0][k]), k
         assert runs[0][0][k].is_contiguous(), k  # trained channels-last, saved NCHW
+
+
+def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
+    """The loop saves its state after every epoch; a run killed after epoch 3 and restarted with
+    the same state file ends with the same weights, losses and best epoch as one run straight
+    through (the state holds the optimiser's moments and the generator that draws the order and
+    the augmentation)."""
+    torch.set_num_threads(1)
+    train_set, val_set = toy_set(16, seed=3), toy_set(8, seed=4)
+    cfg = D.TrainConfig(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
+    straight, straight_hist = D.train(toy_model(train_set), train_set, val_set, cfg,
+                                      torch.Generator().manual_seed(0), log=lambda m: None)
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_epoch_3(message):
+        if message.startswith("epoch 3/"):
+            raise Killed
+
+    path = tmp_path / "train_state.pt"
+    with pytest.raises(Killed):
+        D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
+                log=kill_after_epoch_3, state_path=path)
+    assert path.exists() and not list(tmp_path.glob(".*.tmp"))
+    logged = []
+    # a fresh model and generator: everything the run needs comes from the state file
+    resumed, hist = D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),
+                            log=logged.append, state_path=path)
+    assert logged[0].startswith("resuming after epoch 3 of 5") and len(logged) == 3
+    assert [e["loss"] for e in hist["epochs"]] == [e["loss"] for e in straight_hist["epochs"]]
+    assert hist["best_epoch"] == straight_hist["best_epoch"] and hist["best_val"] == straight_hist["best_val"]
+    for k in straight:
+        assert torch.equal(resumed[k], straight[k]), k
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(MissingInputError, match="train_state.pt: unreadable training state"):
+        D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator(), log=lambda m: None, state_path=path)
 
 
 def test_channels_last_forward_matches_the_default_layout():

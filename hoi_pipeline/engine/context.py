@@ -96,6 +96,14 @@ class StageContext:
             arr.attrs.update(attrs)
         return arr
 
+    def scratch_path(self, name: str) -> Path:
+        """A file for work in progress (a training loop's state to resume from), kept in the
+        partial folder when a run is killed, so that the rerun with the same key finds it, and
+        deleted when the artifact is committed (it is not part of the artifact)."""
+        folder = self.workdir / CHUNKS
+        folder.mkdir(parents=True, exist_ok=True)
+        return folder / name
+
     # --- per-sample work ----------------------------------------------------------------------
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any], *, chunk_size: int = 8,
             write: Callable[[int, list], None] | None = None, desc: str | None = None) -> list | None:

@@ -97,12 +97,16 @@ def test_crash_leaves_no_complete_artifact_and_rerun_resumes_chunks(toy):
         toy.run("source", sets=["source.fail_at=3"])
     source_dir = toy.cache / "source"
     assert [p.name for p in source_dir.iterdir() if not p.name.startswith(".")] == []  # no artifact, no current
-    assert len(list(source_dir.glob(".partial-*"))) == 1
+    partial = list(source_dir.glob(".partial-*"))
+    assert len(partial) == 1 and (partial[0] / ".chunks" / "progress.txt").exists()  # the stage's scratch is kept
     assert toy.items("source") == 4  # items 0..3 were called; 3 raised
+    assert count("source.resumed", toy.counters) == 0
 
     assert toy.run("source") == {"source": 1, "double": 0, "total": 0}
     assert toy.items("source") == 4 + 4  # only chunks 1 and 2 (items 2..5) ran again
+    assert count("source.resumed", toy.counters) == 1  # the rerun found the scratch file
     assert list(source_dir.glob(".partial-*")) == []
+    assert not list(source_dir.rglob("progress.txt"))  # and the committed artifact does not hold it
     manifest = json.loads(next(p for p in source_dir.iterdir() if p.is_dir() and not p.name.startswith(".")).joinpath("manifest.json").read_text())
     assert manifest["summary"] == {"n": 6, "sum": float(sum(i * i for i in range(6)))}
 

@@ -54,6 +54,10 @@ def square(i: int, scale: float, fail_at: int, sleep: float) -> float:
 
 def run(ctx, p: Params) -> dict:
     _count("source.runs")
+    scratch = ctx.scratch_path("progress.txt")  # as a training loop keeps its state to resume from
+    if scratch.exists():
+        _count("source.resumed")
+    scratch.write_text("started")
     values = ctx.array("values", shape=(p.n,), dtype="float64", chunks=(2,), attrs={"units": "1"})
 
     def write(start: int, results: list) -> None:
