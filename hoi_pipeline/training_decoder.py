@@ -32,6 +32,8 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from hoi_pipeline import checkpoints
+
 MODEL = "HOICodeModel"
 
 
@@ -294,7 +296,7 @@ def free_run(model, data: DecoderData, order_kind: str, device: str, majority: i
 
 def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config: DecoderTrainConfig,
                   device: str = "cpu", log: Callable[[str], None] = print,
-                  free_run_max: int = 0) -> tuple[dict, dict]:
+                  free_run_max: int = 0, state_path=None) -> tuple[dict, dict]:
     """Train a HOICodeModel with teacher forcing; keep the weights of the best validation CE.
 
     Args:
@@ -303,6 +305,9 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
         config: :class:`DecoderTrainConfig`.
         device: 'cpu' or 'cuda[:i]' (hoi_pipeline.checkpoints.pick_device chooses).
         log: progress lines.
+        state_path: where the loop saves its state after every evaluation (model, optimiser,
+            generator, dropout RNG, batch order, best weights, history); a state found there is
+            resumed from, exactly as if the run had not been stopped (the caller keys the path).
 
     Returns:
         (checkpoint, history): checkpoint = {"config": model_cfg, "state": CPU state dict of the
@@ -377,9 +382,18 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
             log(f"step {step}: val CE {ev['ce']:.4f}, val accuracy {ev['accuracy']:.3f}, "
                 f"train CE {tr['ce']:.4f}{cell}{tag}")
 
-        t0 = time.perf_counter()
-        running = []
-        for step in range(config.steps):
+        running, first, elapsed = [], 0, 0.0
+        resumed = checkpoints.load_train_state(state_path)
+        if resumed is not None:
+            model.load_state_dict(resumed["model"])
+            opt.load_state_dict(resumed["optimizer"])
+            gen.set_state(resumed["generator"])
+            torch.set_rng_state(resumed["dropout_rng"])
+            first, elapsed, perm, cursor = resumed["step"], resumed["seconds"], resumed["perm"], resumed["cursor"]
+            running, hist, best = resumed["running"], resumed["history"], resumed["best"]
+            log(f"resuming after step {first} of {config.steps} ({state_path})")
+        t0 = time.perf_counter() - elapsed
+        for step in range(first, config.steps):
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             b = min(config.batch_size, n)
@@ -411,6 +425,12 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                 log(f"step {step}: loss {mean:.4f}, lr {lr_at(step):.2e}, {time.perf_counter() - t0:.0f} s")
             if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
                 validate(step + 1)
+                if state_path is not None:
+                    checkpoints.save_train_state(state_path, {
+                        "step": step + 1, "seconds": time.perf_counter() - t0, "model": model.state_dict(),
+                        "optimizer": opt.state_dict(), "generator": gen.get_state(),
+                        "dropout_rng": torch.get_rng_state(), "perm": perm, "cursor": cursor, "running": running,
+                        "history": hist, "best": best})
         validate(config.steps)
     if best["state"] is None:
         best.update(step=config.steps, state={kk: v.detach().cpu() for kk, v in model.state_dict().items()})

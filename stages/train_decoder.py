@@ -191,7 +191,8 @@ def run(ctx, p: Params) -> dict:
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
     t0 = time.perf_counter()
-    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log, free_run_max=p.free_run_max)
+    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log, free_run_max=p.free_run_max,
+                                   state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     seconds = time.perf_counter() - t0
     n_params = sum(v.numel() for v in ckpt["state"].values())
     data_rec = {"dataset_key": ctx.input_dir("dataset").name, "encode_key": ctx.input_dir("encode").name,

@@ -149,7 +149,7 @@ def run(ctx, p: Params) -> dict:
     body = get_body(device) if p.body_batch > 0 or val is not None else None
     ctx.log(f"training on {len(train)} frames ({0 if val is None else len(val)} val) at {p.input_size} px on {device}")
     result = fitting.train_regressor(model, train, val, cfg, torch.Generator().manual_seed(p.seed), device=device,
-                                     body=body, log=ctx.log)
+                                     body=body, log=ctx.log, state_path=ctx.scratch_path("train_state.pt"))
     history = {"loss": result.history["loss"], "val_step": result.history["val_step"], "val": result.history["val"],
                "best_step": result.best_step, "best_val": result.best_val, "seconds": result.seconds}
     crop = {"size": p.input_size, "margin": p.crop_margin, "source": p.crop_source}

@@ -6,7 +6,8 @@ hoi_pipeline/models/pvqvae.py). With ``weights`` set it installs those shipped w
 instead (checked against the grids' resolution and tau). On the GPU when one is present.
 
 A killed run resumes: the full training state is saved every ``save_every`` steps to
-``resume.pt`` in the partial artifact and picked up by the rerun (removed at the end).
+``resume.pt`` in the partial folder's scratch (``ctx.scratch_path``) and picked up by the rerun;
+it is deleted when the artifact is committed.
 
 Artifact:
 
@@ -152,17 +153,12 @@ def run(ctx, p: Params) -> dict:
     ctx.log(f"training on {len(train_rows)} shapes, validating on {len(grids_val)}, R={resolution}, "
             f"k={p.cells}, N={p.n_codes}, D={p.code_dim}, {p.steps} steps, device {device}")
 
-    resume_path = ctx.output_path(RESUME)
-    resume = torch.load(resume_path, map_location="cpu", weights_only=False) if resume_path.exists() else None
-
-    def save(state: dict) -> None:
-        tmp = resume_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        tmp.replace(resume_path)
-
+    resume_path = ctx.scratch_path(RESUME)  # kept if the run is killed, deleted at commit
+    resume = checkpoints.load_train_state(resume_path)
     t0 = time.perf_counter()
-    ckpt, hist = shape_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log,
-                                         resume=resume, save=save, save_every=p.save_every)
+    ckpt, hist = shape_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log, resume=resume,
+                                         save=lambda state: checkpoints.save_train_state(resume_path, state),
+                                         save_every=p.save_every)
     seconds = time.perf_counter() - t0
     history = {k: v.tolist() for k, v in hist.items()}
     data = {"sdf_key": ctx.input_dir("sdf").name, "resolution": resolution, "padding": padding, "tau": tau,
@@ -172,8 +168,6 @@ def run(ctx, p: Params) -> dict:
     checkpoints.save_checkpoint(path, model=MODEL, config=ckpt["config"], state=ckpt["state"],
                                 history=history, data=data)
     _write_history(ctx, history)
-    if resume_path.exists():
-        resume_path.unlink()
     steps_run = p.steps - (int(resume["step"]) if resume else 0)
     val_used = history["val_used"][-1] if history["val_used"] else None
     return {"train_shapes": int(len(train_rows)), "val_shapes": int(len(grids_val)), "device": device,

@@ -75,6 +75,40 @@ def test_training_is_seeded(trained):
         assert torch.equal(v, ckpt2["state"][k]), k
 
 
+def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
+    """Random order and dropout draw from two RNGs (the order generator, torch's global one for
+    dropout); both are in the state saved at every evaluation, with the batch order, so a run
+    killed at step 20's validation restarts after step 10 and ends as one run straight through."""
+    torch.set_num_threads(1)
+    model_cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.1,
+                               token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
+                               input_size=(32, 24))
+    cfg = T.DecoderTrainConfig(steps=30, batch_size=8, order="random", lr=3e-3, warmup=5, eval_every=10, log_every=5,
+                               seed=3)
+    train, val = _data(12, 0), _data(8, 1)
+    straight, straight_hist = T.train_decoder(train, val, model_cfg, cfg, log=lambda s: None)
+
+    class Killed(Exception):
+        pass
+
+    def kill_at_step_20(message):
+        if message.startswith("step 20: val"):
+            raise Killed
+
+    path = tmp_path / "train_state.pt"
+    with pytest.raises(Killed):
+        T.train_decoder(train, val, model_cfg, cfg, log=kill_at_step_20, state_path=path)
+    torch.manual_seed(99)  # the global RNG outside the run does not matter either
+    logged = []
+    resumed, hist = T.train_decoder(train, val, model_cfg, cfg, log=logged.append, state_path=path)
+    assert logged[0].startswith("resuming after step 10 of 30")
+    for key in ("step", "loss", "eval_step", "val_ce", "train_ce"):
+        assert hist[key] == straight_hist[key], key
+    assert resumed["best_step"] == straight["best_step"]
+    for k, v in straight["state"].items():
+        assert torch.equal(resumed["state"][k], v), k
+
+
 def test_random_order_trains_too_and_the_image_matters():
     torch.set_num_threads(1)
     cfg = T.DecoderTrainConfig(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, order="random", seed=0)

@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hoi_pipeline import checkpoints
 from hoi_pipeline.geometry.boxes import box_corners, ray_rotation
 from hoi_pipeline.geometry.camera import project_points
 from hoi_pipeline.geometry.rotation import mean_rotation
@@ -765,7 +766,7 @@ class TrainResult:
 
 
 def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig, generator, device: str = "cpu",
-                    body=None, log: Callable[[str], None] = print) -> TrainResult:
+                    body=None, log: Callable[[str], None] = print, state_path=None) -> TrainResult:
     """Train ``model`` (a HumanRegressor) on ``train``; keep the state best on ``val``.
 
     Adam with cosine decay from cfg.lr to cfg.lr_end over cfg.steps; batches, jitter, flips and
@@ -778,6 +779,10 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
     after every step; BatchNorm statistics copied from the live model) is what is validated and
     kept. It smooths the last steps' noise; on the small profile with d = 0.999 it trailed the
     plain weights at every validation (docs/human.md), so it is off by default.
+
+    With ``state_path`` the loop saves its state there every cfg.eval_every steps (models,
+    optimiser, generator, best state, history), and resumes from a state found there, exactly as
+    if it had not been stopped; the caller keys the path by the run's settings.
     """
     import copy
 
@@ -790,10 +795,21 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
     size = model.input_size
     history: dict[str, list] = {"step": [], "loss": [], "val_step": [], "val": []}
     best = (math.inf, -1, copy.deepcopy(kept.state_dict()))
-    start = time.perf_counter()
     running: dict[str, float] = {}
+    first, elapsed = 0, 0.0
+    resumed = checkpoints.load_train_state(state_path)
+    if resumed is not None:
+        model.load_state_dict(resumed["model"])
+        if ema is not None:
+            ema.load_state_dict(resumed["ema"])
+        opt.load_state_dict(resumed["optimizer"])
+        generator.set_state(resumed["generator"])
+        first, elapsed, history, running = resumed["step"], resumed["seconds"], resumed["history"], resumed["running"]
+        best = (resumed["best_val"], resumed["best_step"], resumed["best_state"])
+        log(f"resuming after step {first} of {cfg.steps} ({state_path})")
+    start = time.perf_counter()
     mirror = mirror_maps(body) if cfg.flip else None
-    for step in range(cfg.steps):
+    for step in range(first, cfg.steps):
         model.train()
         for g in opt.param_groups:
             g["lr"] = cfg.lr_end + 0.5 * (cfg.lr - cfg.lr_end) * (1 + math.cos(math.pi * step / max(cfg.steps - 1, 1)))
@@ -816,7 +832,7 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         if (step + 1) % cfg.log_every == 0:
             avg = " ".join(f"{k} {v / cfg.log_every:.4f}" for k, v in running.items())
             log(f"step {step + 1}/{cfg.steps} loss {np.mean(history['loss'][-cfg.log_every:]):.4f} ({avg}) "
-                f"{(time.perf_counter() - start) / (step + 1):.3f} s/step")
+                f"{(elapsed + time.perf_counter() - start) / (step + 1):.3f} s/step")
             running = {}
         if val is not None and len(val) and ((step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps):
             score = evaluate_regressor(kept, val, cfg, device, body)
@@ -825,10 +841,16 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
             log(f"val @ {step + 1}: {score:.3f}" + (" (best)" if score < best[0] else ""))
             if score < best[0]:
                 best = (score, step + 1, copy.deepcopy(kept.state_dict()))
+        if state_path is not None and (step + 1) % cfg.eval_every == 0:
+            checkpoints.save_train_state(state_path, {
+                "step": step + 1, "seconds": elapsed + time.perf_counter() - start, "model": model.state_dict(),
+                "ema": None if ema is None else ema.state_dict(), "optimizer": opt.state_dict(),
+                "generator": generator.get_state(), "history": history, "running": running,
+                "best_val": best[0], "best_step": best[1], "best_state": best[2]})
     if val is None or not len(val):
         best = (float("nan"), cfg.steps, copy.deepcopy(kept.state_dict()))
     return TrainResult(best_state=best[2], best_step=best[1], best_val=best[0], history=history,
-                       seconds=time.perf_counter() - start)
+                       seconds=elapsed + time.perf_counter() - start)
 
 
 def _ema_update(ema, model, decay: float) -> None:

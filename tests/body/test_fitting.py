@@ -265,6 +265,41 @@ def test_training_is_seeded():
     assert losses[0] == losses[1]
 
 
+def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
+    """The state saved every eval_every steps (models, EMA, optimiser, generator, best, history)
+    lets a run killed at step 4's validation restart after step 2 and end as one run straight through."""
+    from hoi_pipeline.models.human_regressor import HumanRegressor
+
+    data = _toy_crop_set(6, 32, np.random.default_rng(8))
+    cfg = F.TrainConfig(steps=6, batch_size=4, body_batch=0, log_every=1000, eval_every=2, ema=0.9)
+
+    def run(log, generator_seed=3, state_path=None):
+        torch.manual_seed(0)
+        model = HumanRegressor(input_size=32, width=8, hidden=32)
+        return F.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(generator_seed), log=log,
+                                 state_path=state_path)
+
+    straight = run(lambda s: None)
+
+    class Killed(Exception):
+        pass
+
+    def kill_at_step_4(message):
+        if message.startswith("val @ 4"):
+            raise Killed
+
+    path = tmp_path / "train_state.pt"
+    with pytest.raises(Killed):
+        run(kill_at_step_4, state_path=path)
+    logged = []
+    resumed = run(logged.append, generator_seed=99, state_path=path)  # the generator comes from the state
+    assert logged[0].startswith("resuming after step 2 of 6")
+    assert resumed.history == straight.history
+    assert (resumed.best_step, resumed.best_val) == (straight.best_step, straight.best_val)
+    for k, v in straight.best_state.items():
+        assert torch.equal(resumed.best_state[k], v), k
+
+
 def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     from hoi_pipeline.models.human_regressor import HumanRegressor
 

@@ -160,7 +160,7 @@ def test_train_pvqvae_checkpoint_and_history(project):
     loss = np.asarray(h["history/recon"][:])
     assert loss[-1] < loss[0]
     assert h["history/val_iou"].shape[0] >= 1
-    assert not (project.folder("train_pvqvae") / "resume.pt").exists()
+    assert not list(project.folder("train_pvqvae").rglob("resume.pt"))  # the scratch state went at commit
 
 
 def test_encode_codes_metrics_and_summary(project):
