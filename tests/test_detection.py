@@ -12,6 +12,7 @@ from hoi_pipeline.engine.errors import MissingInputError
 from hoi_pipeline.geometry.boxes import box_corners, rotation_error_deg, virtual_from_metric_depth
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, pixel_rays, project_points
 from hoi_pipeline.models.detector import Detector
+from tests.interrupt import kill_at
 
 W, H = 64, 48
 UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # box z up in an OpenCV camera
@@ -464,19 +465,9 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
     cfg = D.TrainConfig(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
     straight, straight_hist = D.train(toy_model(train_set), train_set, val_set, cfg,
                                       torch.Generator().manual_seed(0), log=lambda m: None)
-
-    class Killed(Exception):
-        pass
-
-    def kill_after_epoch_3(message):
-        if message.startswith("epoch 3/"):
-            raise Killed
-
     path = tmp_path / "train_state.pt"
-    with pytest.raises(Killed):
-        D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
-                log=kill_after_epoch_3, state_path=path)
-    assert path.exists() and not list(tmp_path.glob(".*.tmp"))
+    kill_at(lambda log: D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
+                                log=log, state_path=path), "epoch 3/", path)
     logged = []
     # a fresh model and generator: everything the run needs comes from the state file
     resumed, hist = D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),

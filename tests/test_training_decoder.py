@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from hoi_pipeline import training_decoder as T
+from tests.interrupt import kill_at
 
 K_CELLS, N_CODES, J = 4, 8, 3
 
@@ -87,17 +88,8 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
                                seed=3)
     train, val = _data(12, 0), _data(8, 1)
     straight, straight_hist = T.train_decoder(train, val, model_cfg, cfg, log=lambda s: None)
-
-    class Killed(Exception):
-        pass
-
-    def kill_at_step_20(message):
-        if message.startswith("step 20: val"):
-            raise Killed
-
     path = tmp_path / "train_state.pt"
-    with pytest.raises(Killed):
-        T.train_decoder(train, val, model_cfg, cfg, log=kill_at_step_20, state_path=path)
+    kill_at(lambda log: T.train_decoder(train, val, model_cfg, cfg, log=log, state_path=path), "step 20: val", path)
     torch.manual_seed(99)  # the global RNG outside the run does not matter either
     logged = []
     resumed, hist = T.train_decoder(train, val, model_cfg, cfg, log=logged.append, state_path=path)

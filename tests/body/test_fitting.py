@@ -7,6 +7,7 @@ import torch
 from hoi_pipeline.body import fitting as F
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, intrinsics_matrix, look_at, project_points
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, geodesic_angle
+from tests.interrupt import kill_at
 
 K320 = behave_k1_intrinsics(320, 240)
 
@@ -280,17 +281,8 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
                                  state_path=state_path)
 
     straight = run(lambda s: None)
-
-    class Killed(Exception):
-        pass
-
-    def kill_at_step_4(message):
-        if message.startswith("val @ 4"):
-            raise Killed
-
     path = tmp_path / "train_state.pt"
-    with pytest.raises(Killed):
-        run(kill_at_step_4, state_path=path)
+    kill_at(lambda log: run(log, state_path=path), "val @ 4", path)
     logged = []
     resumed = run(logged.append, generator_seed=99, state_path=path)  # the generator comes from the state
     assert logged[0].startswith("resuming after step 2 of 6")
