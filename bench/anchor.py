@@ -12,7 +12,8 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   and for the anchored centre (stages.decode.anchor_scale), and for two references that bound
   what a better detector can give: the GT centre itself (what the body's own placement error
   does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
-  ratio (a perfect relative depth);
+  ratio (a perfect relative depth), and the GT centre scaled about the camera into the body's
+  depth (a perfect detector: what is left is the body's own orientation and pose error);
 - the rotation of that alignment (degrees): the body's orientation error, which moves the object
   with it by that angle times its distance from the body;
 - the projected centre error of detect's object box (px) and its sideways part at the GT depth.
@@ -59,7 +60,9 @@ def main() -> None:
     anchored = centre * scale[:, None]
     z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
     gt_ratio = centre * (scale * zh * (zg / zhg) / z)[:, None]  # detect's ray, z_body x the GT ratio
-    placements = {"detect": centre, "anchored": anchored, "anchored_gt_ratio": gt_ratio, "gt_centre": gt_centre}
+    gt_at_body_depth = gt_centre * (scale * zh / zhg)[:, None]  # the GT object where the body's depth puts it
+    placements = {"detect": centre, "anchored": anchored, "anchored_gt_ratio": gt_ratio,
+                  "gt_at_body_depth": gt_at_body_depth, "gt_centre": gt_centre}
     errors = {name: [] for name in placements}
     body_rotation_deg = []
     for i in range(n):
