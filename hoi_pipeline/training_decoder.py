@@ -308,6 +308,8 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
         state_path: where the loop saves its state after every evaluation (model, optimiser,
             generator, dropout RNG, batch order, best weights, history); a state found there is
             resumed from, exactly as if the run had not been stopped (the caller keys the path).
+            Exact on the CPU; on a GPU dropout draws from the CUDA generator, which is not saved,
+            so a resumed GPU run continues with other dropout masks.
 
     Returns:
         (checkpoint, history): checkpoint = {"config": model_cfg, "state": CPU state dict of the
