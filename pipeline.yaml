@@ -8,12 +8,13 @@ stages:
     module: stages.dataset
     description: Synthetic HOI frames (Anny bodies + procedural objects, ray-cast) or BEHAVE, per split, and the shapes table.
     outputs: [shapes, train, val, test]
-  # More training frames for the detector alone (the scale it must read from the body improves
-  # with data, docs/detection.md): the dataset stage with another seed, so other shapes and people.
-  # Read only when train_detector.extra_frames is on; the other stages never see these frames.
+  # More training frames for the detector (the scale it must read from the body improves with
+  # data, docs/detection.md) and, optionally, the body regressor: the dataset stage with another
+  # seed, so other shapes and people. Read only when train_detector.extra_frames or
+  # train_human.extra_frames is on; no other stage sees these frames.
   detector_frames:
     module: stages.dataset
-    description: Extra synthetic training frames (another seed), read by train_detector with extra_frames only.
+    description: Extra synthetic training frames (another seed), read by train_detector and train_human with extra_frames only.
     optional: true
     params: {seed: 1, n_val: 0, n_test: 0}
     outputs: [shapes, train, val, test]
@@ -45,7 +46,7 @@ stages:
   train_human:
     module: stages.train_human
     description: Train the body regressor (Anny pose, phenotypes, weak-perspective camera).
-    inputs: [dataset]
+    inputs: [dataset, detector_frames]  # detector_frames: read for extra_frames only (inputs_used)
     outputs: [model.pt]
   human:
     module: stages.human

@@ -1,5 +1,8 @@
 """Stage `train_human`: train the body regressor on the dataset's synthetic frames.
 
+With ``extra_frames`` it also trains on the train split of ``detector_frames`` (frames of other
+people and shapes from another generator seed); validation stays on the dataset's val split.
+
 From each training frame's person crop (a perspective crop around the human 3D box's projection
 or the person mask's bounding box; hoi_pipeline/body/fitting.py) the HumanRegressor
 (hoi_pipeline/models/human_regressor.py) learns the Anny root rotation in the crop camera's
@@ -36,6 +39,8 @@ class Params:
     seed: int = 0
     weights: str = param("", path=True, help="shipped HumanRegressor checkpoint to install instead of training")
     n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
+    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
+                               "(frames of other people and shapes from another generator seed)")
     val_frames: int = param(200, help="validate on at most this many val frames")
     input_size: int = param(96, help="crop side in pixels (a multiple of 8 x stem_stride)")
     crop_margin: float = param(1.2, help="crop side = margin x the larger side of the person's extent")
@@ -77,6 +82,11 @@ def _check(p: Params) -> None:
         raise ConfigError(f"train_human.input_size: {p.input_size} is not a multiple of 8 x stem_stride ({p.stem_stride})")
     if p.steps < 1 or p.batch_size < 2 or p.crop_margin <= 0 or p.crop_headroom < 1:
         raise ConfigError("train_human: steps >= 1, batch_size >= 2, crop_margin > 0 and crop_headroom >= 1 needed")
+
+
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """detector_frames is read only to train with extra_frames, not to install shipped weights."""
+    return ("dataset", "detector_frames") if p.extra_frames and not p.weights else ("dataset",)
 
 
 FIELDS = ("image", "K", "R_cw", "t_cw", "human_mask", "human_box_center", "human_box_dims", "human_box_R",
@@ -129,6 +139,9 @@ def run(ctx, p: Params) -> dict:
     device = checkpoints.pick_device(p.device)
     data = ctx.input("dataset")
     train = load_crop_set(data, "train", p, p.n_train)
+    if p.extra_frames:
+        parts = [s for s in (train, load_crop_set(ctx.input("detector_frames"), "train", p)) if s is not None]
+        train = fitting.concat_crop_sets(parts) if parts else None
     if train is None or len(train) < 2:
         raise MissingInputError("train_human: the dataset has fewer than 2 training frames; train on a profile "
                                 "with training data, or set train_human.weights to shipped weights")
@@ -156,7 +169,8 @@ def run(ctx, p: Params) -> dict:
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=result.best_state, history=history,
         data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train),
-              "val_frames": 0 if val is None else len(val), "crop": crop})
+              "val_frames": 0 if val is None else len(val), "crop": crop,
+              **({"detector_frames": ctx.input_dir("detector_frames").name} if p.extra_frames else {})})
     last = result.history["loss"][-max(1, min(50, p.steps)):]
     return {"train_frames": len(train), "val_frames": 0 if val is None else len(val), "steps": p.steps,
             "best_step": result.best_step, "val_mpjpe_cm": None if not np.isfinite(result.best_val) else round(result.best_val, 3),

@@ -42,6 +42,24 @@ def test_train_human_checkpoint_records_model_history_and_crop(tiny, humans):
     assert s["val_mpjpe_cm"] == pytest.approx(h["best_val"], abs=1e-3)
 
 
+EXTRA = ["train_human.extra_frames=true", "detector_frames.n_train=6", "detector_frames.shapes_per_category=1",
+         "detector_frames.image_width=128", "detector_frames.image_height=96"]
+
+
+def test_extra_frames_join_the_regressors_training_split(tiny, humans):
+    tiny.run("train_human", sets=EXTRA)
+    manifest = _manifest(tiny, "train_human", sets=EXTRA)
+    assert manifest["summary"]["train_frames"] == 20 + 6 and manifest["summary"]["val_frames"] == 4
+    assert set(manifest["inputs"]) == {"dataset", "detector_frames"}
+    ckpt = checkpoints.load_checkpoint(_folder(tiny, "train_human", sets=EXTRA) / "model.pt", "HumanRegressor")
+    assert ckpt["data"]["detector_frames"] == manifest["inputs"]["detector_frames"]["key"][:16]
+    assert ckpt["data"]["train_frames"] == 26
+    # off (the default) or installing shipped weights, the frames are not made, and the key is the one before
+    assert "detector_frames" not in tiny.runner().closure(["human"])
+    assert "detector_frames" not in tiny.runner(sets=EXTRA + ["train_human.weights=x.pt"]).closure(["train_human"])
+    assert "detector_frames" not in _manifest(tiny, "train_human")["inputs"]
+
+
 def test_human_writes_the_body_per_image_and_scores_it(tiny, humans):
     from hoi_pipeline.geometry.camera import project_points
 
