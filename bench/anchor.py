@@ -9,7 +9,7 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   z_object / z_human (the ratio is what the anchor uses);
 - the object-box centre error (cm) after the BEHAVE alignment - the similarity Procrustes of
   human's body onto the GT body, applied to the object as score applies it - for detect's centre
-  and for the anchored centre (stages.decode.anchor_scale), and for two references that bound
+  and for the anchored centre (stages.decode.anchor_scale), and for three references that bound
   what a better detector can give: the GT centre itself (what the body's own placement error
   does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
   ratio (a perfect relative depth), and the GT centre scaled about the camera into the body's

@@ -54,7 +54,7 @@ def test_extra_frames_join_the_regressors_training_split(tiny, humans):
     ckpt = checkpoints.load_checkpoint(_folder(tiny, "train_human", sets=EXTRA) / "model.pt", "HumanRegressor")
     assert ckpt["data"]["detector_frames"] == manifest["inputs"]["detector_frames"]["key"][:16]
     assert ckpt["data"]["train_frames"] == 26
-    # off (the default) or installing shipped weights, the frames are not made, and the key is the one before
+    # off (the default) or installing shipped weights, the frames are neither made nor an input of the key
     assert "detector_frames" not in tiny.runner().closure(["human"])
     assert "detector_frames" not in tiny.runner(sets=EXTRA + ["train_human.weights=x.pt"]).closure(["train_human"])
     assert "detector_frames" not in _manifest(tiny, "train_human")["inputs"]
