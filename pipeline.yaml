@@ -104,14 +104,16 @@ profiles:
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
-    # 5,000 more frames of other shapes and people for the detector: more data, not more steps
-    detector_frames: {n_train: 5000, shapes_per_category: 34}
-    # 2 free threads, bf16 autocast (amp) on a CPU with AMX: 18-22 s per 157 steps, 18,840 steps in
-    # 40 min; without bf16 units amp trains float32 (channels-last): 34-37 s per 157 steps, 73 min on
-    # an AVX2-only CPU; zoom against over-fitting (docs/detection.md)
-    train_detector: {epochs: 60, extra_frames: true, eval_every: 2, zoom: 0.2, amp: true, threads: 2}
+    # 20,000 more frames of other shapes and people (about 66 min to generate), for the detector and
+    # the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
+    detector_frames: {n_train: 20000, shapes_per_category: 136}
+    # 24 epochs of 782 steps: 18,768 steps, as 60 epochs of 10,000 frames. 2 free threads, bf16
+    # autocast (amp) on a CPU with AMX: 0.11-0.14 s/step, 40 min (measured on 10,000 frames); without
+    # bf16 units amp trains float32 (channels-last): 0.30-0.39 s/step, 113 min measured on this
+    # AVX2-only CPU; zoom against over-fitting (docs/detection.md)
+    train_detector: {epochs: 24, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min (docs/human.md)
-    train_human: {steps: 20000, eval_every: 500, threads: 2}
+    train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
     # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
     # many cells empty; mesh keeps the consensus sample, leaning to the fuller (docs/reconstruction.md)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0}
