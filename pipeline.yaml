@@ -107,11 +107,11 @@ profiles:
     # 20,000 more frames of other shapes and people (about 66 min to generate), for the detector and
     # the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
     detector_frames: {n_train: 20000, shapes_per_category: 136}
-    # 24 epochs of 782 steps: 18,768 steps, as 60 epochs of 10,000 frames. 2 free threads, bf16
-    # autocast (amp) on a CPU with AMX: 0.11-0.14 s/step, 40 min (measured with 5,000 frames); without
-    # bf16 units amp trains float32 (channels-last): 0.23-0.39 s/step, 73-113 min measured on
-    # AVX2-only CPUs; zoom against over-fitting (docs/detection.md)
-    train_detector: {epochs: 24, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
+    # 33 epochs of 782 steps: 25,806 steps. 2 free threads, bf16 autocast (amp) on a CPU with AMX:
+    # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; without bf16 units amp trains
+    # float32 (channels-last): 0.21-0.23 s/step, 98.7 min measured on an AVX2-only CPU; zoom
+    # against over-fitting (docs/detection.md)
+    train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
