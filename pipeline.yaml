@@ -109,8 +109,8 @@ profiles:
     detector_frames: {n_train: 20000, shapes_per_category: 136}
     # 33 epochs of 782 steps: 25,806 steps. 2 free threads, bf16 autocast (amp) on a CPU with AMX:
     # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; without bf16 units amp trains
-    # float32 (channels-last): 0.21-0.23 s/step, 98.7 min measured on an AVX2-only CPU; zoom
-    # against over-fitting (docs/detection.md)
+    # float32 (channels-last): 0.228 s/step, 98.7 min measured on an AVX2-only CPU (other AVX2-only
+    # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
     train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
