@@ -9,7 +9,9 @@ every downstream stage fresh, as in DVC.
 Only the inputs a stage reads with its params count: a stage module may define
 ``inputs_used(p) -> tuple[str, ...]``, a subset of its pipeline.yaml inputs (decode with GT boxes
 reads neither detect nor human), so that retraining the detector leaves GT-box experiments
-fresh. Without it every declared input is used.
+fresh. Without it every declared input is used. Likewise ``params_unused(p) -> tuple[str, ...]``
+names params that these params make the stage not read (decode's anchor_shift with GT boxes):
+they stay out of the key, so changing them reruns nothing.
 """
 
 from __future__ import annotations
@@ -105,13 +107,25 @@ class Runner:
                 todo.extend(self.used_inputs(name))
         return [n for n in self.pipeline.stages if n in needed]
 
+    def unused_params(self, name: str) -> set[str]:
+        """The params the stage does not read with these params (its ``params_unused``)."""
+        p = self.params[name]
+        chooser = getattr(self.pipeline.stages[name].module, "params_unused", None)
+        unused = set(chooser(p)) if chooser is not None else set()
+        unknown = unused - {f.name for f in dataclasses.fields(p)}
+        if unknown:
+            raise PipelineError(f"stage '{name}': params_unused names {', '.join(sorted(unknown))}, which its "
+                                "Params does not have")
+        return unused
+
     def key_material(self, name: str, upstream_hashes: dict[str, str]) -> dict:
         spec = self.pipeline.stages[name]
         p = self.params[name]
+        unused = self.unused_params(name)
         hashed, external = {}, {}
         for f in dataclasses.fields(p):
             value = getattr(p, f.name)
-            if not in_key(f, value):
+            if not in_key(f, value) or f.name in unused:
                 continue
             hashed[f.name] = list(value) if isinstance(value, tuple) else value
             if is_path(f) and value:

@@ -181,13 +181,32 @@ def test_an_input_the_params_do_not_read_neither_runs_nor_enters_the_key(toy):
     # with it: total runs first, enters the key, and a change of it reruns pick
     toy.logs.clear()
     assert run_pick("pick.with_total=true") == (1, 1)
-    assert any("pick: running (param with_total: false -> true; input total now read)" in line for line in toy.logs)
+    assert any("pick: running (param total_weight: null -> 1.0; param with_total: false -> true; input total now read)" in line for line in toy.logs)
     assert run_pick("pick.with_total=true", "total.offset=1") == (1, 1)
     assert run_pick("pick.with_total=true", "total.offset=1") == (0, 0)
     with pytest.raises(MissingInputError, match="'pick' reads 'total', which is not among its inputs"):
         run_pick("pick.peek=true")
     with pytest.raises(PipelineError, match="inputs_used names source"):
         toy.runner(["pick.undeclared=true"]).run(["pick"])
+
+
+def test_a_param_the_params_make_unused_stays_out_of_the_key(toy):
+    toy.yaml.write_text(toy.yaml.read_text().replace("profiles:", PICK.lstrip("\n") + "profiles:"))
+
+    def pick_runs(*sets):
+        before = count("pick.runs", toy.counters)
+        toy.runner(sets).run(["pick"])
+        return count("pick.runs", toy.counters) - before
+
+    assert pick_runs() == 1
+    assert pick_runs("pick.total_weight=2") == 0  # not read without the total: the same key
+    manifest = json.loads(next((toy.cache / "pick").glob("*/manifest.json")).read_text())
+    assert "total_weight" not in manifest["key_material"]["params"]
+    assert pick_runs("pick.with_total=true") == 1
+    assert pick_runs("pick.with_total=true", "pick.total_weight=2") == 1  # read now: a new key
+    assert pick_runs("pick.with_total=true", "pick.total_weight=2") == 0
+    with pytest.raises(PipelineError, match="params_unused names no_such_param"):
+        toy.runner(["pick.unknown_param=true"]).run(["pick"])
 
 
 def test_an_optional_stage_runs_only_when_named_or_read(toy):
