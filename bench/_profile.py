@@ -43,3 +43,10 @@ def artifact_folders(profile: str, stages: list[str], sets: tuple[str, ...] | li
             raise SystemExit(f"{stage}: no artifact for profile {profile} ({state.status}: {state.reason}); run it first")
         folders[stage] = folder
     return folders
+
+
+def stage_params(profile: str, stage: str, sets: tuple[str, ...] | list[str] = ()):
+    """The Params a stage of ``profile`` runs with, after the ``sets`` overrides."""
+    from hoi_pipeline.engine.config import load_pipeline, resolve_params
+
+    return resolve_params(load_pipeline(REPO / "pipeline.yaml"), profile=profile, sets=list(sets))[stage]

@@ -1,5 +1,6 @@
 """Benchmark: where detect's object boxes sit relative to the reconstructed body, with and without
-decode's body anchor (decode.anchor=human), on a profile's test split. One run, no training.
+decode's body anchor (decode.anchor=human), on one split of a profile (``--split``, default test).
+One run, no training.
 
 Brings the profile's dataset, detect and human up to date through the Runner (``--profile
 small`` reuses what `hoi run --profile small` made; the default, demo, installs the shipped
@@ -9,8 +10,9 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   z_object / z_human (the ratio is what the anchor uses);
 - the object-box centre error (cm) after the BEHAVE alignment - the similarity Procrustes of
   human's body onto the GT body, applied to the object as score applies it - for detect's centre
-  and for the anchored centre (stages.decode.anchor_scale), and for three references that bound
-  what a better detector can give: the GT centre itself (what the body's own placement error
+  and for the anchored centre (stages.decode.anchor_to_body, with the profile's
+  decode.anchor_shift, and with each of ``--shifts``), and for three references that bound what
+  a better detector can give: the GT centre itself (what the body's own placement error
   does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
   ratio (a perfect relative depth), and the GT centre scaled about the camera into the body's
   depth (a perfect detector: what is left is the body's own orientation and pose error);
@@ -18,7 +20,8 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   with it by that angle times its distance from the body;
 - the projected centre error of detect's object box (px) and its sideways part at the GT depth.
 
-Run: python bench/anchor.py --profile small [--set train_detector.weights=models/train_detector.pt ...]
+Run: python bench/anchor.py --profile small [--split val --shifts 0,0.25,0.5,0.75,1]
+     [--set train_detector.weights=models/train_detector.pt ...]
 (``--set`` as in `hoi run`: shipped weights instead of training, for a fresh cache)
 The last stdout line is the summary as JSON.
 """
@@ -26,7 +29,7 @@ The last stdout line is the summary as JSON.
 import json
 import numpy as np
 
-from _profile import artifact_folders, first_n, profile_parser
+from _profile import artifact_folders, first_n, profile_parser, stage_params
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -35,17 +38,22 @@ def _stats(x: np.ndarray) -> dict:
 
 def main() -> None:
     ap = profile_parser(__doc__, frames=0)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--shifts", default="", help="also place the anchored centre with these decode.anchor_shift "
+                    "values, e.g. 0,0.25,0.5,0.75,1 (choose on --split val)")
     args = ap.parse_args()
+    shifts = [float(x) for x in args.shifts.split(",") if x]
 
     import zarr
 
     from hoi_pipeline.geometry.camera import project_points
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
-    from stages.decode import anchor_scale
+    from stages.decode import anchor_to_body
 
-    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], args.sets)
+    sets = [*args.sets, f"detect.split={args.split}", f"human.split={args.split}"]
+    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], sets)
     det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
-    g = data["test"]
+    g = data[args.split]
     n = first_n(args.frames, g["image"].shape[0])
 
     centre = np.asarray(det["object/center"][:n], np.float64)
@@ -56,13 +64,15 @@ def main() -> None:
     gt_body = np.asarray(g["human_vertices"][:n], np.float64)
     K = np.asarray(g["K"][:n], np.float64)
 
-    scale = anchor_scale(human_centre, det["human/R"][:n], body)
-    anchored = centre * scale[:, None]
+    shift = stage_params(args.profile, "decode", sets).anchor_shift
+    anchored, scale = anchor_to_body(centre, human_centre, det["human/R"][:n], body, shift)
     z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
     gt_ratio = centre * (scale * zh * (zg / zhg) / z)[:, None]  # detect's ray, z_body x the GT ratio
     gt_at_body_depth = gt_centre * (scale * zh / zhg)[:, None]  # the GT object where the body's depth puts it
     placements = {"detect": centre, "anchored": anchored, "anchored_gt_ratio": gt_ratio,
-                  "gt_at_body_depth": gt_at_body_depth, "gt_centre": gt_centre}
+                  "gt_at_body_depth": gt_at_body_depth, "gt_centre": gt_centre,
+                  **{f"anchored_shift_{x:g}": anchor_to_body(centre, human_centre, det["human/R"][:n], body, x)[0]
+                     for x in shifts}}
     errors = {name: [] for name in placements}
     body_rotation_deg = []
     for i in range(n):
@@ -75,7 +85,7 @@ def main() -> None:
     uv_gt = project_points(gt_centre, K)
     sideways = np.linalg.norm(centre / z[:, None] * zg[:, None] - gt_centre, axis=1) * 100.0
     summary = {
-        "bench": "anchor", "profile": args.profile, "frames": n,
+        "bench": "anchor", "profile": args.profile, "split": args.split, "frames": n, "anchor_shift": shift,
         "depth_rel_err": {"object": _stats(np.abs(z / zg - 1)), "human": _stats(np.abs(zh / zhg - 1)),
                           "object_over_human": _stats(np.abs((z / zh) / (zg / zhg) - 1))},
         "centre_err_after_body_alignment_cm": {k: _stats(np.asarray(v)) for k, v in errors.items()},

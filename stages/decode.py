@@ -10,7 +10,9 @@ Per frame of ``split``: the object box and the body joints the transformer is co
   orientation around the aligned body's vertices). The detector's depth of the object relative
   to the human in the same image is better than either absolute depth, and the object is scored
   relative to the reconstructed body (score aligns the body to the GT, and the object with it),
-  so the box is placed in the body's scale; its dims (metric) are kept;
+  so the box is placed in the body's scale; its dims (metric) are kept. ``anchor_shift`` s > 0
+  then moves it by s times the sideways gap between the body's box centre and detect's
+  (scaled) human-box centre, so that it follows the body there too (anchor_to_body);
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
@@ -41,8 +43,8 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
     box/anchor_scale (N,) float32      the anchor's depth ratio applied to detect's centre (1 = none)
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
-    attrs: split, box_mode, anchor, strategy, top_k, cell_weight, empty_bias, temperature, samples, order, resolution,
-           padding, tau, n_codes, cells
+    attrs: split, box_mode, anchor (and anchor_shift when > 0), strategy, top_k, cell_weight,
+           empty_bias, temperature, samples, order, resolution, padding, tau, n_codes, cells
 
 Summary: split, box_mode, n, anchor_scale_median, samples, strategy, order, codes_used,
 log_prob_mean, seconds, seconds_per_object.
@@ -69,6 +71,9 @@ class Params:
     split: str = "test"
     box_mode: str = param("gt", help="gt: GT boxes and GT body joints | predicted: detect's boxes, human's joints")
     anchor: str = param("human", help="predicted boxes: human (object depth scaled by body / detect human depth) | none")
+    anchor_shift: float = param(0.0, omit_default=True,
+                                help="anchor=human: also move the object by this share of the gap between the "
+                                "body's box centre and detect's human-box centre in the body's depth (0 = off)")
     strategy: str = param("greedy", help="greedy | topk")
     top_k: int = param(30, help="top-k: sample among the k most likely codes (AutoSDF: 30)")
     temperature: float = param(1.0, help="top-k: softmax temperature")
@@ -91,6 +96,8 @@ def _check(p: Params) -> None:
         raise ConfigError(f"decode.box_mode: '{p.box_mode}' is not one of {', '.join(BOX_MODES)}")
     if p.anchor not in ANCHORS:
         raise ConfigError(f"decode.anchor: '{p.anchor}' is not one of {', '.join(ANCHORS)}")
+    if not 0.0 <= p.anchor_shift <= 1.0:
+        raise ConfigError(f"decode.anchor_shift: {p.anchor_shift} is not in [0, 1]")
     if p.strategy not in STRATEGIES:
         raise ConfigError(f"decode.strategy: '{p.strategy}' is not one of {', '.join(STRATEGIES)}")
     if p.samples < 1 or p.top_k < 1 or p.batch < 1 or not p.temperature > 0:
@@ -157,32 +164,44 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
             "order": orders.astype(np.int16), "sdf": sdf.reshape(B, S, res, res, res).astype(np.float16)}
 
 
-def anchor_scale(human_box_centre, human_box_R, body_vertices) -> "np.ndarray":
-    """Per frame, the factor moving detect's object box centre into the reconstructed body's depth.
+def anchor_to_body(object_centre, human_box_centre, human_box_R, body_vertices, shift: float = 0.0):
+    """detect's object box centres moved into the reconstructed body's depth (decode.anchor=human).
+
+    Each centre is scaled about the camera by z_body / z_human_box, z_body the depth of the centre
+    of the box of orientation human_box_R around the body's vertices (the detector's human-box
+    definition): the object's depth relative to the human, which the detector reads better than
+    either absolute depth, is kept. With ``shift`` s > 0 the centre also moves by s times the gap
+    left between that body-box centre and the scaled human-box centre (perpendicular to nothing:
+    both sit at z_body, so the gap is sideways and vertical): the object then follows the body
+    where the two estimates of the person's position disagree, as it does in depth.
 
     Args:
+        object_centre: (N, 3) detect's object box centres, camera frame, m.
         human_box_centre: (N, 3) detect's human box centres, camera frame, m (z > 0).
         human_box_R: (N, 3, 3) detect's human box rotations, box -> camera.
         body_vertices: (N, V, 3) the aligned body's vertices, camera frame, m.
+        shift: s in [0, 1].
 
     Returns:
-        (N,) float64 z_body / z_human_box, z_body the depth of the centre of the box of
-        orientation human_box_R around the body's vertices (the detector's human-box definition).
+        (anchored centres (N, 3) float64, the depth ratios z_body / z_human_box (N,) float64).
     """
     import numpy as np
 
     from hoi_pipeline.geometry.boxes import box_from_points
 
-    z_det = np.asarray(human_box_centre, np.float64)[:, 2]
-    if len(body_vertices) != len(z_det):
-        raise ValueError(f"anchor_scale: {len(z_det)} human boxes, {len(body_vertices)} bodies")
-    centre, _ = box_from_points(np.asarray(body_vertices, np.float64), np.asarray(human_box_R, np.float64))
-    return centre[:, 2] / z_det
+    human_box_centre = np.asarray(human_box_centre, np.float64)
+    if len(body_vertices) != len(human_box_centre):
+        raise ValueError(f"anchor_to_body: {len(human_box_centre)} human boxes, {len(body_vertices)} bodies")
+    body_centre, _ = box_from_points(np.asarray(body_vertices, np.float64), np.asarray(human_box_R, np.float64))
+    scale = body_centre[:, 2] / human_box_centre[:, 2]
+    gap = body_centre - human_box_centre * scale[:, None]
+    return np.asarray(object_centre, np.float64) * scale[:, None] + shift * gap, scale
 
 
-def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, anchor: str = "none") -> dict:
+def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, anchor: str = "none",
+                     anchor_shift: float = 0.0) -> dict:
     """The boxes, categories and joints decoding is conditioned on, per frame of ``split``
-    (``anchor`` applies to predicted boxes: see the module doc)."""
+    (``anchor`` and ``anchor_shift`` apply to predicted boxes: see the module doc)."""
     import numpy as np
 
     g = data[split]
@@ -205,20 +224,26 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
             raise MissingInputError(f"decode: {name} has {art[field].shape[0]} frames, split '{split}' has {n}")
     centre = np.asarray(detect["object/center"][:], np.float64)
     scale = np.ones(n)
-    if anchor == "human":
+    if anchor == "human" and n:
         chunk = 256  # the vertices (N, V, 3) are read a chunk at a time: 13,718 per body
-        scale = np.concatenate([anchor_scale(detect["human/center"][s:s + chunk], detect["human/R"][s:s + chunk],
-                                             human["vertices"][s:s + chunk]) for s in range(0, n, chunk)] or [scale])
+        parts = [anchor_to_body(centre[s:s + chunk], detect["human/center"][s:s + chunk], detect["human/R"][s:s + chunk],
+                                human["vertices"][s:s + chunk], anchor_shift) for s in range(0, n, chunk)]
+        centre, scale = (np.concatenate(x) for x in zip(*parts))
         bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))
         if len(bad):
             raise MissingInputError(f"decode: anchor=human gives no positive depth ratio on frames "
                                     f"{bad[:10].tolist()} (detect's human box depth or human's vertices); "
                                     "use decode.anchor=none")
-    return {"centre": (centre * scale[:, None]).astype(np.float32),
+    return {"centre": centre.astype(np.float32),
             "dims": np.asarray(detect["object/dims"][:], np.float32),
             "R": np.asarray(detect["object/R"][:], np.float32),
             "category": np.asarray(detect["category"][:], np.int16),
             "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32)}
+
+
+def params_unused(p: Params) -> tuple[str, ...]:
+    """anchor_shift moves predicted boxes only: GT-box decoding keeps its key whatever it is."""
+    return ("anchor_shift",) if p.box_mode == "gt" else ()
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -260,7 +285,7 @@ def run(ctx, p: Params) -> dict:
     n = g["image"].shape[0]
     detect = ctx.input("detect") if p.box_mode == "predicted" else None
     human = ctx.input("human") if p.box_mode == "predicted" else None
-    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human, p.anchor)
+    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human, p.anchor, p.anchor_shift)
     J = cond_in["joints"].shape[1]
     expected = tf_ckpt["config"].get("body_joints", tcfg["n_joints"])
     if J != expected:
@@ -277,6 +302,8 @@ def run(ctx, p: Params) -> dict:
                       "cell_weight": p.cell_weight, "empty_bias": p.empty_bias,
                       "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
+    if p.box_mode == "predicted" and p.anchor == "human" and p.anchor_shift > 0:
+        out.attrs["anchor_shift"] = p.anchor_shift
     box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
     ctx.array("box/center", (n, 3), "float32", attrs={"units": "m", "frame": "camera", "doc": box_doc})[:] = \
         cond_in["centre"]

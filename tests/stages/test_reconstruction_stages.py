@@ -10,7 +10,7 @@ import pytest
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
 from hoi_pipeline.geometry.boxes import box_from_points
-from stages.decode import anchor_scale
+from stages.decode import anchor_to_body
 
 PREDICTED = ["decode.box_mode=predicted", "decode.strategy=topk", "decode.top_k=5", "decode.samples=2"]
 NO_SURFACE = ["mesh.level=0.5"]  # above tau = 0.1: no grid can cross it
@@ -115,9 +115,10 @@ def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tin
     for f in ("dims", "R"):
         np.testing.assert_array_equal(d[f"box/{f}"][:], det[f"object/{f}"][:])
     # anchor=human: detect's centre moved along its ray by the body / detect human-box depth ratio
-    scale = anchor_scale(det["human/center"][:], det["human/R"][:], hum["vertices"][:])
+    _, scale = anchor_to_body(det["object/center"][:], det["human/center"][:], det["human/R"][:], hum["vertices"][:])
     np.testing.assert_allclose(d["box/anchor_scale"][:], scale, rtol=1e-6)
     np.testing.assert_allclose(d["box/center"][:], det["object/center"][:] * scale[:, None], rtol=1e-5, atol=1e-6)
+    assert "anchor_shift" not in d.attrs  # off by default
     np.testing.assert_array_equal(d["category"][:], det["category"][:])
     np.testing.assert_array_equal(d["joints"][:], hum["joints"][:])
     lp = np.asarray(d["log_prob"][:])
@@ -131,18 +132,44 @@ def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tin
     assert sum(line.startswith("score: fresh") for line in tiny.logs) == 2
 
 
-def test_anchor_scale_is_the_body_box_depth_over_the_detected_human_depth():
+def test_anchor_scales_by_the_body_box_depth_over_the_detected_human_depth_and_shifts_with_the_gap():
     rng = np.random.default_rng(4)
     c, s_ = np.cos(0.7), np.sin(0.7)
     R = np.stack([np.eye(3), np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])])
     body = rng.normal(size=(2, 50, 3)) * 0.3 + np.array([0.2, 0.1, 3.0])
     centre, _ = box_from_points(body, R)
+    obj = centre + np.array([[0.4, 0.2, -0.1], [-0.3, 0.1, 0.2]])
     detected = centre * np.array([[1, 1, 1.25], [1, 1, 0.8]])  # the detector 25 % too far, 20 % too near
-    np.testing.assert_allclose(anchor_scale(detected, R, body), [1 / 1.25, 1 / 0.8])
+    anchored, scale = anchor_to_body(obj, detected, R, body)
+    np.testing.assert_allclose(scale, [1 / 1.25, 1 / 0.8])
+    np.testing.assert_allclose(anchored, obj * scale[:, None])
     # a body exactly at detect's depth leaves the box where it is
-    np.testing.assert_allclose(anchor_scale(centre, R, body), [1.0, 1.0])
+    np.testing.assert_allclose(anchor_to_body(obj, centre, R, body)[0], obj)
+    # a human box beside the body: the shift moves the object that share of the gap, in the body's depth
+    beside = centre + np.array([[0.1, -0.05, 0.0], [0.0, 0.08, 0.0]])
+    for shift in (0.0, 0.5, 1.0):
+        moved, scale = anchor_to_body(obj, beside, R, body, shift)
+        np.testing.assert_allclose(moved, obj * scale[:, None] + shift * (centre - beside * scale[:, None]))
+    np.testing.assert_allclose(moved - obj * scale[:, None], centre - beside * scale[:, None])
     with pytest.raises(ValueError, match="2 human boxes, 1 bodies"):
-        anchor_scale(centre, R, body[:1])
+        anchor_to_body(obj, centre, R, body[:1])
+
+
+def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scored_predicted):
+    sets = PREDICTED + ["decode.anchor_shift=0.5"]
+    tiny.run("decode", sets=sets)
+    _, d = tiny.artifact("decode", sets=sets)
+    _, det = tiny.artifact("detect")
+    _, hum = tiny.artifact("human")
+    expected, _ = anchor_to_body(det["object/center"][:], det["human/center"][:], det["human/R"][:],
+                                 hum["vertices"][:], 0.5)
+    np.testing.assert_allclose(d["box/center"][:], expected, rtol=1e-5, atol=1e-6)
+    assert d.attrs["anchor_shift"] == 0.5
+    # read with predicted boxes only: the GT-box decoding keeps its key (params_unused)
+    assert _key(tiny, "decode", sets=["decode.anchor_shift=0.5"]) == _key(tiny, "decode")
+    assert _key(tiny, "decode", sets=sets) != _key(tiny, "decode", sets=PREDICTED)
+    with pytest.raises(PipelineError, match=r"decode.anchor_shift: -0.1 is not in \[0, 1\]"):
+        tiny.run("decode", sets=PREDICTED + ["decode.anchor_shift=-0.1"])
 
 
 def test_decode_anchor_none_keeps_detect_boxes_and_a_bad_anchor_is_refused(tiny, scored_predicted):
