@@ -9,7 +9,10 @@ mirrored crop, mirrored back); Anny poses the body; the closed form places it in
 (PARE / SPIN / CLIFF, turned by the crop's rotation); Adam over R (6D) and t then makes its
 projection with the real K reproduce the regressor's own (weak-perspective) projection of the
 joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No keypoint head:
-nothing else refines it. Metrics against the split's GT when it has Anny GT (synthetic data).
+nothing else refines it. With ``box_heading_weight`` w > 0 each aligned body then turns about the
+vertical through its box centre, w of the way to the heading of detect's human box (a second,
+independent estimate of where the person faces; fitting.turn_to_box_heading). Metrics against
+the split's GT when it has Anny GT (synthetic data).
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -26,6 +29,8 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
     residual_px (N,) float32        mean pixel distance left between the aligned projection and the
                                     regressor's own projection
     init_R (N, 3, 3), init_t (N, 3) float32     the closed-form placement the alignment started from
+    heading_turn_deg (N,) float32   the turn toward detect's heading (only with box_heading_weight > 0;
+                                    residual_px is the alignment's, before it)
     metrics/<name> (N,) float32     per-frame metrics (when the split has Anny GT), see summary
 
 The manifest summary: split, n, and (Anny GT only) mpjpe_cm (root-aligned, 21 main joints),
@@ -55,6 +60,9 @@ class Params:
     crop_source: str = param("", help="'' = as trained | box (the dataset's human box) | mask | detect "
                              "(detect's human box: from the image alone)")
     flip_test: bool = param(True, help="average the regression of the crop and of its mirror image (mirrored back)")
+    box_heading_weight: float = param(0.0, omit_default=True,
+                                      help="turn each aligned body this share of the way to detect's human-box "
+                                      "heading (0 = the regressor's alone; reads detect)")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
@@ -109,8 +117,10 @@ def make_crops(g, start: int, end: int, source: str, size: int, margin: float, d
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
-    """detect is read only for crop_source=detect: otherwise a new detector leaves human fresh."""
-    return ("dataset", "train_human", "detect") if p.crop_source == "detect" else ("dataset", "train_human")
+    """detect is read only for crop_source=detect or a box heading: otherwise a new detector leaves
+    human fresh."""
+    reads_detect = p.crop_source == "detect" or p.box_heading_weight > 0
+    return ("dataset", "train_human", "detect") if reads_detect else ("dataset", "train_human")
 
 
 def _detect_boxes(ctx, split: str, n: int):
@@ -118,7 +128,7 @@ def _detect_boxes(ctx, split: str, n: int):
     detect = ctx.input("detect")
     got = detect.attrs.get("split")
     if got != split or "human/center" not in detect or detect["human/center"].shape[0] != n:
-        raise MissingInputError(f"human: crop_source=detect needs detect's boxes of split '{split}' ({n} frames), "
+        raise MissingInputError(f"human: crop_source=detect and box_heading_weight need detect's boxes of split '{split}' ({n} frames), "
                                 f"but detect ran on split '{got}'; set detect.split={split} as well")
     return detect
 
@@ -130,6 +140,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline import checkpoints
+    from hoi_pipeline.body import fitting
     from hoi_pipeline.data.schema import SPLITS
 
     if p.split not in SPLITS:
@@ -138,6 +149,8 @@ def run(ctx, p: Params) -> dict:
         raise ConfigError("human: batch_size >= 1, align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
     if p.crop_source not in CROP_SOURCES:
         raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box, mask or detect")
+    if not 0.0 <= p.box_heading_weight <= 1.0:
+        raise ConfigError(f"human.box_heading_weight: {p.box_heading_weight} is not in [0, 1]")
     ckpt_path = ctx.input_dir("train_human") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
@@ -151,7 +164,7 @@ def run(ctx, p: Params) -> dict:
     size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
 
     t0 = time.perf_counter()
-    detect = _detect_boxes(ctx, p.split, n) if source == "detect" else None
+    detect = _detect_boxes(ctx, p.split, n) if source == "detect" or p.box_heading_weight > 0 else None
     items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
              for s in range(0, n, p.batch_size)]
     crop_seconds = time.perf_counter() - t0
@@ -175,6 +188,9 @@ def run(ctx, p: Params) -> dict:
     arr("residual_px", (), "float32", units="px", frame="image", doc="alignment residual (mean over target points)")
     arr("init_R", (3, 3), "float32", units="1", frame="body->camera", doc="closed-form root rotation")
     arr("init_t", (3,), "float32", units="m", frame="camera", doc="closed-form root translation")
+    if p.box_heading_weight > 0:
+        arr("heading_turn_deg", (), "float32", units="deg", frame="camera",
+            doc="turn toward detect's human-box heading, about its up axis (box_heading_weight)")
 
     scorer = _Scorer(g, n, p, ctx) if _has_anny_gt(g, V) else None
 
@@ -183,6 +199,10 @@ def run(ctx, p: Params) -> dict:
             s = (start + k) * p.batch_size
             e = s + len(res["residual_px"])
             crops = items[start + k][1]
+            if p.box_heading_weight > 0:
+                res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], p.box_heading_weight,
+                                                        np.stack([c.K_image for c in crops]))
+                res["heading_turn_deg"] = np.degrees(turn)
             res["crop_K"] = np.stack([c.K for c in crops])
             res["crop_R"] = np.stack([c.R for c in crops])
             for name in arrays:
@@ -203,6 +223,8 @@ def run(ctx, p: Params) -> dict:
                "scoring_seconds": round(scoring[0], 2),
                "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
     residual = np.asarray(arrays["residual_px"][:], np.float64)
+    if p.box_heading_weight > 0:
+        summary["heading_turn_deg_median"] = float(np.median(np.abs(arrays["heading_turn_deg"][:]))) if n else None
     summary["residual_px_median"] = float(np.median(residual)) if n else None
     if scorer is not None:
         summary.update(scorer.finish())

@@ -35,9 +35,9 @@ from typing import Any, Callable
 import numpy as np
 
 from hoi_pipeline import checkpoints
-from hoi_pipeline.geometry.boxes import box_corners, ray_rotation
+from hoi_pipeline.geometry.boxes import box_corners, box_from_points, ray_rotation
 from hoi_pipeline.geometry.camera import project_points
-from hoi_pipeline.geometry.rotation import mean_rotation
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, mean_rotation
 
 ROOT_JOINT = 0  # MAIN_BONES[0] = spine05, the pelvis centre and the root bone's head
 ALIGN_DTYPE = "float32"  # torch dtype of the alignment (float64 is 1.6x slower on CPU, no more accurate at 1 mm)
@@ -486,6 +486,73 @@ def align_predictions(body, pred: dict, crops: list[Crop], cfg: AlignConfig = Al
         "residual_px": al.residual_px.cpu().numpy(), "init_R": R0 @ pred["root_R"], "init_t": t0,
         "init_vertices": place(verts, R0, t0), "init_joints": place(joints, R0, t0),
     }
+
+
+ANNY_FORWARD = np.array([0.0, -1.0, 0.0])  # an identity-rooted Anny body faces -y (docs/CONVENTIONS.md)
+
+
+def heading_difference(root_R, box_R) -> np.ndarray:
+    """Signed angle (radians, in (-pi, pi]) that turns a body's heading onto a human box's, about
+    the box's up axis.
+
+    The heading is the facing direction projected perpendicular to the box's z (up) axis: the
+    body's is ``root_R @ (0, -1, 0)``, the box's is ``-box_R[:, 1]`` (the human box's y axis points
+    backwards, as the dataset builds it from the GT body; so a GT body against its own GT box gives 0).
+
+    Args:
+        root_R: (B, 3, 3) body root rotations, body -> camera.
+        box_R: (B, 3, 3) human box rotations, box -> camera.
+    """
+    up = box_R[..., :, 2]
+
+    def horizontal(v):
+        v = v - (v * up).sum(-1, keepdims=True) * up
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+    body, box = horizontal(root_R @ ANNY_FORWARD), horizontal(-box_R[..., :, 1])
+    return np.arctan2((np.cross(body, box) * up).sum(-1), (body * box).sum(-1))
+
+
+def turn_to_box_heading(out: dict, box_R, weight: float, K) -> tuple[dict, np.ndarray]:
+    """Turn aligned bodies to the weighted mean of their heading and a detected human box's.
+
+    Fuses two estimates of where the person faces: the regressor's root rotation and the
+    detector's human box (another network; on the small profile's val split its heading is off
+    by a median 5.2 degrees against the body's 8.5, their errors weakly correlated, so a weighted
+    mean beats either, docs/human.md). The new heading is the direction of
+    ``(1 - weight) b + weight d``, b and d the two unit heading vectors (a circular mean: for a
+    small difference about ``weight`` of the way, for two headings near opposite the heavier one
+    rather than a body turned sideways). Each body turns about the vertical (the box's up axis)
+    through the centre of its box in the box's orientation (the point decode's anchor reads the
+    body's depth from), so its depth stays. Pose and shape are untouched; the 2D projection
+    leaves the alignment's fit by that turn, so ``keypoints2d`` are re-projected and
+    ``residual_px`` and ``init_*`` (the alignment's own) are kept.
+
+    Args:
+        out: :func:`align_predictions` output for B bodies (camera frame, metres).
+        box_R: (B, 3, 3) detected human box rotations, box -> camera.
+        weight: in [0, 1]; 0 keeps the regressor's heading, 1 takes the box's.
+        K: (B, 3, 3) image intrinsics.
+
+    Returns:
+        (a new dict with root_R, root_t, vertices, joints, keypoints3d, keypoints2d turned, the
+        other entries as given; the turn per body (B,), radians).
+    """
+    if not 0.0 <= weight <= 1.0:
+        raise ValueError(f"turn_to_box_heading: weight must be in [0, 1], got {weight}")
+    box_R = np.asarray(box_R, np.float64)
+    d = heading_difference(np.asarray(out["root_R"], np.float64), box_R)
+    turn = np.arctan2(weight * np.sin(d), (1.0 - weight) + weight * np.cos(d))
+    R = axis_angle_to_matrix(box_R[:, :, 2] * turn[:, None])  # (B, 3, 3) about the up axis
+    centre, _ = box_from_points(np.asarray(out["vertices"], np.float64), box_R)  # (B, 3)
+
+    def turned(x):
+        return (np.asarray(x, np.float64) - centre[:, None]) @ R.transpose(0, 2, 1) + centre[:, None]
+
+    kps = turned(out["keypoints3d"])
+    return {**out, "root_R": R @ out["root_R"], "root_t": turned(out["root_t"][:, None])[:, 0],
+            "vertices": turned(out["vertices"]), "joints": turned(out["joints"]), "keypoints3d": kps,
+            "keypoints2d": project_points(kps, np.asarray(K, np.float64)[:, None])}, turn
 
 
 # ------------------------------------------------------------------------------------------

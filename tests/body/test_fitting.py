@@ -19,6 +19,72 @@ def body():
     return get_body()
 
 
+# --- heading from the human box ---------------------------------------------------------------
+
+def _rz(theta):
+    theta = np.asarray(theta, np.float64)
+    return axis_angle_to_matrix(np.stack([np.zeros_like(theta), np.zeros_like(theta), theta], -1))
+
+
+def _box_and_body(n=5, seed=0):
+    """Random human boxes (box -> camera) and root rotations turned about each box's up axis by a
+    known angle, with a lean about its x axis (which does not change the heading)."""
+    rng = np.random.default_rng(seed)
+    box_R = axis_angle_to_matrix(rng.normal(0, 0.4, (n, 3)))
+    theta = rng.uniform(-3.0, 3.0, n)
+    lean = axis_angle_to_matrix(np.stack([rng.uniform(-0.5, 0.5, n), np.zeros(n), np.zeros(n)], 1))
+    root_R = box_R @ _rz(theta) @ lean
+    return box_R, root_R, theta
+
+
+def test_heading_difference_is_the_turn_about_the_box_up_axis():
+    box_R, root_R, theta = _box_and_body()
+    np.testing.assert_allclose(F.heading_difference(root_R, box_R), -theta, atol=1e-9)
+    np.testing.assert_allclose(F.heading_difference(box_R, box_R), 0.0, atol=1e-12)
+
+
+def _aligned(box_R, root_R, seed=1):
+    rng = np.random.default_rng(seed)
+    n = len(box_R)
+    t = np.stack([rng.uniform(-0.5, 0.5, n), rng.uniform(-0.3, 0.3, n), rng.uniform(2.5, 4.0, n)], 1)
+    local = rng.normal(0, 0.3, (n, 50, 3))
+    verts = local @ root_R.transpose(0, 2, 1) + t[:, None]
+    kps = verts[:, :23]
+    K = np.repeat(K320[None], n, 0)
+    return {"root_R": root_R, "root_t": t, "vertices": verts, "joints": verts[:, :21], "keypoints3d": kps,
+            "keypoints2d": project_points(kps, K[:, None]), "residual_px": np.arange(n, dtype=float)}, K
+
+
+def test_turn_to_box_heading_turns_rigidly_about_the_vertical_to_the_weighted_mean_heading():
+    box_R, root_R, theta = _box_and_body()
+    out, K = _aligned(box_R, root_R)
+    same, turn0 = F.turn_to_box_heading(out, box_R, 0.0, K)
+    np.testing.assert_allclose(turn0, 0.0)
+    for k in ("root_R", "root_t", "vertices", "keypoints2d"):
+        np.testing.assert_allclose(same[k], out[k], atol=1e-9)
+    half, turn = F.turn_to_box_heading(out, box_R, 0.5, K)
+    np.testing.assert_allclose(turn, -0.5 * theta, atol=1e-9)
+    np.testing.assert_allclose(F.heading_difference(half["root_R"], box_R), -0.5 * theta, atol=1e-9)
+    # any weight: the new heading is the direction of the weighted sum of the two unit headings
+    d = -theta
+    _, turn = F.turn_to_box_heading(out, box_R, 0.7, K)
+    np.testing.assert_allclose(0.3 * np.sin(-turn) + 0.7 * np.sin(d - turn), 0.0, atol=1e-9)
+    assert np.all(np.cos(d - turn) > np.cos(turn))  # nearer the heavier heading
+    full, _ = F.turn_to_box_heading(out, box_R, 1.0, K)
+    np.testing.assert_allclose(F.heading_difference(full["root_R"], box_R), 0.0, atol=1e-9)
+    # rigid: the body's own shape is kept, and the root moves with it
+    np.testing.assert_allclose((full["vertices"] - full["root_t"][:, None]) @ full["root_R"],
+                               (out["vertices"] - out["root_t"][:, None]) @ out["root_R"], atol=1e-9)
+    # about the vertical: every point keeps its height along the box's up axis
+    up = box_R[:, :, 2]
+    np.testing.assert_allclose((full["vertices"] * up[:, None]).sum(-1), (out["vertices"] * up[:, None]).sum(-1),
+                               atol=1e-9)
+    np.testing.assert_allclose(full["keypoints2d"], project_points(full["keypoints3d"], K[:, None]), atol=1e-9)
+    np.testing.assert_array_equal(full["residual_px"], out["residual_px"])
+    with pytest.raises(ValueError, match="weight must be in"):
+        F.turn_to_box_heading(out, box_R, 1.5, K)
+
+
 # --- alignment --------------------------------------------------------------------------------
 
 def test_alignment_recovers_a_known_rigid_transform():

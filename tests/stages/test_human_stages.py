@@ -126,8 +126,40 @@ def test_detect_crops_follow_detects_human_boxes(tiny, humans):
 
 
 def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
-    with pytest.raises(PipelineError, match="crop_source=detect needs detect's boxes of split 'val'"):
+    with pytest.raises(PipelineError, match="crop_source=detect and box_heading_weight need detect's boxes of split 'val'"):
         tiny.run("human", sets=["human.crop_source=detect", "human.split=val"])
+
+
+def test_the_dataset_builds_the_human_box_heading_from_the_body(tiny):
+    from hoi_pipeline.body.fitting import camera_frame_root, heading_difference
+
+    _, data = tiny.artifact("dataset")
+    g = data["test"]
+    root_R, _ = camera_frame_root(g["human_root_R"][:], g["human_root_t"][:], g["R_cw"][:], g["t_cw"][:])
+    np.testing.assert_allclose(heading_difference(root_R, g["human_box_R"][:].astype(np.float64)), 0.0, atol=1e-5)
+
+
+def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
+    from hoi_pipeline.body.fitting import heading_difference
+
+    sets = ["human.box_heading_weight=1.0"]
+    tiny.run("human", sets=sets)
+    manifest, g = tiny.artifact("human", sets=sets)
+    _, det = tiny.artifact("detect")
+    _, plain = humans
+    box_R = det["human/R"][:].astype(np.float64)
+    before = heading_difference(plain["root_R"][:].astype(np.float64), box_R)
+    np.testing.assert_allclose(heading_difference(g["root_R"][:].astype(np.float64), box_R), 0.0, atol=1e-4)
+    np.testing.assert_allclose(np.radians(g["heading_turn_deg"][:]), before, atol=1e-4)
+    assert np.abs(before).max() > 0.01  # the tiny regressor's heading was not detect's already
+    np.testing.assert_allclose(g["residual_px"][:], plain["residual_px"][:])  # the alignment's, untouched
+    np.testing.assert_allclose(manifest["summary"]["pa_mpjpe_cm"], humans[0]["summary"]["pa_mpjpe_cm"], rtol=1e-4)
+    assert "heading_turn_deg" not in plain  # the default writes what it wrote before
+
+
+def test_box_heading_weight_outside_zero_to_one_is_refused(tiny, humans):
+    with pytest.raises(PipelineError, match=r"human.box_heading_weight: 1.5 is not in \[0, 1\]"):
+        tiny.run("human", sets=["human.box_heading_weight=1.5"])
 
 
 def test_human_picture_has_the_overlay_and_the_side_view(tiny, humans, tmp_path):

@@ -1,0 +1,87 @@
+"""Benchmark: the body's heading fused with detect's human-box heading (human.box_heading_weight),
+per weight, on one split of a profile. One run, no training.
+
+Brings the profile's dataset, detect and human up to date through the Runner with
+``human.box_heading_weight=0`` (the regressor's own heading; ``--profile small`` reuses what `hoi
+run --profile small` made), then, for each weight w of ``--weights``, turns the aligned bodies as
+the human stage does (fitting.turn_to_box_heading) and reports:
+
+- the heading errors (degrees, about the GT box's up axis) of the bodies and of detect's human
+  boxes, and the correlation of their sines (how much a weighted mean can gain);
+- per weight: the bodies' median heading error, the rotation of the BEHAVE alignment (the
+  similarity Procrustes of the body onto the GT body, which score applies to the object), and
+  the error (cm) of the object centre that decode anchors to the turned body (with the
+  profile's decode.anchor_shift), after that alignment: the quantity the predicted-box object
+  Chamfer follows (bench/anchor.py).
+
+Choose the weight on ``--split val``; the test split then checks it.
+
+Run: python bench/heading.py --profile small --split val [--weights 0,0.5,0.6,0.7,0.8,1] [--set ...]
+The last stdout line is the summary as JSON.
+"""
+
+import json
+
+import numpy as np
+
+from _profile import artifact_folders, first_n, profile_parser, stage_params
+
+
+def _median_deg(x) -> float:
+    return round(float(np.degrees(np.median(np.abs(x)))), 2)
+
+
+def main() -> None:
+    ap = profile_parser(__doc__, frames=0)
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--weights", default="0,0.5,0.6,0.7,0.8,1")
+    args = ap.parse_args()
+    weights = [float(w) for w in args.weights.split(",")]
+
+    import zarr
+
+    from hoi_pipeline.body import fitting
+    from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
+    from hoi_pipeline.geometry.rotation import geodesic_angle
+    from stages.decode import anchor_to_body
+
+    sets = [*args.sets, f"detect.split={args.split}", f"human.split={args.split}", "human.box_heading_weight=0"]
+    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], sets)
+    det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
+    g = data[args.split]
+    n = first_n(args.frames, g["image"].shape[0])
+
+    box_R = np.asarray(det["human/R"][:n], np.float64)
+    gt_box_R = np.asarray(g["human_box_R"][:n], np.float64)
+    body = {k: np.asarray(hum[k][:n], np.float64) for k in ("root_R", "root_t", "vertices", "joints", "keypoints3d")}
+    K = np.asarray(g["K"][:n], np.float64)
+    gt_body = np.asarray(g["human_vertices"][:n], np.float64)
+    centre, human_centre = np.asarray(det["object/center"][:n], np.float64), np.asarray(det["human/center"][:n], np.float64)
+    gt_centre = np.asarray(g["object_box_center"][:n], np.float64)
+
+    shift = stage_params(args.profile, "decode", args.sets).anchor_shift
+    e_body = fitting.heading_difference(body["root_R"], gt_box_R)
+    e_box = fitting.heading_difference(box_R, gt_box_R)  # a body with the box's own axes
+    rows = []
+    for w in weights:
+        turned, _ = fitting.turn_to_box_heading(body, box_R, w, K)
+        anchored, _ = anchor_to_body(centre, human_centre, box_R, turned["vertices"], shift)
+        err, rot = np.empty(n), np.empty(n)
+        for i in range(n):
+            sim = similarity_procrustes(turned["vertices"][i], gt_body[i])
+            rot[i] = np.degrees(geodesic_angle(sim.rotation, np.eye(3)))
+            err[i] = 100.0 * np.linalg.norm(apply_similarity(anchored[i][None], sim)[0] - gt_centre[i])
+        row = {"weight": w, "heading_err_deg_median": _median_deg(fitting.heading_difference(turned["root_R"], gt_box_R)),
+               "alignment_rotation_deg": {"mean": round(float(rot.mean()), 2), "median": round(float(np.median(rot)), 2)},
+               "anchored_centre_err_cm": {"mean": round(float(err.mean()), 3), "median": round(float(np.median(err)), 3)}}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    summary = {"bench": "heading", "profile": args.profile, "split": args.split, "frames": n, "anchor_shift": shift,
+               "heading_err_deg_median": {"body": _median_deg(e_body), "detect_box": _median_deg(e_box)},
+               "heading_err_sin_correlation": round(float(np.corrcoef(np.sin(e_body), np.sin(e_box))[0, 1]), 3),
+               "weights": rows}
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
