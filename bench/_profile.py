@@ -50,3 +50,14 @@ def stage_params(profile: str, stage: str, sets: tuple[str, ...] | list[str] = (
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
 
     return resolve_params(load_pipeline(REPO / "pipeline.yaml"), profile=profile, sets=list(sets))[stage]
+
+
+def split_artifacts(profile: str, split: str, sets: tuple[str, ...] | list[str] = ()) -> tuple:
+    """dataset, detect and human of ``profile`` on one split, brought up to date (detect and human
+    run on ``split``): (detect's zarr group, human's, the dataset's group of that split)."""
+    import zarr
+
+    sets = [*sets, f"detect.split={split}", f"human.split={split}"]
+    folders = artifact_folders(profile, ["dataset", "detect", "human"], sets)
+    det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
+    return det, hum, data[split]

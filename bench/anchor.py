@@ -29,7 +29,7 @@ The last stdout line is the summary as JSON.
 import json
 import numpy as np
 
-from _profile import artifact_folders, first_n, profile_parser, stage_params
+from _profile import first_n, profile_parser, split_artifacts, stage_params
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -44,16 +44,11 @@ def main() -> None:
     args = ap.parse_args()
     shifts = [float(x) for x in args.shifts.split(",") if x]
 
-    import zarr
-
     from hoi_pipeline.geometry.camera import project_points
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from stages.decode import anchor_to_body
 
-    sets = [*args.sets, f"detect.split={args.split}", f"human.split={args.split}"]
-    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], sets)
-    det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
-    g = data[args.split]
+    det, hum, g = split_artifacts(args.profile, args.split, args.sets)
     n = first_n(args.frames, g["image"].shape[0])
 
     centre = np.asarray(det["object/center"][:n], np.float64)
@@ -64,7 +59,7 @@ def main() -> None:
     gt_body = np.asarray(g["human_vertices"][:n], np.float64)
     K = np.asarray(g["K"][:n], np.float64)
 
-    shift = stage_params(args.profile, "decode", sets).anchor_shift
+    shift = stage_params(args.profile, "decode", args.sets).anchor_shift
     anchored, scale = anchor_to_body(centre, human_centre, det["human/R"][:n], body, shift)
     z, zh, zg, zhg = centre[:, 2], human_centre[:, 2], gt_centre[:, 2], gt_human[:, 2]
     gt_ratio = centre * (scale * zh * (zg / zhg) / z)[:, None]  # detect's ray, z_body x the GT ratio

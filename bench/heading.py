@@ -24,7 +24,7 @@ import json
 
 import numpy as np
 
-from _profile import artifact_folders, first_n, profile_parser, stage_params
+from _profile import first_n, profile_parser, split_artifacts, stage_params
 
 
 def _median_deg(x) -> float:
@@ -38,17 +38,13 @@ def main() -> None:
     args = ap.parse_args()
     weights = [float(w) for w in args.weights.split(",")]
 
-    import zarr
-
     from hoi_pipeline.body import fitting
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from hoi_pipeline.geometry.rotation import geodesic_angle
     from stages.decode import anchor_to_body
 
-    sets = [*args.sets, f"detect.split={args.split}", f"human.split={args.split}", "human.box_heading_weight=0"]
-    folders = artifact_folders(args.profile, ["dataset", "detect", "human"], sets)
-    det, hum, data = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("detect", "human", "dataset"))
-    g = data[args.split]
+    sets = [*args.sets, "human.box_heading_weight=0"]
+    det, hum, g = split_artifacts(args.profile, args.split, sets)
     n = first_n(args.frames, g["image"].shape[0])
 
     box_R = np.asarray(det["human/R"][:n], np.float64)
