@@ -171,9 +171,9 @@ def anchor_to_body(object_centre, human_box_centre, human_box_R, body_vertices, 
     of the box of orientation human_box_R around the body's vertices (the detector's human-box
     definition): the object's depth relative to the human, which the detector reads better than
     either absolute depth, is kept. With ``shift`` s > 0 the centre also moves by s times the gap
-    left between that body-box centre and the scaled human-box centre (perpendicular to nothing:
-    both sit at z_body, so the gap is sideways and vertical): the object then follows the body
-    where the two estimates of the person's position disagree, as it does in depth.
+    left between that body-box centre and the scaled human-box centre (both at depth z_body, so
+    the gap is sideways and vertical): the object then follows the body where the two estimates
+    of the person's position disagree, as it does in depth.
 
     Args:
         object_centre: (N, 3) detect's object box centres, camera frame, m.
@@ -242,8 +242,9 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
 
 
 def params_unused(p: Params) -> tuple[str, ...]:
-    """anchor_shift moves predicted boxes only: GT-box decoding keeps its key whatever it is."""
-    return ("anchor_shift",) if p.box_mode == "gt" else ()
+    """anchor_shift moves predicted boxes with anchor=human only: GT-box decoding (and anchor=none)
+    keeps its key whatever it is."""
+    return ("anchor_shift",) if p.box_mode == "gt" or p.anchor != "human" else ()
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:

@@ -10,9 +10,9 @@ mirrored crop, mirrored back); Anny poses the body; the closed form places it in
 projection with the real K reproduce the regressor's own (weak-perspective) projection of the
 joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No keypoint head:
 nothing else refines it. With ``box_heading_weight`` w > 0 each aligned body then turns about the
-vertical through its box centre, w of the way to the heading of detect's human box (a second,
-independent estimate of where the person faces; fitting.turn_to_box_heading). Metrics against
-the split's GT when it has Anny GT (synthetic data).
+vertical through its box centre to the circular mean, weighted w, of its heading and that of
+detect's human box (a second estimate of where the person faces, from another network;
+fitting.turn_to_box_heading). Metrics against the split's GT when it has Anny GT (synthetic data).
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -61,8 +61,8 @@ class Params:
                              "(detect's human box: from the image alone)")
     flip_test: bool = param(True, help="average the regression of the crop and of its mirror image (mirrored back)")
     box_heading_weight: float = param(0.0, omit_default=True,
-                                      help="turn each aligned body this share of the way to detect's human-box "
-                                      "heading (0 = the regressor's alone; reads detect)")
+                                      help="weight of detect's human-box heading in the circular mean that turns "
+                                      "each aligned body (0 = the regressor's heading alone; reads detect)")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")

@@ -167,6 +167,8 @@ def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scor
     assert d.attrs["anchor_shift"] == 0.5
     # read with predicted boxes only: the GT-box decoding keeps its key (params_unused)
     assert _key(tiny, "decode", sets=["decode.anchor_shift=0.5"]) == _key(tiny, "decode")
+    assert _key(tiny, "decode", sets=sets + ["decode.anchor=none"]) == \
+        _key(tiny, "decode", sets=PREDICTED + ["decode.anchor=none"])
     assert _key(tiny, "decode", sets=sets) != _key(tiny, "decode", sets=PREDICTED)
     with pytest.raises(PipelineError, match=r"decode.anchor_shift: -0.1 is not in \[0, 1\]"):
         tiny.run("decode", sets=PREDICTED + ["decode.anchor_shift=-0.1"])
