@@ -128,8 +128,9 @@ def _detect_boxes(ctx, split: str, n: int):
     detect = ctx.input("detect")
     got = detect.attrs.get("split")
     if got != split or "human/center" not in detect or detect["human/center"].shape[0] != n:
-        raise MissingInputError(f"human: crop_source=detect and box_heading_weight need detect's boxes of split '{split}' ({n} frames), "
-                                f"but detect ran on split '{got}'; set detect.split={split} as well")
+        raise MissingInputError(f"human: crop_source=detect and box_heading_weight need detect's boxes of split "
+                                f"'{split}' ({n} frames), but detect ran on split '{got}'; set detect.split={split} "
+                                "as well")
     return detect
 
 
@@ -164,7 +165,8 @@ def run(ctx, p: Params) -> dict:
     size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
 
     t0 = time.perf_counter()
-    detect = _detect_boxes(ctx, p.split, n) if source == "detect" or p.box_heading_weight > 0 else None
+    turn_heading = p.box_heading_weight > 0
+    detect = _detect_boxes(ctx, p.split, n) if source == "detect" or turn_heading else None
     items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
              for s in range(0, n, p.batch_size)]
     crop_seconds = time.perf_counter() - t0
@@ -188,7 +190,7 @@ def run(ctx, p: Params) -> dict:
     arr("residual_px", (), "float32", units="px", frame="image", doc="alignment residual (mean over target points)")
     arr("init_R", (3, 3), "float32", units="1", frame="body->camera", doc="closed-form root rotation")
     arr("init_t", (3,), "float32", units="m", frame="camera", doc="closed-form root translation")
-    if p.box_heading_weight > 0:
+    if turn_heading:
         arr("heading_turn_deg", (), "float32", units="deg", frame="camera",
             doc="turn toward detect's human-box heading, about its up axis (box_heading_weight)")
 
@@ -199,7 +201,7 @@ def run(ctx, p: Params) -> dict:
             s = (start + k) * p.batch_size
             e = s + len(res["residual_px"])
             crops = items[start + k][1]
-            if p.box_heading_weight > 0:
+            if turn_heading:
                 res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], p.box_heading_weight,
                                                         np.stack([c.K_image for c in crops]))
                 res["heading_turn_deg"] = np.degrees(turn)
@@ -223,7 +225,7 @@ def run(ctx, p: Params) -> dict:
                "scoring_seconds": round(scoring[0], 2),
                "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
     residual = np.asarray(arrays["residual_px"][:], np.float64)
-    if p.box_heading_weight > 0:
+    if turn_heading:
         summary["heading_turn_deg_median"] = float(np.median(np.abs(arrays["heading_turn_deg"][:]))) if n else None
     summary["residual_px_median"] = float(np.median(residual)) if n else None
     if scorer is not None:
