@@ -94,7 +94,7 @@ profiles:
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
     train_human: {weights: models/train_human.pt}
-    human: {crop_source: detect, box_heading_weight: 0.7}
+    human: {crop_source: detect, heading_fusion: spread}
     train_decoder: {weights: models/train_decoder.pt}
     decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5}
     mesh: {fill_weight: 0.5}
@@ -115,10 +115,10 @@ profiles:
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
-    # the body's heading 0.7 of the way to detect's human box, whose heading error is smaller (val:
-    # median 5.2 against 8.5 degrees) and weakly correlated with the regressor's; 0.7 chosen on the
-    # val split (docs/human.md)
-    human: {box_heading_weight: 0.7}
+    # the body's heading fused with detect's human box (val: median error 5.2 against 8.5 degrees,
+    # weakly correlated), each weighted by how far its flip test's two headings disagree; the
+    # sigmas chosen on the val split (docs/human.md)
+    human: {heading_fusion: spread}
     # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
     # many cells empty; mesh keeps the consensus sample, leaning to the fuller; anchor_shift (predicted
     # boxes: the object follows half the gap between the body and detect's human box) chosen on the

@@ -47,7 +47,7 @@ from hoi_pipeline.geometry.boxes import (
     rotation_error_deg,
     virtual_from_metric_depth,
 )
-from hoi_pipeline.geometry.rotation import mean_rotation
+from hoi_pipeline.geometry.rotation import heading_angle, mean_rotation
 
 WHO = ("human", "object")
 """The two boxes of a frame, in the order of the heatmap channels."""
@@ -571,7 +571,10 @@ def average_with_mirror(pred: dict, mirrored: dict) -> dict:
         pred, mirrored: :func:`predict` outputs for the same N frames, numpy.
 
     Returns:
-        a dict like :func:`predict`'s (float32; category int16).
+        a dict like :func:`predict`'s (float32; category int16), and ``human_flip_spread_deg``
+        (N,): how far the two passes' human headings (the boxes' -y axes about the merged box's
+        up axis) lie apart, degrees; it tells how far that heading can be trusted
+        (human.heading_fusion=spread).
     """
     flip = np.array([-1.0, 1.0, 1.0])
     F_ = np.diag(flip)
@@ -598,6 +601,9 @@ def average_with_mirror(pred: dict, mirrored: dict) -> dict:
             R2[rows] = turned[np.arange(len(best)), best]
             d2[rows] = np.einsum("nji,nj->ni", np.abs(S[best]), d2[rows])
         out[f"{who}_R"] = mean_rotation(R1, R2)
+        if who == "human":
+            up = out["human_R"][:, :, 2]
+            out["human_flip_spread_deg"] = np.abs(np.degrees(heading_angle(-R1[:, :, 1], -R2[:, :, 1], up)))
         out[f"{who}_dims"] = np.sqrt(d1 * d2)
         out[f"{who}_score"] = (np.asarray(pred[f"{who}_score"], np.float64) + np.asarray(mirrored[f"{who}_score"])) / 2
     return {k: v.astype(np.int16) if k == "category" else v.astype(np.float32) for k, v in out.items()}

@@ -12,6 +12,8 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
     object/R (N, 3, 3) float32      box frame -> camera (corner order: geometry/boxes.py)
     object/score (N,) float32       heatmap probability mass around the peak, in [0, 1]
     human/center, human/dims, human/R, human/score                  the same for the human
+    human/flip_spread_deg (N,) float32   with flip_test: how far the human headings of the image
+                                    and of its mirror lie apart, degrees (human.heading_fusion=spread)
     category (N,) int16             predicted object category (hoi_pipeline.data.categories)
     category_scores (N, 20) float32 softmax over the categories
     object/iou, human/iou (N,) float32           exact 3D IoU with the GT box
@@ -33,7 +35,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: human/flip_spread_deg
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ def run(ctx, p: Params) -> dict:
         arr(f"{who}/score", (), "float32", units="1", frame="-", doc="heatmap probability around the peak")
     arr("category", (), "int16", units="1", frame="-", doc="predicted object category id")
     arr("category_scores", (detection.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
+    if p.flip_test:
+        arr("human/flip_spread_deg", (), "float32", units="deg", frame="-",
+            doc="angle between the human headings of the image and of its mirror image")
 
     def write(start: int, results: list[dict]) -> None:
         for k, res in enumerate(results):
@@ -107,6 +112,8 @@ def run(ctx, p: Params) -> dict:
                     arrays[f"{who}/{f}"][s:e] = res[f"{who}_{f}"]
             arrays["category"][s:e] = res["category"]
             arrays["category_scores"][s:e] = res["category_scores"]
+            if p.flip_test:
+                arrays["human/flip_spread_deg"][s:e] = res["human_flip_spread_deg"]
 
     fn = functools.partial(_detect_batch, digest, ckpt, p.device, p.threads, p.flip_test)
     t0 = time.perf_counter()

@@ -12,7 +12,9 @@ joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No ke
 nothing else refines it. With ``box_heading_weight`` w > 0 each aligned body then turns about the
 vertical through its box centre to the circular mean, weighted w, of its heading and that of
 detect's human box (a second estimate of where the person faces, from another network;
-fitting.turn_to_box_heading). Metrics against the split's GT when it has Anny GT (synthetic data).
+fitting.turn_to_box_heading). With ``heading_fusion=spread`` the weight is set per frame instead,
+from how far each network's heading moves between the image and its mirror (the flip tests of
+both stages; fitting.spread_weights). Metrics against the split's GT when it has Anny GT (synthetic data).
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -29,8 +31,11 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
     residual_px (N,) float32        mean pixel distance left between the aligned projection and the
                                     regressor's own projection
     init_R (N, 3, 3), init_t (N, 3) float32     the closed-form placement the alignment started from
-    heading_turn_deg (N,) float32   the turn toward detect's heading (only with box_heading_weight > 0;
-                                    residual_px is the alignment's, before it)
+    flip_spread_deg (N,) float32    with flip_test: angle between the facing directions regressed from
+                                    the crop and from its mirror, degrees
+    heading_turn_deg (N,) float32   the turn toward detect's heading (with box_heading_weight > 0 or
+                                    heading_fusion=spread; residual_px is the alignment's, before it)
+    heading_weight (N,) float32     the weight of detect's heading in that turn
     metrics/<name> (N,) float32     per-frame metrics (when the split has Anny GT), see summary
 
 The manifest summary: split, n, and (Anny GT only) mpjpe_cm (root-aligned, 21 main joints),
@@ -50,7 +55,8 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: flip_spread_deg, heading_weight
+HEADING_FUSIONS = ("", "spread")
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,13 @@ class Params:
     box_heading_weight: float = param(0.0, omit_default=True,
                                       help="weight of detect's human-box heading in the circular mean that turns "
                                       "each aligned body (0 = the regressor's heading alone; reads detect)")
+    heading_fusion: str = param("", omit_default=True,
+                                help="'' = box_heading_weight for every frame | spread: a weight per frame from the "
+                                "flip-test spreads of detect's human box and of the regressor (heading_sigmas; "
+                                "needs flip_test here and in detect)")
+    heading_sigmas: tuple[float, ...] = param((1.0, 1.0, 4.0, 2.0), omit_default=True,
+                                              help="heading_fusion=spread: sigma = a + b x flip spread (deg), "
+                                              "(a, b) of detect's human box, then (a, b) of the regressor")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
@@ -86,6 +99,8 @@ def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align:
     pred = fitting.regress(model, crops_u8, dev, flip_test=flip_test)
     out = fitting.align_predictions(get_body(dev), pred, crops, fitting.AlignConfig(**align))
     out.update({"bone_R": pred["bones_R"], "phenotypes": pred["phenotypes"], "cam": pred["cam"]})
+    if flip_test:
+        out["flip_spread_deg"] = pred["flip_spread_deg"]
     return out
 
 
@@ -116,10 +131,19 @@ def make_crops(g, start: int, end: int, source: str, size: int, margin: float, d
     return pixels, crops
 
 
+def params_unused(p: Params) -> tuple[str, ...]:
+    """The heading fusion reads either its fixed weight or its sigmas."""
+    return ("box_heading_weight",) if p.heading_fusion == "spread" else ("heading_sigmas",)
+
+
+def _turns_heading(p: Params) -> bool:
+    return p.heading_fusion == "spread" or p.box_heading_weight > 0
+
+
 def inputs_used(p: Params) -> tuple[str, ...]:
     """detect is read only for crop_source=detect or a box heading: otherwise a new detector leaves
     human fresh."""
-    reads_detect = p.crop_source == "detect" or p.box_heading_weight > 0
+    reads_detect = p.crop_source == "detect" or _turns_heading(p)
     return ("dataset", "train_human", "detect") if reads_detect else ("dataset", "train_human")
 
 
@@ -152,6 +176,18 @@ def run(ctx, p: Params) -> dict:
         raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box, mask or detect")
     if not 0.0 <= p.box_heading_weight <= 1.0:
         raise ConfigError(f"human.box_heading_weight: {p.box_heading_weight} is not in [0, 1]")
+    if p.heading_fusion not in HEADING_FUSIONS:
+        raise ConfigError(f"human.heading_fusion: '{p.heading_fusion}' is not '' or spread")
+    if p.heading_fusion == "spread":
+        if not p.flip_test:
+            raise ConfigError("human.heading_fusion=spread reads the regressor's flip-test spread: set human.flip_test=true")
+        if len(p.heading_sigmas) != 4:
+            raise ConfigError(f"human.heading_sigmas: need 4 numbers (a, b of detect's box, a, b of the regressor), "
+                              f"got {list(p.heading_sigmas)}")
+        try:
+            fitting.spread_weights(0.0, 0.0, p.heading_sigmas)
+        except ValueError as e:
+            raise ConfigError(f"human.heading_sigmas: {e}") from None
     ckpt_path = ctx.input_dir("train_human") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
@@ -165,8 +201,11 @@ def run(ctx, p: Params) -> dict:
     size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
 
     t0 = time.perf_counter()
-    turn_heading = p.box_heading_weight > 0
+    turn_heading = _turns_heading(p)
     detect = _detect_boxes(ctx, p.split, n) if source == "detect" or turn_heading else None
+    if p.heading_fusion == "spread" and "human/flip_spread_deg" not in detect:
+        raise MissingInputError("human: heading_fusion=spread needs detect's human/flip_spread_deg, which detect writes "
+                                "only with its flip test: set detect.flip_test=true")
     items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
              for s in range(0, n, p.batch_size)]
     crop_seconds = time.perf_counter() - t0
@@ -190,9 +229,13 @@ def run(ctx, p: Params) -> dict:
     arr("residual_px", (), "float32", units="px", frame="image", doc="alignment residual (mean over target points)")
     arr("init_R", (3, 3), "float32", units="1", frame="body->camera", doc="closed-form root rotation")
     arr("init_t", (3,), "float32", units="m", frame="camera", doc="closed-form root translation")
+    if p.flip_test:
+        arr("flip_spread_deg", (), "float32", units="deg", frame="-",
+            doc="angle between the facing directions regressed from the crop and from its mirror")
     if turn_heading:
         arr("heading_turn_deg", (), "float32", units="deg", frame="camera",
-            doc="turn toward detect's human-box heading, about its up axis (box_heading_weight)")
+            doc="turn toward detect's human-box heading, about its up axis")
+        arr("heading_weight", (), "float32", units="1", frame="-", doc="weight of detect's heading in that turn")
 
     scorer = _Scorer(g, n, p, ctx) if _has_anny_gt(g, V) else None
 
@@ -202,9 +245,12 @@ def run(ctx, p: Params) -> dict:
             e = s + len(res["residual_px"])
             crops = items[start + k][1]
             if turn_heading:
-                res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], p.box_heading_weight,
+                weight = p.box_heading_weight if p.heading_fusion != "spread" else fitting.spread_weights(
+                    detect["human/flip_spread_deg"][s:e], res["flip_spread_deg"], p.heading_sigmas)
+                res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], weight,
                                                         np.stack([c.K_image for c in crops]))
                 res["heading_turn_deg"] = np.degrees(turn)
+                res["heading_weight"] = np.broadcast_to(weight, turn.shape)
             res["crop_K"] = np.stack([c.K for c in crops])
             res["crop_R"] = np.stack([c.R for c in crops])
             for name in arrays:
@@ -227,6 +273,7 @@ def run(ctx, p: Params) -> dict:
     residual = np.asarray(arrays["residual_px"][:], np.float64)
     if turn_heading:
         summary["heading_turn_deg_median"] = float(np.median(np.abs(arrays["heading_turn_deg"][:]))) if n else None
+        summary["heading_weight_median"] = float(np.median(arrays["heading_weight"][:])) if n else None
     summary["residual_px_median"] = float(np.median(residual)) if n else None
     if scorer is not None:
         summary.update(scorer.finish())

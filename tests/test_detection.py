@@ -412,6 +412,17 @@ def test_mirror_average_of_a_consistent_pair_is_the_prediction_even_across_a_sym
     assert out["category"].dtype == np.int16 and (out["category"] == pred["category"]).all()
 
 
+def test_mirror_average_reports_how_far_the_two_human_headings_lie_apart(data):
+    pred = _as_prediction(data, np.full(len(data), category_id("chairwood")))
+    mirrored = _mirrored(pred)
+    out = D.average_with_mirror(pred, mirrored)
+    np.testing.assert_allclose(out["human_flip_spread_deg"], 0.0, atol=1e-4)  # a consistent pair
+    # the mirror pass's human box turned 40 degrees about its own up (z) axis
+    mirrored["human_R"] = mirrored["human_R"] @ rot_z(40)
+    out = D.average_with_mirror(pred, mirrored)
+    np.testing.assert_allclose(out["human_flip_spread_deg"], 40.0, atol=1e-3)
+
+
 def test_mirror_average_takes_the_geometric_mean_depth_and_the_mean_ray(data):
     pred = _as_prediction(data, np.full(len(data), category_id("chairwood")))
     mirrored = _mirrored(pred)

@@ -37,7 +37,7 @@ import numpy as np
 from hoi_pipeline import checkpoints
 from hoi_pipeline.geometry.boxes import box_corners, box_from_points, ray_rotation
 from hoi_pipeline.geometry.camera import project_points
-from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, mean_rotation
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, heading_angle, mean_rotation
 
 ROOT_JOINT = 0  # MAIN_BONES[0] = spine05, the pelvis centre and the root bone's head
 ALIGN_DTYPE = "float32"  # torch dtype of the alignment (float64 is 1.6x slower on CPU, no more accurate at 1 mm)
@@ -424,7 +424,9 @@ def regress(model, crops_uint8: np.ndarray, device: str = "cpu", flip_test: bool
     inverse of the training flip: root ``M R M``, bones ``M D[swap] M``, tx negated) and averaged
     with the direct ones (rotations: the mean matrix projected onto SO(3); s geometric mean;
     tx, ty and phenotypes arithmetic): the usual test-time flip of HMR / PARE. The result is
-    exactly mirror-equivariant: flipping the crop mirrors the output (tested).
+    exactly mirror-equivariant: flipping the crop mirrors the output (tested). It also holds
+    ``flip_spread_deg`` (B,): the angle between the facing directions of the two regressions,
+    degrees (how far the body's heading can be trusted, :func:`spread_weights`).
     """
     import torch
 
@@ -441,7 +443,9 @@ def regress(model, crops_uint8: np.ndarray, device: str = "cpu", flip_test: bool
     back["cam"] = back["cam"] * np.array([1.0, -1.0, 1.0])
     cam = 0.5 * (out["cam"] + back["cam"])
     cam[:, 0] = np.sqrt(out["cam"][:, 0] * back["cam"][:, 0])
-    return {"root_R": mean_rotation(out["root_R"], back["root_R"]),
+    facing, facing_back = out["root_R"] @ ANNY_FORWARD, back["root_R"] @ ANNY_FORWARD  # unit vectors
+    spread = np.degrees(np.arccos(np.clip((facing * facing_back).sum(-1), -1.0, 1.0)))
+    return {"root_R": mean_rotation(out["root_R"], back["root_R"]), "flip_spread_deg": spread,
             "bones_R": mean_rotation(out["bones_R"], back["bones_R"]),
             "phenotypes": 0.5 * (out["phenotypes"] + back["phenotypes"]), "cam": cam}
 
@@ -503,17 +507,35 @@ def heading_difference(root_R, box_R) -> np.ndarray:
         root_R: (B, 3, 3) body root rotations, body -> camera.
         box_R: (B, 3, 3) human box rotations, box -> camera.
     """
-    up = box_R[..., :, 2]
-
-    def horizontal(v):
-        v = v - (v * up).sum(-1, keepdims=True) * up
-        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-    body, box = horizontal(root_R @ ANNY_FORWARD), horizontal(-box_R[..., :, 1])
-    return np.arctan2((np.cross(body, box) * up).sum(-1), (body * box).sum(-1))
+    return heading_angle(root_R @ ANNY_FORWARD, -box_R[..., :, 1], box_R[..., :, 2])
 
 
-def turn_to_box_heading(out: dict, box_R, weight: float, K) -> tuple[dict, np.ndarray]:
+def spread_weights(box_spread_deg, body_spread_deg, sigmas) -> np.ndarray:
+    """Per-frame weights of detect's box heading against the regressor's, from how much each
+    network's heading moves between an image and its mirror (the flip test's spread).
+
+    A heading estimate whose mirror-image twin disagrees with it is less trustworthy: on the
+    small profile's val split the flip spread correlates with the heading error by 0.61 for detect's
+    human box and 0.40 for the regressor (docs/human.md). Each estimate gets
+    sigma = a + b x spread (degrees) and the box the inverse-variance weight
+    sigma_body^2 / (sigma_body^2 + sigma_box^2).
+
+    Args:
+        box_spread_deg, body_spread_deg: (B,) flip spreads, degrees (>= 0).
+        sigmas: (a_box, b_box, a_body, b_body), a > 0 and b >= 0.
+
+    Returns:
+        (B,) float64 weights in (0, 1).
+    """
+    a_box, b_box, a_body, b_body = (float(x) for x in sigmas)
+    if min(a_box, a_body) <= 0 or min(b_box, b_body) < 0:
+        raise ValueError(f"spread_weights: need a > 0 and b >= 0, got {tuple(sigmas)}")
+    box = (a_box + b_box * np.asarray(box_spread_deg, np.float64)) ** 2
+    body = (a_body + b_body * np.asarray(body_spread_deg, np.float64)) ** 2
+    return body / (body + box)
+
+
+def turn_to_box_heading(out: dict, box_R, weight, K) -> tuple[dict, np.ndarray]:
     """Turn aligned bodies to the weighted mean of their heading and a detected human box's.
 
     Fuses two estimates of where the person faces: the regressor's root rotation and the
@@ -531,15 +553,17 @@ def turn_to_box_heading(out: dict, box_R, weight: float, K) -> tuple[dict, np.nd
     Args:
         out: :func:`align_predictions` output for B bodies (camera frame, metres).
         box_R: (B, 3, 3) detected human box rotations, box -> camera.
-        weight: in [0, 1]; 0 keeps the regressor's heading, 1 takes the box's.
+        weight: in [0, 1], one for all bodies or (B,) one each (:func:`spread_weights`); 0 keeps
+            the regressor's heading, 1 takes the box's.
         K: (B, 3, 3) image intrinsics.
 
     Returns:
         (a new dict with root_R, root_t, vertices, joints, keypoints3d, keypoints2d turned, the
         other entries as given; the turn per body (B,), radians).
     """
-    if not 0.0 <= weight <= 1.0:
-        raise ValueError(f"turn_to_box_heading: weight must be in [0, 1], got {weight}")
+    weight = np.asarray(weight, np.float64)
+    if not ((weight >= 0.0) & (weight <= 1.0)).all():
+        raise ValueError(f"turn_to_box_heading: weights must be in [0, 1], got {weight.min()} to {weight.max()}")
     box_R = np.asarray(box_R, np.float64)
     d = heading_difference(np.asarray(out["root_R"], np.float64), box_R)
     turn = np.arctan2(weight * np.sin(d), (1.0 - weight) + weight * np.cos(d))

@@ -156,3 +156,27 @@ def mean_rotation(rotation_a, rotation_b):
     d = np.sign(np.linalg.det(U @ Vt))
     U[..., :, 2] *= d[..., None]
     return U @ Vt
+
+
+def heading_angle(forward_a, forward_b, up):
+    """Signed angle about ``up`` that turns direction a's heading onto b's: both projected
+    perpendicular to ``up`` first (a person's or a box's facing, about the vertical). numpy only.
+
+    Args:
+        forward_a, forward_b: (..., 3) directions (any length > 0 off the up axis).
+        up: (..., 3) unit axis.
+
+    Returns:
+        (...,) float64 radians in (-pi, pi], positive counter-clockwise seen from the tip of ``up``.
+    """
+    import numpy as np
+
+    up = np.asarray(up, np.float64)
+
+    def horizontal(v):
+        v = np.asarray(v, np.float64)
+        v = v - (v * up).sum(-1, keepdims=True) * up
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+    a, b = horizontal(forward_a), horizontal(forward_b)
+    return np.arctan2((np.cross(a, b) * up).sum(-1), (a * b).sum(-1))

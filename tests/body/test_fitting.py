@@ -81,8 +81,33 @@ def test_turn_to_box_heading_turns_rigidly_about_the_vertical_to_the_weighted_me
                                atol=1e-9)
     np.testing.assert_allclose(full["keypoints2d"], project_points(full["keypoints3d"], K[:, None]), atol=1e-9)
     np.testing.assert_array_equal(full["residual_px"], out["residual_px"])
-    with pytest.raises(ValueError, match="weight must be in"):
+    with pytest.raises(ValueError, match="weights must be in"):
         F.turn_to_box_heading(out, box_R, 1.5, K)
+
+
+def test_turn_to_box_heading_with_a_weight_per_body_turns_each_as_its_own_weight_would():
+    box_R, root_R, _ = _box_and_body()
+    out, K = _aligned(box_R, root_R)
+    weights = np.array([0.0, 0.2, 0.5, 0.9, 1.0])
+    each, turn = F.turn_to_box_heading(out, box_R, weights, K)
+    for i, w in enumerate(weights):
+        alone, turn_i = F.turn_to_box_heading(out, box_R, float(w), K)
+        np.testing.assert_allclose(turn[i], turn_i[i], atol=1e-12)
+        np.testing.assert_allclose(each["vertices"][i], alone["vertices"][i], atol=1e-12)
+    with pytest.raises(ValueError, match="weights must be in"):
+        F.turn_to_box_heading(out, box_R, np.array([0.5, 0.5, -0.1, 0.5, 0.5]), K)
+
+
+def test_spread_weights_are_inverse_variance_weights_of_the_two_spreads():
+    # equal sigmas: half each; sigma_box = 1 + 1 x 3 = 4 against sigma_body = 4 + 2 x 0 = 4
+    np.testing.assert_allclose(F.spread_weights([3.0], [0.0], (1, 1, 4, 2)), [0.5])
+    # sigma_box 2, sigma_body 4: the box weighs 16 / (16 + 4)
+    np.testing.assert_allclose(F.spread_weights([1.0], [0.0], (1, 1, 4, 2)), [0.8])
+    w = F.spread_weights([0.0, 10.0, 90.0, 10.0], [10.0, 10.0, 10.0, 90.0], (1, 1, 4, 2))
+    assert w[0] > w[1] > w[2] and w[3] > w[1]  # the box counts less as its spread grows, more as the body's does
+    assert ((w > 0) & (w < 1)).all()
+    with pytest.raises(ValueError, match="need a > 0 and b >= 0"):
+        F.spread_weights([1.0], [1.0], (0, 1, 4, 2))
 
 
 # --- alignment --------------------------------------------------------------------------------
@@ -498,4 +523,14 @@ def test_flip_test_is_mirror_equivariant_and_returns_rotations():
         np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
         np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
     plain = F.regress(model, crops)
-    assert set(plain) == set(a) and not np.allclose(plain["root_R"], a["root_R"])
+    assert set(plain) == set(a) - {"flip_spread_deg"} and not np.allclose(plain["root_R"], a["root_R"])
+    # the spread: the angle between the facings regressed from a crop and from its mirror, mirrored
+    # back; a mirror pair of crops gives the same spread, and it is > 0 for a random network
+    np.testing.assert_allclose(b["flip_spread_deg"], a["flip_spread_deg"], atol=1e-3)
+    assert (a["flip_spread_deg"] > 0).all() and (a["flip_spread_deg"] <= 180).all()
+    x = torch.as_tensor(crops).permute(0, 3, 1, 2).float() / 255.0
+    with torch.no_grad():
+        direct, mirrored = model(x)["root_R"].double().numpy(), model(x.flip(-1))["root_R"].double().numpy()
+    f1, f2 = direct @ F.ANNY_FORWARD, (M @ mirrored @ M) @ F.ANNY_FORWARD
+    np.testing.assert_allclose(a["flip_spread_deg"], np.degrees(np.arccos(np.clip((f1 * f2).sum(-1), -1, 1))),
+                               atol=1e-6)

@@ -9,6 +9,7 @@ from hoi_pipeline.geometry.rotation import (
     axis_angle_to_matrix,
     geodesic_angle,
     matrix_to_rotation_6d,
+    heading_angle,
     mean_rotation,
     rotation_6d_to_matrix,
 )
@@ -110,3 +111,18 @@ def test_mean_rotation_of_two_rotations_is_the_geodesic_midpoint():
     np.testing.assert_allclose(mean_rotation(Ra, Rb), axis_angle_to_matrix(axis * 0.6), atol=1e-12)
     np.testing.assert_allclose(mean_rotation(Rb, Ra), mean_rotation(Ra, Rb), atol=1e-12)
 
+
+
+def test_heading_angle_is_the_signed_turn_about_up_whatever_the_vertical_parts():
+    rng = np.random.default_rng(3)
+    up = rng.normal(size=(6, 3))
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    a = rng.normal(size=(6, 3))
+    theta = rng.uniform(-3.1, 3.1, 6)
+    b = (axis_angle_to_matrix(up * theta[:, None]) @ a[..., None])[..., 0]
+    # lengths and components along up do not matter
+    np.testing.assert_allclose(heading_angle(a * 3 + up * 2, b - up * 5, up), theta, atol=1e-9)
+    np.testing.assert_allclose(heading_angle(b, a, up), -theta, atol=1e-9)
+    z = np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(heading_angle([1.0, 0, 0], [0, 1.0, 0], z), np.pi / 2)  # counter-clockwise from +z
+    np.testing.assert_allclose(abs(heading_angle([1.0, 0, 0], [-1.0, 0, 0.3], z)), np.pi)

@@ -133,6 +133,7 @@ def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
 def test_the_dataset_builds_the_human_box_heading_from_the_body(tiny):
     from hoi_pipeline.body.fitting import camera_frame_root, heading_difference
 
+    tiny.run("dataset")
     _, data = tiny.artifact("dataset")
     g = data["test"]
     root_R, _ = camera_frame_root(g["human_root_R"][:], g["human_root_t"][:], g["R_cw"][:], g["t_cw"][:])
@@ -160,6 +161,44 @@ def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
 def test_box_heading_weight_outside_zero_to_one_is_refused(tiny, humans):
     with pytest.raises(PipelineError, match=r"human.box_heading_weight: 1.5 is not in \[0, 1\]"):
         tiny.run("human", sets=["human.box_heading_weight=1.5"])
+
+
+def test_spread_fusion_weights_each_frame_by_the_two_flip_spreads(tiny, humans):
+    from hoi_pipeline.body.fitting import heading_difference, spread_weights
+
+    sets = ["human.heading_fusion=spread"]
+    tiny.run("human", sets=sets)
+    manifest, g = tiny.artifact("human", sets=sets)
+    _, det = tiny.artifact("detect")
+    _, plain = humans
+    weight = g["heading_weight"][:].astype(np.float64)
+    expected = spread_weights(det["human/flip_spread_deg"][:], plain["flip_spread_deg"][:], (1.0, 1.0, 4.0, 2.0))
+    np.testing.assert_allclose(weight, expected, rtol=1e-5)
+    assert np.ptp(weight) > 0.01  # a weight per frame, not one for all
+    d = heading_difference(plain["root_R"][:].astype(np.float64), det["human/R"][:].astype(np.float64))
+    np.testing.assert_allclose(np.radians(g["heading_turn_deg"][:]),
+                               np.arctan2(weight * np.sin(d), 1 - weight + weight * np.cos(d)), atol=1e-4)
+    # the fixed weight is not read with spread fusion, so it stays out of the key
+    def key(extra):
+        return tiny.runner(sets=sets + extra).artifact("human")[0].key
+
+    assert key([]) == manifest["key"]
+    assert key(["human.box_heading_weight=0.3"]) == manifest["key"]
+    assert key(["human.heading_sigmas=[1, 1, 8, 2]"]) != manifest["key"]
+
+
+def test_spread_fusion_needs_both_flip_tests_and_four_valid_sigmas(tiny, humans):
+    sets = ["human.heading_fusion=spread"]
+    with pytest.raises(PipelineError, match="set human.flip_test=true"):
+        tiny.run("human", sets=sets + ["human.flip_test=false"])
+    with pytest.raises(PipelineError, match="set detect.flip_test=true"):
+        tiny.run("human", sets=sets + ["detect.flip_test=false"])
+    with pytest.raises(PipelineError, match="need 4 numbers"):
+        tiny.run("human", sets=sets + ["human.heading_sigmas=[1, 1, 4]"])
+    with pytest.raises(PipelineError, match="need a > 0"):
+        tiny.run("human", sets=sets + ["human.heading_sigmas=[0, 1, 4, 2]"])
+    with pytest.raises(PipelineError, match="heading_fusion: 'mean' is not"):
+        tiny.run("human", sets=["human.heading_fusion=mean"])
 
 
 def test_human_picture_has_the_overlay_and_the_side_view(tiny, humans, tmp_path):
