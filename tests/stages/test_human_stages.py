@@ -140,14 +140,17 @@ def test_the_dataset_builds_the_human_box_heading_from_the_body(tiny):
     np.testing.assert_allclose(heading_difference(root_R, g["human_box_R"][:].astype(np.float64)), 0.0, atol=1e-5)
 
 
+def _turned(tiny, humans, sets):
+    """(manifest, group) of human run with ``sets``, detect's group, and the unturned bodies' group."""
+    tiny.run("human", sets=sets)
+    manifest, g = tiny.artifact("human", sets=sets)
+    return manifest, g, tiny.artifact("detect")[1], humans[1]
+
+
 def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
     from hoi_pipeline.body.fitting import heading_difference
 
-    sets = ["human.box_heading_weight=1.0"]
-    tiny.run("human", sets=sets)
-    manifest, g = tiny.artifact("human", sets=sets)
-    _, det = tiny.artifact("detect")
-    _, plain = humans
+    manifest, g, det, plain = _turned(tiny, humans, ["human.box_heading_weight=1.0"])
     box_R = det["human/R"][:].astype(np.float64)
     before = heading_difference(plain["root_R"][:].astype(np.float64), box_R)
     np.testing.assert_allclose(heading_difference(g["root_R"][:].astype(np.float64), box_R), 0.0, atol=1e-4)
@@ -167,10 +170,7 @@ def test_spread_fusion_weights_each_frame_by_the_two_flip_spreads(tiny, humans):
     from hoi_pipeline.body.fitting import heading_difference, spread_weights
 
     sets = ["human.heading_fusion=spread"]
-    tiny.run("human", sets=sets)
-    manifest, g = tiny.artifact("human", sets=sets)
-    _, det = tiny.artifact("detect")
-    _, plain = humans
+    manifest, g, det, plain = _turned(tiny, humans, sets)
     weight = g["heading_weight"][:].astype(np.float64)
     expected = spread_weights(det["human/flip_spread_deg"][:], plain["flip_spread_deg"][:], (1.0, 1.0, 4.0, 2.0))
     np.testing.assert_allclose(weight, expected, rtol=1e-5)
