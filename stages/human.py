@@ -152,9 +152,9 @@ def _detect_boxes(ctx, split: str, n: int):
     detect = ctx.input("detect")
     got = detect.attrs.get("split")
     if got != split or "human/center" not in detect or detect["human/center"].shape[0] != n:
-        raise MissingInputError(f"human: crop_source=detect and box_heading_weight need detect's boxes of split "
-                                f"'{split}' ({n} frames), but detect ran on split '{got}'; set detect.split={split} "
-                                "as well")
+        raise MissingInputError(f"human: crop_source=detect and a heading fusion (box_heading_weight, heading_fusion) "
+                                f"need detect's boxes of split '{split}' ({n} frames), but detect ran on split "
+                                f"'{got}'; set detect.split={split} as well")
     return detect
 
 

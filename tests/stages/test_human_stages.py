@@ -126,7 +126,7 @@ def test_detect_crops_follow_detects_human_boxes(tiny, humans):
 
 
 def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
-    with pytest.raises(PipelineError, match="crop_source=detect and box_heading_weight need detect's boxes of split 'val'"):
+    with pytest.raises(PipelineError, match=r"crop_source=detect and a heading fusion \(box_heading_weight, heading_fusion\) need detect's boxes of split 'val'"):
         tiny.run("human", sets=["human.crop_source=detect", "human.split=val"])
 
 
