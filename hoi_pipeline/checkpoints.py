@@ -146,7 +146,8 @@ def lineage(folder: Path) -> dict:
             raise MissingInputError(f"{art / MANIFEST}: unreadable manifest ({e})") from None
         out[stage] = {"key": manifest["key"], "params": manifest.get("params", {})}
         for name, rec in manifest.get("inputs", {}).items():
-            todo.append((name, root / name / rec["key"][:16]))
+            upstream = rec.get("stage", name)  # an input may read another stage's artifact (pipeline.yaml)
+            todo.append((upstream, root / upstream / rec["key"][:16]))
     return out
 
 

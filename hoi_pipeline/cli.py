@@ -115,8 +115,10 @@ def stages(pipeline: str = PipelineOpt) -> None:
         _fail(e)
     for spec in pipe.stages.values():
         typer.echo(f"{spec.name:<16} {spec.description}")
-        typer.echo(f"{'':<16} inputs: {', '.join(spec.inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}"
-                   + ("   (optional: runs when named or read)" if spec.optional else ""))
+        inputs = [i if spec.source(i) == i else f"{i}={spec.source(i)}" for i in spec.inputs]
+        typer.echo(f"{'':<16} inputs: {', '.join(inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}"
+                   + ("   (optional: runs when named or read)" if spec.optional else "")
+                   + (f"   (params of {spec.params_from})" if spec.params_from else ""))
 
 
 @app.command()

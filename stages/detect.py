@@ -28,7 +28,6 @@ iou_ge_050, center_err_cm_median, rot_err_deg_median, ...}, "human": {...},
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -139,11 +138,11 @@ def _dataset_group(folder: Path):
     """The dataset artifact detect was run on, found through its manifest's inputs."""
     import zarr
 
-    manifest = json.loads((folder / "manifest.json").read_text())
-    key = manifest["inputs"]["dataset"]["key"]
-    path = folder.parent.parent / "dataset" / key[:16] / "data.zarr"
+    from hoi_pipeline.engine.store import upstream_dir
+
+    path = upstream_dir(folder, "dataset") / "data.zarr"
     if not path.exists():
-        raise MissingInputError(f"detect inspect: the dataset artifact {key[:16]} it ran on is gone ({path}); "
+        raise MissingInputError(f"detect inspect: the dataset artifact it ran on is gone ({path}); "
                                 "rerun `hoi run dataset` with the same settings")
     return zarr.open_group(str(path), mode="r")
 

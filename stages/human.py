@@ -48,7 +48,6 @@ root_angle_deg_median, and the same errors of the closed-form placement (closed_
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -357,11 +356,11 @@ def _dataset_group(folder: Path):
     """The dataset artifact this human artifact was made from, found through its manifest's inputs."""
     import zarr
 
-    manifest = json.loads((folder / "manifest.json").read_text())
-    key = manifest["inputs"]["dataset"]["key"]
-    path = folder.parent.parent / "dataset" / key[:16] / "data.zarr"
+    from hoi_pipeline.engine.store import upstream_dir
+
+    path = upstream_dir(folder, "dataset") / "data.zarr"
     if not path.exists():
-        raise MissingInputError(f"human inspect: the dataset artifact {key[:16]} it ran on is gone ({path}); "
+        raise MissingInputError(f"human inspect: the dataset artifact it ran on is gone ({path}); "
                                 "rerun `hoi run dataset` with the same settings")
     return zarr.open_group(str(path), mode="r")
 

@@ -21,7 +21,7 @@ import yaml
 
 from .errors import ConfigError
 
-_STAGE_KEYS = {"module", "description", "inputs", "outputs", "params", "optional"}
+_STAGE_KEYS = {"module", "description", "inputs", "outputs", "params", "optional", "params_from"}
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,22 @@ class StageSpec:
     name: str
     module_name: str
     description: str
-    inputs: tuple[str, ...]
+    inputs: tuple[str, ...]  # the names the module reads its inputs by (ctx.input(name))
     outputs: tuple[str, ...]
     defaults: dict = field(default_factory=dict, hash=False, compare=False)
     # Optional stages run only when named, or when a stage that runs reads them (inputs_used):
     # a whole-pipeline run leaves out, e.g., the detector's extra frames unless the detector asks.
     optional: bool = False
+    # The upstream stage behind each input name: itself for a list of inputs; a mapping
+    # ``{dataset: placement_frames}`` runs a module on another stage's artifact.
+    sources: dict = field(default_factory=dict, hash=False, compare=False)
+    # Another stage of the same module whose resolved params this one starts from (then its own
+    # params, profile entries and --set): the same detector settings on other frames.
+    params_from: str | None = None
+
+    def source(self, name: str) -> str:
+        """The upstream stage that input ``name`` reads."""
+        return self.sources.get(name, name)
 
     @cached_property
     def module(self) -> types.ModuleType:
@@ -108,21 +118,33 @@ def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | N
             raise ConfigError(f"{path}: stage '{name}' has unknown key(s) {sorted(bad)}; valid: {sorted(_STAGE_KEYS)}")
         if "module" not in body:
             raise ConfigError(f"{path}: stage '{name}' names no module")
-        inputs = tuple(body.get("inputs") or ())
+        raw_inputs = body.get("inputs") or ()
+        sources = dict(raw_inputs) if isinstance(raw_inputs, dict) else {i: i for i in raw_inputs}
         optional = body.get("optional", False)
         if not isinstance(optional, bool):
             raise ConfigError(f"{path}: stage '{name}': optional must be true or false, got {optional!r}")
-        for i in inputs:
-            if i not in stages:
-                raise ConfigError(f"{path}: stage '{name}' takes input '{i}', which is not a stage defined before it")
+        for role, upstream in sources.items():
+            if upstream not in stages:
+                via = f" from '{upstream}'" if upstream != role else ""
+                raise ConfigError(f"{path}: stage '{name}' takes input '{role}'{via}, which is not a stage defined "
+                                  "before it")
+        params_from = body.get("params_from")
+        if params_from is not None:
+            if params_from not in stages:
+                raise ConfigError(f"{path}: stage '{name}': params_from '{params_from}' is not a stage defined before it")
+            if stages[params_from].module_name != body["module"]:
+                raise ConfigError(f"{path}: stage '{name}': params_from '{params_from}' runs module "
+                                  f"'{stages[params_from].module_name}', not '{body['module']}'")
         stages[name] = StageSpec(
             name=name,
             module_name=body["module"],
             description=str(body.get("description", "")).strip(),
-            inputs=inputs,
+            inputs=tuple(sources),
             outputs=tuple(body.get("outputs") or ()),
             defaults=dict(body.get("params") or {}),
             optional=optional,
+            sources={r: u for r, u in sources.items() if r != u},
+            params_from=params_from,
         )
     profiles = doc.get("profiles") or {}
     if not isinstance(profiles, dict):
@@ -234,8 +256,10 @@ def resolve_params(
         cls = spec.params_cls
         hints = typing.get_type_hints(cls)
         values: dict[str, Any] = {}
+        if spec.params_from:  # the other stage's resolved params, then this stage's own layers
+            values = {f.name: getattr(resolved[spec.params_from], f.name) for f in dataclasses.fields(cls)}
         stage_layers = [(src, layer.get(name) or {}) for src, layer in layers]
-        if split is not None and "split" in hints:
+        if split is not None and "split" in hints and not spec.params_from:  # a copy keeps its own frames
             stage_layers.append(("--split", {"split": split}))
         stage_layers.append(("--set", overrides.get(name, {})))
         for src, body in stage_layers:

@@ -12,6 +12,11 @@ reads neither detect nor human), so that retraining the detector leaves GT-box e
 fresh. Without it every declared input is used. Likewise ``params_unused(p) -> tuple[str, ...]``
 names params that these params make the stage not read (decode's anchor_shift with GT boxes):
 they stay out of the key, so changing them reruns nothing.
+
+An input is named as the module reads it (``ctx.input("dataset")``); pipeline.yaml may map that
+name to another stage (``inputs: {dataset: placement_frames}``), so one module runs on several
+artifacts. The key material and the manifest list inputs by that name; the manifest also names
+the stage each came from.
 """
 
 from __future__ import annotations
@@ -104,7 +109,8 @@ class Runner:
             name = todo.pop()
             if name not in needed:
                 needed.add(name)
-                todo.extend(self.used_inputs(name))
+                spec = self.pipeline.stages[name]
+                todo.extend(spec.source(i) for i in self.used_inputs(name))
         return [n for n in self.pipeline.stages if n in needed]
 
     def unused_params(self, name: str) -> set[str]:
@@ -136,11 +142,12 @@ class Runner:
             "format": STORE_FORMAT_VERSION,
             "params": hashed,
             "external": external,
-            "inputs": {i: upstream_hashes[i] for i in self.used_inputs(name)},
+            "inputs": {i: upstream_hashes[spec.source(i)] for i in self.used_inputs(name)},
         }
 
     def state(self, name: str, upstream_hashes: dict[str, str]) -> StageState:
-        waiting = [i for i in self.used_inputs(name) if i not in upstream_hashes]
+        spec = self.pipeline.stages[name]
+        waiting = [spec.source(i) for i in self.used_inputs(name) if spec.source(i) not in upstream_hashes]
         if waiting:
             return StageState(name, PENDING, f"waits for {', '.join(waiting)}")
         material = self.key_material(name, upstream_hashes)
@@ -176,7 +183,8 @@ class Runner:
                 self.log(f"{st.name}: {verb} ({why})")
             return states
         for name in names:  # a missing external file fails before anything runs
-            self.key_material(name, dict.fromkeys(self.used_inputs(name), ""))
+            spec = self.pipeline.stages[name]
+            self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
         hashes: dict[str, str] = {}
         keys: dict[str, str] = {}
         done = []
@@ -207,7 +215,7 @@ class Runner:
                 return
             workdir = self.store.open_partial(name, st.key)
             used = self.used_inputs(name)
-            inputs = {i: self.store.artifact_dir(i, keys[i]) for i in used}
+            inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
@@ -227,7 +235,8 @@ class Runner:
                 "key": st.key,
                 "key_material": st.material,
                 "params": as_dict(self.params[name]),
-                "inputs": {i: {"key": keys[i], "content_hash": hashes[i]} for i in used},
+                "inputs": {i: {"stage": spec.source(i), "key": keys[spec.source(i)],
+                               "content_hash": hashes[spec.source(i)]} for i in used},
                 "summary": _jsonable(summary),
                 "content_hash": self.store.content_hash(workdir),
                 "timings": {"started": started, "seconds": round(seconds, 3)},

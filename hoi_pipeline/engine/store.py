@@ -134,3 +134,12 @@ class ArtifactStore:
         tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
         tmp.write_text(text)
         os.replace(tmp, path)
+
+
+def upstream_dir(folder: str | Path, name: str) -> Path:
+    """The folder of the artifact that input ``name`` of the artifact in ``folder`` was made from
+    (its manifest names the key, and the stage where pipeline.yaml mapped the input to another
+    stage's artifact), in the same store. For inspect and export, which open upstream data."""
+    folder = Path(folder)
+    entry = json.loads((folder / MANIFEST).read_text())["inputs"][name]
+    return folder.parent.parent / entry.get("stage", name) / entry["key"][:16]
