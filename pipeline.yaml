@@ -18,6 +18,15 @@ stages:
     optional: true
     params: {seed: 1, n_val: 0, n_test: 0}
     outputs: [shapes, train, val, test]
+  # Frames that neither the detector nor the body regressor trained on (a third seed: other shapes
+  # and people), for the learned object placement (train_placement): its inputs must carry the
+  # errors that detect and human make on unseen images, as on the test split.
+  placement_frames:
+    module: stages.dataset
+    description: Held-out synthetic frames (another seed), read by train_placement only.
+    optional: true
+    params: {seed: 2, n_val: 0, n_test: 0}
+    outputs: [shapes, train, val, test]
   sdf:
     module: stages.sdf
     description: Truncated signed distance grids of every shape (libigl, winding-number signs).
@@ -53,6 +62,29 @@ stages:
     description: Regress the body and align it into the real camera.
     inputs: [dataset, train_human, detect]  # detect: read for crop_source=detect only (stages/human.py inputs_used)
     outputs: [vertices, joints, keypoints2d, residual_px]
+  # detect and human with the profile's params (params_from) on placement_frames' train split,
+  # what train_placement learns from; nothing else reads them.
+  placement_detect:
+    module: stages.detect
+    description: detect on placement_frames (the profile's detect params, their train split).
+    optional: true
+    params_from: detect
+    params: {split: train}
+    inputs: {dataset: placement_frames, train_detector: train_detector}
+    outputs: [object, human, category]
+  placement_human:
+    module: stages.human
+    description: human on placement_frames (the profile's human params, their train split).
+    optional: true
+    params_from: human
+    params: {split: train}
+    inputs: {dataset: placement_frames, train_human: train_human, detect: placement_detect}
+    outputs: [vertices, joints, keypoints2d, residual_px]
+  train_placement:
+    module: stages.train_placement
+    description: Learn the object's offset from detect's box in the reconstructed body's frame (read by decode.placement=learned).
+    inputs: {dataset: placement_frames, detect: placement_detect, human: placement_human}
+    outputs: [model.pt]
   train_decoder:
     module: stages.train_decoder
     description: Train the autoregressive transformer over shape codes, conditioned on image and body.
@@ -61,7 +93,7 @@ stages:
   decode:
     module: stages.decode
     description: Decode each object's codes (KV-cache sampling) and its SDF through the PVQ-VAE decoder.
-    inputs: [dataset, train_pvqvae, train_decoder, detect, human]  # detect, human: for box_mode=predicted only
+    inputs: [dataset, train_pvqvae, train_decoder, detect, human, train_placement]  # detect, human: predicted boxes only; train_placement: placement=learned only
     outputs: [codes, log_prob, sdf, box]
   mesh:
     module: stages.mesh
@@ -86,6 +118,8 @@ profiles:
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
+    placement_frames: {n_train: 8, shapes_per_category: 1, image_width: 128, image_height: 96}
+    train_placement: {epochs: 20, eval_every: 10}
   # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
   # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
   # K alone: predicted boxes, and the body cropped around detect's human box.
@@ -96,7 +130,8 @@ profiles:
     train_human: {weights: models/train_human.pt}
     human: {crop_source: detect, heading_fusion: spread}
     train_decoder: {weights: models/train_decoder.pt}
-    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5}
+    train_placement: {weights: models/train_placement.pt}
+    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
   # Trains everything from scratch on a 2-core CPU.
   small:
@@ -107,6 +142,8 @@ profiles:
     # 20,000 more frames of other shapes and people (about 66 min to generate), for the detector and
     # the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
     detector_frames: {n_train: 20000, shapes_per_category: 136}
+    # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate)
+    placement_frames: {n_train: 5000, shapes_per_category: 34}
     # 33 epochs of 782 steps: 25,806 steps. 2 free threads, bf16 autocast (amp) on a CPU with AMX:
     # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; without bf16 units amp trains
     # float32 (channels-last): 0.228 s/step, 98.7 min measured on an AVX2-only CPU (other AVX2-only
@@ -122,8 +159,10 @@ profiles:
     # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
     # many cells empty; mesh keeps the consensus sample, leaning to the fuller; anchor_shift (predicted
     # boxes: the object follows half the gap between the body and detect's human box) chosen on the
-    # val split too (docs/reconstruction.md)
-    decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5}
+    # val split too (docs/reconstruction.md); with predicted boxes the learned placement then moves the
+    # anchored centre to where the object sits relative to the body (train_placement, trained on the
+    # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.7 cm)
+    decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
   # Paper-sized settings, for a GPU machine.
   paper:

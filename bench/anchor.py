@@ -16,11 +16,13 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
   ratio (a perfect relative depth), and the GT centre scaled about the camera into the body's
   depth (a perfect detector: what is left is the body's own orientation and pose error);
+- with ``--learned``, the same error for train_placement's correction of the anchored centre
+  (decode.placement=learned);
 - the rotation of that alignment (degrees): the body's orientation error, which moves the object
   with it by that angle times its distance from the body;
 - the projected centre error of detect's object box (px) and its sideways part at the GT depth.
 
-Run: python bench/anchor.py --profile small [--split val --shifts 0,0.25,0.5,0.75,1]
+Run: python bench/anchor.py --profile small [--split val --shifts 0,0.25,0.5,0.75,1] [--learned]
      [--set train_detector.weights=models/train_detector.pt ...]
 (``--set`` as in `hoi run`: shipped weights instead of training, for a fresh cache)
 The last stdout line is the summary as JSON.
@@ -29,7 +31,7 @@ The last stdout line is the summary as JSON.
 import json
 import numpy as np
 
-from _profile import first_n, profile_parser, split_artifacts, stage_params
+from _profile import artifact_folders, first_n, profile_parser, split_artifacts, stage_params
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -41,6 +43,8 @@ def main() -> None:
     ap.add_argument("--split", default="test")
     ap.add_argument("--shifts", default="", help="also place the anchored centre with these decode.anchor_shift "
                     "values, e.g. 0,0.25,0.5,0.75,1 (choose on --split val)")
+    ap.add_argument("--learned", action="store_true", help="also the learned placement (decode.placement=learned; "
+                    "brings train_placement up to date: on a fresh cache that generates placement_frames)")
     args = ap.parse_args()
     shifts = [float(x) for x in args.shifts.split(",") if x]
 
@@ -68,6 +72,15 @@ def main() -> None:
                   "gt_at_body_depth": gt_at_body_depth, "gt_centre": gt_centre,
                   **{f"anchored_shift_{x:g}": anchor_to_body(centre, human_centre, det["human/R"][:n], body, x)[0]
                      for x in shifts}}
+    if args.learned:
+        from hoi_pipeline import checkpoints
+        from stages.decode import learned_placement
+
+        folder = artifact_folders(args.profile, ["train_placement"], args.sets)["train_placement"]
+        ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")
+        if n != g["image"].shape[0]:
+            raise SystemExit("--learned places whole splits: leave --frames out")
+        placements["learned"] = learned_placement(ckpt, det, hum)[0]
     errors = {name: [] for name in placements}
     body_rotation_deg = []
     for i in range(n):

@@ -12,7 +12,10 @@ Per frame of ``split``: the object box and the body joints the transformer is co
   relative to the reconstructed body (score aligns the body to the GT, and the object with it),
   so the box is placed in the body's scale; its dims (metric) are kept. ``anchor_shift`` s > 0
   then moves it by s times the sideways gap between the body's box centre and detect's
-  (scaled) human-box centre, so that it follows the body there too (anchor_to_body);
+  (scaled) human-box centre, so that it follows the body there too (anchor_to_body). With
+  ``placement=learned`` train_placement's MLP then moves the anchored centre (anchored with the
+  shift it was trained on) by an offset it reads from detect's boxes and the body's joints in the
+  body's frame (hoi_pipeline/placement.py);
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
@@ -41,13 +44,16 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
     box/center (N, 3), box/dims (N, 3), box/R (N, 3, 3) float32   the box decoded in (camera
                                        frame, m) - GT or detect's (anchored), per box_mode
     box/anchor_scale (N,) float32      the anchor's depth ratio applied to detect's centre (1 = none)
+    box/placement_offset (N, 3) float32   placement=learned: the model's move of the anchored
+                                       centre, body frame, m
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
-    attrs: split, box_mode, anchor (and anchor_shift when > 0), strategy, top_k, cell_weight,
-           empty_bias, temperature, samples, order, resolution, padding, tau, n_codes, cells
+    attrs: split, box_mode, anchor (and anchor_shift when > 0), placement (when learned), strategy,
+           top_k, cell_weight, empty_bias, temperature, samples, order, resolution, padding, tau,
+           n_codes, cells
 
-Summary: split, box_mode, n, anchor_scale_median, samples, strategy, order, codes_used,
-log_prob_mean, seconds, seconds_per_object.
+Summary: split, box_mode, n, anchor_scale_median, placement_offset_cm_median (learned), samples,
+strategy, order, codes_used, log_prob_mean, seconds, seconds_per_object.
 """
 
 from __future__ import annotations
@@ -62,6 +68,7 @@ from hoi_pipeline.engine.params import param
 VERSION = 1
 BOX_MODES = ("gt", "predicted")
 ANCHORS = ("human", "none")
+PLACEMENTS = ("", "learned")
 STRATEGIES = ("greedy", "topk")
 _MODELS: dict = {}  # per worker process: checkpoint digests -> (transformer model, PVQ-VAE, its empty code)
 
@@ -74,6 +81,9 @@ class Params:
     anchor_shift: float = param(0.0, omit_default=True,
                                 help="anchor=human: also move the object by this share of the gap between the "
                                 "body's box centre and detect's human-box centre in the body's depth (0 = off)")
+    placement: str = param("", omit_default=True,
+                           help="predicted boxes: '' = the anchored centre | learned: train_placement's model moves "
+                           "it in the body's frame (it anchors with its own anchor_shift)")
     strategy: str = param("greedy", help="greedy | topk")
     top_k: int = param(30, help="top-k: sample among the k most likely codes (AutoSDF: 30)")
     temperature: float = param(1.0, help="top-k: softmax temperature")
@@ -98,6 +108,8 @@ def _check(p: Params) -> None:
         raise ConfigError(f"decode.anchor: '{p.anchor}' is not one of {', '.join(ANCHORS)}")
     if not 0.0 <= p.anchor_shift <= 1.0:
         raise ConfigError(f"decode.anchor_shift: {p.anchor_shift} is not in [0, 1]")
+    if p.placement not in PLACEMENTS:
+        raise ConfigError(f"decode.placement: '{p.placement}' is not one of {', '.join(map(repr, PLACEMENTS))}")
     if p.strategy not in STRATEGIES:
         raise ConfigError(f"decode.strategy: '{p.strategy}' is not one of {', '.join(STRATEGIES)}")
     if p.samples < 1 or p.top_k < 1 or p.batch < 1 or not p.temperature > 0:
@@ -199,9 +211,11 @@ def anchor_to_body(object_centre, human_box_centre, human_box_R, body_vertices, 
 
 
 def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, anchor: str = "none",
-                     anchor_shift: float = 0.0) -> dict:
+                     anchor_shift: float = 0.0, placement_ckpt: dict | None = None) -> dict:
     """The boxes, categories and joints decoding is conditioned on, per frame of ``split``
-    (``anchor`` and ``anchor_shift`` apply to predicted boxes: see the module doc)."""
+    (``anchor`` and ``anchor_shift`` apply to predicted boxes: see the module doc; with a
+    train_placement checkpoint its model places the centre instead, and "placement_offset" holds
+    its body-frame offsets)."""
     import numpy as np
 
     g = data[split]
@@ -224,33 +238,64 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
             raise MissingInputError(f"decode: {name} has {art[field].shape[0]} frames, split '{split}' has {n}")
     centre = np.asarray(detect["object/center"][:], np.float64)
     scale = np.ones(n)
-    if anchor == "human" and n:
+    extra = {}
+    if placement_ckpt is not None:
+        offset = np.zeros((n, 3))
+        if n:
+            centre, scale, offset = learned_placement(placement_ckpt, detect, human)
+        extra["placement_offset"] = offset.astype(np.float32)
+    elif anchor == "human" and n:
         chunk = 256  # the vertices (N, V, 3) are read a chunk at a time: 13,718 per body
         parts = [anchor_to_body(centre[s:s + chunk], detect["human/center"][s:s + chunk], detect["human/R"][s:s + chunk],
                                 human["vertices"][s:s + chunk], anchor_shift) for s in range(0, n, chunk)]
         centre, scale = (np.concatenate(x) for x in zip(*parts))
-        bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))
-        if len(bad):
-            raise MissingInputError(f"decode: anchor=human gives no positive depth ratio on frames "
-                                    f"{bad[:10].tolist()} (detect's human box depth or human's vertices); "
-                                    "use decode.anchor=none")
+    bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)) | ~np.isfinite(centre).all(axis=1))
+    if len(bad):
+        raise MissingInputError(f"decode: no finite object centre or positive anchor depth ratio on frames "
+                                f"{bad[:10].tolist()} (detect's boxes, or human's vertices for the anchor)")
     return {"centre": centre.astype(np.float32),
             "dims": np.asarray(detect["object/dims"][:], np.float32),
             "R": np.asarray(detect["object/R"][:], np.float32),
             "category": np.asarray(detect["category"][:], np.int16),
-            "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32)}
+            "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32),
+            **extra}
+
+
+def learned_placement(ckpt: dict, detect, human):
+    """train_placement's model applied to detect's and human's frames: (centres (N, 3), the
+    anchor's depth ratios (N,), the model's body-frame offsets (N, 3)), float64."""
+    from hoi_pipeline import placement
+    from stages.train_placement import placement_inputs
+
+    cfg = ckpt["config"]
+    got = (human["joints"].shape[1], detect["category_scores"].shape[1])
+    if got != (cfg["joints"], cfg["categories"]):
+        raise MissingInputError(f"decode: the placement model reads {cfg['joints']} joints and {cfg['categories']} "
+                                f"categories, human and detect give {got[0]} and {got[1]}")
+    d = placement_inputs(detect, human, cfg["anchor_shift"])
+    offset = placement.predict(placement.load_model(ckpt), d["X"])
+    local = placement.to_frame(d["centre"], d["origin"], d["F"]) + offset
+    return placement.from_frame(local, d["origin"], d["F"]), d["anchor_scale"], offset
 
 
 def params_unused(p: Params) -> tuple[str, ...]:
     """anchor_shift moves predicted boxes with anchor=human only: GT-box decoding (and anchor=none)
-    keeps its key whatever it is."""
-    return ("anchor_shift",) if p.box_mode == "gt" or p.anchor != "human" else ()
+    keeps its key whatever it is. The learned placement anchors as it was trained to, so it reads
+    neither anchor nor anchor_shift."""
+    if p.box_mode == "gt":
+        return ("anchor_shift", "placement")
+    if p.placement == "learned":
+        return ("anchor", "anchor_shift")
+    return ("anchor_shift",) if p.anchor != "human" else ()
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
-    """detect and human are read only for predicted boxes: GT-box decoding stays fresh when they change."""
+    """detect and human are read only for predicted boxes: GT-box decoding stays fresh when they
+    change; train_placement only for the learned placement."""
     gt = ("dataset", "train_pvqvae", "train_decoder")
-    return gt + ("detect", "human") if p.box_mode == "predicted" else gt
+    if p.box_mode != "predicted":
+        return gt
+    return gt + ("detect", "human") + (("train_placement",) if p.placement == "learned" else ())
 
 
 def run(ctx, p: Params) -> dict:
@@ -286,7 +331,10 @@ def run(ctx, p: Params) -> dict:
     n = g["image"].shape[0]
     detect = ctx.input("detect") if p.box_mode == "predicted" else None
     human = ctx.input("human") if p.box_mode == "predicted" else None
-    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human, p.anchor, p.anchor_shift)
+    learned = p.box_mode == "predicted" and p.placement == "learned"
+    placement_ckpt = (checkpoints.load_checkpoint(ctx.input_dir("train_placement") / "model.pt", "PlacementMLP")
+                      if learned else None)
+    cond_in = boxes_and_joints(data, p.split, p.box_mode, detect, human, p.anchor, p.anchor_shift, placement_ckpt)
     J = cond_in["joints"].shape[1]
     expected = tf_ckpt["config"].get("body_joints", tcfg["n_joints"])
     if J != expected:
@@ -303,7 +351,13 @@ def run(ctx, p: Params) -> dict:
                       "cell_weight": p.cell_weight, "empty_bias": p.empty_bias,
                       "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
-    if p.box_mode == "predicted" and p.anchor == "human" and p.anchor_shift > 0:
+    if learned:
+        out.attrs.update({"anchor": "human", "placement": "learned",
+                          "anchor_shift": placement_ckpt["config"]["anchor_shift"]})
+        ctx.array("box/placement_offset", (n, 3), "float32",
+                  attrs={"units": "m", "frame": "body (hoi_pipeline/placement.py)",
+                         "doc": "the learned placement's move of the anchored centre"})[:] = cond_in["placement_offset"]
+    elif p.box_mode == "predicted" and p.anchor == "human" and p.anchor_shift > 0:
         out.attrs["anchor_shift"] = p.anchor_shift
     box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
     ctx.array("box/center", (n, 3), "float32", attrs={"units": "m", "frame": "camera", "doc": box_doc})[:] = \
@@ -356,6 +410,8 @@ def run(ctx, p: Params) -> dict:
     lp = np.asarray(log_prob[:])
     return {"split": p.split, "box_mode": p.box_mode, "n": n,
             "anchor_scale_median": float(np.median(cond_in["anchor_scale"])) if n else None,
+            **({"placement_offset_cm_median": float(np.median(np.linalg.norm(cond_in["placement_offset"], axis=1))) * 100}
+               if learned and n else {}),
             "samples": S, "strategy": p.strategy,
             "order": order_kind, "resolution": res,
             "codes_used": int(len(np.unique(all_codes))) if all_codes.size else 0, "codebook_size": int(pcfg["n_codes"]),

@@ -95,3 +95,13 @@ def test_a_change_of_the_other_stages_params_reruns_the_copy(tmp_path):
 def test_bad_mappings_are_refused_by_name(tmp_path, edit, message):
     with pytest.raises(ConfigError, match=message):
         _runner(tmp_path, text=PIPELINE.replace(*edit))
+
+
+def test_split_leaves_a_params_from_stage_on_its_own_split():
+    from tests.conftest import REPO
+
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    params = resolve_params(pipe, profile="small", split="val")
+    assert params["detect"].split == "val" and params["human"].split == "val"
+    assert params["placement_detect"].split == "train" and params["placement_human"].split == "train"
+    assert params["placement_human"].heading_fusion == params["human"].heading_fusion == "spread"

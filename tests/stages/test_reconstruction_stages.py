@@ -155,6 +155,32 @@ def test_anchor_scales_by_the_body_box_depth_over_the_detected_human_depth_and_s
         anchor_to_body(obj, centre, R, body[:1])
 
 
+class _Group(dict):
+    """A dict of arrays with zarr's attrs, standing in for an artifact's group."""
+
+    def __init__(self, arrays, **attrs):
+        super().__init__(arrays)
+        self.attrs = attrs
+
+
+def test_a_nan_object_centre_is_refused_naming_its_frame():
+    from hoi_pipeline.engine.errors import MissingInputError
+    from stages.decode import boxes_and_joints
+
+    n = 3
+    centre = np.tile([0.1, 0.0, 3.0], (n, 1))
+    centre[1, 2] = np.nan
+    detect = _Group({"object/center": centre, "object/dims": np.ones((n, 3)), "object/R": np.tile(np.eye(3), (n, 1, 1)),
+                     "category": np.zeros(n), "human/center": np.tile([0.0, 0.0, 3.0], (n, 1)),
+                     "human/R": np.tile(np.eye(3), (n, 1, 1))}, split="test")
+    human = _Group({"joints": np.zeros((n, 21, 3)), "vertices": np.random.default_rng(0).normal(size=(n, 10, 3)) + [0, 0, 3]},
+                   split="test")
+    data = {"test": {"image": np.zeros((n, 2, 2, 3), np.uint8)}}
+    for anchor in ("none", "human"):
+        with pytest.raises(MissingInputError, match=r"no finite object centre .* on frames \[1\]"):
+            boxes_and_joints(data, "test", "predicted", detect, human, anchor)
+
+
 def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scored_predicted):
     sets = PREDICTED + ["decode.anchor_shift=0.5"]
     tiny.run("decode", sets=sets)

@@ -1,0 +1,207 @@
+"""Learned object placement: a correction of detect's (anchored) object-box centre, read in the
+reconstructed body's frame.
+
+Why. Score aligns the reconstructed body onto the GT body (similarity Procrustes) and carries the
+object with it, so what counts is where the object sits *relative to the body*. detect reads the
+object's box from the image alone; the body's joints also say where a chair's seat, a held box or
+a pushed table must be relative to the pelvis, the hands and the feet. A small MLP reads both and
+predicts the offset that moves the anchored centre (stages.decode.anchor_to_body) to where the GT
+object sits relative to the reconstructed body: the GT centre mapped through the inverse of
+score's Procrustes. It is trained on frames that neither detect nor the body regressor saw
+(pipeline.yaml: placement_frames), so its inputs carry the errors those networks make on new
+images, as on the test split.
+
+Body frame (per image, metres): the origin is the centre of the box of detect's human orientation
+around the body's vertices (the point decode's anchor reads the body's depth from); z is detect's
+human-box up axis (accurate to about a degree); the box's x and y are turned about z to the body's
+heading (body.fitting.heading_difference), so -y is where the body faces. Everything the MLP reads
+and predicts is expressed in it, which makes the correction independent of where the person
+stands in the image and which way they face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Features, in this order (D = 98 with 21 joints and 20 categories):
+#   object centre (3, m) | log object dims (3) | object box x and y axes (6) |
+#   category scores (C) | body joints (3 J, m) | log human box dims (3)
+
+
+def body_frames(body_vertices, human_box_R, root_R) -> tuple[np.ndarray, np.ndarray]:
+    """The body frame of each image.
+
+    Args:
+        body_vertices: (N, V, 3) aligned body vertices, camera frame, m.
+        human_box_R: (N, 3, 3) detect's human box rotations, box -> camera.
+        root_R: (N, 3, 3) the aligned body's root rotations, body -> camera.
+
+    Returns:
+        origin (N, 3) float64 m, camera frame; F (N, 3, 3) float64, body frame -> camera
+        (columns: x, y, z axes; z = the box's up axis, -y the body's heading).
+    """
+    from hoi_pipeline.body.fitting import heading_difference
+    from hoi_pipeline.geometry.boxes import box_from_points
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+
+    box_R = np.asarray(human_box_R, np.float64)
+    origin, _ = box_from_points(np.asarray(body_vertices, np.float64), box_R)
+    turn = -heading_difference(np.asarray(root_R, np.float64), box_R)  # the box's heading onto the body's
+    F = axis_angle_to_matrix(box_R[:, :, 2] * turn[:, None]) @ box_R
+    return origin, F
+
+
+def to_frame(points, origin, F) -> np.ndarray:
+    """(N, ..., 3) camera-frame points -> the body frame: F^T (p - origin)."""
+    points = np.asarray(points, np.float64)
+    shape = points.shape
+    local = (points.reshape(shape[0], -1, 3) - origin[:, None]) @ F
+    return local.reshape(shape)
+
+
+def from_frame(local, origin, F) -> np.ndarray:
+    """(N, 3) body-frame points -> camera frame: origin + F p."""
+    return np.einsum("nij,nj->ni", F, np.asarray(local, np.float64)) + origin
+
+
+def features(centre, object_dims, object_R, category_scores, joints, human_dims, origin, F) -> np.ndarray:
+    """What the placement MLP reads, per image (layout in the module's comment above).
+
+    Args:
+        centre: (N, 3) the object box centre to correct (anchored), camera frame, m.
+        object_dims: (N, 3) detect's object box dims, m. object_R: (N, 3, 3) its rotation.
+        category_scores: (N, C) detect's category softmax.
+        joints: (N, J, 3) the aligned body's joints, camera frame, m.
+        human_dims: (N, 3) detect's human box dims, m.
+        origin, F: :func:`body_frames`.
+
+    Returns:
+        (N, 12 + C + 3 J + 3) float32.
+    """
+    n = len(origin)
+    axes = np.einsum("nji,njk->nik", F, np.asarray(object_R, np.float64))[:, :, :2]  # box x, y in the body frame
+    parts = [to_frame(centre, origin, F), np.log(np.asarray(object_dims, np.float64)),
+             axes.transpose(0, 2, 1).reshape(n, 6), np.asarray(category_scores, np.float64),
+             to_frame(joints, origin, F).reshape(n, -1), np.log(np.asarray(human_dims, np.float64))]
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+def targets(centre, origin, F, body_vertices, gt_body_vertices, gt_centre) -> np.ndarray:
+    """The body-frame offsets that move each centre to where score's alignment needs it.
+
+    Score maps the reconstructed body onto the GT body by a similarity (s, R, t) and the object
+    with it, so the object's centre should be at ``(R^T (c_gt - t)) / s`` before it: the GT centre
+    seen from the reconstructed body. The target is that point minus ``centre``, in the body frame.
+
+    Args:
+        centre: (N, 3) the centre the offset corrects, camera frame, m.
+        origin, F: :func:`body_frames`.
+        body_vertices, gt_body_vertices: (N, V, 3) the reconstructed and the GT body (same topology).
+        gt_centre: (N, 3) the GT object box centre, camera frame, m.
+
+    Returns:
+        (N, 3) float32 offsets, body frame, m.
+    """
+    from hoi_pipeline.geometry.procrustes import similarity_procrustes
+
+    gt_centre = np.asarray(gt_centre, np.float64)
+    seen = np.empty_like(gt_centre)
+    for i in range(len(gt_centre)):
+        sim = similarity_procrustes(np.asarray(body_vertices[i], np.float64), np.asarray(gt_body_vertices[i], np.float64))
+        seen[i] = sim.rotation.T @ (gt_centre[i] - sim.translation) / sim.scale
+    return (to_frame(seen, origin, F) - to_frame(centre, origin, F)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    hidden: int = 128
+    dropout: float = 0.2
+    epochs: int = 300
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-3
+    huber_m: float = 0.05  # smooth-L1 beta: offsets beyond 5 cm count linearly (a few frames are far off)
+    eval_every: int = 10
+
+
+def build_model(n_features: int, hidden: int, dropout: float):
+    """Standardisation (buffers, set from the training frames) + a 2-hidden-layer MLP -> (N, 3)."""
+    import torch
+    from torch import nn
+
+    class PlacementMLP(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.register_buffer("mean", torch.zeros(n_features))
+            self.register_buffer("std", torch.ones(n_features))
+            self.net = nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Dropout(dropout),
+                                     nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+
+        def forward(self, x):
+            return self.net((x - self.mean) / self.std)
+
+    return PlacementMLP()
+
+
+def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[dict, dict]:
+    """Fit the MLP to offsets Y (N, 3) from features X (N, D); keep the state with the lowest mean
+    val error (|offset - target|, cm). Deterministic for a seed on one thread.
+
+    Returns:
+        (state_dict of the best epoch, history: per-validation epoch, loss, val_cm; best_epoch,
+        best_val_cm, and val_cm_uncorrected, the val error of the offset 0).
+    """
+    import torch
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = build_model(X.shape[1], cfg.hidden, cfg.dropout)
+    x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
+    xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
+    model.mean.copy_(x.mean(0))
+    model.std.copy_(x.std(0) + 1e-6)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(seed)
+    history = {"epochs": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
+    best, best_state = float("inf"), None
+    for epoch in range(1, cfg.epochs + 1):
+        model.train()
+        order, total = torch.randperm(len(x), generator=gen), 0.0
+        for s in range(0, len(x), cfg.batch_size):
+            idx = order[s:s + cfg.batch_size]
+            loss = torch.nn.functional.smooth_l1_loss(model(x[idx]), y[idx], beta=cfg.huber_m)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        if epoch % cfg.eval_every and epoch != cfg.epochs:
+            continue
+        model.eval()
+        with torch.no_grad():
+            val_cm = float((model(xv) - yv).norm(dim=1).mean() * 100)
+        history["epochs"].append({"epoch": epoch, "loss": total / len(x), "val_cm": val_cm})
+        log(f"placement epoch {epoch}: loss {total / len(x):.5f}, val {val_cm:.2f} cm "
+            f"(uncorrected {history['val_cm_uncorrected']:.2f})")
+        if val_cm < best:
+            best, best_state = val_cm, {k: v.clone() for k, v in model.state_dict().items()}
+            history["best_epoch"] = epoch
+    history["best_val_cm"] = best
+    return best_state, history
+
+
+def load_model(ckpt: dict):
+    """The trained MLP of a train_placement checkpoint, in eval mode."""
+    cfg = ckpt["config"]
+    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"])
+    model.load_state_dict(ckpt["state"])
+    return model.eval()
+
+
+def predict(model, X) -> np.ndarray:
+    """(N, D) features -> (N, 3) float64 body-frame offsets, m."""
+    import torch
+
+    with torch.no_grad():
+        return model(torch.as_tensor(X, dtype=torch.float32)).double().numpy()

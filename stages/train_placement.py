@@ -1,0 +1,148 @@
+"""Stage `train_placement`: learn where the object sits relative to the reconstructed body.
+
+Reads detect's boxes and human's aligned bodies on frames that neither network trained on
+(pipeline.yaml maps its inputs to placement_frames, placement_detect and placement_human: the
+detect and human modules with the profile's params, run on those frames' train split), and the GT
+of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
+``anchor_shift``), then fits hoi_pipeline.placement's MLP to the body-frame offset that moves that
+centre to where the GT object sits relative to the reconstructed body (what score's Procrustes
+needs). A seeded ``val_fraction`` of the frames is held out; the epoch with the lowest mean val
+error is kept. decode applies the model with ``decode.placement=learned``. With ``weights`` set it
+installs those shipped weights instead of training.
+
+Artifact:
+
+    model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
+               hidden, dropout, anchor_shift, the number of joints and categories; history = per-
+               validation loss and val error (cm); data = the artifacts it was trained from
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.params import param
+
+VERSION = 1
+MODEL = "PlacementMLP"
+CHECKPOINT = "model.pt"
+
+
+@dataclass(frozen=True)
+class Params:
+    seed: int = 0
+    weights: str = param("", path=True, help="shipped PlacementMLP checkpoint to install instead of training")
+    anchor_shift: float = param(0.5, help="the anchor_to_body shift of the centre the model corrects "
+                                "(decode applies the model's own)")
+    hidden: int = param(128, help="units of each of the MLP's two hidden layers")
+    dropout: float = 0.2
+    epochs: int = 300
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-3
+    val_fraction: float = param(0.1, help="share of the frames held out to choose the epoch")
+    eval_every: int = param(10, help="epochs between validations")
+    threads: int = param(1, hashed=False, help="torch CPU threads (a small MLP: 1 is fastest)")
+
+
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """Shipped weights read nothing upstream."""
+    return () if p.weights else ("dataset", "detect", "human")
+
+
+def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> dict:
+    """Per frame of one split: the anchored object centre, its depth ratio, the body frame and
+    the placement features (and, given the split's GT group, the target offsets).
+
+    detect and human: their data.zarr groups on the same split. The bodies (13,718 vertices each)
+    are read a chunk at a time.
+
+    Returns:
+        {"centre" (N, 3), "anchor_scale" (N,), "origin" (N, 3), "F" (N, 3, 3) float64,
+        "X" (N, D) float32, and with gt "Y" (N, 3) float32}.
+    """
+    import numpy as np
+
+    from hoi_pipeline import placement
+    from stages.decode import anchor_to_body
+
+    n = detect["object/center"].shape[0]
+    parts: dict[str, list] = {}
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        verts = np.asarray(human["vertices"][s:e], np.float64)
+        hR = np.asarray(detect["human/R"][s:e], np.float64)
+        centre, scale = anchor_to_body(detect["object/center"][s:e], detect["human/center"][s:e], hR, verts, shift)
+        origin, F = placement.body_frames(verts, hR, human["root_R"][s:e])
+        got = {"centre": centre, "anchor_scale": scale, "origin": origin, "F": F,
+               "X": placement.features(centre, detect["object/dims"][s:e], detect["object/R"][s:e],
+                                       detect["category_scores"][s:e], human["joints"][s:e],
+                                       detect["human/dims"][s:e], origin, F)}
+        if gt is not None:
+            got["Y"] = placement.targets(centre, origin, F, verts, gt["human_vertices"][s:e],
+                                         gt["object_box_center"][s:e])
+        for k, v in got.items():
+            parts.setdefault(k, []).append(v)
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def run(ctx, p: Params) -> dict:
+    from hoi_pipeline import checkpoints
+
+    dest = ctx.output_path(CHECKPOINT)
+    if p.weights:
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
+        return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
+                "val_cm": ckpt["history"].get("best_val_cm"), "config": ckpt["config"]}
+    if not 0.0 <= p.anchor_shift <= 1.0:
+        raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
+    if not 0.0 < p.val_fraction < 1.0 or p.epochs < 1 or p.batch_size < 1 or p.hidden < 1:
+        raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden >= 1")
+    import time
+
+    import numpy as np
+    import torch
+
+    from hoi_pipeline import placement
+
+    if p.threads > 0:
+        torch.set_num_threads(p.threads)
+    detect, human = ctx.input("detect"), ctx.input("human")
+    split = detect.attrs.get("split")
+    if human.attrs.get("split") != split:
+        raise MissingInputError(f"train_placement: detect ran on split '{split}', human on '{human.attrs.get('split')}'")
+    gt = ctx.input("dataset")[split]
+    if "human_vertices" not in gt:
+        raise MissingInputError(f"train_placement: split '{split}' of the dataset has no GT Anny bodies to train on")
+    t0 = time.perf_counter()
+    d = placement_inputs(detect, human, p.anchor_shift, gt)
+    n = len(d["X"])
+    n_val = max(1, int(round(p.val_fraction * n)))
+    if n - n_val < 2:
+        raise MissingInputError(f"train_placement: {n} frames on split '{split}' leave fewer than 2 to train on")
+    order = np.random.default_rng(p.seed).permutation(n)
+    val, tr = order[:n_val], order[n_val:]
+    cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
+                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
+    ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features")
+    state, history = placement.train(d["X"][tr], d["Y"][tr], d["X"][val], d["Y"][val], cfg, p.seed, log=ctx.log)
+    history["seconds"] = round(time.perf_counter() - t0, 2)
+    joints = human["joints"].shape[1]
+    config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout,
+              "anchor_shift": p.anchor_shift, "joints": int(joints),
+              "categories": int(detect["category_scores"].shape[1])}
+    checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
+                                data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
+                                      "human": ctx.input_dir("human").name, "split": split,
+                                      "train_frames": int(len(tr)), "val_frames": int(n_val)})
+    return {"train_frames": int(len(tr)), "val_frames": int(n_val), "best_epoch": history["best_epoch"],
+            "val_cm": round(history["best_val_cm"], 3), "val_cm_uncorrected": round(history["val_cm_uncorrected"], 3),
+            "seconds": history["seconds"]}
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export train_placement DIR --format weights`: DIR/train_placement.pt and its lineage."""
+    from hoi_pipeline import checkpoints
+
+    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)

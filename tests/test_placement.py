@@ -1,0 +1,82 @@
+"""hoi_pipeline.placement: the body frame, the features and targets it gives, and the MLP's fit."""
+
+import numpy as np
+
+from hoi_pipeline import placement
+from hoi_pipeline.body.fitting import heading_difference
+from hoi_pipeline.geometry.procrustes import apply_similarity, Similarity
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+
+
+def _scene(n=5, seed=0):
+    """Random camera-frame inputs: upright-ish human boxes, bodies, object boxes."""
+    rng = np.random.default_rng(seed)
+    up = np.array([0.0, -1.0, 0.0])  # camera y points down
+    tilt = axis_angle_to_matrix(rng.normal(0, 0.15, (n, 3)))
+    base = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # columns x, y, z: z = up (-y_cam)
+    box_R = tilt @ axis_angle_to_matrix(up * rng.uniform(-np.pi, np.pi, (n, 1))) @ base
+    # bodies facing up to 45 degrees off their box's heading (an Anny root faces -y, as a box does)
+    root_R = axis_angle_to_matrix(box_R[:, :, 2] * rng.uniform(-0.8, 0.8, (n, 1))) @ box_R
+    where = np.c_[rng.normal(0, 0.5, (n, 2)), rng.uniform(2.5, 4.0, n)]
+    verts = where[:, None] + rng.normal(0, 0.3, (n, 40, 3))
+    return {"box_R": box_R, "root_R": root_R, "verts": verts, "joints": verts[:, :21],
+            "centre": where + rng.normal(0, 0.5, (n, 3)), "object_dims": rng.uniform(0.2, 1.0, (n, 3)),
+            "object_R": axis_angle_to_matrix(rng.normal(0, 1, (n, 3))), "scores": rng.dirichlet(np.ones(20), n),
+            "human_dims": rng.uniform(0.4, 1.8, (n, 3))}
+
+
+def _features(s):
+    origin, F = placement.body_frames(s["verts"], s["box_R"], s["root_R"])
+    return placement.features(s["centre"], s["object_dims"], s["object_R"], s["scores"], s["joints"],
+                              s["human_dims"], origin, F)
+
+
+def test_the_body_frame_stands_on_the_box_up_axis_and_faces_where_the_body_faces():
+    s = _scene()
+    origin, F = placement.body_frames(s["verts"], s["box_R"], s["root_R"])
+    np.testing.assert_allclose(F @ F.transpose(0, 2, 1), np.broadcast_to(np.eye(3), F.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(F), 1.0, atol=1e-12)
+    np.testing.assert_allclose(F[:, :, 2], s["box_R"][:, :, 2], atol=1e-12)
+    np.testing.assert_allclose(heading_difference(s["root_R"], F), 0.0, atol=1e-9)  # -y is the body's heading
+    local = placement.to_frame(s["verts"], origin, F)
+    np.testing.assert_allclose(placement.from_frame(local[:, 3], origin, F), s["verts"][:, 3], atol=1e-12)
+
+
+def test_features_do_not_change_when_the_whole_scene_moves_rigidly():
+    s = _scene()
+    Q = axis_angle_to_matrix(np.array([0.3, -1.1, 0.4]))
+    t = np.array([0.5, -0.2, 1.0])
+    moved = {**s, "box_R": Q @ s["box_R"], "root_R": Q @ s["root_R"], "object_R": Q @ s["object_R"],
+             **{k: s[k] @ Q.T + t for k in ("verts", "joints", "centre")}}
+    a, b = _features(s), _features(moved)
+    assert a.shape == (5, 12 + 20 + 3 * 21 + 3)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_targets_vanish_for_the_gt_and_undo_a_known_body_similarity():
+    s = _scene()
+    gt_body, gt_centre = s["verts"], s["centre"]
+    origin, F = placement.body_frames(gt_body, s["box_R"], s["root_R"])
+    np.testing.assert_allclose(placement.targets(gt_centre, origin, F, gt_body, gt_body, gt_centre), 0, atol=1e-6)
+    # the reconstruction is the GT mapped by a similarity T: score maps it back by T^-1, so the
+    # centre the object needs is T(gt centre) and the target moves gt_centre there
+    T = Similarity(1.1, axis_angle_to_matrix(np.array([0.1, 0.4, -0.2])), np.array([0.2, 0.1, -0.3]))
+    body = apply_similarity(gt_body, T)
+    origin, F = placement.body_frames(body, s["box_R"], s["root_R"])
+    Y = placement.targets(gt_centre, origin, F, body, gt_body, gt_centre)
+    moved = placement.from_frame(placement.to_frame(gt_centre, origin, F) + Y, origin, F)
+    np.testing.assert_allclose(moved, apply_similarity(gt_centre, T), atol=1e-5)
+
+
+def test_training_fits_a_learnable_offset_and_is_seeded():
+    rng = np.random.default_rng(1)
+    X = rng.normal(0, 1, (600, 10)).astype(np.float32)
+    Y = (0.1 * np.tanh(X[:, :3]) + 0.02 * X[:, 3:6]).astype(np.float32)
+    cfg = placement.TrainConfig(hidden=32, epochs=40, eval_every=10, dropout=0.0)
+    state, history = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=lambda m: None)
+    assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
+    state2, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=lambda m: None)
+    assert all(np.array_equal(state[k].numpy(), state2[k].numpy()) for k in state)
+    model = placement.load_model({"config": {"n_features": 10, "hidden": 32, "dropout": 0.0}, "state": state})
+    err = np.linalg.norm(placement.predict(model, X[500:]) - Y[500:], axis=1).mean() * 100
+    assert abs(err - history["best_val_cm"]) < 1e-4
