@@ -119,7 +119,7 @@ profiles:
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
     placement_frames: {n_train: 8, shapes_per_category: 1, image_width: 128, image_height: 96}
-    train_placement: {epochs: 20, eval_every: 10}
+    train_placement: {epochs: 20, eval_every: 10, members: 2}
   # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
   # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
   # K alone: predicted boxes, and the body cropped around detect's human box.
@@ -161,7 +161,7 @@ profiles:
     # boxes: the object follows half the gap between the body and detect's human box) chosen on the
     # val split too (docs/reconstruction.md); with predicted boxes the learned placement then moves the
     # anchored centre to where the object sits relative to the body (train_placement, trained on the
-    # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.7 cm)
+    # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
   # Paper-sized settings, for a GPU machine.

@@ -2,7 +2,8 @@
 score) on the demo split, 2 dask workers x 1 torch thread (aim <= 2 s per image on 2 cores).
 
 Weights, in this order: ``--weights DIR`` (or the repository's ``models/``) holding
-train_pvqvae.pt, train_detector.pt, train_human.pt and train_decoder.pt (what `make demo` ships);
+train_pvqvae.pt, train_detector.pt, train_human.pt, train_placement.pt and train_decoder.pt (what
+`make demo` ships);
 otherwise the tiny profile trains a set into the bench cache first (seconds; tiny models, so the
 transformer and the regressor are smaller than the shipped ones - the JSON says which). Then the
 demo profile (the demo test split, box_mode=predicted) runs with those weights installed, and
@@ -26,7 +27,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 TRAINING = {"train_pvqvae": "pvqvae.pt", "train_detector": "model.pt", "train_human": "model.pt",
-            "train_decoder": "model.pt"}
+            "train_placement": "model.pt", "train_decoder": "model.pt"}
 TIMED = ("detect", "human", "decode", "mesh", "score")
 
 

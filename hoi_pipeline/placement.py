@@ -124,51 +124,42 @@ class TrainConfig:
     weight_decay: float = 1e-3
     huber_m: float = 0.05  # smooth-L1 beta: offsets beyond 5 cm count linearly (a few frames are far off)
     eval_every: int = 10
+    members: int = 5  # MLPs trained from different seeds, their offsets averaged
 
 
-def build_model(n_features: int, hidden: int, dropout: float):
-    """Standardisation (buffers, set from the training frames) + a 2-hidden-layer MLP -> (N, 3)."""
+def build_model(n_features: int, hidden: int, dropout: float, members: int = 1):
+    """Standardisation (buffers, set from the training frames), then ``members`` MLPs with two
+    hidden layers whose (N, 3) outputs are averaged."""
     import torch
     from torch import nn
+
+    def mlp():
+        return nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Dropout(dropout),
+                             nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 3))
 
     class PlacementMLP(nn.Module):
         def __init__(self):
             super().__init__()
             self.register_buffer("mean", torch.zeros(n_features))
             self.register_buffer("std", torch.ones(n_features))
-            self.net = nn.Sequential(nn.Linear(n_features, hidden), nn.ReLU(), nn.Dropout(dropout),
-                                     nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+            self.members = nn.ModuleList(mlp() for _ in range(members))
 
         def forward(self, x):
-            return self.net((x - self.mean) / self.std)
+            z = (x - self.mean) / self.std
+            return torch.stack([m(z) for m in self.members]).mean(0)
 
     return PlacementMLP()
 
 
-def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[dict, dict]:
-    """Fit the MLP to offsets Y (N, 3) from features X (N, D); keep the state with the lowest mean
-    val error (|offset - target|, cm). Deterministic for a seed on one thread.
-
-    Returns:
-        (state_dict of the best epoch, history: per-validation epoch, loss, val_cm; best_epoch,
-        best_val_cm, and val_cm_uncorrected, the val error of the offset 0).
-    """
+def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, list, int]:
+    """Fit one member MLP (its own RNG state set by the caller); keep its lowest-val-error state."""
     import torch
 
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        model = build_model(X.shape[1], cfg.hidden, cfg.dropout)
-    x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
-    xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
-    model.mean.copy_(x.mean(0))
-    model.std.copy_(x.std(0) + 1e-6)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    gen = torch.Generator().manual_seed(seed)
-    history = {"epochs": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
-    best, best_state = float("inf"), None
+    epochs, best, best_state, best_epoch = [], float("inf"), None, 0
     for epoch in range(1, cfg.epochs + 1):
         model.train()
-        order, total = torch.randperm(len(x), generator=gen), 0.0
+        order, total = torch.randperm(len(x)), 0.0
         for s in range(0, len(x), cfg.batch_size):
             idx = order[s:s + cfg.batch_size]
             loss = torch.nn.functional.smooth_l1_loss(model(x[idx]), y[idx], beta=cfg.huber_m)
@@ -181,20 +172,58 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[d
         model.eval()
         with torch.no_grad():
             val_cm = float((model(xv) - yv).norm(dim=1).mean() * 100)
-        history["epochs"].append({"epoch": epoch, "loss": total / len(x), "val_cm": val_cm})
-        log(f"placement epoch {epoch}: loss {total / len(x):.5f}, val {val_cm:.2f} cm "
-            f"(uncorrected {history['val_cm_uncorrected']:.2f})")
+        epochs.append({"epoch": epoch, "loss": total / len(x), "val_cm": val_cm})
+        log(f"epoch {epoch}: loss {total / len(x):.5f}, val {val_cm:.2f} cm")
         if val_cm < best:
-            best, best_state = val_cm, {k: v.clone() for k, v in model.state_dict().items()}
-            history["best_epoch"] = epoch
-    history["best_val_cm"] = best
-    return best_state, history
+            best, best_epoch = val_cm, epoch
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+    return best_state, epochs, best_epoch
+
+
+def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[dict, dict]:
+    """Fit ``cfg.members`` MLPs to offsets Y (N, 3) from features X (N, D), each from its own seed
+    (``seed * 1000 + i``: initialisation, order and dropout), each keeping the epoch with its lowest
+    mean val error (|offset - target|, cm); the model averages them. Deterministic for a seed on
+    one thread; the global torch RNG is left as it was.
+
+    Returns:
+        (the ensemble's state_dict, history: per member its validations [{epoch, loss, val_cm}] and
+        best epoch; best_val_cm, the ensemble's val error; val_cm_uncorrected, that of the offset 0).
+    """
+    import torch
+
+    x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
+    xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
+    model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members)
+    model.mean.copy_(x.mean(0))
+    model.std.copy_(x.std(0) + 1e-6)
+    history = {"members": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
+    for i in range(cfg.members):
+        single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1)
+        single.mean.copy_(model.mean)
+        single.std.copy_(model.std)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed * 1000 + i)
+            for layer in single.members[0]:  # a seeded initialisation
+                if hasattr(layer, "reset_parameters"):
+                    layer.reset_parameters()
+            state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
+                                                      lambda m, i=i: log(f"placement member {i} {m}"))
+        single.load_state_dict(state)
+        model.members[i].load_state_dict(single.members[0].state_dict())
+        history["members"].append({"epochs": epochs, "best_epoch": best_epoch})
+    model.eval()
+    with torch.no_grad():
+        history["best_val_cm"] = float((model(xv) - yv).norm(dim=1).mean() * 100)
+    log(f"placement: {cfg.members} members, val {history['best_val_cm']:.2f} cm "
+        f"(uncorrected {history['val_cm_uncorrected']:.2f})")
+    return {k: v.clone() for k, v in model.state_dict().items()}, history
 
 
 def load_model(ckpt: dict):
     """The trained MLP of a train_placement checkpoint, in eval mode."""
     cfg = ckpt["config"]
-    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"])
+    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"], cfg["members"])
     model.load_state_dict(ckpt["state"])
     return model.eval()
 

@@ -6,15 +6,17 @@ detect and human modules with the profile's params, run on those frames' train s
 of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
 ``anchor_shift``), then fits hoi_pipeline.placement's MLP to the body-frame offset that moves that
 centre to where the GT object sits relative to the reconstructed body (what score's Procrustes
-needs). A seeded ``val_fraction`` of the frames is held out; the epoch with the lowest mean val
-error is kept. decode applies the model with ``decode.placement=learned``. With ``weights`` set it
+needs). A seeded ``val_fraction`` of the frames is held out; ``members`` MLPs are trained from
+different seeds, each keeping its epoch with the lowest mean val error, and their offsets are
+averaged. decode applies the model with ``decode.placement=learned``. With ``weights`` set it
 installs those shipped weights instead of training.
 
 Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
-               hidden, dropout, anchor_shift, the number of joints and categories; history = per-
-               validation loss and val error (cm); data = the artifacts it was trained from
+               hidden, dropout, members, anchor_shift, the number of joints and categories;
+               history = per member its validations (loss, val error in cm) and best epoch, and
+               the ensemble's val error; data = the artifacts it was trained from
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: an ensemble of members, each member seeded (dropout included)
 MODEL = "PlacementMLP"
 CHECKPOINT = "model.pt"
 
@@ -37,6 +39,7 @@ class Params:
                                 "(decode applies the model's own)")
     hidden: int = param(128, help="units of each of the MLP's two hidden layers")
     dropout: float = 0.2
+    members: int = param(5, help="MLPs from different seeds whose offsets are averaged")
     epochs: int = 300
     batch_size: int = 64
     lr: float = 1e-3
@@ -93,12 +96,12 @@ def run(ctx, p: Params) -> dict:
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
-        return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
-                "val_cm": ckpt["history"].get("best_val_cm"), "config": ckpt["config"]}
+        return {"installed": p.weights, "val_cm": ckpt["history"].get("best_val_cm"), "config": ckpt["config"]}
     if not 0.0 <= p.anchor_shift <= 1.0:
         raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
-    if not 0.0 < p.val_fraction < 1.0 or p.epochs < 1 or p.batch_size < 1 or p.hidden < 1:
-        raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden >= 1")
+    if not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1:
+        raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden, members "
+                          "and eval_every >= 1")
     import time
 
     import numpy as np
@@ -124,19 +127,20 @@ def run(ctx, p: Params) -> dict:
     order = np.random.default_rng(p.seed).permutation(n)
     val, tr = order[:n_val], order[n_val:]
     cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
-                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
+                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every, members=p.members)
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features")
     state, history = placement.train(d["X"][tr], d["Y"][tr], d["X"][val], d["Y"][val], cfg, p.seed, log=ctx.log)
     history["seconds"] = round(time.perf_counter() - t0, 2)
     joints = human["joints"].shape[1]
-    config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout,
+    config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
               "anchor_shift": p.anchor_shift, "joints": int(joints),
               "categories": int(detect["category_scores"].shape[1])}
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,
                                       "train_frames": int(len(tr)), "val_frames": int(n_val)})
-    return {"train_frames": int(len(tr)), "val_frames": int(n_val), "best_epoch": history["best_epoch"],
+    return {"train_frames": int(len(tr)), "val_frames": int(n_val), "members": p.members,
+            "best_epochs": [m["best_epoch"] for m in history["members"]],
             "val_cm": round(history["best_val_cm"], 3), "val_cm_uncorrected": round(history["val_cm_uncorrected"], 3),
             "seconds": history["seconds"]}
 

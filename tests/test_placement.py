@@ -69,14 +69,31 @@ def test_targets_vanish_for_the_gt_and_undo_a_known_body_similarity():
 
 
 def test_training_fits_a_learnable_offset_and_is_seeded():
+    import torch
+
     rng = np.random.default_rng(1)
     X = rng.normal(0, 1, (600, 10)).astype(np.float32)
     Y = (0.1 * np.tanh(X[:, :3]) + 0.02 * X[:, 3:6]).astype(np.float32)
-    cfg = placement.TrainConfig(hidden=32, epochs=40, eval_every=10, dropout=0.0)
-    state, history = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=lambda m: None)
+    cfg = placement.TrainConfig(hidden=32, epochs=30, eval_every=10, dropout=0.1, members=2)
+    quiet = lambda m: None  # noqa: E731
+    state, history = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
     assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
-    state2, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=lambda m: None)
-    assert all(np.array_equal(state[k].numpy(), state2[k].numpy()) for k in state)
-    model = placement.load_model({"config": {"n_features": 10, "hidden": 32, "dropout": 0.0}, "state": state})
-    err = np.linalg.norm(placement.predict(model, X[500:]) - Y[500:], axis=1).mean() * 100
-    assert abs(err - history["best_val_cm"]) < 1e-4
+    assert [len(m["epochs"]) for m in history["members"]] == [3, 3]
+    torch.rand(7)  # the global RNG moves on: training must not depend on it
+    state2, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
+    assert all(torch.equal(state[k], state2[k]) for k in state)
+    other, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=1, log=quiet)
+    assert not torch.equal(state["members.0.0.weight"], other["members.0.0.weight"])
+    assert not torch.equal(state["members.0.0.weight"], state["members.1.0.weight"])
+    model = placement.load_model({"config": {"n_features": 10, "hidden": 32, "dropout": 0.1, "members": 2},
+                                  "state": state})
+    pred = placement.predict(model, X[500:])
+    assert abs(np.linalg.norm(pred - Y[500:], axis=1).mean() * 100 - history["best_val_cm"]) < 1e-4
+    # the ensemble is the mean of its members
+    singles = []
+    for i in range(2):
+        one = placement.build_model(10, 32, 0.1, 1).eval()
+        one.load_state_dict({k.replace(f"members.{i}.", "members.0."): v for k, v in state.items()
+                             if k.startswith(f"members.{i}.") or not k.startswith("members.")})
+        singles.append(placement.predict(one, X[500:]))
+    np.testing.assert_allclose(pred, np.mean(singles, axis=0), atol=1e-6)

@@ -47,9 +47,12 @@ def test_train_placement_holds_out_frames_and_keeps_its_best_validation(trained)
     ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")
     h = ckpt["history"]
     assert manifest["summary"]["train_frames"] == 7 and manifest["summary"]["val_frames"] == 1
-    assert [e["epoch"] for e in h["epochs"]] == [10, 20]
-    assert h["best_val_cm"] == min(e["val_cm"] for e in h["epochs"])
+    assert len(h["members"]) == 2 and all([e["epoch"] for e in m["epochs"]] == [10, 20] for m in h["members"])
+    for m in h["members"]:
+        assert m["best_epoch"] == min(m["epochs"], key=lambda e: e["val_cm"])["epoch"]
+    assert manifest["summary"]["best_epochs"] == [m["best_epoch"] for m in h["members"]]
     assert ckpt["config"]["anchor_shift"] == 0.5 and ckpt["config"]["n_features"] == 12 + 20 + 63 + 3
+    assert ckpt["config"]["members"] == 2
     assert ckpt["data"]["dataset"] == manifest["inputs"]["dataset"]["key"][:16]
 
 
