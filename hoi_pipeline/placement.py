@@ -4,18 +4,18 @@ reconstructed body's frame.
 Why. Score aligns the reconstructed body onto the GT body (similarity Procrustes) and carries the
 object with it, so what counts is where the object sits *relative to the body*. detect reads the
 object's box from the image alone; the body's joints also say where a chair's seat, a held box or
-a pushed table must be relative to the pelvis, the hands and the feet. A small MLP reads both and
-predicts the offset that moves the anchored centre (stages.decode.anchor_to_body) to where the GT
-object sits relative to the reconstructed body: the GT centre mapped through the inverse of
-score's Procrustes. It is trained on frames that neither detect nor the body regressor saw
-(pipeline.yaml: placement_frames), so its inputs carry the errors those networks make on new
-images, as on the test split.
+a pushed table must be relative to the pelvis, the hands and the feet. A few small MLPs read both
+and predict, averaged, the offset that moves the anchored centre (stages.decode.anchor_to_body) to
+where the GT object sits relative to the reconstructed body: the GT centre mapped through the
+inverse of score's Procrustes. They are trained on frames that neither detect nor the body
+regressor saw (pipeline.yaml: placement_frames), so their inputs carry the errors those networks
+make on new images, as on the test split.
 
 Body frame (per image, metres): the origin is the centre of the box of detect's human orientation
 around the body's vertices (the point decode's anchor reads the body's depth from); z is detect's
 human-box up axis (accurate to about a degree); the box's x and y are turned about z to the body's
-heading (body.fitting.heading_difference), so -y is where the body faces. Everything the MLP reads
-and predicts is expressed in it, which makes the correction independent of where the person
+heading (body.fitting.heading_difference), so -y is where the body faces. Everything the MLPs read
+and predict is expressed in it, which makes the correction independent of where the person
 stands in the image and which way they face.
 """
 
@@ -194,19 +194,17 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[d
 
     x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
     xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
-    model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members)
+    with torch.random.fork_rng(devices=[]):  # the members' weights are set below
+        model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members)
     model.mean.copy_(x.mean(0))
     model.std.copy_(x.std(0) + 1e-6)
     history = {"members": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
     for i in range(cfg.members):
-        single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1)
-        single.mean.copy_(model.mean)
-        single.std.copy_(model.std)
         with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed * 1000 + i)
-            for layer in single.members[0]:  # a seeded initialisation
-                if hasattr(layer, "reset_parameters"):
-                    layer.reset_parameters()
+            torch.manual_seed(seed * 1000 + i)  # initialisation, batch order and dropout
+            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1)
+            single.mean.copy_(model.mean)
+            single.std.copy_(model.std)
             state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
                                                       lambda m, i=i: log(f"placement member {i} {m}"))
         single.load_state_dict(state)

@@ -79,8 +79,10 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
     state, history = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
     assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
     assert [len(m["epochs"]) for m in history["members"]] == [3, 3]
-    torch.rand(7)  # the global RNG moves on: training must not depend on it
+    torch.rand(7)  # the global RNG moves on: training must not depend on it, nor move it
+    before = torch.random.get_rng_state()
     state2, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
+    assert torch.equal(torch.random.get_rng_state(), before)
     assert all(torch.equal(state[k], state2[k]) for k in state)
     other, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=1, log=quiet)
     assert not torch.equal(state["members.0.0.weight"], other["members.0.0.weight"])
