@@ -1,6 +1,7 @@
 """A module run on another stage's artifact (inputs as a mapping) with another stage's params
 (params_from), as placement_detect runs detect on placement_frames."""
 
+import json
 import textwrap
 
 import numpy as np
@@ -59,8 +60,6 @@ def test_a_mapped_input_reads_the_other_stage_and_says_so(tmp_path):
     mine, folder = _values(runner, "double_other")
     np.testing.assert_allclose(mine, 2.0 * other)
     assert len(mine) == 3 and len(_values(runner, "double")[0]) == 6
-    import json
-
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["inputs"]["source"]["stage"] == "other_source"
     assert set(manifest["key_material"]["inputs"]) == {"source"}

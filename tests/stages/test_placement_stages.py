@@ -8,6 +8,7 @@ import pytest
 
 from hoi_pipeline import checkpoints, placement
 from hoi_pipeline.engine.errors import ConfigError
+from hoi_pipeline.engine.params import as_dict
 from stages.train_placement import placement_inputs
 
 LEARNED = ["decode.box_mode=predicted", "decode.placement=learned"]
@@ -32,14 +33,9 @@ def test_the_placement_copies_run_on_their_own_frames_with_the_profiles_params(t
     assert det["object/center"].shape[0] == hum["joints"].shape[0] == 8  # placement_frames' train split
     assert tiny.runner().pipeline.stages["placement_human"].source("detect") == "placement_detect"
     profile = tiny.runner().params
-    assert det_manifest["params"] == {**json.loads(json.dumps(_as_dict(profile["detect"]))), "split": "train"}
+    inherited = json.loads(json.dumps(as_dict(profile["detect"])))  # as the manifest stores it (tuples as lists)
+    assert det_manifest["params"] == {**inherited, "split": "train"}
     assert hum_manifest["params"]["align_steps"] == profile["human"].align_steps == 30
-
-
-def _as_dict(p):
-    from hoi_pipeline.engine.params import as_dict
-
-    return as_dict(p)
 
 
 def test_train_placement_holds_out_frames_and_keeps_its_best_validation(trained):
