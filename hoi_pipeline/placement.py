@@ -29,6 +29,9 @@ import numpy as np
 #   object centre (3, m) | log object dims (3) | object box x and y axes (6) |
 #   category scores (C) | body joints (3 J, m) | log human box dims (3)
 
+OFFSET_MIRROR = np.array([-1.0, 1.0, 1.0])
+"""The body frame's left-right mirror (x -> -x, the body's sagittal plane) on a (3,) offset."""
+
 
 def body_frames(body_vertices, human_box_R, root_R) -> tuple[np.ndarray, np.ndarray]:
     """The body frame of each image.
@@ -88,6 +91,32 @@ def features(centre, object_dims, object_R, category_scores, joints, human_dims,
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
+def feature_mirror(n_categories: int, joint_mirror) -> tuple[np.ndarray, np.ndarray]:
+    """The features of the mirror image of a scene, as a signed permutation of its features.
+
+    Mirroring a scene across the body's sagittal plane (the body frame's x -> -x) keeps the body
+    frame (its up axis and heading lie in that plane) and negates the x of every point in it; a
+    box turns into the box whose own x axis is flipped (R -> M R M, M = diag(-1, 1, 1), so that
+    it stays a rotation), the joints trade sides, and the category and the dims stay. Then
+    ``mirrored[:, k] = sign[k] * X[:, index[k]]`` (tests: equal to the features of the mirrored
+    scene).
+
+    Args:
+        n_categories: C. joint_mirror: (J,) index of each joint's mirror
+            (body.fitting.mirror_maps().bones for the MAIN_BONES joints).
+
+    Returns:
+        (index (D,) int64, sign (D,) float32).
+    """
+    joint_mirror = np.asarray(joint_mirror, np.int64)
+    joints = (12 + n_categories + 3 * joint_mirror[:, None] + np.arange(3)).reshape(-1)
+    index = np.concatenate([np.arange(12 + n_categories), joints, 12 + n_categories + 3 * len(joint_mirror) + np.arange(3)])
+    sign = np.ones(len(index), np.float32)
+    sign[[0, 7, 8, 9]] = -1.0  # centre x; the flipped box x axis keeps its x and negates y, z; the y axis negates x
+    sign[12 + n_categories:12 + n_categories + 3 * len(joint_mirror):3] = -1.0  # joint x
+    return index, sign
+
+
 def targets(centre, origin, F, body_vertices, gt_body_vertices, gt_centre) -> np.ndarray:
     """The body-frame offsets that move each centre to where score's alignment needs it.
 
@@ -118,7 +147,7 @@ def targets(centre, origin, F, body_vertices, gt_body_vertices, gt_centre) -> np
 class TrainConfig:
     hidden: int = 128
     dropout: float = 0.2
-    epochs: int = 300
+    epochs: int = 150
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-3
@@ -127,9 +156,14 @@ class TrainConfig:
     members: int = 5  # MLPs trained from different seeds, their offsets averaged
 
 
-def build_model(n_features: int, hidden: int, dropout: float, members: int = 1):
+def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, mirror=None):
     """Standardisation (buffers, set from the training frames), then ``members`` MLPs with two
-    hidden layers whose (N, 3) outputs are averaged."""
+    hidden layers whose (N, 3) outputs are averaged.
+
+    With ``mirror`` (:func:`feature_mirror`'s (index, sign)) the model is mirror-equivariant by
+    construction: it averages its offset for the scene with the mirrored offset for the mirror
+    image, ``(f(x) + S f(M x)) / 2``, so the mirror image of a scene gets exactly the mirror image
+    of its offset. Training fits ``offsets`` (f) to the frames and their mirror images."""
     import torch
     from torch import nn
 
@@ -143,10 +177,21 @@ def build_model(n_features: int, hidden: int, dropout: float, members: int = 1):
             self.register_buffer("mean", torch.zeros(n_features))
             self.register_buffer("std", torch.ones(n_features))
             self.members = nn.ModuleList(mlp() for _ in range(members))
+            self.mirrored = mirror is not None
+            if self.mirrored:
+                self.register_buffer("mirror_index", torch.as_tensor(mirror[0], dtype=torch.int64))
+                self.register_buffer("mirror_sign", torch.as_tensor(mirror[1], dtype=torch.float32))
+                self.register_buffer("offset_sign", torch.as_tensor(OFFSET_MIRROR, dtype=torch.float32))
 
-        def forward(self, x):
+        def offsets(self, x):
             z = (x - self.mean) / self.std
             return torch.stack([m(z) for m in self.members]).mean(0)
+
+        def forward(self, x):
+            if not self.mirrored:
+                return self.offsets(x)
+            both = self.offsets(torch.cat([x, x[:, self.mirror_index] * self.mirror_sign]))
+            return 0.5 * (both[:len(x)] + both[len(x):] * self.offset_sign)
 
     return PlacementMLP()
 
@@ -162,7 +207,7 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
         order, total = torch.randperm(len(x)), 0.0
         for s in range(0, len(x), cfg.batch_size):
             idx = order[s:s + cfg.batch_size]
-            loss = torch.nn.functional.smooth_l1_loss(model(x[idx]), y[idx], beta=cfg.huber_m)
+            loss = torch.nn.functional.smooth_l1_loss(model.offsets(x[idx]), y[idx], beta=cfg.huber_m)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -180,11 +225,14 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
     return best_state, epochs, best_epoch
 
 
-def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[dict, dict]:
+def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=None) -> tuple[dict, dict]:
     """Fit ``cfg.members`` MLPs to offsets Y (N, 3) from features X (N, D), each from its own seed
     (``seed * 1000 + i``: initialisation, order and dropout), each keeping the epoch with its lowest
-    mean val error (|offset - target|, cm); the model averages them. Deterministic for a seed on
-    one thread; the global torch RNG is left as it was.
+    mean val error (|offset - target|, cm); the model averages them. With ``mirror``
+    (:func:`feature_mirror`) the model is mirror-equivariant (:func:`build_model`) and the members
+    train on the frames and their mirror images (twice the frames an epoch; standardised by the
+    statistics of both). Deterministic for a seed on one thread; the global torch RNG is left as
+    it was.
 
     Returns:
         (the ensemble's state_dict, history: per member its validations [{epoch, loss, val_cm}] and
@@ -195,14 +243,17 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[d
     x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
     xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
     with torch.random.fork_rng(devices=[]):  # the members' weights are set below
-        model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members)
+        model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members, mirror)
+    if mirror is not None:  # every frame also as its mirror image
+        x = torch.cat([x, x[:, model.mirror_index] * model.mirror_sign])
+        y = torch.cat([y, y * model.offset_sign])
     model.mean.copy_(x.mean(0))
     model.std.copy_(x.std(0) + 1e-6)
     history = {"members": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
     for i in range(cfg.members):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed * 1000 + i)  # initialisation, batch order and dropout
-            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1)
+            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1, mirror)
             single.mean.copy_(model.mean)
             single.std.copy_(model.std)
             state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
@@ -221,7 +272,12 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print) -> tuple[d
 def load_model(ckpt: dict):
     """The trained MLP of a train_placement checkpoint, in eval mode."""
     cfg = ckpt["config"]
-    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"], cfg["members"])
+    mirror = None
+    if cfg.get("mirror"):
+        from hoi_pipeline.body.fitting import mirror_maps
+
+        mirror = feature_mirror(cfg["categories"], mirror_maps().bones)
+    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"], cfg["members"], mirror)
     model.load_state_dict(ckpt["state"])
     return model.eval()
 

@@ -8,13 +8,16 @@ of those frames. Per frame it places detect's object centre as decode does (anch
 centre to where the GT object sits relative to the reconstructed body (what score's Procrustes
 needs). A seeded ``val_fraction`` of the frames is held out; ``members`` MLPs are trained from
 different seeds, each keeping its epoch with the lowest mean val error, and their offsets are
-averaged. decode applies the model with ``decode.placement=learned``. With ``weights`` set it
+averaged. With ``mirror`` (default) the members also train on every frame's mirror image across
+the body's sagittal plane (a person carrying a suitcase in the left hand, mirrored, carries it in
+the right), and the model averages its offset with the mirrored offset of the mirror image, so it
+treats both sides of the body alike (placement.build_model). decode applies the model with ``decode.placement=learned``. With ``weights`` set it
 installs those shipped weights instead of training.
 
 Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
-               hidden, dropout, members, anchor_shift, the number of joints and categories;
+               hidden, dropout, members, mirror, anchor_shift, the number of joints and categories;
                history = per member its validations (loss, val error in cm) and best epoch, and
                the ensemble's val error; data = the artifacts it was trained from
 """
@@ -26,7 +29,7 @@ from dataclasses import dataclass
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 2  # 2: an ensemble of members, each member seeded (dropout included)
+VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror
 MODEL = "PlacementMLP"
 CHECKPOINT = "model.pt"
 
@@ -40,7 +43,9 @@ class Params:
     hidden: int = param(128, help="units of each of the MLP's two hidden layers")
     dropout: float = 0.2
     members: int = param(5, help="MLPs from different seeds whose offsets are averaged")
-    epochs: int = 300
+    mirror: bool = param(True, help="train on every frame's left-right mirror image too; the model averages its "
+                         "offset with the mirrored one of the mirror image")
+    epochs: int = param(150, help="passes over the frames (with mirror, twice as many of them)")
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-3
@@ -52,6 +57,16 @@ class Params:
 def inputs_used(p: Params) -> tuple[str, ...]:
     """Shipped weights read nothing upstream."""
     return () if p.weights else ("dataset", "detect", "human")
+
+
+def _joint_mirror(n_joints: int):
+    """Each MAIN_BONES joint's mirror (the joints human writes)."""
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    bones = mirror_maps().bones
+    if len(bones) != n_joints:
+        raise MissingInputError(f"train_placement: human gives {n_joints} joints, the mirror knows {len(bones)}")
+    return bones
 
 
 def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> dict:
@@ -128,13 +143,15 @@ def run(ctx, p: Params) -> dict:
     val, tr = order[:n_val], order[n_val:]
     cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
                                 lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every, members=p.members)
-    ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features")
-    state, history = placement.train(d["X"][tr], d["Y"][tr], d["X"][val], d["Y"][val], cfg, p.seed, log=ctx.log)
+    joints, categories = int(human["joints"].shape[1]), int(detect["category_scores"].shape[1])
+    mirror = placement.feature_mirror(categories, _joint_mirror(joints)) if p.mirror else None
+    ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
+            + (", and their mirror images" if p.mirror else ""))
+    state, history = placement.train(d["X"][tr], d["Y"][tr], d["X"][val], d["Y"][val], cfg, p.seed, log=ctx.log,
+                                     mirror=mirror)
     history["seconds"] = round(time.perf_counter() - t0, 2)
-    joints = human["joints"].shape[1]
     config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
-              "anchor_shift": p.anchor_shift, "joints": int(joints),
-              "categories": int(detect["category_scores"].shape[1])}
+              "mirror": p.mirror, "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,

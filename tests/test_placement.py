@@ -99,3 +99,65 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
                              if k.startswith(f"members.{i}.") or not k.startswith("members.")})
         singles.append(placement.predict(one, X[500:]))
     np.testing.assert_allclose(pred, np.mean(singles, axis=0), atol=1e-6)
+
+
+def _mirrored(s, perm):
+    """The scene mirrored across the body's sagittal plane: S = F M F^T about the body-frame
+    origin in the camera frame; rotations R -> S R M stay rotations; the joints trade sides."""
+    M = np.diag([-1.0, 1.0, 1.0])
+    origin, F = placement.body_frames(s["verts"], s["box_R"], s["root_R"])
+    S = F @ M @ F.transpose(0, 2, 1)
+
+    def point(p):
+        return np.einsum("nij,n...j->n...i", S, p - origin[:, None] if p.ndim == 3 else p - origin) + (
+            origin[:, None] if p.ndim == 3 else origin)
+
+    def rot(R):
+        return S @ R @ M
+
+    return {**s, "verts": point(s["verts"]), "joints": point(s["joints"][:, perm]), "centre": point(s["centre"]),
+            "box_R": rot(s["box_R"]), "root_R": rot(s["root_R"]), "object_R": rot(s["object_R"])}
+
+
+def test_the_feature_mirror_gives_the_features_of_the_mirrored_scene():
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    perm = mirror_maps().bones
+    s = _scene(n=6, seed=3)
+    m = _mirrored(s, perm)
+    origin, F = placement.body_frames(s["verts"], s["box_R"], s["root_R"])
+    origin_m, F_m = placement.body_frames(m["verts"], m["box_R"], m["root_R"])
+    np.testing.assert_allclose(origin_m, origin, atol=1e-9)  # the frame lies in the mirror plane: kept
+    np.testing.assert_allclose(F_m, F, atol=1e-9)
+    index, sign = placement.feature_mirror(20, perm)
+    X = _features(s)
+    np.testing.assert_allclose(X[:, index] * sign, _features(m), atol=1e-5)
+    np.testing.assert_array_equal((X[:, index] * sign)[:, index] * sign, X)  # an involution
+    # the mirror image's GT centre is the mirror of the GT centre: its target is the mirrored offset
+    gt = s["centre"] + np.array([0.3, -0.2, 0.1])
+    Y = placement.targets(s["centre"], origin, F, s["verts"], s["verts"], gt)
+    gt_m = _mirrored({**s, "centre": gt}, perm)["centre"]
+    Y_m = placement.targets(m["centre"], origin, F, m["verts"], m["verts"], gt_m)
+    np.testing.assert_allclose(Y_m, Y * placement.OFFSET_MIRROR, atol=1e-5)
+
+
+def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_with_it():
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    index, sign = placement.feature_mirror(20, mirror_maps().bones)
+    rng = np.random.default_rng(4)
+    X = rng.normal(0, 1, (700, 98)).astype(np.float32)
+    # an offset the mirror maps consistently: x odd in the centre's x, y and z even
+    Y = np.c_[0.1 * np.tanh(X[:, 0]), 0.05 * X[:, 1] + 0.05 * np.abs(X[:, 0]), 0.05 * X[:, 3]].astype(np.float32)
+    cfg = placement.TrainConfig(hidden=32, epochs=40, eval_every=10, dropout=0.1, members=2)
+    state, history = placement.train(X[:600], Y[:600], X[600:], Y[600:], cfg, seed=0, log=lambda m: None,
+                                     mirror=(index, sign))
+    assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
+    model = placement.load_model({"config": {"n_features": 98, "hidden": 32, "dropout": 0.1, "members": 2,
+                                             "mirror": True, "categories": 20}, "state": state})
+    pred = placement.predict(model, X[600:])
+    assert abs(np.linalg.norm(pred - Y[600:], axis=1).mean() * 100 - history["best_val_cm"]) < 1e-4
+    np.testing.assert_allclose(placement.predict(model, X[600:, index] * sign), pred * placement.OFFSET_MIRROR,
+                               atol=1e-6)
+    # standardised by the frames and their mirror images: the centre's x has mean 0
+    assert abs(float(state["mean"][0])) < 1e-6
