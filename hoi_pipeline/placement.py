@@ -1,5 +1,5 @@
-"""Learned object placement: a correction of detect's (anchored) object-box centre, read in the
-reconstructed body's frame.
+"""Learned object placement: a correction of detect's (anchored) object box - its centre and its
+dims - read in the reconstructed body's frame.
 
 Why. Score aligns the reconstructed body onto the GT body (similarity Procrustes) and carries the
 object with it, so what counts is where the object sits *relative to the body*. detect reads the
@@ -7,9 +7,11 @@ object's box from the image alone; the body's joints also say where a chair's se
 a pushed table must be relative to the pelvis, the hands and the feet. A few small MLPs read both
 and predict, averaged, the offset that moves the anchored centre (stages.decode.anchor_to_body) to
 where the GT object sits relative to the reconstructed body: the GT centre mapped through the
-inverse of score's Procrustes. They are trained on frames that neither detect nor the body
-regressor saw (pipeline.yaml: placement_frames), so their inputs carry the errors those networks
-make on new images, as on the test split.
+inverse of score's Procrustes. A second, smaller ensemble predicts the factors on the box's dims
+that give, after that alignment's scale, the GT box's dims. They are trained on frames that
+neither detect nor the body regressor saw (pipeline.yaml: placement_frames), so their inputs
+carry the errors those networks make on new images, as on the test split. The box's rotation
+stays detect's.
 
 Body frame (per image, metres): the origin is the centre of the box of detect's human orientation
 around the body's vertices (the point decode's anchor reads the body's depth from); z is detect's
@@ -29,8 +31,13 @@ import numpy as np
 #   object centre (3, m) | log object dims (3) | object box x and y axes (6) |
 #   category scores (C) | body joints (3 J, m) | log human box dims (3)
 
+# Outputs (targets), in this order: the centre's offset (3, body frame, m) | the log of the
+# factor on each of detect's box dims (3, in the order of detect's box axes)
+OUTPUTS = 6
 OFFSET_MIRROR = np.array([-1.0, 1.0, 1.0])
-"""The body frame's left-right mirror (x -> -x, the body's sagittal plane) on a (3,) offset."""
+"""The body frame's left-right mirror (x -> -x, the body's sagittal plane) on an offset."""
+DIMS_MIRROR = np.ones(3)
+"""... and on log dims factors (the mirror keeps a box's dims and its axis order)."""
 
 
 def body_frames(body_vertices, human_box_R, root_R) -> tuple[np.ndarray, np.ndarray]:
@@ -117,30 +124,40 @@ def feature_mirror(n_categories: int, joint_mirror) -> tuple[np.ndarray, np.ndar
     return index, sign
 
 
-def targets(centre, origin, F, body_vertices, gt_body_vertices, gt_centre) -> np.ndarray:
-    """The body-frame offsets that move each centre to where score's alignment needs it.
+def targets(centre, object_R, object_dims, origin, F, body_vertices, gt_body_vertices, gt_centre, gt_R,
+            gt_dims) -> np.ndarray:
+    """What each frame's box needs for score's alignment: the body-frame offset of its centre and
+    the log factors on its dims.
 
-    Score maps the reconstructed body onto the GT body by a similarity (s, R, t) and the object
-    with it, so the object's centre should be at ``(R^T (c_gt - t)) / s`` before it: the GT centre
-    seen from the reconstructed body. The target is that point minus ``centre``, in the body frame.
+    Score maps the reconstructed body onto the GT body by a similarity (s, Q, t) and the object
+    with it, so the object's centre should be at ``Q^T (c_gt - t) / s`` before it (the GT centre
+    seen from the reconstructed body), and its box's dims, scaled by s, should be the GT box's
+    (written in the order of the box's own axes after the alignment,
+    geometry.boxes.box_in_axis_order): the factor on dim i is ``d_gt,i / (s d_i)``.
 
     Args:
         centre: (N, 3) the centre the offset corrects, camera frame, m.
+        object_R: (N, 3, 3) and object_dims (N, 3) m: the box whose dims are corrected (detect's).
         origin, F: :func:`body_frames`.
         body_vertices, gt_body_vertices: (N, V, 3) the reconstructed and the GT body (same topology).
-        gt_centre: (N, 3) the GT object box centre, camera frame, m.
+        gt_centre: (N, 3), gt_R (N, 3, 3), gt_dims (N, 3): the GT object box, camera frame, m.
 
     Returns:
-        (N, 3) float32 offsets, body frame, m.
+        (N, OUTPUTS) float32: offsets (body frame, m) | log dims factors.
     """
+    from hoi_pipeline.geometry.boxes import box_in_axis_order
     from hoi_pipeline.geometry.procrustes import similarity_procrustes
 
     gt_centre = np.asarray(gt_centre, np.float64)
     seen = np.empty_like(gt_centre)
+    log_dims = np.empty_like(gt_centre)
     for i in range(len(gt_centre)):
         sim = similarity_procrustes(np.asarray(body_vertices[i], np.float64), np.asarray(gt_body_vertices[i], np.float64))
         seen[i] = sim.rotation.T @ (gt_centre[i] - sim.translation) / sim.scale
-    return (to_frame(seen, origin, F) - to_frame(centre, origin, F)).astype(np.float32)
+        _, dims = box_in_axis_order(sim.rotation @ np.asarray(object_R[i], np.float64), gt_R[i], gt_dims[i])
+        log_dims[i] = np.log(dims / (sim.scale * np.asarray(object_dims[i], np.float64)))
+    offsets = to_frame(seen, origin, F) - to_frame(centre, origin, F)
+    return np.concatenate([offsets, log_dims], axis=1).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -151,19 +168,21 @@ class TrainConfig:
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-3
-    huber_m: float = 0.05  # smooth-L1 beta: offsets beyond 5 cm count linearly (a few frames are far off)
+    huber_m: float = 0.05  # smooth-L1 beta: errors beyond 0.05 (5 cm; 5 % of a dim) count linearly
     eval_every: int = 10
-    members: int = 5  # MLPs trained from different seeds, their offsets averaged
+    members: int = 5  # MLPs trained from different seeds, their outputs averaged
 
 
-def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, mirror=None):
+def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, mirror=None,
+                output_mirror=OFFSET_MIRROR):
     """Standardisation (buffers, set from the training frames), then ``members`` MLPs with two
     hidden layers whose (N, 3) outputs are averaged.
 
     With ``mirror`` (:func:`feature_mirror`'s (index, sign)) the model is mirror-equivariant by
-    construction: it averages its offset for the scene with the mirrored offset for the mirror
-    image, ``(f(x) + S f(M x)) / 2``, so the mirror image of a scene gets exactly the mirror image
-    of its offset. Training fits ``offsets`` (f) to the frames and their mirror images."""
+    construction: it averages its output for the scene with the mirrored output
+    (``output_mirror``: OFFSET_MIRROR or DIMS_MIRROR) for the mirror image, ``(f(x) + S f(M x)) /
+    2``, so the mirror image of a scene gets exactly the mirror image of its output. Training fits
+    ``raw`` (f) to the frames and their mirror images."""
     import torch
     from torch import nn
 
@@ -181,17 +200,17 @@ def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, 
             if self.mirrored:
                 self.register_buffer("mirror_index", torch.as_tensor(mirror[0], dtype=torch.int64))
                 self.register_buffer("mirror_sign", torch.as_tensor(mirror[1], dtype=torch.float32))
-                self.register_buffer("offset_sign", torch.as_tensor(OFFSET_MIRROR, dtype=torch.float32))
+                self.register_buffer("output_sign", torch.as_tensor(output_mirror, dtype=torch.float32))
 
-        def offsets(self, x):
+        def raw(self, x):
             z = (x - self.mean) / self.std
             return torch.stack([m(z) for m in self.members]).mean(0)
 
         def forward(self, x):
             if not self.mirrored:
-                return self.offsets(x)
-            both = self.offsets(torch.cat([x, x[:, self.mirror_index] * self.mirror_sign]))
-            return 0.5 * (both[:len(x)] + both[len(x):] * self.offset_sign)
+                return self.raw(x)
+            both = self.raw(torch.cat([x, x[:, self.mirror_index] * self.mirror_sign]))
+            return 0.5 * (both[:len(x)] + both[len(x):] * self.output_sign)
 
     return PlacementMLP()
 
@@ -207,7 +226,7 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
         order, total = torch.randperm(len(x)), 0.0
         for s in range(0, len(x), cfg.batch_size):
             idx = order[s:s + cfg.batch_size]
-            loss = torch.nn.functional.smooth_l1_loss(model.offsets(x[idx]), y[idx], beta=cfg.huber_m)
+            loss = torch.nn.functional.smooth_l1_loss(model.raw(x[idx]), y[idx], beta=cfg.huber_m)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -216,44 +235,47 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
             continue
         model.eval()
         with torch.no_grad():
-            val_cm = float((model(xv) - yv).norm(dim=1).mean() * 100)
-        epochs.append({"epoch": epoch, "loss": total / len(x), "val_cm": val_cm})
-        log(f"epoch {epoch}: loss {total / len(x):.5f}, val {val_cm:.2f} cm")
-        if val_cm < best:
-            best, best_epoch = val_cm, epoch
+            val = float((model(xv) - yv).norm(dim=1).mean() * 100)
+        epochs.append({"epoch": epoch, "loss": total / len(x), "val": val})
+        log(f"epoch {epoch}: loss {total / len(x):.5f}, val {val:.2f}")
+        if val < best:
+            best, best_epoch = val, epoch
             best_state = {k: v.clone() for k, v in model.state_dict().items()}
     return best_state, epochs, best_epoch
 
 
-def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=None) -> tuple[dict, dict]:
-    """Fit ``cfg.members`` MLPs to offsets Y (N, 3) from features X (N, D), each from its own seed
-    (``seed * 1000 + i``: initialisation, order and dropout), each keeping the epoch with its lowest
-    mean val error (|offset - target|, cm); the model averages them. With ``mirror``
-    (:func:`feature_mirror`) the model is mirror-equivariant (:func:`build_model`) and the members
-    train on the frames and their mirror images (twice the frames an epoch; standardised by the
+def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=None,
+          output_mirror=OFFSET_MIRROR) -> tuple[dict, dict]:
+    """Fit ``cfg.members`` MLPs to (N, 3) targets Y (offsets, m, or log dims factors: one part of
+    :func:`targets`) from features X (N, D), each from its own seed (``seed * 1000 + i``:
+    initialisation, order and dropout), each keeping the epoch with its lowest val error; the
+    model averages them. The val error is the mean Euclidean norm of the residual x 100 (cm for
+    offsets; about the relative error, %, for log factors). With ``mirror`` (:func:`feature_mirror`)
+    the model is mirror-equivariant (:func:`build_model`, ``output_mirror``) and the members train
+    on the frames and their mirror images (twice the frames an epoch; standardised by the
     statistics of both). Deterministic for a seed on one thread; the global torch RNG is left as
     it was.
 
     Returns:
-        (the ensemble's state_dict, history: per member its validations [{epoch, loss, val_cm}] and
-        best epoch; best_val_cm, the ensemble's val error; val_cm_uncorrected, that of the offset 0).
+        (the ensemble's state_dict, history: per member its validations [{epoch, loss, val}] and
+        best epoch; best_val, the ensemble's val error; val_uncorrected, that of the output 0).
     """
     import torch
 
     x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
     xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
     with torch.random.fork_rng(devices=[]):  # the members' weights are set below
-        model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members, mirror)
+        model = build_model(X.shape[1], cfg.hidden, cfg.dropout, cfg.members, mirror, output_mirror)
     if mirror is not None:  # every frame also as its mirror image
         x = torch.cat([x, x[:, model.mirror_index] * model.mirror_sign])
-        y = torch.cat([y, y * model.offset_sign])
+        y = torch.cat([y, y * model.output_sign])
     model.mean.copy_(x.mean(0))
     model.std.copy_(x.std(0) + 1e-6)
-    history = {"members": [], "val_cm_uncorrected": float(yv.norm(dim=1).mean() * 100)}
+    history = {"members": [], "val_uncorrected": float(yv.norm(dim=1).mean() * 100)}
     for i in range(cfg.members):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed * 1000 + i)  # initialisation, batch order and dropout
-            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1, mirror)
+            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1, mirror, output_mirror)
             single.mean.copy_(model.mean)
             single.std.copy_(model.std)
             state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
@@ -263,27 +285,48 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=Non
         history["members"].append({"epochs": epochs, "best_epoch": best_epoch})
     model.eval()
     with torch.no_grad():
-        history["best_val_cm"] = float((model(xv) - yv).norm(dim=1).mean() * 100)
-    log(f"placement: {cfg.members} members, val {history['best_val_cm']:.2f} cm "
-        f"(uncorrected {history['val_cm_uncorrected']:.2f})")
+        history["best_val"] = float((model(xv) - yv).norm(dim=1).mean() * 100)
+    log(f"placement: {cfg.members} members, val {history['best_val']:.2f} (uncorrected {history['val_uncorrected']:.2f})")
     return {k: v.clone() for k, v in model.state_dict().items()}, history
 
 
-def load_model(ckpt: dict):
-    """The trained MLP of a train_placement checkpoint, in eval mode."""
-    cfg = ckpt["config"]
+def build_placement(config: dict):
+    """The model of a train_placement checkpoint's ``config``: the centre ensemble and, with
+    ``dims_members`` > 0, the dims ensemble; its (N, D) -> (N, 3 or OUTPUTS) forward is their
+    outputs side by side (the layout of :func:`targets`)."""
+    import torch
+    from torch import nn
+
     mirror = None
-    if cfg.get("mirror"):
+    if config.get("mirror"):
         from hoi_pipeline.body.fitting import mirror_maps
 
-        mirror = feature_mirror(cfg["categories"], mirror_maps().bones)
-    model = build_model(cfg["n_features"], cfg["hidden"], cfg["dropout"], cfg["members"], mirror)
+        mirror = feature_mirror(config["categories"], mirror_maps().bones)
+
+    def part(members, output_mirror):
+        return build_model(config["n_features"], config["hidden"], config["dropout"], members, mirror, output_mirror)
+
+    class BoxPlacement(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.centre = part(config["members"], OFFSET_MIRROR)
+            self.dims = part(config["dims_members"], DIMS_MIRROR) if config.get("dims_members") else None
+
+        def forward(self, x):
+            return self.centre(x) if self.dims is None else torch.cat([self.centre(x), self.dims(x)], dim=1)
+
+    return BoxPlacement()
+
+
+def load_model(ckpt: dict):
+    """The trained model of a train_placement checkpoint (:func:`build_placement`), in eval mode."""
+    model = build_placement(ckpt["config"])
     model.load_state_dict(ckpt["state"])
     return model.eval()
 
 
 def predict(model, X) -> np.ndarray:
-    """(N, D) features -> (N, 3) float64 body-frame offsets, m."""
+    """(N, D) features -> (N, 3 or OUTPUTS) float64: body-frame offsets (m), then log dims factors."""
     import torch
 
     with torch.no_grad():

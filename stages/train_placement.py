@@ -4,32 +4,36 @@ Reads detect's boxes and human's aligned bodies on frames that neither network t
 (pipeline.yaml maps its inputs to placement_frames, placement_detect and placement_human: the
 detect and human modules with the profile's params, run on those frames' train split), and the GT
 of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
-``anchor_shift``), then fits hoi_pipeline.placement's MLP to the body-frame offset that moves that
-centre to where the GT object sits relative to the reconstructed body (what score's Procrustes
-needs). A seeded ``val_fraction`` of the frames is held out; ``members`` MLPs are trained from
-different seeds, each keeping its epoch with the lowest mean val error, and their offsets are
-averaged. With ``mirror`` (default) the members also train on every frame's mirror image across
-the body's sagittal plane (a person carrying a suitcase in the left hand, mirrored, carries it in
-the right), and the model averages its offset with the mirrored offset of the mirror image, so it
-treats both sides of the body alike (placement.build_model). decode applies the model with ``decode.placement=learned``. With ``weights`` set it
-installs those shipped weights instead of training.
+``anchor_shift``), then fits hoi_pipeline.placement's MLPs to what score's Procrustes needs of the
+box (placement.targets): the body-frame offset that moves that centre to where the GT object sits
+relative to the reconstructed body, and (``dims_members`` > 0) the log factors on detect's box
+dims. A seeded ``val_fraction`` of the frames is held out; ``members`` MLPs (centre) and
+``dims_members`` MLPs (dims) are trained from different seeds, each keeping its epoch with the
+lowest mean val error, and each ensemble averages its members. With ``mirror`` (default) the
+members also train on every frame's mirror image across the body's sagittal plane (a person
+carrying a suitcase in the left hand, mirrored, carries it in the right), and the model averages
+its output with the mirrored output for the mirror image, so it treats both sides of the body
+alike (placement.build_model). decode applies the model with ``decode.placement=learned``. With
+``weights`` set it installs those shipped weights instead of training.
 
 Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
-               hidden, dropout, members, mirror, anchor_shift, the number of joints and categories;
-               history = per member its validations (loss, val error in cm) and best epoch, and
-               the ensemble's val error; data = the artifacts it was trained from
+               hidden, dropout, members, dims_members, mirror, anchor_shift, the number of joints
+               and categories (placement.build_placement rebuilds it); history = for "centre" and
+               "dims", per member its validations (loss, val error: cm; x 100 log factor) and best
+               epoch, and the ensemble's val error; data = the artifacts it was trained from
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror
+VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror, dims
 MODEL = "PlacementMLP"
 CHECKPOINT = "model.pt"
 
@@ -43,6 +47,7 @@ class Params:
     hidden: int = param(128, help="units of each of the MLP's two hidden layers")
     dropout: float = 0.2
     members: int = param(5, help="MLPs from different seeds whose offsets are averaged")
+    dims_members: int = param(2, help="MLPs for the log factors on detect's box dims (0: keep its dims)")
     mirror: bool = param(True, help="train on every frame's left-right mirror image too; the model averages its "
                          "offset with the mirrored one of the mirror image")
     epochs: int = param(150, help="passes over the frames (with mirror, twice as many of them)")
@@ -78,7 +83,7 @@ def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> 
 
     Returns:
         {"centre" (N, 3), "anchor_scale" (N,), "origin" (N, 3), "F" (N, 3, 3) float64,
-        "X" (N, D) float32, and with gt "Y" (N, 3) float32}.
+        "X" (N, D) float32, and with gt "Y" (N, placement.OUTPUTS) float32}.
     """
     import numpy as np
 
@@ -98,8 +103,9 @@ def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> 
                                        detect["category_scores"][s:e], human["joints"][s:e],
                                        detect["human/dims"][s:e], origin, F)}
         if gt is not None:
-            got["Y"] = placement.targets(centre, origin, F, verts, gt["human_vertices"][s:e],
-                                         gt["object_box_center"][s:e])
+            got["Y"] = placement.targets(centre, detect["object/R"][s:e], detect["object/dims"][s:e], origin, F, verts,
+                                         gt["human_vertices"][s:e], gt["object_box_center"][s:e],
+                                         gt["object_box_R"][s:e], gt["object_box_dims"][s:e])
         for k, v in got.items():
             parts.setdefault(k, []).append(v)
     return {k: np.concatenate(v) for k, v in parts.items()}
@@ -111,12 +117,13 @@ def run(ctx, p: Params) -> dict:
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
-        return {"installed": p.weights, "val_cm": ckpt["history"].get("best_val_cm"), "config": ckpt["config"]}
+        return {"installed": p.weights, "val_cm": ckpt["history"]["centre"]["best_val"], "config": ckpt["config"]}
     if not 0.0 <= p.anchor_shift <= 1.0:
         raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
-    if not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1:
+    if (not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1
+            or p.dims_members < 0):
         raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden, members "
-                          "and eval_every >= 1")
+                          "and eval_every >= 1; dims_members >= 0")
     import time
 
     import numpy as np
@@ -147,19 +154,34 @@ def run(ctx, p: Params) -> dict:
     mirror = placement.feature_mirror(categories, _joint_mirror(joints)) if p.mirror else None
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
             + (", and their mirror images" if p.mirror else ""))
-    state, history = placement.train(d["X"][tr], d["Y"][tr], d["X"][val], d["Y"][val], cfg, p.seed, log=ctx.log,
-                                     mirror=mirror)
+    X, Y = d["X"], d["Y"]
+    state, history = {}, {}
+    parts = [("centre", slice(0, 3), p.members, placement.OFFSET_MIRROR, p.seed)]
+    if p.dims_members:  # seeded apart from the centre's members
+        parts.append(("dims", slice(3, 6), p.dims_members, placement.DIMS_MIRROR, p.seed + 1))
+    for name, cols, members, output_mirror, seed in parts:
+        ctx.log(f"{name}: {members} members")
+        got, history[name] = placement.train(X[tr], Y[tr, cols], X[val], Y[val, cols],
+                                             dataclasses.replace(cfg, members=members), seed, log=ctx.log,
+                                             mirror=mirror, output_mirror=output_mirror)
+        state.update({f"{name}.{k}": v for k, v in got.items()})
     history["seconds"] = round(time.perf_counter() - t0, 2)
-    config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
-              "mirror": p.mirror, "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
+    config = {"n_features": int(X.shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
+              "dims_members": p.dims_members, "mirror": p.mirror, "anchor_shift": p.anchor_shift, "joints": joints,
+              "categories": categories}
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,
                                       "train_frames": int(len(tr)), "val_frames": int(n_val)})
-    return {"train_frames": int(len(tr)), "val_frames": int(n_val), "members": p.members,
-            "best_epochs": [m["best_epoch"] for m in history["members"]],
-            "val_cm": round(history["best_val_cm"], 3), "val_cm_uncorrected": round(history["val_cm_uncorrected"], 3),
-            "seconds": history["seconds"]}
+    centre = history["centre"]
+    summary = {"train_frames": int(len(tr)), "val_frames": int(n_val), "members": p.members,
+               "best_epochs": [m["best_epoch"] for m in centre["members"]],
+               "val_cm": round(centre["best_val"], 3), "val_cm_uncorrected": round(centre["val_uncorrected"], 3),
+               "seconds": history["seconds"]}
+    if p.dims_members:  # x 100 |log factor error|: about the dims' relative error, %
+        summary.update(val_dims_log_pct=round(history["dims"]["best_val"], 3),
+                       val_dims_log_pct_uncorrected=round(history["dims"]["val_uncorrected"], 3))
+    return summary
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:

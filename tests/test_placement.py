@@ -53,19 +53,33 @@ def test_features_do_not_change_when_the_whole_scene_moves_rigidly():
     np.testing.assert_allclose(a, b, atol=1e-5)
 
 
+def _targets(s, centre, body, gt_body, gt_centre, box=None):
+    """placement.targets with the scene's object box as both the predicted and (unless ``box``
+    (R, dims) is given) the GT box."""
+    origin, F = placement.body_frames(body, s["box_R"], s["root_R"])
+    R, dims = box if box is not None else (s["object_R"], s["object_dims"])
+    return origin, F, placement.targets(centre, s["object_R"], s["object_dims"], origin, F, body, gt_body, gt_centre,
+                                        R, dims)
+
+
 def test_targets_vanish_for_the_gt_and_undo_a_known_body_similarity():
     s = _scene()
     gt_body, gt_centre = s["verts"], s["centre"]
-    origin, F = placement.body_frames(gt_body, s["box_R"], s["root_R"])
-    np.testing.assert_allclose(placement.targets(gt_centre, origin, F, gt_body, gt_body, gt_centre), 0, atol=1e-6)
+    _, _, Y = _targets(s, gt_centre, gt_body, gt_body, gt_centre)
+    assert Y.shape == (5, placement.OUTPUTS)
+    np.testing.assert_allclose(Y, 0, atol=1e-6)
+    # the GT box written with its axes in another order is the same box: no dims factor
+    turned = (s["object_R"][:, :, [1, 2, 0]], s["object_dims"][:, [1, 2, 0]])
+    np.testing.assert_allclose(_targets(s, gt_centre, gt_body, gt_body, gt_centre, turned)[2][:, 3:], 0, atol=1e-6)
     # the reconstruction is the GT mapped by a similarity T: score maps it back by T^-1, so the
-    # centre the object needs is T(gt centre) and the target moves gt_centre there
+    # centre the object needs is T(gt centre) and the target moves gt_centre there; the dims,
+    # scaled by 1/1.1 with it, need the factor 1.1
     T = Similarity(1.1, axis_angle_to_matrix(np.array([0.1, 0.4, -0.2])), np.array([0.2, 0.1, -0.3]))
     body = apply_similarity(gt_body, T)
-    origin, F = placement.body_frames(body, s["box_R"], s["root_R"])
-    Y = placement.targets(gt_centre, origin, F, body, gt_body, gt_centre)
-    moved = placement.from_frame(placement.to_frame(gt_centre, origin, F) + Y, origin, F)
+    origin, F, Y = _targets(s, gt_centre, body, gt_body, gt_centre)
+    moved = placement.from_frame(placement.to_frame(gt_centre, origin, F) + Y[:, :3], origin, F)
     np.testing.assert_allclose(moved, apply_similarity(gt_centre, T), atol=1e-5)
+    np.testing.assert_allclose(Y[:, 3:], np.log(1.1), atol=1e-5)
 
 
 def test_training_fits_a_learnable_offset_and_is_seeded():
@@ -77,7 +91,7 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
     cfg = placement.TrainConfig(hidden=32, epochs=30, eval_every=10, dropout=0.1, members=2)
     quiet = lambda m: None  # noqa: E731
     state, history = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
-    assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
+    assert history["best_val"] < 0.3 * history["val_uncorrected"]
     assert [len(m["epochs"]) for m in history["members"]] == [3, 3]
     torch.rand(7)  # the global RNG moves on: training must not depend on it, nor move it
     before = torch.random.get_rng_state()
@@ -87,10 +101,11 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
     other, _ = placement.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=1, log=quiet)
     assert not torch.equal(state["members.0.0.weight"], other["members.0.0.weight"])
     assert not torch.equal(state["members.0.0.weight"], state["members.1.0.weight"])
-    model = placement.load_model({"config": {"n_features": 10, "hidden": 32, "dropout": 0.1, "members": 2},
-                                  "state": state})
+    model = placement.build_model(10, 32, 0.1, 2)
+    model.load_state_dict(state)
+    model.eval()
     pred = placement.predict(model, X[500:])
-    assert abs(np.linalg.norm(pred - Y[500:], axis=1).mean() * 100 - history["best_val_cm"]) < 1e-4
+    assert abs(np.linalg.norm(pred - Y[500:], axis=1).mean() * 100 - history["best_val"]) < 1e-4
     # the ensemble is the mean of its members
     singles = []
     for i in range(2):
@@ -135,10 +150,11 @@ def test_the_feature_mirror_gives_the_features_of_the_mirrored_scene():
     np.testing.assert_array_equal((X[:, index] * sign)[:, index] * sign, X)  # an involution
     # the mirror image's GT centre is the mirror of the GT centre: its target is the mirrored offset
     gt = s["centre"] + np.array([0.3, -0.2, 0.1])
-    Y = placement.targets(s["centre"], origin, F, s["verts"], s["verts"], gt)
-    gt_m = _mirrored({**s, "centre": gt}, perm)["centre"]
-    Y_m = placement.targets(m["centre"], origin, F, m["verts"], m["verts"], gt_m)
-    np.testing.assert_allclose(Y_m, Y * placement.OFFSET_MIRROR, atol=1e-5)
+    gt_box = (s["object_R"], s["object_dims"] * 1.2)
+    _, _, Y = _targets(s, s["centre"], s["verts"], s["verts"], gt, gt_box)
+    gt_m = _mirrored({**s, "centre": gt}, perm)
+    _, _, Y_m = _targets(m, m["centre"], m["verts"], m["verts"], gt_m["centre"], (m["object_R"], gt_box[1]))
+    np.testing.assert_allclose(Y_m, Y * np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR], atol=1e-5)
 
 
 def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_with_it():
@@ -152,12 +168,36 @@ def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_
     cfg = placement.TrainConfig(hidden=32, epochs=40, eval_every=10, dropout=0.1, members=2)
     state, history = placement.train(X[:600], Y[:600], X[600:], Y[600:], cfg, seed=0, log=lambda m: None,
                                      mirror=(index, sign))
-    assert history["best_val_cm"] < 0.3 * history["val_cm_uncorrected"]
-    model = placement.load_model({"config": {"n_features": 98, "hidden": 32, "dropout": 0.1, "members": 2,
-                                             "mirror": True, "categories": 20}, "state": state})
+    assert history["best_val"] < 0.3 * history["val_uncorrected"]
+    config = {"n_features": 98, "hidden": 32, "dropout": 0.1, "members": 2, "dims_members": 0, "mirror": True,
+              "categories": 20}
+    model = placement.load_model({"config": config, "state": {f"centre.{k}": v for k, v in state.items()}})
     pred = placement.predict(model, X[600:])
-    assert abs(np.linalg.norm(pred - Y[600:], axis=1).mean() * 100 - history["best_val_cm"]) < 1e-4
+    assert abs(np.linalg.norm(pred - Y[600:], axis=1).mean() * 100 - history["best_val"]) < 1e-4
     np.testing.assert_allclose(placement.predict(model, X[600:, index] * sign), pred * placement.OFFSET_MIRROR,
                                atol=1e-6)
     # standardised by the frames and their mirror images: the centre's x has mean 0
     assert abs(float(state["mean"][0])) < 1e-6
+
+
+def test_the_box_placement_puts_the_centre_and_the_dims_parts_side_by_side():
+    import torch
+
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    config = {"n_features": 98, "hidden": 16, "dropout": 0.0, "members": 2, "dims_members": 1, "mirror": True,
+              "categories": 20}
+    torch.manual_seed(0)
+    model = placement.build_placement(config).eval()
+    X = np.random.default_rng(5).normal(0, 1, (9, 98)).astype(np.float32)
+    out = placement.predict(model, X)
+    assert out.shape == (9, placement.OUTPUTS)
+    np.testing.assert_allclose(out[:, :3], placement.predict(model.centre, X), atol=1e-12)
+    np.testing.assert_allclose(out[:, 3:], placement.predict(model.dims, X), atol=1e-12)
+    index, sign = placement.feature_mirror(20, mirror_maps().bones)  # the mirror image: x of the offset turns
+    np.testing.assert_allclose(placement.predict(model, X[:, index] * sign),
+                               out * np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR], atol=1e-6)
+    again = placement.load_model({"config": config, "state": model.state_dict()})
+    np.testing.assert_array_equal(placement.predict(again, X), out)
+    no_dims = placement.build_placement({**config, "dims_members": 0})
+    assert no_dims.dims is None and placement.predict(no_dims.eval(), X).shape == (9, 3)

@@ -125,6 +125,35 @@ def box_from_points(points, rotation):
     return centre, high - low
 
 
+def box_in_axis_order(reference_rotation, rotation, dims):
+    """A box written with its axes in the order of another box's: the same box, its axis i the
+    one of its axes most parallel to the reference's axis i, pointing the same way.
+
+    A box has 24 (rotation, dims) descriptions (axis permutations and sign flips that keep a
+    rotation). Comparing a predicted box with the GT box axis by axis (dims, or placing a shape
+    through one and then the other) needs the description closest to the prediction's.
+
+    Args:
+        reference_rotation: (3, 3) the reference box's rotation, box -> outer frame.
+        rotation: (3, 3) and dims (3,) m: the box to rewrite.
+
+    Returns:
+        (rotation (3, 3) float64, a proper rotation; dims (3,) float64): the permutation that
+        maximises the summed |cosines| of matched axes; where the signs that make each matched
+        pair point the same way do not form a rotation, the least parallel axis is turned round.
+    """
+    from itertools import permutations
+
+    reference_rotation, rotation, dims = (np.asarray(x, np.float64) for x in (reference_rotation, rotation, dims))
+    cos = reference_rotation.T @ rotation  # reference axis i . axis k
+    order = list(max(permutations(range(3)), key=lambda m: sum(abs(cos[i, m[i]]) for i in range(3))))
+    matched = cos[[0, 1, 2], order]
+    out = rotation[:, order] * np.where(matched < 0, -1.0, 1.0)
+    if np.linalg.det(out) < 0:
+        out[:, int(np.argmin(abs(matched)))] *= -1.0
+    return out, dims[order]
+
+
 def box_volume(box: Box) -> float:
     """Volume of a box in cubic metres."""
     return float(np.prod(box.dims))

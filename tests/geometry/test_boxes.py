@@ -12,6 +12,7 @@ from hoi_pipeline.geometry.boxes import (
     allocentric_to_egocentric,
     box_corners,
     box_from_points,
+    box_in_axis_order,
     box_iou_3d,
     box_iou_3d_monte_carlo,
     decode_box_centre,
@@ -90,6 +91,34 @@ def test_box_from_points_recovers_a_box_from_its_corners():
     got_centre, got_dims = box_from_points(points, rotation)
     np.testing.assert_allclose(got_centre, centre, atol=1e-12)
     np.testing.assert_allclose(got_dims, dims, atol=1e-12)
+
+
+def test_box_in_axis_order_finds_the_description_of_the_box_closest_to_the_reference():
+    import itertools
+
+    rotation, dims, centre = random_rotation(5), np.array([0.5, 0.2, 0.9]), np.array([0.1, 0.2, 2.0])
+    # every one of the 24 descriptions of the same box, seen from a reference turned 20 degrees
+    reference = rotation @ axis_angle_to_matrix(np.radians(20.0) * np.array([0.6, 0.0, 0.8]))
+    seen = 0
+    for order in itertools.permutations(range(3)):
+        for signs in itertools.product((-1.0, 1.0), repeat=3):
+            other = rotation[:, list(order)] * np.array(signs)
+            if np.linalg.det(other) < 0:
+                continue
+            seen += 1
+            got_R, got_dims = box_in_axis_order(reference, other, dims[list(order)])
+            np.testing.assert_allclose(got_R, rotation, atol=1e-12)
+            np.testing.assert_allclose(got_dims, dims, atol=1e-12)
+            # the same box: the same corners, as a set
+            a = box_corners(centre, got_dims, got_R)
+            b = box_corners(centre, dims[list(order)], other)
+            assert np.allclose(np.sort(a, axis=0), np.sort(b, axis=0))
+    assert seen == 24
+    # a reference 90 degrees off about z takes the axes in its own order
+    about_z = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi / 2]))
+    got_R, got_dims = box_in_axis_order(rotation @ about_z, rotation, dims)
+    np.testing.assert_allclose(got_R, rotation @ about_z, atol=1e-12)
+    np.testing.assert_allclose(got_dims, dims[[1, 0, 2]], atol=1e-12)
 
 
 # --- IoU ---------------------------------------------------------------------------------------

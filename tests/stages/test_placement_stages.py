@@ -41,18 +41,22 @@ def test_the_placement_copies_run_on_their_own_frames_with_the_profiles_params(t
 def test_train_placement_holds_out_frames_and_keeps_its_best_validation(trained):
     manifest, folder = trained
     ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")
-    h = ckpt["history"]
-    assert manifest["summary"]["train_frames"] == 7 and manifest["summary"]["val_frames"] == 1
-    assert len(h["members"]) == 2 and all([e["epoch"] for e in m["epochs"]] == [10, 20] for m in h["members"])
-    for m in h["members"]:
-        assert m["best_epoch"] == min(m["epochs"], key=lambda e: e["val_cm"])["epoch"]
-    assert manifest["summary"]["best_epochs"] == [m["best_epoch"] for m in h["members"]]
+    h, summary = ckpt["history"], manifest["summary"]
+    assert summary["train_frames"] == 7 and summary["val_frames"] == 1
+    assert [len(h[part]["members"]) for part in ("centre", "dims")] == [2, 1]
+    for part in ("centre", "dims"):
+        for m in h[part]["members"]:
+            assert [e["epoch"] for e in m["epochs"]] == [10, 20]
+            assert m["best_epoch"] == min(m["epochs"], key=lambda e: e["val"])["epoch"]
+    assert summary["best_epochs"] == [m["best_epoch"] for m in h["centre"]["members"]]
+    assert summary["val_cm"] == round(h["centre"]["best_val"], 3)
+    assert summary["val_dims_log_pct"] == round(h["dims"]["best_val"], 3)
     assert ckpt["config"]["anchor_shift"] == 0.5 and ckpt["config"]["n_features"] == 12 + 20 + 63 + 3
-    assert ckpt["config"]["members"] == 2
+    assert (ckpt["config"]["members"], ckpt["config"]["dims_members"], ckpt["config"]["mirror"]) == (2, 1, True)
     assert ckpt["data"]["dataset"] == manifest["inputs"]["dataset"]["key"][:16]
 
 
-def test_decode_learned_moves_the_anchored_centre_by_the_models_offset(tiny, trained):
+def test_decode_learned_moves_the_anchored_centre_and_scales_the_dims_as_the_model_says(tiny, trained):
     _, folder = trained
     tiny.run("decode", sets=LEARNED)
     manifest, d = tiny.artifact("decode", sets=LEARNED)
@@ -61,12 +65,16 @@ def test_decode_learned_moves_the_anchored_centre_by_the_models_offset(tiny, tra
     _, hum = tiny.artifact("human")
     ckpt = checkpoints.load_checkpoint(folder / "model.pt")
     inputs = placement_inputs(det, hum, ckpt["config"]["anchor_shift"])
-    offset = placement.predict(placement.load_model(ckpt), inputs["X"])
+    out = placement.predict(placement.load_model(ckpt), inputs["X"])
+    offset, log_dims = out[:, :3], out[:, 3:]
     np.testing.assert_allclose(d["box/placement_offset"][:], offset, atol=1e-6)
+    np.testing.assert_allclose(d["box/placement_log_dims"][:], log_dims, atol=1e-6)
     want = inputs["centre"] + np.einsum("nij,nj->ni", inputs["F"], offset)
     np.testing.assert_allclose(d["box/center"][:], want, atol=1e-5)
+    np.testing.assert_allclose(d["box/dims"][:], det["object/dims"][:] * np.exp(log_dims), rtol=1e-5)
+    np.testing.assert_array_equal(d["box/R"][:], det["object/R"][:])  # the rotation stays detect's
     assert d.attrs["placement"] == "learned" and d.attrs["anchor_shift"] == 0.5
-    assert np.abs(offset).max() > 0
+    assert np.abs(offset).max() > 0 and np.abs(log_dims).max() > 0
 
 
 def test_the_learned_placement_is_read_only_where_it_is_used(tiny):

@@ -163,7 +163,7 @@ class _Group(dict):
         self.attrs = attrs
 
 
-def test_a_nan_object_centre_is_refused_naming_its_frame():
+def test_a_nan_object_centre_or_a_flat_box_is_refused_naming_its_frame():
     from hoi_pipeline.engine.errors import MissingInputError
     from stages.decode import boxes_and_joints
 
@@ -177,8 +177,12 @@ def test_a_nan_object_centre_is_refused_naming_its_frame():
                    split="test")
     data = {"test": {"image": np.zeros((n, 2, 2, 3), np.uint8)}}
     for anchor in ("none", "human"):
-        with pytest.raises(MissingInputError, match=r"no finite object centre .* on frames \[1\]"):
+        with pytest.raises(MissingInputError, match=r"no finite object centre.* on frames \[1\]"):
             boxes_and_joints(data, "test", "predicted", detect, human, anchor)
+    centre[1, 2] = 3.0
+    detect["object/dims"][2, 0] = 0.0
+    with pytest.raises(MissingInputError, match=r"positive box dims.* on frames \[2\]"):
+        boxes_and_joints(data, "test", "predicted", detect, human, "none")
 
 
 def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scored_predicted):
