@@ -119,7 +119,7 @@ profiles:
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
     placement_frames: {n_train: 8, shapes_per_category: 1, image_width: 128, image_height: 96}
-    train_placement: {epochs: 20, eval_every: 10, members: 2, dims_members: 1}
+    train_placement: {epochs: 20, eval_every: 10, members: 2, dims_members: 1, rotation_members: 1}
   # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
   # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
   # K alone: predicted boxes, and the body cropped around detect's human box.

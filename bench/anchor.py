@@ -80,7 +80,7 @@ def main() -> None:
         ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")
         if n != g["image"].shape[0]:
             raise SystemExit("--learned places whole splits: leave --frames out")
-        placements["learned"] = learned_placement(ckpt, det, hum)[0]
+        placements["learned"] = learned_placement(ckpt, det, hum)["centre"]
     errors = {name: [] for name in placements}
     body_rotation_deg = []
     for i in range(n):

@@ -1,5 +1,5 @@
-"""Learned object placement: a correction of detect's (anchored) object box - its centre and its
-dims - read in the reconstructed body's frame.
+"""Learned object placement: a correction of detect's (anchored) object box - its centre, its dims
+and its rotation - read in the reconstructed body's frame.
 
 Why. Score aligns the reconstructed body onto the GT body (similarity Procrustes) and carries the
 object with it, so what counts is where the object sits *relative to the body*. detect reads the
@@ -7,11 +7,13 @@ object's box from the image alone; the body's joints also say where a chair's se
 a pushed table must be relative to the pelvis, the hands and the feet. A few small MLPs read both
 and predict, averaged, the offset that moves the anchored centre (stages.decode.anchor_to_body) to
 where the GT object sits relative to the reconstructed body: the GT centre mapped through the
-inverse of score's Procrustes. A second, smaller ensemble predicts the factors on the box's dims
-that give, after that alignment's scale, the GT box's dims. They are trained on frames that
-neither detect nor the body regressor saw (pipeline.yaml: placement_frames), so their inputs
-carry the errors those networks make on new images, as on the test split. The box's rotation
-stays detect's.
+inverse of score's Procrustes. Two smaller ensembles predict the factors on the box's dims that
+give, after that alignment's scale, the GT box's dims, and the turn of the box (in the body
+frame) that gives, after the alignment's rotation, the GT box's orientation: the alignment turns
+the object with the body's orientation error (about 15 degrees on average), which the joints
+partly reveal. They are trained on frames that neither detect nor the body regressor saw
+(pipeline.yaml: placement_frames), so their inputs carry the errors those networks make on new
+images, as on the test split.
 
 Body frame (per image, metres): the origin is the centre of the box of detect's human orientation
 around the body's vertices (the point decode's anchor reads the body's depth from); z is detect's
@@ -32,12 +34,16 @@ import numpy as np
 #   category scores (C) | body joints (3 J, m) | log human box dims (3)
 
 # Outputs (targets), in this order: the centre's offset (3, body frame, m) | the log of the
-# factor on each of detect's box dims (3, in the order of detect's box axes)
-OUTPUTS = 6
+# factor on each of detect's box dims (3, in the order of detect's box axes) | the turn of the
+# box, an axis-angle vector in the body frame (3, rad): R -> F exp(w) F^T R
+OUTPUTS = 9
+PARTS = (("centre", slice(0, 3)), ("dims", slice(3, 6)), ("rotation", slice(6, 9)))
 OFFSET_MIRROR = np.array([-1.0, 1.0, 1.0])
 """The body frame's left-right mirror (x -> -x, the body's sagittal plane) on an offset."""
 DIMS_MIRROR = np.ones(3)
-"""... and on log dims factors (the mirror keeps a box's dims and its axis order)."""
+"""... on log dims factors (the mirror keeps a box's dims and its axis order) ..."""
+ROTATION_MIRROR = np.array([1.0, -1.0, -1.0])
+"""... and on an axis-angle turn (M exp(w) M = exp(-M w): a reflection reverses the sense of turn)."""
 
 
 def body_frames(body_vertices, human_box_R, root_R) -> tuple[np.ndarray, np.ndarray]:
@@ -126,38 +132,52 @@ def feature_mirror(n_categories: int, joint_mirror) -> tuple[np.ndarray, np.ndar
 
 def targets(centre, object_R, object_dims, origin, F, body_vertices, gt_body_vertices, gt_centre, gt_R,
             gt_dims) -> np.ndarray:
-    """What each frame's box needs for score's alignment: the body-frame offset of its centre and
-    the log factors on its dims.
+    """What each frame's box needs for score's alignment: the body-frame offset of its centre, the
+    log factors on its dims and the body-frame turn of its rotation.
 
     Score maps the reconstructed body onto the GT body by a similarity (s, Q, t) and the object
     with it, so the object's centre should be at ``Q^T (c_gt - t) / s`` before it (the GT centre
-    seen from the reconstructed body), and its box's dims, scaled by s, should be the GT box's
-    (written in the order of the box's own axes after the alignment,
-    geometry.boxes.box_in_axis_order): the factor on dim i is ``d_gt,i / (s d_i)``.
+    seen from the reconstructed body); its box, turned by Q and scaled by s, should be the GT box,
+    written in the order of the box's own axes after the alignment
+    (geometry.boxes.box_in_axis_order: a box right up to its symmetry is right): the factor on dim
+    i is ``d_gt,i / (s d_i)`` and the rotation should be ``Q^T R_gt``, which is ``R`` turned by
+    ``w = log(F^T Q^T R_gt R^T F)`` in the body frame.
 
     Args:
         centre: (N, 3) the centre the offset corrects, camera frame, m.
-        object_R: (N, 3, 3) and object_dims (N, 3) m: the box whose dims are corrected (detect's).
+        object_R: (N, 3, 3) and object_dims (N, 3) m: the box whose dims and rotation are
+            corrected (detect's).
         origin, F: :func:`body_frames`.
         body_vertices, gt_body_vertices: (N, V, 3) the reconstructed and the GT body (same topology).
         gt_centre: (N, 3), gt_R (N, 3, 3), gt_dims (N, 3): the GT object box, camera frame, m.
 
     Returns:
-        (N, OUTPUTS) float32: offsets (body frame, m) | log dims factors.
+        (N, OUTPUTS) float32: offsets (body frame, m) | log dims factors | turns (body frame, rad).
     """
+    from scipy.spatial.transform import Rotation
+
     from hoi_pipeline.geometry.boxes import box_in_axis_order
     from hoi_pipeline.geometry.procrustes import similarity_procrustes
 
     gt_centre = np.asarray(gt_centre, np.float64)
-    seen = np.empty_like(gt_centre)
-    log_dims = np.empty_like(gt_centre)
-    for i in range(len(gt_centre)):
+    n = len(gt_centre)
+    seen, log_dims, turn = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3, 3))
+    for i in range(n):
         sim = similarity_procrustes(np.asarray(body_vertices[i], np.float64), np.asarray(gt_body_vertices[i], np.float64))
         seen[i] = sim.rotation.T @ (gt_centre[i] - sim.translation) / sim.scale
-        _, dims = box_in_axis_order(sim.rotation @ np.asarray(object_R[i], np.float64), gt_R[i], gt_dims[i])
+        R = np.asarray(object_R[i], np.float64)
+        gt_R_i, dims = box_in_axis_order(sim.rotation @ R, gt_R[i], gt_dims[i])
         log_dims[i] = np.log(dims / (sim.scale * np.asarray(object_dims[i], np.float64)))
+        turn[i] = F[i].T @ sim.rotation.T @ gt_R_i @ R.T @ F[i]
     offsets = to_frame(seen, origin, F) - to_frame(centre, origin, F)
-    return np.concatenate([offsets, log_dims], axis=1).astype(np.float32)
+    return np.concatenate([offsets, log_dims, Rotation.from_matrix(turn).as_rotvec()], axis=1).astype(np.float32)
+
+
+def turn_boxes(object_R, turns, F) -> np.ndarray:
+    """(N, 3, 3) box rotations turned by (N, 3) body-frame axis-angle turns: ``F exp(w) F^T R``."""
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+
+    return F @ axis_angle_to_matrix(np.asarray(turns, np.float64)) @ F.transpose(0, 2, 1) @ np.asarray(object_R, np.float64)
 
 
 @dataclass(frozen=True)
@@ -292,8 +312,9 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=Non
 
 def build_placement(config: dict):
     """The model of a train_placement checkpoint's ``config``: the centre ensemble and, with
-    ``dims_members`` > 0, the dims ensemble; its (N, D) -> (N, 3 or OUTPUTS) forward is their
-    outputs side by side (the layout of :func:`targets`)."""
+    ``dims_members`` / ``rotation_members`` > 0, the dims and rotation ensembles; its (N, D) ->
+    (N, OUTPUTS) forward puts their outputs in the layout of :func:`targets` (0 for a part it
+    does not have: detect's dims or rotation kept)."""
     import torch
     from torch import nn
 
@@ -302,18 +323,20 @@ def build_placement(config: dict):
         from hoi_pipeline.body.fitting import mirror_maps
 
         mirror = feature_mirror(config["categories"], mirror_maps().bones)
-
-    def part(members, output_mirror):
-        return build_model(config["n_features"], config["hidden"], config["dropout"], members, mirror, output_mirror)
+    mirrors = {"centre": OFFSET_MIRROR, "dims": DIMS_MIRROR, "rotation": ROTATION_MIRROR}
+    members = {"centre": config["members"], "dims": config.get("dims_members", 0),
+               "rotation": config.get("rotation_members", 0)}
 
     class BoxPlacement(nn.Module):
         def __init__(self):
             super().__init__()
-            self.centre = part(config["members"], OFFSET_MIRROR)
-            self.dims = part(config["dims_members"], DIMS_MIRROR) if config.get("dims_members") else None
+            self.parts = nn.ModuleDict({name: build_model(config["n_features"], config["hidden"], config["dropout"],
+                                                          members[name], mirror, mirrors[name])
+                                        for name, _ in PARTS if members[name]})
 
         def forward(self, x):
-            return self.centre(x) if self.dims is None else torch.cat([self.centre(x), self.dims(x)], dim=1)
+            return torch.cat([self.parts[name](x) if name in self.parts else x.new_zeros(len(x), 3)
+                              for name, _ in PARTS], dim=1)
 
     return BoxPlacement()
 
@@ -326,7 +349,8 @@ def load_model(ckpt: dict):
 
 
 def predict(model, X) -> np.ndarray:
-    """(N, D) features -> (N, 3 or OUTPUTS) float64: body-frame offsets (m), then log dims factors."""
+    """(N, D) features -> (N, 3) float64 (a :func:`build_model` ensemble) or (N, OUTPUTS) (a
+    :func:`build_placement` model: offsets, m | log dims factors | turns, rad)."""
     import torch
 
     with torch.no_grad():

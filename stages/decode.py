@@ -15,8 +15,9 @@ Per frame of ``split``: the object box and the body joints the transformer is co
   (scaled) human-box centre, so that it follows the body there too (anchor_to_body). With
   ``placement=learned`` train_placement's MLPs then move the anchored centre (anchored with the
   shift they were trained on) by an offset they read from detect's boxes and the body's joints in
-  the body's frame, and scale detect's box dims by the factors they read from the same
-  (hoi_pipeline/placement.py; a model trained with dims_members=0 keeps the dims);
+  the body's frame, scale detect's box dims and turn its rotation as they read from the same
+  (hoi_pipeline/placement.py; a model trained with dims_members=0 or rotation_members=0 keeps
+  detect's dims or rotation);
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
 (hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
@@ -49,14 +50,17 @@ Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per
                                        centre, body frame, m
     box/placement_log_dims (N, 3) float32 placement=learned: the log factors it put on detect's
                                        box dims (0 where the model has no dims part)
+    box/placement_turn (N, 3) float32  placement=learned: the axis-angle turn (body frame, rad) it
+                                       gave detect's box rotation (0 without a rotation part)
     category (N,) int16                the object category of that box (GT, or detect's)
     joints (N, J, 3) float32           the body joints conditioned on (camera frame, m)
     attrs: split, box_mode, anchor (and anchor_shift when > 0), placement (when learned), strategy,
            top_k, cell_weight, empty_bias, temperature, samples, order, resolution, padding, tau,
            n_codes, cells
 
-Summary: split, box_mode, n, anchor_scale_median, placement_offset_cm_median and
-placement_dims_change_pct_median (learned: the median |dims factor - 1| over boxes and axes), samples,
+Summary: split, box_mode, n, anchor_scale_median, placement_offset_cm_median,
+placement_dims_change_pct_median (the median |dims factor - 1| over boxes and axes) and
+placement_turn_deg_median (learned), samples,
 strategy, order, codes_used, log_prob_mean, seconds, seconds_per_object.
 """
 
@@ -218,8 +222,8 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
                      anchor_shift: float = 0.0, placement_ckpt: dict | None = None) -> dict:
     """The boxes, categories and joints decoding is conditioned on, per frame of ``split``
     (``anchor`` and ``anchor_shift`` apply to predicted boxes: see the module doc; with a
-    train_placement checkpoint its model places the centre and scales the dims instead, and
-    "placement_offset" and "placement_log_dims" hold what it did)."""
+    train_placement checkpoint its model places the centre, scales the dims and turns the box
+    instead, and "placement_offset", "placement_log_dims" and "placement_turn" hold what it did)."""
     import numpy as np
 
     g = data[split]
@@ -242,14 +246,15 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
             raise MissingInputError(f"decode: {name} has {art[field].shape[0]} frames, split '{split}' has {n}")
     centre = np.asarray(detect["object/center"][:], np.float64)
     dims = np.asarray(detect["object/dims"][:], np.float64)
+    R = np.asarray(detect["object/R"][:], np.float64)
     scale = np.ones(n)
     extra = {}
     if placement_ckpt is not None:
-        offset, log_dims = np.zeros((n, 3)), np.zeros((n, 3))
+        got = {"offset": np.zeros((n, 3)), "log_dims": np.zeros((n, 3)), "turn": np.zeros((n, 3))}
         if n:
-            centre, scale, offset, log_dims = learned_placement(placement_ckpt, detect, human)
-            dims = dims * np.exp(log_dims)
-        extra.update(placement_offset=offset.astype(np.float32), placement_log_dims=log_dims.astype(np.float32))
+            got = learned_placement(placement_ckpt, detect, human)
+            centre, scale, dims, R = got["centre"], got["anchor_scale"], got["dims"], got["R"]
+        extra.update({f"placement_{k}": got[k].astype(np.float32) for k in ("offset", "log_dims", "turn")})
     elif anchor == "human" and n:
         chunk = 256  # the vertices (N, V, 3) are read a chunk at a time: 13,718 per body
         parts = [anchor_to_body(centre[s:s + chunk], detect["human/center"][s:s + chunk], detect["human/R"][s:s + chunk],
@@ -262,16 +267,18 @@ def boxes_and_joints(data, split: str, box_mode: str, detect=None, human=None, a
                                 f"on frames {bad[:10].tolist()} (detect's boxes, or human's vertices for the anchor)")
     return {"centre": centre.astype(np.float32),
             "dims": dims.astype(np.float32),
-            "R": np.asarray(detect["object/R"][:], np.float32),
+            "R": R.astype(np.float32),
             "category": np.asarray(detect["category"][:], np.int16),
             "joints": np.asarray(human["joints"][:], np.float32), "anchor_scale": scale.astype(np.float32),
             **extra}
 
 
-def learned_placement(ckpt: dict, detect, human):
-    """train_placement's model applied to detect's and human's frames: (centres (N, 3), the
-    anchor's depth ratios (N,), the model's body-frame offsets (N, 3), its log factors on detect's
-    box dims (N, 3): 0 for a model without a dims part), float64."""
+def learned_placement(ckpt: dict, detect, human) -> dict:
+    """train_placement's model applied to detect's and human's frames, float64: {"centre" (N, 3),
+    "dims" (N, 3), "R" (N, 3, 3): the corrected boxes; "anchor_scale" (N,): the anchor's depth
+    ratios; "offset" (N, 3), "log_dims" (N, 3), "turn" (N, 3): what the model gave (body-frame
+    offsets, m; log factors on detect's dims; body-frame axis-angle turns, rad; 0 for a part the
+    model does not have)}."""
     import numpy as np
 
     from hoi_pipeline import placement
@@ -283,10 +290,11 @@ def learned_placement(ckpt: dict, detect, human):
         raise MissingInputError(f"decode: the placement model reads {cfg['joints']} joints and {cfg['categories']} "
                                 f"categories, human and detect give {got[0]} and {got[1]}")
     d = placement_inputs(detect, human, cfg["anchor_shift"])
-    out = placement.predict(placement.load_model(ckpt), d["X"])
-    offset, log_dims = out[:, :3], (out[:, 3:] if out.shape[1] > 3 else np.zeros_like(out))
-    local = placement.to_frame(d["centre"], d["origin"], d["F"]) + offset
-    return placement.from_frame(local, d["origin"], d["F"]), d["anchor_scale"], offset, log_dims
+    out = dict(zip(("offset", "log_dims", "turn"), np.split(placement.predict(placement.load_model(ckpt), d["X"]), 3, 1)))
+    local = placement.to_frame(d["centre"], d["origin"], d["F"]) + out["offset"]
+    return {"centre": placement.from_frame(local, d["origin"], d["F"]), "anchor_scale": d["anchor_scale"],
+            "dims": np.asarray(detect["object/dims"][:], np.float64) * np.exp(out["log_dims"]),
+            "R": placement.turn_boxes(detect["object/R"][:], out["turn"], d["F"]), **out}
 
 
 def params_unused(p: Params) -> tuple[str, ...]:
@@ -371,6 +379,9 @@ def run(ctx, p: Params) -> dict:
         ctx.array("box/placement_log_dims", (n, 3), "float32",
                   attrs={"units": "1", "frame": "box", "doc": "the learned placement's log factors on detect's "
                          "box dims"})[:] = cond_in["placement_log_dims"]
+        ctx.array("box/placement_turn", (n, 3), "float32",
+                  attrs={"units": "rad", "frame": "body (hoi_pipeline/placement.py)", "doc": "the learned "
+                         "placement's axis-angle turn of detect's box"})[:] = cond_in["placement_turn"]
     elif p.box_mode == "predicted" and p.anchor == "human" and p.anchor_shift > 0:
         out.attrs["anchor_shift"] = p.anchor_shift
     box_doc = "GT object box" if p.box_mode == "gt" else "detect's object box"
@@ -425,7 +436,8 @@ def run(ctx, p: Params) -> dict:
     return {"split": p.split, "box_mode": p.box_mode, "n": n,
             "anchor_scale_median": float(np.median(cond_in["anchor_scale"])) if n else None,
             **({"placement_offset_cm_median": float(np.median(np.linalg.norm(cond_in["placement_offset"], axis=1))) * 100,
-                "placement_dims_change_pct_median": float(np.median(np.abs(np.expm1(cond_in["placement_log_dims"])))) * 100}
+                "placement_dims_change_pct_median": float(np.median(np.abs(np.expm1(cond_in["placement_log_dims"])))) * 100,
+                "placement_turn_deg_median": float(np.degrees(np.median(np.linalg.norm(cond_in["placement_turn"], axis=1))))}
                if learned and n else {}),
             "samples": S, "strategy": p.strategy,
             "order": order_kind, "resolution": res,

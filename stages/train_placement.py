@@ -6,10 +6,11 @@ detect and human modules with the profile's params, run on those frames' train s
 of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
 ``anchor_shift``), then fits hoi_pipeline.placement's MLPs to what score's Procrustes needs of the
 box (placement.targets): the body-frame offset that moves that centre to where the GT object sits
-relative to the reconstructed body, and (``dims_members`` > 0) the log factors on detect's box
-dims. A seeded ``val_fraction`` of the frames is held out; ``members`` MLPs (centre) and
-``dims_members`` MLPs (dims) are trained from different seeds, each keeping its epoch with the
-lowest mean val error, and each ensemble averages its members. With ``mirror`` (default) the
+relative to the reconstructed body, and (``dims_members``, ``rotation_members`` > 0) the log
+factors on detect's box dims and the body-frame turn of its rotation. A seeded ``val_fraction`` of
+the frames is held out; ``members`` MLPs (centre), ``dims_members`` (dims) and
+``rotation_members`` (rotation) are trained from different seeds (part k from ``seed + k``), each
+keeping its epoch with the lowest mean val error, and each ensemble averages its members. With ``mirror`` (default) the
 members also train on every frame's mirror image across the body's sagittal plane (a person
 carrying a suitcase in the left hand, mirrored, carries it in the right), and the model averages
 its output with the mirrored output for the mirror image, so it treats both sides of the body
@@ -19,10 +20,11 @@ alike (placement.build_model). decode applies the model with ``decode.placement=
 Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
-               hidden, dropout, members, dims_members, mirror, anchor_shift, the number of joints
-               and categories (placement.build_placement rebuilds it); history = for "centre" and
-               "dims", per member its validations (loss, val error: cm; x 100 log factor) and best
-               epoch, and the ensemble's val error; data = the artifacts it was trained from
+               hidden, dropout, members, dims_members, rotation_members, mirror, anchor_shift,
+               the number of joints and categories (placement.build_placement rebuilds it);
+               history = per part ("centre", "dims", "rotation") per member its validations
+               (loss, val error x 100: cm; log factor; rad) and best epoch, and the ensemble's val
+               error; data = the artifacts it was trained from
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror, dims
+VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror, dims, rotation
 MODEL = "PlacementMLP"
 CHECKPOINT = "model.pt"
 
@@ -48,6 +50,7 @@ class Params:
     dropout: float = 0.2
     members: int = param(5, help="MLPs from different seeds whose offsets are averaged")
     dims_members: int = param(2, help="MLPs for the log factors on detect's box dims (0: keep its dims)")
+    rotation_members: int = param(2, help="MLPs for the body-frame turn of detect's box (0: keep its rotation)")
     mirror: bool = param(True, help="train on every frame's left-right mirror image too; the model averages its "
                          "offset with the mirrored one of the mirror image")
     epochs: int = param(150, help="passes over the frames (with mirror, twice as many of them)")
@@ -121,9 +124,9 @@ def run(ctx, p: Params) -> dict:
     if not 0.0 <= p.anchor_shift <= 1.0:
         raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
     if (not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1
-            or p.dims_members < 0):
+            or min(p.dims_members, p.rotation_members) < 0):
         raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden, members "
-                          "and eval_every >= 1; dims_members >= 0")
+                          "and eval_every >= 1; dims_members and rotation_members >= 0")
     import time
 
     import numpy as np
@@ -155,20 +158,21 @@ def run(ctx, p: Params) -> dict:
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
             + (", and their mirror images" if p.mirror else ""))
     X, Y = d["X"], d["Y"]
+    members = {"centre": p.members, "dims": p.dims_members, "rotation": p.rotation_members}
+    mirrors = {"centre": placement.OFFSET_MIRROR, "dims": placement.DIMS_MIRROR, "rotation": placement.ROTATION_MIRROR}
     state, history = {}, {}
-    parts = [("centre", slice(0, 3), p.members, placement.OFFSET_MIRROR, p.seed)]
-    if p.dims_members:  # seeded apart from the centre's members
-        parts.append(("dims", slice(3, 6), p.dims_members, placement.DIMS_MIRROR, p.seed + 1))
-    for name, cols, members, output_mirror, seed in parts:
-        ctx.log(f"{name}: {members} members")
+    for k, (name, cols) in enumerate(placement.PARTS):
+        if not members[name]:
+            continue
+        ctx.log(f"{name}: {members[name]} members")
         got, history[name] = placement.train(X[tr], Y[tr, cols], X[val], Y[val, cols],
-                                             dataclasses.replace(cfg, members=members), seed, log=ctx.log,
-                                             mirror=mirror, output_mirror=output_mirror)
-        state.update({f"{name}.{k}": v for k, v in got.items()})
+                                             dataclasses.replace(cfg, members=members[name]), p.seed + k, log=ctx.log,
+                                             mirror=mirror, output_mirror=mirrors[name])  # each part seeded apart
+        state.update({f"parts.{name}.{key}": v for key, v in got.items()})
     history["seconds"] = round(time.perf_counter() - t0, 2)
     config = {"n_features": int(X.shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
-              "dims_members": p.dims_members, "mirror": p.mirror, "anchor_shift": p.anchor_shift, "joints": joints,
-              "categories": categories}
+              "dims_members": p.dims_members, "rotation_members": p.rotation_members, "mirror": p.mirror,
+              "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,
@@ -181,6 +185,9 @@ def run(ctx, p: Params) -> dict:
     if p.dims_members:  # x 100 |log factor error|: about the dims' relative error, %
         summary.update(val_dims_log_pct=round(history["dims"]["best_val"], 3),
                        val_dims_log_pct_uncorrected=round(history["dims"]["val_uncorrected"], 3))
+    if p.rotation_members:  # x 100 |axis-angle error| (rad) -> degrees
+        summary.update({f"val_rotation_deg{tail}": round(float(np.degrees(history["rotation"][key] / 100)), 3)
+                        for tail, key in (("", "best_val"), ("_uncorrected", "val_uncorrected"))})
     return summary
 
 

@@ -68,18 +68,20 @@ def test_targets_vanish_for_the_gt_and_undo_a_known_body_similarity():
     _, _, Y = _targets(s, gt_centre, gt_body, gt_body, gt_centre)
     assert Y.shape == (5, placement.OUTPUTS)
     np.testing.assert_allclose(Y, 0, atol=1e-6)
-    # the GT box written with its axes in another order is the same box: no dims factor
+    # the GT box written with its axes in another order is the same box: no dims factor, no turn
     turned = (s["object_R"][:, :, [1, 2, 0]], s["object_dims"][:, [1, 2, 0]])
     np.testing.assert_allclose(_targets(s, gt_centre, gt_body, gt_body, gt_centre, turned)[2][:, 3:], 0, atol=1e-6)
     # the reconstruction is the GT mapped by a similarity T: score maps it back by T^-1, so the
-    # centre the object needs is T(gt centre) and the target moves gt_centre there; the dims,
-    # scaled by 1/1.1 with it, need the factor 1.1
+    # centre the object needs is T(gt centre) and the target moves gt_centre there; the box,
+    # scaled by 1/1.1 and turned by T's rotation^-1 with the body, needs the factor 1.1 on its dims
+    # and to be turned by T's rotation
     T = Similarity(1.1, axis_angle_to_matrix(np.array([0.1, 0.4, -0.2])), np.array([0.2, 0.1, -0.3]))
     body = apply_similarity(gt_body, T)
     origin, F, Y = _targets(s, gt_centre, body, gt_body, gt_centre)
     moved = placement.from_frame(placement.to_frame(gt_centre, origin, F) + Y[:, :3], origin, F)
     np.testing.assert_allclose(moved, apply_similarity(gt_centre, T), atol=1e-5)
-    np.testing.assert_allclose(Y[:, 3:], np.log(1.1), atol=1e-5)
+    np.testing.assert_allclose(Y[:, 3:6], np.log(1.1), atol=1e-5)
+    np.testing.assert_allclose(placement.turn_boxes(s["object_R"], Y[:, 6:], F), T.rotation @ s["object_R"], atol=1e-5)
 
 
 def test_training_fits_a_learnable_offset_and_is_seeded():
@@ -150,11 +152,13 @@ def test_the_feature_mirror_gives_the_features_of_the_mirrored_scene():
     np.testing.assert_array_equal((X[:, index] * sign)[:, index] * sign, X)  # an involution
     # the mirror image's GT centre is the mirror of the GT centre: its target is the mirrored offset
     gt = s["centre"] + np.array([0.3, -0.2, 0.1])
-    gt_box = (s["object_R"], s["object_dims"] * 1.2)
+    gt_box = (axis_angle_to_matrix(np.array([0.2, -0.1, 0.3])) @ s["object_R"], s["object_dims"] * 1.2)
     _, _, Y = _targets(s, s["centre"], s["verts"], s["verts"], gt, gt_box)
-    gt_m = _mirrored({**s, "centre": gt}, perm)
-    _, _, Y_m = _targets(m, m["centre"], m["verts"], m["verts"], gt_m["centre"], (m["object_R"], gt_box[1]))
-    np.testing.assert_allclose(Y_m, Y * np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR], atol=1e-5)
+    assert np.abs(Y[:, 6:]).min(axis=0).max() > 0.05  # the GT box is turned
+    gt_m = _mirrored({**s, "centre": gt, "object_R": gt_box[0]}, perm)
+    _, _, Y_m = _targets(m, m["centre"], m["verts"], m["verts"], gt_m["centre"], (gt_m["object_R"], gt_box[1]))
+    mirror = np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR, placement.ROTATION_MIRROR]
+    np.testing.assert_allclose(Y_m, Y * mirror, atol=1e-5)
 
 
 def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_with_it():
@@ -171,33 +175,35 @@ def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_
     assert history["best_val"] < 0.3 * history["val_uncorrected"]
     config = {"n_features": 98, "hidden": 32, "dropout": 0.1, "members": 2, "dims_members": 0, "mirror": True,
               "categories": 20}
-    model = placement.load_model({"config": config, "state": {f"centre.{k}": v for k, v in state.items()}})
-    pred = placement.predict(model, X[600:])
+    model = placement.load_model({"config": config, "state": {f"parts.centre.{k}": v for k, v in state.items()}})
+    pred = placement.predict(model, X[600:])[:, :3]
     assert abs(np.linalg.norm(pred - Y[600:], axis=1).mean() * 100 - history["best_val"]) < 1e-4
-    np.testing.assert_allclose(placement.predict(model, X[600:, index] * sign), pred * placement.OFFSET_MIRROR,
+    np.testing.assert_allclose(placement.predict(model, X[600:, index] * sign)[:, :3], pred * placement.OFFSET_MIRROR,
                                atol=1e-6)
     # standardised by the frames and their mirror images: the centre's x has mean 0
     assert abs(float(state["mean"][0])) < 1e-6
 
 
-def test_the_box_placement_puts_the_centre_and_the_dims_parts_side_by_side():
+def test_the_box_placement_puts_its_parts_side_by_side_and_zeros_for_the_parts_it_has_not():
     import torch
 
     from hoi_pipeline.body.fitting import mirror_maps
 
-    config = {"n_features": 98, "hidden": 16, "dropout": 0.0, "members": 2, "dims_members": 1, "mirror": True,
-              "categories": 20}
+    config = {"n_features": 98, "hidden": 16, "dropout": 0.0, "members": 2, "dims_members": 1,
+              "rotation_members": 1, "mirror": True, "categories": 20}
     torch.manual_seed(0)
     model = placement.build_placement(config).eval()
     X = np.random.default_rng(5).normal(0, 1, (9, 98)).astype(np.float32)
     out = placement.predict(model, X)
     assert out.shape == (9, placement.OUTPUTS)
-    np.testing.assert_allclose(out[:, :3], placement.predict(model.centre, X), atol=1e-12)
-    np.testing.assert_allclose(out[:, 3:], placement.predict(model.dims, X), atol=1e-12)
-    index, sign = placement.feature_mirror(20, mirror_maps().bones)  # the mirror image: x of the offset turns
-    np.testing.assert_allclose(placement.predict(model, X[:, index] * sign),
-                               out * np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR], atol=1e-6)
+    for name, cols in placement.PARTS:
+        np.testing.assert_allclose(out[:, cols], placement.predict(model.parts[name], X), atol=1e-12)
+    index, sign = placement.feature_mirror(20, mirror_maps().bones)
+    mirror = np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR, placement.ROTATION_MIRROR]
+    np.testing.assert_allclose(placement.predict(model, X[:, index] * sign), out * mirror, atol=1e-6)
     again = placement.load_model({"config": config, "state": model.state_dict()})
     np.testing.assert_array_equal(placement.predict(again, X), out)
-    no_dims = placement.build_placement({**config, "dims_members": 0})
-    assert no_dims.dims is None and placement.predict(no_dims.eval(), X).shape == (9, 3)
+    centre_only = placement.build_placement({**config, "dims_members": 0, "rotation_members": 0}).eval()
+    assert list(centre_only.parts) == ["centre"]
+    only = placement.predict(centre_only, X)
+    assert only.shape == (9, placement.OUTPUTS) and not only[:, 3:].any()

@@ -43,20 +43,22 @@ def test_train_placement_holds_out_frames_and_keeps_its_best_validation(trained)
     ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")
     h, summary = ckpt["history"], manifest["summary"]
     assert summary["train_frames"] == 7 and summary["val_frames"] == 1
-    assert [len(h[part]["members"]) for part in ("centre", "dims")] == [2, 1]
-    for part in ("centre", "dims"):
+    assert [len(h[part]["members"]) for part in ("centre", "dims", "rotation")] == [2, 1, 1]
+    for part in ("centre", "dims", "rotation"):
         for m in h[part]["members"]:
             assert [e["epoch"] for e in m["epochs"]] == [10, 20]
             assert m["best_epoch"] == min(m["epochs"], key=lambda e: e["val"])["epoch"]
     assert summary["best_epochs"] == [m["best_epoch"] for m in h["centre"]["members"]]
     assert summary["val_cm"] == round(h["centre"]["best_val"], 3)
     assert summary["val_dims_log_pct"] == round(h["dims"]["best_val"], 3)
+    assert summary["val_rotation_deg"] == round(float(np.degrees(h["rotation"]["best_val"] / 100)), 3)
     assert ckpt["config"]["anchor_shift"] == 0.5 and ckpt["config"]["n_features"] == 12 + 20 + 63 + 3
-    assert (ckpt["config"]["members"], ckpt["config"]["dims_members"], ckpt["config"]["mirror"]) == (2, 1, True)
+    config = ckpt["config"]
+    assert (config["members"], config["dims_members"], config["rotation_members"], config["mirror"]) == (2, 1, 1, True)
     assert ckpt["data"]["dataset"] == manifest["inputs"]["dataset"]["key"][:16]
 
 
-def test_decode_learned_moves_the_anchored_centre_and_scales_the_dims_as_the_model_says(tiny, trained):
+def test_decode_learned_moves_scales_and_turns_detects_box_as_the_model_says(tiny, trained):
     _, folder = trained
     tiny.run("decode", sets=LEARNED)
     manifest, d = tiny.artifact("decode", sets=LEARNED)
@@ -66,15 +68,16 @@ def test_decode_learned_moves_the_anchored_centre_and_scales_the_dims_as_the_mod
     ckpt = checkpoints.load_checkpoint(folder / "model.pt")
     inputs = placement_inputs(det, hum, ckpt["config"]["anchor_shift"])
     out = placement.predict(placement.load_model(ckpt), inputs["X"])
-    offset, log_dims = out[:, :3], out[:, 3:]
+    offset, log_dims, turn = out[:, :3], out[:, 3:6], out[:, 6:]
     np.testing.assert_allclose(d["box/placement_offset"][:], offset, atol=1e-6)
     np.testing.assert_allclose(d["box/placement_log_dims"][:], log_dims, atol=1e-6)
+    np.testing.assert_allclose(d["box/placement_turn"][:], turn, atol=1e-6)
     want = inputs["centre"] + np.einsum("nij,nj->ni", inputs["F"], offset)
     np.testing.assert_allclose(d["box/center"][:], want, atol=1e-5)
     np.testing.assert_allclose(d["box/dims"][:], det["object/dims"][:] * np.exp(log_dims), rtol=1e-5)
-    np.testing.assert_array_equal(d["box/R"][:], det["object/R"][:])  # the rotation stays detect's
+    np.testing.assert_allclose(d["box/R"][:], placement.turn_boxes(det["object/R"][:], turn, inputs["F"]), atol=1e-5)
     assert d.attrs["placement"] == "learned" and d.attrs["anchor_shift"] == 0.5
-    assert np.abs(offset).max() > 0 and np.abs(log_dims).max() > 0
+    assert min(np.abs(offset).max(), np.abs(log_dims).max(), np.abs(turn).max()) > 0
 
 
 def test_the_learned_placement_is_read_only_where_it_is_used(tiny):
