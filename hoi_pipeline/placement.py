@@ -26,6 +26,7 @@ stands in the image and which way they face.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,13 +38,26 @@ import numpy as np
 # factor on each of detect's box dims (3, in the order of detect's box axes) | the turn of the
 # box, an axis-angle vector in the body frame (3, rad): R -> F exp(w) F^T R
 OUTPUTS = 9
-PARTS = (("centre", slice(0, 3)), ("dims", slice(3, 6)), ("rotation", slice(6, 9)))
 OFFSET_MIRROR = np.array([-1.0, 1.0, 1.0])
 """The body frame's left-right mirror (x -> -x, the body's sagittal plane) on an offset."""
 DIMS_MIRROR = np.ones(3)
 """... on log dims factors (the mirror keeps a box's dims and its axis order) ..."""
 ROTATION_MIRROR = np.array([1.0, -1.0, -1.0])
 """... and on an axis-angle turn (M exp(w) M = exp(-M w): a reflection reverses the sense of turn)."""
+
+
+class Part(NamedTuple):
+    """One ensemble of the placement: its outputs' columns, their mirror, and the checkpoint
+    config key (the train_placement param) that holds its number of MLPs."""
+
+    name: str
+    cols: slice
+    mirror: np.ndarray
+    members_key: str
+
+
+PARTS = (Part("centre", slice(0, 3), OFFSET_MIRROR, "members"), Part("dims", slice(3, 6), DIMS_MIRROR, "dims_members"),
+         Part("rotation", slice(6, 9), ROTATION_MIRROR, "rotation_members"))
 
 
 def body_frames(body_vertices, human_box_R, root_R) -> tuple[np.ndarray, np.ndarray]:
@@ -323,20 +337,17 @@ def build_placement(config: dict):
         from hoi_pipeline.body.fitting import mirror_maps
 
         mirror = feature_mirror(config["categories"], mirror_maps().bones)
-    mirrors = {"centre": OFFSET_MIRROR, "dims": DIMS_MIRROR, "rotation": ROTATION_MIRROR}
-    members = {"centre": config["members"], "dims": config.get("dims_members", 0),
-               "rotation": config.get("rotation_members", 0)}
 
     class BoxPlacement(nn.Module):
         def __init__(self):
             super().__init__()
-            self.parts = nn.ModuleDict({name: build_model(config["n_features"], config["hidden"], config["dropout"],
-                                                          members[name], mirror, mirrors[name])
-                                        for name, _ in PARTS if members[name]})
+            self.parts = nn.ModuleDict({part.name: build_model(config["n_features"], config["hidden"], config["dropout"],
+                                                               config[part.members_key], mirror, part.mirror)
+                                        for part in PARTS if config.get(part.members_key)})
 
         def forward(self, x):
-            return torch.cat([self.parts[name](x) if name in self.parts else x.new_zeros(len(x), 3)
-                              for name, _ in PARTS], dim=1)
+            return torch.cat([self.parts[part.name](x) if part.name in self.parts else x.new_zeros(len(x), 3)
+                              for part in PARTS], dim=1)
 
     return BoxPlacement()
 

@@ -152,27 +152,26 @@ def run(ctx, p: Params) -> dict:
     order = np.random.default_rng(p.seed).permutation(n)
     val, tr = order[:n_val], order[n_val:]
     cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
-                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every, members=p.members)
+                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
     joints, categories = int(human["joints"].shape[1]), int(detect["category_scores"].shape[1])
     mirror = placement.feature_mirror(categories, _joint_mirror(joints)) if p.mirror else None
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
             + (", and their mirror images" if p.mirror else ""))
     X, Y = d["X"], d["Y"]
-    members = {"centre": p.members, "dims": p.dims_members, "rotation": p.rotation_members}
-    mirrors = {"centre": placement.OFFSET_MIRROR, "dims": placement.DIMS_MIRROR, "rotation": placement.ROTATION_MIRROR}
-    state, history = {}, {}
-    for k, (name, cols) in enumerate(placement.PARTS):
-        if not members[name]:
-            continue
-        ctx.log(f"{name}: {members[name]} members")
-        got, history[name] = placement.train(X[tr], Y[tr, cols], X[val], Y[val, cols],
-                                             dataclasses.replace(cfg, members=members[name]), p.seed + k, log=ctx.log,
-                                             mirror=mirror, output_mirror=mirrors[name])  # each part seeded apart
-        state.update({f"parts.{name}.{key}": v for key, v in got.items()})
-    history["seconds"] = round(time.perf_counter() - t0, 2)
     config = {"n_features": int(X.shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
               "dims_members": p.dims_members, "rotation_members": p.rotation_members, "mirror": p.mirror,
               "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
+    state, history = {}, {}
+    for k, part in enumerate(placement.PARTS):
+        members = config[part.members_key]
+        if not members:
+            continue
+        ctx.log(f"{part.name}: {members} members")
+        got, history[part.name] = placement.train(X[tr], Y[tr, part.cols], X[val], Y[val, part.cols],
+                                                  dataclasses.replace(cfg, members=members), p.seed + k, log=ctx.log,
+                                                  mirror=mirror, output_mirror=part.mirror)  # each part seeded apart
+        state.update({f"parts.{part.name}.{key}": v for key, v in got.items()})
+    history["seconds"] = round(time.perf_counter() - t0, 2)
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,

@@ -196,8 +196,8 @@ def test_the_box_placement_puts_its_parts_side_by_side_and_zeros_for_the_parts_i
     X = np.random.default_rng(5).normal(0, 1, (9, 98)).astype(np.float32)
     out = placement.predict(model, X)
     assert out.shape == (9, placement.OUTPUTS)
-    for name, cols in placement.PARTS:
-        np.testing.assert_allclose(out[:, cols], placement.predict(model.parts[name], X), atol=1e-12)
+    for part in placement.PARTS:
+        np.testing.assert_allclose(out[:, part.cols], placement.predict(model.parts[part.name], X), atol=1e-12)
     index, sign = placement.feature_mirror(20, mirror_maps().bones)
     mirror = np.r_[placement.OFFSET_MIRROR, placement.DIMS_MIRROR, placement.ROTATION_MIRROR]
     np.testing.assert_allclose(placement.predict(model, X[:, index] * sign), out * mirror, atol=1e-6)
