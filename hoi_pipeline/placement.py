@@ -144,6 +144,20 @@ def feature_mirror(n_categories: int, joint_mirror) -> tuple[np.ndarray, np.ndar
     return index, sign
 
 
+def body_feature_mirror(n_categories: int, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`feature_mirror` for features of the MAIN_BONES joints that human writes.
+
+    Raises:
+        ValueError: when the features carry another number of joints.
+    """
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    bones = mirror_maps().bones
+    if len(bones) != n_joints:
+        raise ValueError(f"the mirror knows the {len(bones)} MAIN_BONES joints, the features carry {n_joints}")
+    return feature_mirror(n_categories, bones)
+
+
 def targets(centre, object_R, object_dims, origin, F, body_vertices, gt_body_vertices, gt_centre, gt_R,
             gt_dims) -> np.ndarray:
     """What each frame's box needs for score's alignment: the body-frame offset of its centre, the
@@ -214,7 +228,7 @@ def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, 
 
     With ``mirror`` (:func:`feature_mirror`'s (index, sign)) the model is mirror-equivariant by
     construction: it averages its output for the scene with the mirrored output
-    (``output_mirror``: OFFSET_MIRROR or DIMS_MIRROR) for the mirror image, ``(f(x) + S f(M x)) /
+    (``output_mirror``: OFFSET_MIRROR, DIMS_MIRROR or ROTATION_MIRROR) for the mirror image, ``(f(x) + S f(M x)) /
     2``, so the mirror image of a scene gets exactly the mirror image of its output. Training fits
     ``raw`` (f) to the frames and their mirror images."""
     import torch
@@ -280,11 +294,11 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
 
 def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=None,
           output_mirror=OFFSET_MIRROR) -> tuple[dict, dict]:
-    """Fit ``cfg.members`` MLPs to (N, 3) targets Y (offsets, m, or log dims factors: one part of
-    :func:`targets`) from features X (N, D), each from its own seed (``seed * 1000 + i``:
+    """Fit ``cfg.members`` MLPs to (N, 3) targets Y (offsets, m, log dims factors or turns, rad: one
+    part of :func:`targets`) from features X (N, D), each from its own seed (``seed * 1000 + i``:
     initialisation, order and dropout), each keeping the epoch with its lowest val error; the
     model averages them. The val error is the mean Euclidean norm of the residual x 100 (cm for
-    offsets; about the relative error, %, for log factors). With ``mirror`` (:func:`feature_mirror`)
+    offsets; about the relative error, %, for log factors; centiradians for turns). With ``mirror`` (:func:`feature_mirror`)
     the model is mirror-equivariant (:func:`build_model`, ``output_mirror``) and the members train
     on the frames and their mirror images (twice the frames an epoch; standardised by the
     statistics of both). Deterministic for a seed on one thread; the global torch RNG is left as
@@ -332,11 +346,7 @@ def build_placement(config: dict):
     import torch
     from torch import nn
 
-    mirror = None
-    if config.get("mirror"):
-        from hoi_pipeline.body.fitting import mirror_maps
-
-        mirror = feature_mirror(config["categories"], mirror_maps().bones)
+    mirror = body_feature_mirror(config["categories"], config["joints"]) if config.get("mirror") else None
 
     class BoxPlacement(nn.Module):
         def __init__(self):

@@ -67,16 +67,6 @@ def inputs_used(p: Params) -> tuple[str, ...]:
     return () if p.weights else ("dataset", "detect", "human")
 
 
-def _joint_mirror(n_joints: int):
-    """Each MAIN_BONES joint's mirror (the joints human writes)."""
-    from hoi_pipeline.body.fitting import mirror_maps
-
-    bones = mirror_maps().bones
-    if len(bones) != n_joints:
-        raise MissingInputError(f"train_placement: human gives {n_joints} joints, the mirror knows {len(bones)}")
-    return bones
-
-
 def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> dict:
     """Per frame of one split: the anchored object centre, its depth ratio, the body frame and
     the placement features (and, given the split's GT group, the target offsets).
@@ -154,7 +144,10 @@ def run(ctx, p: Params) -> dict:
     cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
                                 lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
     joints, categories = int(human["joints"].shape[1]), int(detect["category_scores"].shape[1])
-    mirror = placement.feature_mirror(categories, _joint_mirror(joints)) if p.mirror else None
+    try:
+        mirror = placement.body_feature_mirror(categories, joints) if p.mirror else None
+    except ValueError as e:
+        raise MissingInputError(f"train_placement: human's joints cannot be mirrored: {e}") from None
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
             + (", and their mirror images" if p.mirror else ""))
     X, Y = d["X"], d["Y"]

@@ -1,6 +1,7 @@
 """hoi_pipeline.placement: the body frame, the features and targets it gives, and the MLP's fit."""
 
 import numpy as np
+import pytest
 
 from hoi_pipeline import placement
 from hoi_pipeline.body.fitting import heading_difference
@@ -174,7 +175,7 @@ def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_
                                      mirror=(index, sign))
     assert history["best_val"] < 0.3 * history["val_uncorrected"]
     config = {"n_features": 98, "hidden": 32, "dropout": 0.1, "members": 2, "dims_members": 0, "mirror": True,
-              "categories": 20}
+              "categories": 20, "joints": 21}
     model = placement.load_model({"config": config, "state": {f"parts.centre.{k}": v for k, v in state.items()}})
     pred = placement.predict(model, X[600:])[:, :3]
     assert abs(np.linalg.norm(pred - Y[600:], axis=1).mean() * 100 - history["best_val"]) < 1e-4
@@ -190,7 +191,7 @@ def test_the_box_placement_puts_its_parts_side_by_side_and_zeros_for_the_parts_i
     from hoi_pipeline.body.fitting import mirror_maps
 
     config = {"n_features": 98, "hidden": 16, "dropout": 0.0, "members": 2, "dims_members": 1,
-              "rotation_members": 1, "mirror": True, "categories": 20}
+              "rotation_members": 1, "mirror": True, "categories": 20, "joints": 21}
     torch.manual_seed(0)
     model = placement.build_placement(config).eval()
     X = np.random.default_rng(5).normal(0, 1, (9, 98)).astype(np.float32)
@@ -207,3 +208,12 @@ def test_the_box_placement_puts_its_parts_side_by_side_and_zeros_for_the_parts_i
     assert list(centre_only.parts) == ["centre"]
     only = placement.predict(centre_only, X)
     assert only.shape == (9, placement.OUTPUTS) and not only[:, 3:].any()
+
+
+def test_the_body_mirror_refuses_features_of_other_joints():
+    from hoi_pipeline.body.fitting import mirror_maps
+
+    index, sign = placement.body_feature_mirror(20, 21)
+    np.testing.assert_array_equal(index, placement.feature_mirror(20, mirror_maps().bones)[0])
+    with pytest.raises(ValueError, match="21 MAIN_BONES joints, the features carry 24"):
+        placement.body_feature_mirror(20, 24)
