@@ -7,7 +7,7 @@ PROFILE ?= demo
 # Anny builds a cache on first construction (about a minute); keep it inside the project.
 export ANNY_CACHE_DIR ?= $(CURDIR)/cache/anny
 
-STAGES := dataset detector_frames placement_frames sdf train_pvqvae encode train_detector detect train_human \
+STAGES := dataset detector_frames placement_frames sdf train_pvqvae encode train_detector train_category detect train_human \
           human placement_detect placement_human train_placement train_decoder decode mesh score
 
 .PHONY: install demo weights test bench clean $(STAGES)
@@ -27,7 +27,7 @@ demo: install
 	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"
 
 # Ship what `hoi run --profile small` trained: models/<stage>.pt and <stage>.json (its lineage).
-TRAINING_STAGES := train_pvqvae train_detector train_human train_placement train_decoder
+TRAINING_STAGES := train_pvqvae train_detector train_category train_human train_placement train_decoder
 weights: install
 	for s in $(TRAINING_STAGES); do $(HOI) export $$s models --format weights --profile small || exit 1; done
 

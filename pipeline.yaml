@@ -47,10 +47,18 @@ stages:
     description: Train the single-stage 3D box detector (human and object boxes, category).
     inputs: [dataset, detector_frames]  # detector_frames: read for extra_frames only (inputs_used)
     outputs: [model.pt]
+  # The category read again from a full-resolution crop of the detected object box (optional: it
+  # runs when detect fuses it in, detect.category_fusion > 0).
+  train_category:
+    module: stages.train_category
+    description: Train the category head on full-resolution crops of the object boxes.
+    optional: true
+    inputs: [dataset]
+    outputs: [model.pt]
   detect:
     module: stages.detect
     description: Predict the human's and the object's 3D boxes per image.
-    inputs: [dataset, train_detector]
+    inputs: [dataset, train_detector, train_category]  # train_category: read for category_fusion > 0 only (inputs_used)
     outputs: [object, human, category]
   train_human:
     module: stages.train_human
@@ -70,7 +78,7 @@ stages:
     optional: true
     params_from: detect
     params: {split: train}
-    inputs: {dataset: placement_frames, train_detector: train_detector}
+    inputs: {dataset: placement_frames, train_detector: train_detector, train_category: train_category}
     outputs: [object, human, category]
   placement_human:
     module: stages.human
@@ -116,6 +124,8 @@ profiles:
     train_decoder: {d_model: 32, n_heads: 2, n_layers: 1, d_ff: 64, token_dim: 16, pe_freqs: 2, image_channels: 8, pose_freqs: 2, pose_dim: 8, cnn_widths: [8, 16], input_width: 64, input_height: 48, steps: 30, batch_size: 4, warmup: 5, eval_every: 15, log_every: 10}
     score: {samples: 2000, figures: 2, figure_size: 96}
     train_detector: {input_width: 64, input_height: 48, stem: 8, widths: [8, 16, 16, 32], head_width: 16, epochs: 2, batch_size: 8}
+    train_category: {width: 8, crop_size: 24, epochs: 2, batch_size: 8}
+    detect: {category_fusion: 0.5}
     train_human: {input_size: 32, width: 8, hidden: 64, steps: 20, batch_size: 8, body_batch: 2, eval_every: 10}
     human: {align_steps: 30, chamfer_samples: 1000}
     placement_frames: {n_train: 8, shapes_per_category: 1, image_width: 128, image_height: 96}

@@ -3,7 +3,10 @@
 Runs the trained Detector (train_detector's model.pt) on the images of ``split`` (synthetic or
 BEHAVE-read: any image size, the detector resizes and reads the intrinsics), with ``flip_test``
 (the default) also on their mirror images, the two predictions merged
-(detection.average_with_mirror), then scores the boxes against that split's GT boxes.
+(detection.average_with_mirror). With ``category_fusion`` > 0 it then reads the object's category
+again from a full-resolution crop of each object box with train_category's head and fuses the
+two distributions (hoi_pipeline/category_refinement.py). Last it scores the boxes against that
+split's GT boxes.
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -16,6 +19,9 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
                                     and of its mirror lie apart, degrees (human.heading_fusion=spread)
     category (N,) int16             predicted object category (hoi_pipeline.data.categories)
     category_scores (N, 20) float32 softmax over the categories
+    category_scores_detector (N, 20) float32   with category_fusion > 0: the detector's own softmax,
+                                    before the fusion with train_category's head (read from a
+                                    full-resolution crop of the object box: category_refinement)
     object/iou, human/iou (N,) float32           exact 3D IoU with the GT box
     object/center_err_cm, human/center_err_cm (N,) float32
     object/rot_err_deg, human/rot_err_deg (N,) float32   objects modulo their GT symmetry
@@ -42,6 +48,8 @@ class Params:
     split: str = "test"
     seed: int = 0
     flip_test: bool = param(True, help="average the predictions of the image and of its mirror image, mirrored back (2x cost)")
+    category_fusion: float = param(0.0, omit_default=True, help="weight a of train_category's crop head in the fused "
+                                   "categories, softmax(a log p_head + (1 - a) log p_detector); 0: the detector's alone")
     batch_size: int = param(32, hashed=False, help="images per forward pass (and per task)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
@@ -58,6 +66,31 @@ def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, flip_test:
                              flip_test=flip_test)
 
 
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """train_category is read only when its head is fused in."""
+    return ("dataset", "train_detector", "train_category") if p.category_fusion > 0 else ("dataset", "train_detector")
+
+
+def crop_head_log_probs(ckpt: dict, group, centre, dims, R, chunk: int = 256):
+    """train_category's head on crops of the boxes (centre, dims (N, 3) m, R (N, 3, 3), camera
+    frame) in the full-resolution images of a dataset split ``group``: (N, C) float32 log-probabilities."""
+    import numpy as np
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.models.category_head import CategoryHead, log_probs
+    from hoi_pipeline.object_crops import crop_images, crop_squares
+
+    model = checkpoints.build(ckpt, CategoryHead).eval()
+    n = len(centre)
+    out = np.empty((n, ckpt["config"]["n_categories"]), np.float32)
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        squares = crop_squares(centre[s:e], dims[s:e], R[s:e], np.asarray(group["K"][s:e], np.float64),
+                               model.context)
+        out[s:e] = log_probs(model, crop_images(group["image"][s:e], squares, model.crop_size)).numpy()
+    return out
+
+
 def run(ctx, p: Params) -> dict:
     import hashlib
     import time
@@ -71,6 +104,8 @@ def run(ctx, p: Params) -> dict:
         raise ConfigError(f"detect.split: '{p.split}' is not one of {', '.join(SPLITS)}")
     if p.batch_size < 1:
         raise ConfigError("detect.batch_size must be >= 1")
+    if not 0.0 <= p.category_fusion <= 1.0:
+        raise ConfigError(f"detect.category_fusion: {p.category_fusion} is not in [0, 1]")
     ckpt_path = ctx.input_dir("train_detector") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "Detector")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
@@ -120,6 +155,18 @@ def run(ctx, p: Params) -> dict:
     seconds = time.perf_counter() - t0
 
     pred = {f"{who}_{f}": np.asarray(arrays[f"{who}/{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
+    if p.category_fusion > 0:
+        from hoi_pipeline.category_refinement import fuse
+
+        head = checkpoints.load_checkpoint(ctx.input_dir("train_category") / "model.pt", "CategoryHead")
+        own = np.asarray(arrays["category_scores"][:])
+        arr("category_scores_detector", (detection.N_CATEGORIES,), "float32", units="1", frame="-",
+            doc="the detector's softmax over categories, before the fusion with the crop head")
+        arrays["category_scores_detector"][:] = own
+        fused = fuse(own, crop_head_log_probs(head, g, pred["object_center"], pred["object_dims"], pred["object_R"]),
+                     p.category_fusion)
+        arrays["category_scores"][:] = fused
+        arrays["category"][:] = fused.argmax(1).astype(np.int16)
     pred["category"] = np.asarray(arrays["category"][:])
     gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
     gt["category"] = np.asarray(g["category"][:])

@@ -112,6 +112,44 @@ def test_shipped_weights_are_installed_instead_of_training(tiny, detected, tmp_p
     np.testing.assert_array_equal(g_shipped["object/center"][:], g["object/center"][:])
 
 
+def test_detect_fuses_the_crop_heads_categories_with_the_detectors(tiny, detected):
+    from hoi_pipeline.category_refinement import fuse
+    from stages.detect import crop_head_log_probs
+
+    manifest, g = detected
+    assert manifest["params"]["category_fusion"] == 0.5 and "train_category" in manifest["inputs"]
+    runner = tiny.runner()
+    _, folder = runner.artifact("train_category")
+    head = checkpoints.load_checkpoint(folder / "model.pt", "CategoryHead")
+    assert len(head["history"]["epochs"]) == 2 and head["config"]["crop_size"] == 24
+    _, data = tiny.artifact("dataset")
+    boxes = [np.asarray(g[f"object/{k}"][:], np.float64) for k in ("center", "dims", "R")]
+    expected = fuse(g["category_scores_detector"][:], crop_head_log_probs(head, data["test"], *boxes), 0.5)
+    np.testing.assert_allclose(g["category_scores"][:], expected, rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(g["category"][:], expected.argmax(1))
+    accuracy = float((np.asarray(g["category"][:]) == np.asarray(data["test/category"][:])).mean())
+    assert manifest["summary"]["category_accuracy"] == pytest.approx(accuracy)
+
+
+def test_without_fusion_detect_keeps_the_detectors_categories_and_never_reads_the_head(tiny, detected):
+    off = ["detect.category_fusion=0"]
+    assert "train_category" not in tiny.runner(sets=off).closure(["detect"])
+    tiny.run("detect", sets=off)
+    manifest, g = tiny.artifact("detect", sets=off)
+    assert "category_scores_detector" not in g and "train_category" not in manifest["inputs"]
+    _, fused = detected
+    np.testing.assert_array_equal(g["category_scores"][:], fused["category_scores_detector"][:])
+    tiny.logs.clear()
+    tiny.run("detect", sets=off + ["train_category.seed=1"])  # another head: detect stays fresh
+    assert any(line.startswith("detect: fresh") for line in tiny.logs)
+
+
+@pytest.mark.parametrize("weight", [-0.1, 1.5])
+def test_a_fusion_weight_outside_0_1_is_refused(weight, tiny):
+    with pytest.raises(PipelineError, match="category_fusion"):
+        tiny.run("detect", sets=[f"detect.category_fusion={weight}"])
+
+
 EXTRA = ["train_detector.extra_frames=true", "train_detector.epochs=1", "detector_frames.n_train=6",
          "detector_frames.shapes_per_category=1", "detector_frames.image_width=128", "detector_frames.image_height=96"]
 
