@@ -137,6 +137,8 @@ profiles:
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
+    train_category: {weights: models/train_category.pt}
+    detect: {category_fusion: 0.4}
     train_human: {weights: models/train_human.pt}
     human: {crop_source: detect, heading_fusion: spread}
     train_decoder: {weights: models/train_decoder.pt}
@@ -159,6 +161,11 @@ profiles:
     # float32 (channels-last): 0.228 s/step, 98.7 min measured on an AVX2-only CPU (other AVX2-only
     # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
     train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
+    # the category read again from a full-resolution crop of detect's object box and fused with the
+    # detector's (weight 0.4 chosen on the val split: category accuracy 0.682 -> 0.796 there;
+    # bench/category.py, docs/detection.md)
+    train_category: {threads: 2}
+    detect: {category_fusion: 0.4}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}

@@ -575,11 +575,11 @@ def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance
 
 # ------------------------------------------------------------------------------ shipped weights
 
-TRAINED = ("train_pvqvae", "train_detector", "train_human", "train_decoder")
+TRAINED = ("train_pvqvae", "train_detector", "train_category", "train_human", "train_decoder")
 
 
 def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, scored, scored_predicted, tmp_path):
-    """What `make weights` and `make demo` do: export the four trained models to models/ with `hoi export
+    """What `make weights` and `make demo` do: export the trained models to models/ with `hoi export
     --format weights`, then run the pipeline with them installed: nothing downstream reruns."""
     from typer.testing import CliRunner
 
