@@ -1,6 +1,7 @@
 """Benchmark: the object's category from the detector, from train_category's crop head, and
-fused (detect.category_fusion), on one split of a profile (``--split``, default val: choose the
-weight there, report it on test). One run, no training beyond what the profile's stages need.
+fused (detect.category_fusion), on one split of a profile (``--split``, default test, the split
+`make bench` finds in the demo profile; choose the weight on val, report it on test). One run, no
+training beyond what the profile's stages need.
 
 Brings the profile's dataset, detect (with ``category_fusion=0``: the detector's own categories)
 and train_category up to date through the Runner, runs the head on crops of detect's object boxes
@@ -8,7 +9,7 @@ in the full-resolution images, and reports the category accuracy of the detector
 alone, of the head on crops of the GT boxes (what a perfect box would let it read), and of the
 fusion for each weight of ``--weights``, overall and per category, with the seconds the head takes.
 
-Run: python bench/category.py --profile small [--split test] [--weights 0,0.25,0.5,0.75,1]
+Run: python bench/category.py --profile small [--split val] [--weights 0,0.25,0.5,0.75,1]
      [--set train_detector.weights=models/train_detector.pt ...]
 (``--set`` as in `hoi run`; the last stdout line is the summary as JSON)
 """
@@ -23,7 +24,7 @@ from _profile import artifact_folders, first_n, profile_parser
 
 def main() -> None:
     ap = profile_parser(__doc__, frames=0)
-    ap.add_argument("--split", default="val")
+    ap.add_argument("--split", default="test")
     ap.add_argument("--weights", default="0.25,0.4,0.5,0.6,0.75", help="fusion weights of the head to score")
     args = ap.parse_args()
     weights = [float(x) for x in args.weights.split(",") if x]
@@ -41,6 +42,8 @@ def main() -> None:
     g = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")[args.split]
     head = checkpoints.load_checkpoint(folders["train_category"] / "model.pt", "CategoryHead")
     n = first_n(args.frames, g["image"].shape[0])
+    if n == 0:
+        raise SystemExit(f"bench/category.py: split '{args.split}' of profile '{args.profile}' has no frames")
     truth = np.asarray(g["category"][:n])
     detector = np.asarray(det["category_scores"][:n], np.float64)
 
