@@ -30,10 +30,10 @@ def crop_squares(centre, dims, rotation, K, context: float, rng: np.random.Gener
         (N, 3) float64: centre u, v and side, pixels.
     """
     from hoi_pipeline.geometry.boxes import box_corners
+    from hoi_pipeline.geometry.camera import project_points
 
     corners = box_corners(np.asarray(centre, np.float64), np.asarray(dims, np.float64), np.asarray(rotation, np.float64))
-    uvw = np.einsum("nij,nkj->nki", np.asarray(K, np.float64).reshape(-1, 3, 3), corners.reshape(-1, 8, 3))
-    uv = uvw[..., :2] / uvw[..., 2:]  # (N, 8, 2) pixels
+    uv = project_points(corners.reshape(-1, 8, 3), np.asarray(K, np.float64).reshape(-1, 1, 3, 3))  # (N, 8, 2) pixels
     lo, hi = uv.min(1), uv.max(1)
     mid = (lo + hi) / 2
     side = np.maximum((hi - lo).max(1) * context, MIN_SIDE_PX)
