@@ -504,6 +504,20 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
 
 # --- prediction ---------------------------------------------------------------------------------
 
+def expected_dims(per_class, category_scores):
+    """Box dims as the expectation over the category posterior of each category's dims, so that a
+    confusion between similar categories costs little.
+
+    Args:
+        per_class: (B, C, 3) dims in metres the box would have as each category (numpy or torch);
+        category_scores: (B, C) probabilities.
+
+    Returns:
+        (B, 3) metres.
+    """
+    return (category_scores[:, :, None] * per_class).sum(1)
+
+
 def predict_batch(model, x, K_net) -> dict:
     """Decode the Detector's output for a batch (torch, no gradients needed).
 
@@ -513,7 +527,8 @@ def predict_batch(model, x, K_net) -> dict:
     Returns:
         tensors: {who}_center (B, 3), {who}_dims (B, 3), {who}_R (B, 3, 3), {who}_score (B,)
         (spatial-softmax probability mass in the 3x3 cells around the peak), category (B,)
-        long, category_scores (B, C) softmax.
+        long, category_scores (B, C) softmax, object_dims_per_class (B, C, 3) metres (the object
+        box's dims as each category; object_dims is their :func:`expected_dims`).
     """
     import torch
     import torch.nn.functional as F
@@ -534,10 +549,9 @@ def predict_batch(model, x, K_net) -> dict:
             category = cat_scores.argmax(1)
             res["category"], res["category_scores"] = category, cat_scores
             raw = split_regression(reg, "object", category)
-            # dims: expectation over the category posterior of each category's dims, so that a
-            # confusion between similar categories costs little
             per_class = reg[:, 9:].reshape(b, -1, 3).exp() * model.object_mean_dims[None]
-            raw["dims"] = (cat_scores[:, :, None] * per_class).sum(1).log()
+            res["object_dims_per_class"] = per_class
+            raw["dims"] = expected_dims(per_class, cat_scores).log()
             mean_dims = torch.ones(b, 3, device=reg.device)
         else:
             raw = split_regression(reg, "human")
@@ -592,6 +606,9 @@ def average_with_mirror(pred: dict, mirrored: dict) -> dict:
         R2 = F_ @ np.asarray(mirrored[f"{who}_R"], np.float64) @ F_
         d1 = np.asarray(pred[f"{who}_dims"], np.float64)
         d2 = np.array(mirrored[f"{who}_dims"], np.float64)  # a copy: re-described in place below
+        if who == "object":
+            per_class1 = np.asarray(pred["object_dims_per_class"], np.float64)
+            per_class2 = np.array(mirrored["object_dims_per_class"], np.float64)
         kinds = ["none"] * len(R1) if who == "human" else [CATEGORIES[c].symmetry for c in category]
         for kind in set(kinds):
             rows = np.array([k == kind for k in kinds], bool)
@@ -600,11 +617,15 @@ def average_with_mirror(pred: dict, mirrored: dict) -> dict:
             best = np.linalg.norm(turned - R1[rows][:, None], axis=(2, 3)).argmin(1)
             R2[rows] = turned[np.arange(len(best)), best]
             d2[rows] = np.einsum("nji,nj->ni", np.abs(S[best]), d2[rows])
+            if who == "object":
+                per_class2[rows] = np.einsum("nji,ncj->nci", np.abs(S[best]), per_class2[rows])
         out[f"{who}_R"] = mean_rotation(R1, R2)
         if who == "human":
             up = out["human_R"][:, :, 2]
             out["human_flip_spread_deg"] = np.abs(np.degrees(heading_angle(-R1[:, :, 1], -R2[:, :, 1], up)))
         out[f"{who}_dims"] = np.sqrt(d1 * d2)
+        if who == "object":
+            out["object_dims_per_class"] = np.sqrt(per_class1 * per_class2)
         out[f"{who}_score"] = (np.asarray(pred[f"{who}_score"], np.float64) + np.asarray(mirrored[f"{who}_score"])) / 2
     return {k: v.astype(np.int16) if k == "category" else v.astype(np.float32) for k, v in out.items()}
 
@@ -640,7 +661,8 @@ def predict(model, images: np.ndarray, K_net: np.ndarray, batch_size: int = 32, 
         c = int(model.n_categories)
         shapes = {"center": (0, 3), "dims": (0, 3), "R": (0, 3, 3), "score": (0,)}
         chunks = {f"{w}_{f}": [np.zeros(sh)] for w in WHO for f, sh in shapes.items()}
-        chunks.update(category=[np.zeros(0)], category_scores=[np.zeros((0, c))])
+        chunks.update(category=[np.zeros(0)], category_scores=[np.zeros((0, c))],
+                      object_dims_per_class=[np.zeros((0, c, 3))])
     out = {k: np.concatenate(v) for k, v in chunks.items()}
     out = {k: v.astype(np.int16) if k == "category" else v.astype(np.float32) for k, v in out.items()}
     return out

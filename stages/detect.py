@@ -4,14 +4,18 @@ Runs the trained Detector (train_detector's model.pt) on the images of ``split``
 BEHAVE-read: any image size, the detector resizes and reads the intrinsics), with ``flip_test``
 (the default) also on their mirror images, the two predictions merged
 (detection.average_with_mirror). With ``category_fusion`` > 0 it then reads the object's category
-again from a full-resolution crop of each object box with train_category's head and fuses the
-two distributions (hoi_pipeline/category_refinement.py). Last it scores the boxes against that
-split's GT boxes.
+again from a full-resolution crop of each object box with train_category's head, fuses the
+two distributions (hoi_pipeline/category_refinement.py), and takes the object box's dims anew
+as their expectation under the fused distribution (detection.expected_dims of the detector's
+per-category dims; the centre and rotation stay the detector's). Last it scores the boxes
+against that split's GT boxes.
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
     object/center (N, 3) float32    object box centre
     object/dims (N, 3) float32      side lengths along the box axes
+    object/dims_per_class (N, 20, 3) float32   the side lengths the detector gives the box as each
+                                    category (object/dims: their expectation under category_scores)
     object/R (N, 3, 3) float32      box frame -> camera (corner order: geometry/boxes.py)
     object/score (N,) float32       heatmap probability mass around the peak, in [0, 1]
     human/center, human/dims, human/R, human/score                  the same for the human
@@ -40,7 +44,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 2  # 2: human/flip_spread_deg
+VERSION = 3  # 2: human/flip_spread_deg; 3: object/dims_per_class, dims from the fused categories
 
 
 @dataclass(frozen=True)
@@ -131,6 +135,8 @@ def run(ctx, p: Params) -> dict:
         arr(f"{who}/dims", (3,), "float32", units="m", frame="box", doc=f"{who} box side lengths")
         arr(f"{who}/R", (3, 3), "float32", units="1", frame="box->camera", doc=f"{who} box rotation")
         arr(f"{who}/score", (), "float32", units="1", frame="-", doc="heatmap probability around the peak")
+    arr("object/dims_per_class", (detection.N_CATEGORIES, 3), "float32", units="m", frame="box",
+        doc="object box side lengths as each category")
     arr("category", (), "int16", units="1", frame="-", doc="predicted object category id")
     arr("category_scores", (detection.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
     if p.flip_test:
@@ -144,6 +150,7 @@ def run(ctx, p: Params) -> dict:
             for who in detection.WHO:
                 for f in ("center", "dims", "R", "score"):
                     arrays[f"{who}/{f}"][s:e] = res[f"{who}_{f}"]
+            arrays["object/dims_per_class"][s:e] = res["object_dims_per_class"]
             arrays["category"][s:e] = res["category"]
             arrays["category_scores"][s:e] = res["category_scores"]
             if p.flip_test:
@@ -167,6 +174,9 @@ def run(ctx, p: Params) -> dict:
                      p.category_fusion)
         arrays["category_scores"][:] = fused
         arrays["category"][:] = fused.argmax(1).astype(np.int16)
+        # the crops above were cut around the detector's own dims; only the box's size follows the fusion
+        arrays["object/dims"][:] = detection.expected_dims(np.asarray(arrays["object/dims_per_class"][:], np.float64), fused)
+        pred["object_dims"] = np.asarray(arrays["object/dims"][:])
     pred["category"] = np.asarray(arrays["category"][:])
     gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
     gt["category"] = np.asarray(g["category"][:])

@@ -374,8 +374,19 @@ def test_predict_shapes_including_no_images(data):
     assert pred["object_R"].shape == (5, 3, 3) and pred["category_scores"].shape == (5, 20)
     assert pred["category"].dtype == np.int16
     np.testing.assert_allclose(pred["category_scores"].sum(1), 1.0, rtol=1e-5)
+    assert pred["object_dims_per_class"].shape == (5, 20, 3)
+    # object dims: the expectation of the per-category dims under the category posterior
+    np.testing.assert_allclose(pred["object_dims"], D.expected_dims(pred["object_dims_per_class"],
+                                                                    pred["category_scores"]), rtol=1e-5)
     empty = D.predict(model, data.images[:0], data.K_net[:0])
     assert empty["human_center"].shape == (0, 3) and empty["category_scores"].shape == (0, 20)
+    assert empty["object_dims_per_class"].shape == (0, 20, 3)
+
+
+def test_expected_dims_weighs_each_categorys_dims_by_its_probability():
+    per_class = np.array([[[1.0, 2.0, 3.0], [3.0, 2.0, 1.0]]])
+    np.testing.assert_allclose(D.expected_dims(per_class, np.array([[0.25, 0.75]])), [[2.5, 2.0, 1.5]])
+    np.testing.assert_allclose(D.expected_dims(per_class, np.array([[0.0, 1.0]])), per_class[:, 1])
 
 
 def _as_prediction(data, category) -> dict:
@@ -384,6 +395,8 @@ def _as_prediction(data, category) -> dict:
     pred["category"] = np.asarray(category)
     pred["category_scores"] = np.eye(20)[category]
     pred["human_score"] = pred["object_score"] = np.full(n, 0.9)
+    # every category's dims those of the box, but the last category's twice as large
+    pred["object_dims_per_class"] = np.repeat(pred["object_dims"][:, None], 20, 1) * np.r_[np.ones(19), 2.0][:, None]
     return pred
 
 
@@ -404,7 +417,9 @@ def test_mirror_average_of_a_consistent_pair_is_the_prediction_even_across_a_sym
     # the mirror pass describes the same square box a quarter turn on, with its x and y sides swapped
     mirrored["object_R"] = mirrored["object_R"] @ rot_z(90)
     mirrored["object_dims"] = mirrored["object_dims"][:, [1, 0, 2]]
+    mirrored["object_dims_per_class"] = mirrored["object_dims_per_class"][:, :, [1, 0, 2]]
     out = D.average_with_mirror(pred, mirrored)
+    np.testing.assert_allclose(out["object_dims_per_class"], pred["object_dims_per_class"], atol=1e-5)
     for who in D.WHO:
         np.testing.assert_allclose(out[f"{who}_center"], pred[f"{who}_center"], atol=1e-5)
         np.testing.assert_allclose(out[f"{who}_dims"], pred[f"{who}_dims"], atol=1e-5)

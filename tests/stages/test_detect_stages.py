@@ -131,6 +131,22 @@ def test_detect_fuses_the_crop_heads_categories_with_the_detectors(tiny, detecte
     assert manifest["summary"]["category_accuracy"] == pytest.approx(accuracy)
 
 
+def test_fused_detect_sizes_the_object_box_by_the_fused_categories(tiny, detected):
+    from hoi_pipeline.detection import expected_dims
+
+    _, g = detected
+    per_class = np.asarray(g["object/dims_per_class"][:], np.float64)
+    assert per_class.shape == (g["category"].shape[0], 20, 3)
+    np.testing.assert_allclose(g["object/dims"][:], expected_dims(per_class, g["category_scores"][:]), rtol=1e-5)
+    off = ["detect.category_fusion=0"]
+    tiny.run("detect", sets=off)
+    _, own = tiny.artifact("detect", sets=off)
+    # the same network's boxes: the per-category dims and the centres are the detector's either way
+    np.testing.assert_array_equal(own["object/dims_per_class"][:], per_class)
+    np.testing.assert_array_equal(own["object/center"][:], g["object/center"][:])
+    assert not np.allclose(own["object/dims"][:], g["object/dims"][:], rtol=1e-4)
+
+
 def test_without_fusion_detect_keeps_the_detectors_categories_and_never_reads_the_head(tiny, detected):
     off = ["detect.category_fusion=0"]
     assert "train_category" not in tiny.runner(sets=off).closure(["detect"])
