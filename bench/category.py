@@ -1,5 +1,6 @@
 """Benchmark: the object's category from the detector, from train_category's crop head, and
-fused (detect.category_fusion), on one split of a profile (``--split``, default test, the split
+fused (detect.category_fusion), and the object box IoU when the box is sized by each fused
+distribution (as detect does), on one split of a profile (``--split``, default test, the split
 `make bench` finds in the demo profile; choose the weight on val, report it on test). One run, no
 training beyond what the profile's stages need.
 
@@ -7,7 +8,9 @@ Brings the profile's dataset, detect (with ``category_fusion=0``: the detector's
 and train_category up to date through the Runner, runs the head on crops of detect's object boxes
 in the full-resolution images, and reports the category accuracy of the detector, of the head
 alone, of the head on crops of the GT boxes (what a perfect box would let it read), and of the
-fusion for each weight of ``--weights``, overall and per category, with the seconds the head takes.
+fusion for each weight of ``--weights``, overall and per category, with the seconds the head takes;
+and for each weight the object boxes' mean 3D IoU and median dims error with detect's dims taken
+anew under the fused distribution (detection.expected_dims of ``object/dims_per_class``).
 
 Run: python bench/category.py --profile small [--split val] [--weights 0,0.25,0.5,0.75,1]
      [--set train_detector.weights=models/train_detector.pt ...]
@@ -31,7 +34,7 @@ def main() -> None:
 
     import zarr
 
-    from hoi_pipeline import checkpoints
+    from hoi_pipeline import checkpoints, detection
     from hoi_pipeline.category_refinement import fuse
     from hoi_pipeline.data.categories import CATEGORY_NAMES
     from stages.detect import crop_head_log_probs
@@ -60,6 +63,19 @@ def main() -> None:
         return round(float((np.asarray(scores).argmax(1) == truth).mean()), 4)
 
     fused = {f"{w:g}": fuse(detector, on_detect, w) for w in weights}
+    pred = {f"{who}_{k}": np.asarray(det[f"{who}/{k}"][:n]) for who in detection.WHO for k in ("center", "dims", "R")}
+    gt = {f"{who}_{k}": np.asarray(g[f"{who}_box_{k}"][:n]) for who in detection.WHO for k in ("center", "dims", "R")}
+    gt["category"] = truth
+    per_class = np.asarray(det["object/dims_per_class"][:n], np.float64)
+
+    def box_metrics(scores, dims):
+        got = detection.evaluate({**pred, "object_dims": dims, "category": scores.argmax(1)}, gt)[0]["object"]
+        return {"iou_mean": round(got["iou_mean"], 4), "dims_err_pct_median": round(got["dims_err_pct_median"], 2)}
+
+    def sized_by(scores):
+        """detect's object boxes sized by a fused distribution, as detect sizes them."""
+        return box_metrics(scores, detection.expected_dims(per_class, scores).astype(np.float32))
+
     per_category = {}
     for c in np.unique(truth):
         m = truth == c
@@ -68,12 +84,15 @@ def main() -> None:
     summary = {"bench": "category", "profile": args.profile, "split": args.split, "frames": n,
                "accuracy": {"detector": acc(detector), "head": acc(on_detect), "head_on_gt_boxes": acc(on_gt),
                             "fused": {w: acc(f) for w, f in fused.items()}},
+               "object_box": {"detector": box_metrics(detector, pred["object_dims"]),
+                              "fused": {w: sized_by(f) for w, f in fused.items()}},
                "per_category": per_category, "head_seconds": round(seconds, 2),
                "head_images_per_s": round(n / seconds, 1) if seconds > 0 else None,
                "head": {"config": head["config"], "best_epoch": head["history"]["best_epoch"],
                         "val_accuracy_gt_crops": head["history"]["best_val"]}}
     for name, v in summary["accuracy"].items():
         print(f"{name:18s} {v}")
+    print(f"{'object box':18s} {summary['object_box']}")
     print(json.dumps(summary))
 
 
