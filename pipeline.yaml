@@ -53,7 +53,7 @@ stages:
     module: stages.train_category
     description: Train the category head on full-resolution crops of the object boxes.
     optional: true
-    inputs: [dataset]
+    inputs: [dataset, detector_frames]  # detector_frames: read for extra_frames only (inputs_used)
     outputs: [model.pt]
   detect:
     module: stages.detect

@@ -67,19 +67,28 @@ def accuracy(model, crops, category) -> float:
     return float((got == np.asarray(category)).mean()) if len(got) else 0.0
 
 
-def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: int, log=print) -> tuple[dict, dict]:
+def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: int, log=print,
+          state_path=None) -> tuple[dict, dict]:
     """Fit a CategoryHead (models/category_head.py) to the categories of crops of ``train_set``'s
     boxes; keep the epoch with the best val accuracy (the last when ``val_set`` is empty). Seeded (crops, order, augmentation, dropout);
     the global torch RNG is left as it was.
 
+    Args:
+        state_path: where the loop saves its state after every epoch (model, optimiser, schedule,
+            both random generators, best state, history); a state found there is resumed from,
+            which ends with the same bytes as a run straight through. The caller keys the path by
+            everything that shapes the run (the stage passes a file in its partial folder).
+
     Returns:
         (best state_dict, history: per epoch {epoch, loss, val_accuracy}; best_epoch, best_val, seconds).
     """
+    import json
     import time
 
     import torch
     from torch.nn import functional as F
 
+    from hoi_pipeline import checkpoints
     from hoi_pipeline.models.category_head import to_input
 
     size, context = model.crop_size, model.context
@@ -91,11 +100,21 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.epochs * steps_per_epoch)
     labels = torch.as_tensor(np.asarray(train_set.category, np.int64))
     history = {"epochs": [], "best_epoch": 0, "best_val": -1.0}
-    best_state, t0 = None, time.perf_counter()
+    best_state, t0, first, elapsed = None, time.perf_counter(), 1, 0.0
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
+        resumed = checkpoints.load_train_state(state_path)
+        if resumed is not None:
+            model.load_state_dict(resumed["model"])
+            opt.load_state_dict(resumed["optimizer"])
+            sched.load_state_dict(resumed["schedule"])
+            rng.bit_generator.state = json.loads(resumed["crop_rng"])  # JSON: its 128-bit ints load safely
+            torch.set_rng_state(resumed["torch_rng"])
+            history, best_state, elapsed = resumed["history"], resumed["best_state"], resumed["seconds"]
+            first = resumed["epoch"] + 1
+            log(f"resuming after epoch {resumed['epoch']} of {cfg.epochs} ({state_path})")
         model.train()
-        for epoch in range(1, cfg.epochs + 1):
+        for epoch in range(first, cfg.epochs + 1):
             crops = train_set.crops(size, context, rng, cfg)
             order = torch.randperm(n)
             total = 0.0
@@ -117,7 +136,13 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
             if val > history["best_val"] or not len(val_set.category):  # no val frames: the last epoch
                 history["best_val"], history["best_epoch"] = val, epoch
                 best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    history["seconds"] = round(time.perf_counter() - t0, 2)
+            if state_path is not None:
+                checkpoints.save_train_state(state_path, {
+                    "epoch": epoch, "seconds": elapsed + time.perf_counter() - t0, "model": model.state_dict(),
+                    "optimizer": opt.state_dict(), "schedule": sched.state_dict(),
+                    "crop_rng": json.dumps(rng.bit_generator.state), "torch_rng": torch.get_rng_state(),
+                    "history": history, "best_state": best_state})
+    history["seconds"] = round(elapsed + time.perf_counter() - t0, 2)
     model.eval()
     return best_state, history
 

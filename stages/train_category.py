@@ -1,8 +1,9 @@
 """Stage `train_category`: train the category head that reads each object again from a
 full-resolution crop of its box (hoi_pipeline/category_refinement.py, models/category_head.py).
 
-Reads the dataset's train split (images, K, GT object boxes, categories) and its val split, and
-fits a CategoryHead to crops of the GT boxes, jittered every epoch so that they look like crops of
+Reads the dataset's train split (images, K, GT object boxes, categories) and its val split (with
+``extra_frames`` also the train split of ``detector_frames``: frames of other shapes and people from
+another generator seed; validation stays on the dataset's val split), and fits a CategoryHead to crops of the GT boxes, jittered every epoch so that they look like crops of
 detected boxes; keeps the epoch with the best val accuracy. detect fuses its output with the
 detector's categories (``detect.category_fusion``). With ``weights`` set it installs those
 shipped weights instead of training.
@@ -11,7 +12,8 @@ Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "CategoryHead", config = its kwargs
                (width, n_categories, dropout, crop_size, context), history = per epoch loss and
-               val accuracy, best epoch, seconds; data = the dataset artifact and frame counts
+               val accuracy, best epoch, seconds; data = the dataset (and detector_frames) artifacts
+               and the frame counts
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ CHECKPOINT = "model.pt"
 class Params:
     seed: int = 0
     weights: str = param("", path=True, help="shipped CategoryHead checkpoint to install instead of training")
+    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
+                               "(frames of other shapes and people from another generator seed)")
     width: int = param(24, help="channels of the first stage (then 2x, 4x, 4x)")
     crop_size: int = param(48, help="crop side in pixels")
     context: float = param(1.6, help="crop side over the side of the box's projected bounding square")
@@ -42,25 +46,46 @@ class Params:
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
-    """Shipped weights read nothing upstream."""
-    return () if p.weights else ("dataset",)
+    """Shipped weights read nothing upstream; detector_frames is read only for extra_frames."""
+    if p.weights:
+        return ()
+    return ("dataset", "detector_frames") if p.extra_frames else ("dataset",)
 
 
-def load_crop_set(group, split: str, chunk: int = 256):
-    """A dataset split's full-resolution frames and GT object boxes (category_refinement.CropSet)."""
+def load_crop_set(splits, chunk: int = 256):
+    """The full-resolution frames and GT object boxes of one or more dataset splits, in order, as
+    one category_refinement.CropSet.
+
+    Args:
+        splits: (name, zarr group of a dataset artifact, split) triples; name is what an error
+            calls the artifact. The images are copied chunk by chunk into one preallocated array,
+            so that joining 25,000 frames does not hold them twice.
+    """
     import numpy as np
 
     from hoi_pipeline.category_refinement import CropSet
 
-    if split not in group or "image" not in group[split]:
-        raise MissingInputError(f"train_category: the dataset has no split '{split}' with images")
-    g = group[split]
-    n = g["image"].shape[0]
-    images = np.empty(g["image"].shape, np.uint8)
-    for s in range(0, n, chunk):
-        images[s:s + chunk] = g["image"][s:s + chunk]
-    boxes = [np.asarray(g[f"object_box_{k}"][:], np.float64) for k in ("center", "dims", "R")]
-    return CropSet(images, np.asarray(g["K"][:], np.float64), *boxes, np.asarray(g["category"][:], np.int64))
+    for name, group, split in splits:
+        if split not in group or "image" not in group[split]:
+            raise MissingInputError(f"train_category: {name} has no split '{split}' with images")
+    parts = [group[split] for _, group, split in splits]
+    shapes = {g["image"].shape[1:] for g in parts}
+    if len(shapes) > 1:
+        raise ConfigError(f"train_category: the training frames differ in image size (H, W, 3) {sorted(shapes)}; "
+                          "give detector_frames the dataset's image_width and image_height")
+    images = np.empty((sum(g["image"].shape[0] for g in parts), *shapes.pop()), np.uint8)
+    at = 0
+    for g in parts:
+        for s in range(0, g["image"].shape[0], chunk):
+            block = g["image"][s:s + chunk]
+            images[at:at + len(block)] = block
+            at += len(block)
+
+    def field(key, dtype):
+        return np.concatenate([np.asarray(g[key][:], dtype) for g in parts])
+
+    boxes = [field(f"object_box_{k}", np.float64) for k in ("center", "dims", "R")]
+    return CropSet(images, field("K", np.float64), *boxes, field("category", np.int64))
 
 
 def run(ctx, p: Params) -> dict:
@@ -82,7 +107,10 @@ def run(ctx, p: Params) -> dict:
     if p.threads > 0:
         torch.set_num_threads(p.threads)
     data = ctx.input("dataset")
-    train_set, val_set = load_crop_set(data, "train"), load_crop_set(data, "val")
+    train_splits = [("the dataset", data, "train")]
+    if p.extra_frames:
+        train_splits.append(("detector_frames", ctx.input("detector_frames"), "train"))
+    train_set, val_set = load_crop_set(train_splits), load_crop_set([("the dataset", data, "val")])
     if len(train_set.category) < 2:
         raise MissingInputError(f"train_category: the dataset has {len(train_set.category)} training frames, fewer "
                                 "than 2; train on a profile with training data, or set train_category.weights to "
@@ -95,9 +123,12 @@ def run(ctx, p: Params) -> dict:
     cfg = category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay)
     ctx.log(f"training on {len(train_set.category)} frames ({len(val_set.category)} val), "
             f"{p.crop_size} px crops, context {p.context}")
-    state, history = category_refinement.train(model, train_set, val_set, cfg, p.seed, log=ctx.log)
+    state, history = category_refinement.train(model, train_set, val_set, cfg, p.seed, log=ctx.log,
+                                               state_path=ctx.scratch_path("train_state.pt"))
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name,
+                                      **({"detector_frames": ctx.input_dir("detector_frames").name}
+                                         if p.extra_frames else {}),
                                       "train_frames": len(train_set.category), "val_frames": len(val_set.category)})
     return {"train_frames": len(train_set.category), "val_frames": len(val_set.category), "epochs": p.epochs,
             "best_epoch": history["best_epoch"], "val_accuracy": round(history["best_val"], 4),

@@ -89,3 +89,31 @@ def test_a_short_training_run_learns_colours_and_is_seeded():
     _, state2, _ = fit()
     for k in state:
         torch.testing.assert_close(state[k], state2[k])
+
+
+def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
+    """The loop saves its state after every epoch (model, AdamW, the one-cycle schedule, the crop
+    generator and torch's); a run killed after epoch 3 and restarted from that file ends with the
+    same weights, losses and best epoch as one run straight through."""
+    from tests.interrupt import kill_at
+
+    torch.set_num_threads(1)
+    train_set, val_set = _coloured_frames(32, 0), _coloured_frames(8, 1)
+    cfg = TrainConfig(epochs=5, batch_size=8, lr=1e-2)
+
+    def fit(log, state_path=None):
+        torch.manual_seed(0)  # the model's initialisation; a resumed run overwrites it from the file
+        model = CategoryHead(width=4, n_categories=2, crop_size=16, context=1.6)
+        return train(model, train_set, val_set, cfg, seed=0, log=log, state_path=state_path)
+
+    straight, straight_hist = fit(lambda m: None)
+    path = tmp_path / "train_state.pt"
+    kill_at(lambda log: fit(log, path), "epoch 4:", path)  # epochs 1-3 saved
+    logged = []
+    torch.manual_seed(123)  # the global RNG's state does not leak into the run
+    resumed, hist = fit(logged.append, path)
+    assert logged[0].startswith("resuming after epoch 3 of 5") and len(logged) == 3
+    assert [e["loss"] for e in hist["epochs"]] == [e["loss"] for e in straight_hist["epochs"]]
+    assert hist["best_epoch"] == straight_hist["best_epoch"] and hist["best_val"] == straight_hist["best_val"]
+    for k in straight:
+        assert torch.equal(resumed[k], straight[k]), k

@@ -188,6 +188,40 @@ def test_extra_frames_join_the_training_split_of_the_detector_alone(tiny, detect
     assert "detector_frames" not in tiny.runner(sets=EXTRA + ["train_detector.weights=x.pt"]).closure(["detect"])
 
 
+FRAMES = EXTRA[2:]  # the detector_frames params alone, so the two tests share one artifact
+CATEGORY_EXTRA = ["train_category.extra_frames=true", *FRAMES]
+
+
+def test_extra_frames_join_the_category_heads_training_split(tiny):
+    from stages.train_category import load_crop_set
+
+    tiny.run("train_category", sets=CATEGORY_EXTRA)
+    manifest = _manifest(tiny, "train_category", sets=CATEGORY_EXTRA)
+    assert manifest["summary"]["train_frames"] == 20 + 6 and manifest["summary"]["val_frames"] == 4
+    assert set(manifest["inputs"]) == {"dataset", "detector_frames"}
+    runner = tiny.runner(sets=CATEGORY_EXTRA)
+    _, folder = runner.artifact("train_category")
+    head = checkpoints.load_checkpoint(folder / "model.pt", "CategoryHead")
+    assert head["data"]["detector_frames"] == manifest["inputs"]["detector_frames"]["key"][:16]
+    # the joined set is the dataset's frames, then detector_frames', boxes and images alike
+    _, data = tiny.artifact("dataset")
+    _, extra = tiny.artifact("detector_frames", sets=CATEGORY_EXTRA)
+    joined = load_crop_set([("the dataset", data, "train"), ("detector_frames", extra, "train")], chunk=4)
+    np.testing.assert_array_equal(joined.images, np.concatenate([data["train/image"][:], extra["train/image"][:]]))
+    np.testing.assert_array_equal(joined.category, np.concatenate([data["train/category"][:], extra["train/category"][:]]))
+    np.testing.assert_array_equal(joined.dims[20:], extra["train/object_box_dims"][:])
+    # off (the default) or installing shipped weights, the frames are neither made nor an input of the key
+    assert "detector_frames" not in tiny.runner().closure(["detect"])
+    assert "detector_frames" not in tiny.runner(sets=CATEGORY_EXTRA + ["train_category.weights=x.pt"]).closure(["detect"])
+
+
+def test_extra_frames_of_another_image_size_are_refused_naming_the_params(tiny):
+    other = ["train_category.extra_frames=true", *FRAMES[:2], "detector_frames.image_width=160",
+             "detector_frames.image_height=120"]
+    with pytest.raises(PipelineError, match="differ in image size.*image_width and image_height"):
+        tiny.run("train_category", sets=other)
+
+
 def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
     bad = tmp_path / "not-a-model.pt"
     bad.write_bytes(b"hello")
