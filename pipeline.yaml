@@ -138,7 +138,7 @@ profiles:
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
     train_category: {weights: models/train_category.pt}
-    detect: {category_fusion: 0.4}
+    detect: {category_fusion: 0.7}
     train_human: {weights: models/train_human.pt}
     human: {crop_source: detect, heading_fusion: spread}
     train_decoder: {weights: models/train_decoder.pt}
@@ -162,10 +162,11 @@ profiles:
     # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
     train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
     # the category read again from a full-resolution crop of detect's object box and fused with the
-    # detector's (weight 0.4 chosen on the val split: category accuracy 0.682 -> 0.796 there;
+    # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 10 epochs, and
+    # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.836 there;
     # bench/category.py, docs/detection.md)
-    train_category: {threads: 2}
-    detect: {category_fusion: 0.4}
+    train_category: {extra_frames: true, epochs: 10, threads: 2}
+    detect: {category_fusion: 0.7}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
