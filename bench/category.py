@@ -12,7 +12,7 @@ fusion for each weight of ``--weights``, overall and per category, with the seco
 and for each weight the object boxes' mean 3D IoU and median dims error with detect's dims taken
 anew under the fused distribution (detection.expected_dims of ``object/dims_per_class``).
 
-Run: python bench/category.py --profile small [--split val] [--weights 0,0.25,0.5,0.75,1]
+Run: python bench/category.py --profile small [--split val] [--weights 0,0.25,0.5,0.7,1]
      [--set train_detector.weights=models/train_detector.pt ...]
 (``--set`` as in `hoi run`; the last stdout line is the summary as JSON)
 """
@@ -28,7 +28,7 @@ from _profile import artifact_folders, first_n, profile_parser
 def main() -> None:
     ap = profile_parser(__doc__, frames=0)
     ap.add_argument("--split", default="test")
-    ap.add_argument("--weights", default="0.25,0.4,0.5,0.6,0.75", help="fusion weights of the head to score")
+    ap.add_argument("--weights", default="0.25,0.4,0.5,0.6,0.7,0.75,0.9", help="fusion weights of the head to score")
     args = ap.parse_args()
     weights = [float(x) for x in args.weights.split(",") if x]
 
