@@ -2,8 +2,9 @@
 full-resolution crop of its box (hoi_pipeline/category_refinement.py, models/category_head.py).
 
 Reads the dataset's train split (images, K, GT object boxes, categories) and its val split (with
-``extra_frames`` also the train split of ``detector_frames``: frames of other shapes and people from
-another generator seed; validation stays on the dataset's val split), and fits a CategoryHead to crops of the GT boxes, jittered every epoch so that they look like crops of
+``extra_frames`` also the train split of ``detector_frames``: frames of other shapes and people
+from another generator seed; validation stays on the dataset's val split), and fits a
+CategoryHead to crops of the GT boxes, jittered every epoch so that they look like crops of
 detected boxes; keeps the epoch with the best val accuracy. detect fuses its output with the
 detector's categories (``detect.category_fusion``). With ``weights`` set it installs those
 shipped weights instead of training.
