@@ -151,8 +151,8 @@ profiles:
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
-    # 20,000 more frames of other shapes and people (about 66 min to generate), for the detector and
-    # the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
+    # 20,000 more frames of other shapes and people (50-66 min to generate), for the detector, the
+    # category head and the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
     detector_frames: {n_train: 20000, shapes_per_category: 136}
     # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate)
     placement_frames: {n_train: 5000, shapes_per_category: 34}
