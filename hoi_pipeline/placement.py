@@ -293,7 +293,7 @@ def _train_member(model, x, y, xv, yv, cfg: TrainConfig, log) -> tuple[dict, lis
 
 
 def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=None,
-          output_mirror=OFFSET_MIRROR) -> tuple[dict, dict]:
+          output_mirror=OFFSET_MIRROR, state_path=None) -> tuple[dict, dict]:
     """Fit ``cfg.members`` MLPs to (N, 3) targets Y (offsets, m, log dims factors or turns, rad: one
     part of :func:`targets`) from features X (N, D), each from its own seed (``seed * 1000 + i``:
     initialisation, order and dropout), each keeping the epoch with its lowest val error; the
@@ -302,13 +302,17 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=Non
     the model is mirror-equivariant (:func:`build_model`, ``output_mirror``) and the members train
     on the frames and their mirror images (twice the frames an epoch; standardised by the
     statistics of both). Deterministic for a seed on one thread; the global torch RNG is left as
-    it was.
+    it was. With ``state_path`` every finished member is saved there, and a run that finds the
+    file (one killed part-way) keeps the members it holds and trains the rest: each member draws
+    from its own seed only, so the result is the same bytes as a run straight through.
 
     Returns:
         (the ensemble's state_dict, history: per member its validations [{epoch, loss, val}] and
         best epoch; best_val, the ensemble's val error; val_uncorrected, that of the output 0).
     """
     import torch
+
+    from hoi_pipeline import checkpoints
 
     x, y = torch.as_tensor(X, dtype=torch.float32), torch.as_tensor(Y, dtype=torch.float32)
     xv, yv = torch.as_tensor(X_val, dtype=torch.float32), torch.as_tensor(Y_val, dtype=torch.float32)
@@ -320,16 +324,25 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=Non
     model.mean.copy_(x.mean(0))
     model.std.copy_(x.std(0) + 1e-6)
     history = {"members": [], "val_uncorrected": float(yv.norm(dim=1).mean() * 100)}
+    done = (checkpoints.load_train_state(state_path) or {"members": []})["members"]
+    if done:
+        log(f"placement: resuming with {len(done)} of {cfg.members} members trained")
     for i in range(cfg.members):
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed * 1000 + i)  # initialisation, batch order and dropout
-            single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1, mirror, output_mirror)
-            single.mean.copy_(model.mean)
-            single.std.copy_(model.std)
-            state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
-                                                      lambda m, i=i: log(f"placement member {i} {m}"))
-        single.load_state_dict(state)
-        model.members[i].load_state_dict(single.members[0].state_dict())
+        if i < len(done):
+            state, epochs, best_epoch = done[i]["state"], done[i]["epochs"], done[i]["best_epoch"]
+        else:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed * 1000 + i)  # initialisation, batch order and dropout
+                single = build_model(X.shape[1], cfg.hidden, cfg.dropout, 1, mirror, output_mirror)
+                single.mean.copy_(model.mean)
+                single.std.copy_(model.std)
+                state, epochs, best_epoch = _train_member(single, x, y, xv, yv, cfg,
+                                                          lambda m, i=i: log(f"placement member {i} {m}"))
+            state = {k[len("members.0."):]: v for k, v in state.items() if k.startswith("members.0.")}
+            done.append({"state": state, "epochs": epochs, "best_epoch": best_epoch})
+            if state_path is not None:
+                checkpoints.save_train_state(state_path, {"members": done})
+        model.members[i].load_state_dict(state)
         history["members"].append({"epochs": epochs, "best_epoch": best_epoch})
     model.eval()
     with torch.no_grad():

@@ -162,7 +162,8 @@ def run(ctx, p: Params) -> dict:
         ctx.log(f"{part.name}: {members} members")
         got, history[part.name] = placement.train(X[tr], Y[tr, part.cols], X[val], Y[val, part.cols],
                                                   dataclasses.replace(cfg, members=members), p.seed + k, log=ctx.log,
-                                                  mirror=mirror, output_mirror=part.mirror)  # each part seeded apart
+                                                  mirror=mirror, output_mirror=part.mirror,  # each part seeded apart
+                                                  state_path=ctx.scratch_path(f"train_state_{part.name}.pt"))
         state.update({f"parts.{part.name}.{key}": v for key, v in got.items()})
     history["seconds"] = round(time.perf_counter() - t0, 2)
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,

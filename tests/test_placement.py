@@ -119,6 +119,36 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
     np.testing.assert_allclose(pred, np.mean(singles, axis=0), atol=1e-6)
 
 
+def test_a_killed_training_run_keeps_its_finished_members_and_ends_with_the_same_bytes(tmp_path):
+    """Every finished member is saved; a run killed while training member 2 of 3 and started
+    again from that file trains only members 2 and 3 and ends with the weights and history of a
+    run straight through."""
+    import torch
+
+    from tests.interrupt import kill_at
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(2)
+    X = rng.normal(0, 1, (300, 6)).astype(np.float32)
+    Y = (0.1 * np.tanh(X[:, :3])).astype(np.float32)
+    cfg = placement.TrainConfig(hidden=16, epochs=6, eval_every=2, dropout=0.1, members=3)
+
+    def fit(log, state_path=None):
+        return placement.train(X[:250], Y[:250], X[250:], Y[250:], cfg, seed=0, log=log, state_path=state_path)
+
+    straight, straight_hist = fit(lambda m: None)
+    path = tmp_path / "train_state.pt"
+    kill_at(lambda log: fit(log, path), "placement member 1 epoch 4", path)  # member 0 saved
+    logged = []
+    resumed, hist = fit(logged.append, path)
+    assert logged[0] == "placement: resuming with 1 of 3 members trained"
+    assert not any(m.startswith("placement member 0 ") for m in logged)
+    assert hist == straight_hist
+    assert resumed.keys() == straight.keys()
+    for k in straight:
+        assert torch.equal(resumed[k], straight[k]), k
+
+
 def _mirrored(s, perm):
     """The scene mirrored across the body's sagittal plane: S = F M F^T about the body-frame
     origin in the camera frame; rotations R -> S R M stay rotations; the joints trade sides."""
