@@ -8,10 +8,16 @@ test split, mean 3D IoU of the human and object boxes in three tables:
 1. parts: detect's boxes with one part replaced by the GT's - the depth (kept on detect's ray),
    the ray (keeping detect's depth), the whole centre, the dims, the rotation, centre and dims.
    Dims and rotation are swapped as stored; a symmetric object's box may be described by
-   another of its symmetry turns (dims permuted with it), which this ignores.
+   another of its symmetry turns (dims permuted with it), which this ignores. "size": detect's
+   dims scaled so that their geometric mean is the GT's times detect's depth ratio z / z_gt,
+   i.e. the box's apparent size in the image made exact at detect's depth (its proportions
+   kept; unaffected by the axis order).
 2. scale: the GT boxes scaled about the camera centre (centre and dims times s), which is what
    a pure scale error of the whole scene does: the image stays the same. For s = 1.01 ... 1.05,
-   and for s = detect's own depth ratio z / z_gt of each frame and class.
+   and for s = detect's own depth ratio z / z_gt of each frame and class. Then the object's depth
+   split into the scene's scale and the object's depth relative to the human: detect's object box
+   on its own ray at detect's human depth times the GT object / human depth ratio (a perfect
+   relative depth), and at the GT human depth times detect's ratio (a perfect scale).
 3. stature prior: a scene scaled about the camera renders the same image, so depth rests on
    metric sizes the detector has learnt. The reference here is an observer that reads everything
    but the body's stature and takes the training split's median of L (the summed length of the
@@ -64,9 +70,11 @@ def parts_table(gt: dict, det: dict) -> dict:
     for w in WHO:
         (c_gt, d_gt, R_gt), (c, d, R) = gt[w], det[w]
         ray, ray_gt = c / c[:, 2:3], c_gt / c_gt[:, 2:3]
+        size = np.exp(np.log(d_gt).mean(1) - np.log(d).mean(1)) * c[:, 2] / c_gt[:, 2]
         variants = {
             "none": (c, d, R), "depth": (ray * c_gt[:, 2:3], d, R), "ray": (ray_gt * c[:, 2:3], d, R),
-            "centre": (c_gt, d, R), "dims": (c, d_gt, R), "rotation": (c, d, R_gt), "centre+dims": (c_gt, d_gt, R),
+            "centre": (c_gt, d, R), "dims": (c, d_gt, R), "size": (c, d * size[:, None], R), "rotation": (c, d, R_gt),
+            "centre+dims": (c_gt, d_gt, R),
         }
         table[w] = {k: round(mean_iou(gt[w], v), 3) for k, v in variants.items()}
     return table
@@ -87,6 +95,11 @@ def scale_table(gt: dict, det: dict) -> dict:
     table["detect_depth_err_pct_median"] = {w: round(100 * float(np.median(np.abs(ratio[w] - 1))), 2) for w in WHO}
     table["detect_object_over_human_depth_err_pct_median"] = round(
         100 * float(np.median(np.abs(ratio["object"] / ratio["human"] - 1))), 2)
+    (c, d, R), c_human = det["object"], det["human"][0]
+    gt_rel = gt["object"][0][:, 2] / gt["human"][0][:, 2]
+    for name, z in (("object_at_gt_relative_depth", c_human[:, 2] * gt_rel),
+                    ("object_at_gt_scale", gt["human"][0][:, 2] * c[:, 2] / c_human[:, 2])):
+        table[name] = round(mean_iou(gt["object"], (c / c[:, 2:3] * z[:, None], d, R)), 3)
     return table
 
 
