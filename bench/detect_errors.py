@@ -69,15 +69,21 @@ def parts_table(gt: dict, det: dict) -> dict:
     table = {}
     for w in WHO:
         (c_gt, d_gt, R_gt), (c, d, R) = gt[w], det[w]
-        ray, ray_gt = c / c[:, 2:3], c_gt / c_gt[:, 2:3]
+        ray_gt = c_gt / c_gt[:, 2:3]
         size = np.exp(np.log(d_gt).mean(1) - np.log(d).mean(1)) * c[:, 2] / c_gt[:, 2]
         variants = {
-            "none": (c, d, R), "depth": (ray * c_gt[:, 2:3], d, R), "ray": (ray_gt * c[:, 2:3], d, R),
+            "none": (c, d, R), "depth": at_depth((c, d, R), c_gt[:, 2]), "ray": (ray_gt * c[:, 2:3], d, R),
             "centre": (c_gt, d, R), "dims": (c, d_gt, R), "size": (c, d * size[:, None], R), "rotation": (c, d, R_gt),
             "centre+dims": (c_gt, d_gt, R),
         }
         table[w] = {k: round(mean_iou(gt[w], v), 3) for k, v in variants.items()}
     return table
+
+
+def at_depth(box: tuple, z: np.ndarray) -> tuple:
+    """The boxes moved along their own rays (from the camera centre) to depth z (N,), metres."""
+    c, d, R = box
+    return c / c[:, 2:3] * z[:, None], d, R
 
 
 def scaled(box: tuple, s: np.ndarray) -> tuple:
@@ -95,11 +101,11 @@ def scale_table(gt: dict, det: dict) -> dict:
     table["detect_depth_err_pct_median"] = {w: round(100 * float(np.median(np.abs(ratio[w] - 1))), 2) for w in WHO}
     table["detect_object_over_human_depth_err_pct_median"] = round(
         100 * float(np.median(np.abs(ratio["object"] / ratio["human"] - 1))), 2)
-    (c, d, R), c_human = det["object"], det["human"][0]
+    z_object, z_human = det["object"][0][:, 2], det["human"][0][:, 2]
     gt_rel = gt["object"][0][:, 2] / gt["human"][0][:, 2]
-    for name, z in (("object_at_gt_relative_depth", c_human[:, 2] * gt_rel),
-                    ("object_at_gt_scale", gt["human"][0][:, 2] * c[:, 2] / c_human[:, 2])):
-        table[name] = round(mean_iou(gt["object"], (c / c[:, 2:3] * z[:, None], d, R)), 3)
+    for name, z in (("object_at_gt_relative_depth", z_human * gt_rel),
+                    ("object_at_gt_scale", gt["human"][0][:, 2] * z_object / z_human)):
+        table[name] = round(mean_iou(gt["object"], at_depth(det["object"], z)), 3)
     return table
 
 
@@ -115,9 +121,8 @@ def _scale_row(gt: dict, det: dict, log_err: np.ndarray) -> dict:
     s = np.exp(log_err)
     row = {"scale_err_pct_median": round(100 * float(np.median(np.abs(s - 1))), 2)}
     for w in WHO:
-        (c_gt, _, _), (c, d, R) = gt[w], det[w]
         row[f"{w}_iou"] = round(mean_iou(gt[w], scaled(gt[w], s)), 3)
-        row[f"detect_{w}_iou"] = round(mean_iou(gt[w], (c / c[:, 2:3] * (c_gt[:, 2] * s)[:, None], d, R)), 3)
+        row[f"detect_{w}_iou"] = round(mean_iou(gt[w], at_depth(det[w], gt[w][0][:, 2] * s)), 3)
     return row
 
 
