@@ -165,7 +165,7 @@ profiles:
     # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 16 epochs, and
     # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.850 there;
     # bench/category.py, docs/detection.md)
-    train_category: {extra_frames: true, epochs: 16, threads: 2}
+    train_category: {extra_frames: true, epochs: 24, threads: 2}
     detect: {category_fusion: 0.7}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
     # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
