@@ -162,8 +162,8 @@ profiles:
     # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
     train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
     # the category read again from a full-resolution crop of detect's object box and fused with the
-    # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 16 epochs, and
-    # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.850 there;
+    # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 24 epochs, and
+    # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.860 there;
     # bench/category.py, docs/detection.md)
     train_category: {extra_frames: true, epochs: 24, threads: 2}
     detect: {category_fusion: 0.7}
