@@ -72,8 +72,8 @@ class Runner:
         return path if path.is_absolute() else self.pipeline.path.resolve().parent / path
 
     def _stage_params(self, name: str):
-        """The stage's params as its run() sees them: path params resolved (the key keeps the
-        value as written, plus the content hash), so a run from another folder opens the same files."""
+        """The stage's params as its run() sees them: path params resolved (the key holds
+        their content hash, not the name), so a run from another folder opens the same files."""
         p = self.params[name]
         paths = {f.name: str(self._resolve_path(getattr(p, f.name)))
                  for f in dataclasses.fields(p) if is_path(f) and getattr(p, f.name)}
@@ -133,9 +133,12 @@ class Runner:
             value = getattr(p, f.name)
             if not in_key(f, value) or f.name in unused:
                 continue
-            hashed[f.name] = list(value) if isinstance(value, tuple) else value
             if is_path(f) and value:
+                # the file's content, not its name: the same file moved or named another way
+                # (relative, absolute) keeps the key
                 external[f.name] = self._external_hash(name, f.name, value)
+                continue
+            hashed[f.name] = list(value) if isinstance(value, tuple) else value
         return {
             "stage": name,
             "version": spec.module.VERSION,

@@ -78,6 +78,19 @@ def test_external_file_content_enters_the_key(toy):
     assert toy.run(sets=[f"total.extra={extra}"]) == {"source": 0, "double": 0, "total": 1}
 
 
+def test_a_path_param_keys_on_the_content_not_the_name(toy):
+    first = toy.root / "extra.txt"
+    first.write_text("a")
+    toy.run(sets=[f"total.extra={first}"])
+    moved = toy.root / "sub" / "renamed.txt"
+    moved.parent.mkdir()
+    first.rename(moved)
+    assert toy.run(sets=[f"total.extra={moved}"]) == NONE  # moved: the same content, the same key
+    assert toy.run(sets=["total.extra=sub/renamed.txt"]) == NONE  # relative to pipeline.yaml: the same file
+    moved.write_text("b")
+    assert toy.run(sets=["total.extra=sub/renamed.txt"]) == {"source": 0, "double": 0, "total": 1}
+
+
 def test_a_relative_path_param_names_the_same_file_from_any_working_directory(toy, tmp_path, monkeypatch):
     (toy.root / "extra.txt").write_text("beside pipeline.yaml")
     elsewhere = tmp_path / "elsewhere"
