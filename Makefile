@@ -19,9 +19,10 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
 	touch $@
 
-# The whole pipeline on the demo test split with the weights shipped under models/.
+# The whole pipeline on the demo test split with the weights shipped under models/: score and
+# the stages it reads (not encode, which only training the transformer needs).
 demo: install
-	$(HOI) run --profile demo --scheduler processes --workers 2
+	$(HOI) run score --profile demo --scheduler processes --workers 2
 	$(HOI) export score out/demo --format report --profile demo
 	@cat out/demo/report.md
 	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"

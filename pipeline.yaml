@@ -10,11 +10,11 @@ stages:
     outputs: [shapes, train, val, test]
   # More training frames for the detector (the scale it must read from the body improves with
   # data, docs/detection.md) and, optionally, the body regressor: the dataset stage with another
-  # seed, so other shapes and people. Read only when train_detector.extra_frames or
-  # train_human.extra_frames is on; no other stage sees these frames.
+  # seed, so other shapes and people. Read only when train_detector, train_category or
+  # train_human has extra_frames on; no other stage sees these frames.
   detector_frames:
     module: stages.dataset
-    description: Extra synthetic training frames (another seed), read by train_detector and train_human with extra_frames only.
+    description: Extra synthetic training frames (another seed), read by train_detector, train_category and train_human with extra_frames only.
     optional: true
     params: {seed: 1, n_val: 0, n_test: 0}
     outputs: [shapes, train, val, test]
@@ -91,6 +91,7 @@ stages:
   train_placement:
     module: stages.train_placement
     description: Learn the object's offset from detect's box in the reconstructed body's frame (read by decode.placement=learned).
+    optional: true
     inputs: {dataset: placement_frames, detect: placement_detect, human: placement_human}
     outputs: [model.pt]
   train_decoder:

@@ -31,8 +31,9 @@ through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
 
 box_mode is a parameter of this stage only: mesh and score read it from this artifact, so
 ``--set decode.box_mode=predicted`` changes the keys of decode, mesh and score and both modes
-are cached side by side. detect and human are inputs in both modes (simplest graph; with
-box_mode=gt their outputs are not read, but a change of theirs still reruns decode).
+are cached side by side. With box_mode=gt decode reads neither detect nor human, nor
+train_placement (``inputs_used``) and keys on none of the anchor and placement params
+(``params_unused``): a change of theirs leaves GT-box decoding fresh.
 
 Store (data.zarr), N frames of the split, S samples, M = k^3 cells, R voxels per axis:
 
@@ -298,11 +299,11 @@ def learned_placement(ckpt: dict, detect, human) -> dict:
 
 
 def params_unused(p: Params) -> tuple[str, ...]:
-    """anchor_shift moves predicted boxes with anchor=human only: GT-box decoding (and anchor=none)
-    keeps its key whatever it is. The learned placement anchors as it was trained to, so it reads
-    neither anchor nor anchor_shift."""
+    """anchor, anchor_shift and placement move predicted boxes only: GT-box decoding keeps its key
+    whatever they are. anchor_shift applies with anchor=human only. The learned placement anchors
+    as it was trained to, so it reads neither anchor nor anchor_shift."""
     if p.box_mode == "gt":
-        return ("anchor_shift", "placement")
+        return ("anchor", "anchor_shift", "placement")
     if p.placement == "learned":
         return ("anchor", "anchor_shift")
     return ("anchor_shift",) if p.anchor != "human" else ()

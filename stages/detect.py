@@ -50,7 +50,6 @@ VERSION = 3  # 2: human/flip_spread_deg; 3: object/dims_per_class, dims from the
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = 0
     flip_test: bool = param(True, help="average the predictions of the image and of its mirror image, mirrored back (2x cost)")
     category_fusion: float = param(0.0, omit_default=True, help="weight a of train_category's crop head in the fused "
                                    "categories, softmax(a log p_head + (1 - a) log p_detector); 0: the detector's alone")

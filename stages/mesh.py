@@ -57,7 +57,6 @@ TRAIN_SPLIT = 0
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = 0
     level: float = param(0.0, help="iso-level of the marching cubes, normalised units (0 = the surface)")
     clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
     select: str = param("consensus", help="the sample scored: consensus (agrees most with the others) | likely")

@@ -132,6 +132,12 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
     return d.subset(keep), int(n - len(keep))
 
 
+def inputs_used(p: Params) -> tuple[str, ...]:
+    """encode's codes are read only to train: installing shipped weights checks them against the
+    PVQ-VAE and the dataset, so `make demo` does not encode its shapes."""
+    return ("dataset", "train_pvqvae") if p.weights else ("dataset", "encode", "train_pvqvae")
+
+
 def run(ctx, p: Params) -> dict:
     import time
 
@@ -148,10 +154,6 @@ def run(ctx, p: Params) -> dict:
     n_codes, cells = int(pv["config"]["n_codes"]), int(pv["config"]["cells"])
     padding = float(pv["data"]["padding"])
     data = ctx.input("dataset")
-    enc = ctx.input("encode")
-    codes = np.asarray(enc["codes"][:])
-    if codes.shape[1:] != (cells,) * 3:
-        raise MissingInputError(f"train_decoder: encode's codes are {codes.shape[1:]}, the PVQ-VAE has k={cells}")
     n_joints = int(data["train/human_joints"].shape[1]) if "train/human_joints" in data else \
         int(data["test/human_joints"].shape[1])
     path = ctx.output_path(CHECKPOINT)
@@ -167,6 +169,9 @@ def run(ctx, p: Params) -> dict:
         return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
                 "best_val_ce": ckpt["data"].get("best_val_ce"), "order": ckpt["data"].get("order")}
 
+    codes = np.asarray(ctx.input("encode")["codes"][:])
+    if codes.shape[1:] != (cells,) * 3:
+        raise MissingInputError(f"train_decoder: encode's codes are {codes.shape[1:]}, the PVQ-VAE has k={cells}")
     size = (p.input_width, p.input_height)
     train, dropped_train = load_split(data, codes, "train", size)
     val, dropped_val = load_split(data, codes, "val", size)

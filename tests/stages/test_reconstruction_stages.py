@@ -197,6 +197,7 @@ def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scor
     assert d.attrs["anchor_shift"] == 0.5
     # read with predicted boxes only: the GT-box decoding keeps its key (params_unused)
     assert _key(tiny, "decode", sets=["decode.anchor_shift=0.5"]) == _key(tiny, "decode")
+    assert _key(tiny, "decode", sets=["decode.anchor=none"]) == _key(tiny, "decode")
     assert _key(tiny, "decode", sets=sets + ["decode.anchor=none"]) == \
         _key(tiny, "decode", sets=PREDICTED + ["decode.anchor=none"])
     assert _key(tiny, "decode", sets=sets) != _key(tiny, "decode", sets=PREDICTED)
@@ -601,10 +602,14 @@ def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, s
     sets = [f"{stage}.weights={shipped / stage}.pt" for stage in TRAINED] + PREDICTED
     tiny.logs.clear()
     tiny.run("score", sets=sets)
-    for stage in TRAINED:
-        assert any(line.startswith(f"{stage}: running") for line in tiny.logs)  # installed
-    for stage in ("encode", "detect", "human", "decode", "mesh", "score"):
+    runner = tiny.runner(sets=sets)
+    for stage in TRAINED:  # installed, now or by an earlier test with the same file (the key is its content)
+        state, _ = runner.artifact(stage)
+        assert "installed" in runner.store.manifest(stage, state.key)["summary"], stage
+        assert state.key != _key(tiny, stage)
+    for stage in ("detect", "human", "decode", "mesh", "score"):
         assert any(line.startswith(f"{stage}: fresh") for line in tiny.logs), stage
+    assert not any(line.startswith("encode:") for line in tiny.logs)  # installing the transformer reads no codes
     res = CliRunner().invoke(app, ["export", "train_human", str(shipped), "--format", "ply", "--profile", "tiny",
                                    "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
     assert res.exit_code == 1 and "unknown export format 'ply'" in res.output
