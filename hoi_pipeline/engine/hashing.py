@@ -29,13 +29,33 @@ def sha256_file(path: Path) -> str:
 
 
 def _files_under(root: Path, exclude: Iterable[str]) -> list[Path]:
+    """The files under root as relative paths, sorted. Symlinked folders are followed (large
+    datasets are often linked in), each real folder once, so a link cycle ends."""
     excluded = set(exclude)
-    files = []
-    for dirpath, dirnames, filenames in os.walk(root):
+    files, seen = [], set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
         rel_dir = Path(dirpath).relative_to(root)
         dirnames[:] = sorted(d for d in dirnames if (rel_dir / d).as_posix() not in excluded)
         files.extend(rel_dir / n for n in sorted(filenames) if (rel_dir / n).as_posix() not in excluded)
     return sorted(files, key=lambda p: p.as_posix())
+
+
+def stat_fingerprint(path: Path, exclude: Iterable[str] = ()) -> str:
+    """sha256 of a folder's sorted (relative path, size, mtime) list: reads no file, so it is
+    cheap for an artifact of many gigabytes, and any write, truncation, addition or deletion
+    changes it. A copy that does not keep mtimes changes it too: callers fall back to
+    :func:`sha256_tree` to tell a copy from a change."""
+    root = Path(path)
+    rows = []
+    for rel in _files_under(root, exclude):
+        st = os.stat(root / rel)
+        rows.append([rel.as_posix(), st.st_size, st.st_mtime_ns])
+    return sha256_json(rows)
 
 
 def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Path], str] = sha256_file) -> str:

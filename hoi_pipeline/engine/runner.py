@@ -216,8 +216,10 @@ class Runner:
                 self.log(f"{name}: produced meanwhile by another run, skipped")
                 self.store.set_current(name, st.key)
                 return
-            workdir = self.store.open_partial(name, st.key)
             used = self.used_inputs(name)
+            for i in used:  # a damaged input must not be read as if it were complete
+                self.store.verify(spec.source(i), keys[spec.source(i)])
+            workdir = self.store.open_partial(name, st.key)
             inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
@@ -249,10 +251,14 @@ class Runner:
             self.log(f"{name}: done in {seconds:.1f} s (key {st.key[:12]})")
 
     def artifact(self, name: str) -> tuple[StageState, Path | None]:
-        """The state of ``name`` and its artifact folder if fresh (for inspect/export)."""
+        """The state of ``name`` and its artifact folder if fresh (for inspect/export), verified
+        against its manifest (ArtifactStore.verify)."""
         states = {s.name: s for s in self.plan([name])}
         st = states[name]
-        return st, (self.store.artifact_dir(name, st.key) if st.status == FRESH else None)
+        if st.status != FRESH:
+            return st, None
+        self.store.verify(name, st.key)
+        return st, self.store.artifact_dir(name, st.key)
 
 
 def _output_exists(workdir: Path, output: str) -> bool:

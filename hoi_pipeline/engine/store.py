@@ -2,7 +2,8 @@
 
     <root>/<stage>/<key[:16]>/            a complete artifact (exists only after an atomic rename)
         data.zarr/                        arrays (zarr v3)
-        manifest.json                     key, params, inputs, summary, timings, versions
+        manifest.json                     key, params, inputs, summary, timings, versions, the
+                                          content hash and stat fingerprint of the other files
         ...                               other files a stage writes (checkpoints, reports)
     <root>/<stage>/.partial-<key[:16]>/   work in progress; kept after a crash so a rerun resumes
         .chunks/                          per-chunk completion markers of ctx.map
@@ -25,8 +26,8 @@ import uuid
 from pathlib import Path
 from typing import Iterator
 
-from .errors import LockedError
-from .hashing import sha256_tree
+from .errors import LockedError, MissingInputError
+from .hashing import sha256_tree, stat_fingerprint
 
 MANIFEST = "manifest.json"
 CHUNKS = ".chunks"
@@ -85,10 +86,40 @@ class ArtifactStore:
         """Hash of an artifact's files, leaving out the manifest (which records it) and markers."""
         return sha256_tree(folder, exclude=(MANIFEST, CHUNKS))
 
+    def verify(self, stage: str, key: str) -> None:
+        """Check that a complete artifact's files are still those its manifest recorded.
+
+        The fast test compares the stat fingerprint (paths, sizes, mtimes; no file read). Only
+        when that differs (an edit, a truncation, a deleted chunk, or a copy that lost the
+        mtimes) are the files hashed again: the same content hash means a copy, and the new
+        fingerprint is recorded; another one means the artifact was damaged.
+
+        Raises:
+            MissingInputError: naming the artifact and the command that rebuilds it.
+        """
+        folder = self.artifact_dir(stage, key)
+        manifest = self.manifest(stage, key)
+        if manifest is None:
+            raise MissingInputError(f"{stage}: no complete artifact {folder} (run `hoi run {stage}`)")
+        fingerprint = stat_fingerprint(folder, exclude=(MANIFEST, CHUNKS))
+        if manifest.get("stat_fingerprint") == fingerprint:
+            return
+        if self.content_hash(folder) != manifest.get("content_hash"):
+            raise MissingInputError(
+                f"{stage}: the artifact {folder} changed on disk after it was made (a file in it was edited, "
+                f"truncated, added or deleted: its content no longer matches its manifest); rebuild it with "
+                f"`hoi run {stage} --force` and the same profile and --set options")
+        # the temporary file goes beside the folder, not into it, where a concurrent verify would count it
+        tmp = folder.parent / f".{folder.name}.{MANIFEST}.{uuid.uuid4().hex[:8]}.tmp"
+        tmp.write_text(json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, folder / MANIFEST)
+
     def commit(self, stage: str, key: str, manifest: dict) -> Path:
-        """Write the manifest and atomically move the partial folder into place."""
+        """Write the manifest (with the files' stat fingerprint, for :meth:`verify`) and
+        atomically move the partial folder into place."""
         partial = self.partial_dir(stage, key)
         shutil.rmtree(partial / CHUNKS, ignore_errors=True)
+        manifest = {**manifest, "stat_fingerprint": stat_fingerprint(partial, exclude=(MANIFEST, CHUNKS))}
         self._write_atomic(partial / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         final = self.artifact_dir(stage, key)
         if final.exists():  # a forced rerun replaces the old artifact

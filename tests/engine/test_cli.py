@@ -63,7 +63,10 @@ def test_missing_upstream_data_is_reported(toy):
     # the artifact's files changed under the runner: double's rerun must fail clearly, not crash
     result = invoke(toy, "run", "double", "--force")
     assert result.exit_code != 0
-    assert "input 'source' has no data at" in result.stderr
+    assert "source: the artifact" in result.stderr and "changed on disk" in result.stderr
+    assert "hoi run source --force" in result.stderr and "Traceback" not in result.stderr
+    shown = invoke(toy, "inspect", "source")
+    assert shown.exit_code != 0 and "changed on disk" in shown.stderr
 
 
 def test_run_status_inspect_clean_roundtrip(toy):

@@ -1,6 +1,7 @@
 """What reruns and what does not, as "did run / didn't run" tables over a toy pipeline."""
 
 import json
+import os
 import shutil
 
 import pytest
@@ -76,6 +77,40 @@ def test_external_file_content_enters_the_key(toy):
     assert toy.run(sets=[f"total.extra={extra}"]) == NONE
     extra.write_text("b")
     assert toy.run(sets=[f"total.extra={extra}"]) == {"source": 0, "double": 0, "total": 1}
+
+
+def _files(folder):
+    return sorted(f for f in folder.rglob("*") if f.is_file() and f.name != "manifest.json")
+
+
+@pytest.mark.parametrize("damage", ["truncate", "delete", "rewrite"])
+def test_a_damaged_upstream_artifact_is_refused_before_a_stage_reads_it(toy, damage):
+    toy.run()
+    key = toy.runner().plan()[0].key
+    chunk = max(_files(toy.cache / "source" / key[:16]), key=lambda f: f.stat().st_size)
+    if damage == "truncate":
+        chunk.write_bytes(chunk.read_bytes()[:5])
+    elif damage == "delete":
+        chunk.unlink()  # zarr would read the fill value in its place, silently
+    else:
+        chunk.write_bytes(bytes(reversed(chunk.read_bytes())))  # same size, other bytes
+    with pytest.raises(MissingInputError, match=r"source: the artifact .* changed on disk .* `hoi run source --force`"):
+        toy.run("double", force=["double"])
+    assert toy.run("source", force=["source"]) == {"source": 1, "double": 0, "total": 0}
+    assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}  # rebuilt: read again
+
+
+def test_a_copy_that_lost_the_mtimes_is_not_taken_for_damage(toy):
+    toy.run()
+    key = toy.runner().plan()[0].key
+    folder = toy.cache / "source" / key[:16]
+    before = json.loads((folder / "manifest.json").read_text())["stat_fingerprint"]
+    for f in _files(folder):
+        os.utime(f, ns=(1, 1))  # what `cp -r` without -p does to every file
+    assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}
+    after = json.loads((folder / "manifest.json").read_text())
+    assert after["stat_fingerprint"] != before  # the content hash matched: the new stat is recorded
+    assert sorted(p.name for p in folder.parent.iterdir() if p.name.endswith(".tmp")) == []
 
 
 def test_a_path_param_keys_on_the_content_not_the_name(toy):
@@ -165,6 +200,21 @@ def test_external_folder_hash_is_memoised_and_tracks_edits(toy, monkeypatch):
     (folder / "b.bin").write_bytes(b"3" * 101)
     assert toy.run(sets=sets) == {"source": 0, "double": 0, "total": 1}
     assert reads == ["b.bin"]
+
+
+def test_an_external_folder_keys_on_the_files_behind_its_symlinked_folders(toy, tmp_path):
+    data = tmp_path / "elsewhere" / "sequences"
+    data.mkdir(parents=True)
+    (data / "frame.jpg").write_bytes(b"1")
+    root = toy.root / "root"
+    root.mkdir()
+    (root / "sequences").symlink_to(data)  # large datasets are often linked in
+    (data / "loop").symlink_to(root)  # a link cycle must end
+    sets = [f"total.extra={root}"]
+    toy.run(sets=sets)
+    assert toy.run(sets=sets) == NONE
+    (data / "frame.jpg").write_bytes(b"2")
+    assert toy.run(sets=sets) == {"source": 0, "double": 0, "total": 1}
 
 
 PICK = """
