@@ -361,7 +361,7 @@ def read_intrinsics(root) -> tuple[np.ndarray, tuple[int, int]]:
         native_size = (int(color.get("width", BEHAVE_IMAGE_SIZE[0])), int(color.get("height", BEHAVE_IMAGE_SIZE[1])))
     except (KeyError, TypeError, ValueError, AttributeError) as error:
         raise BehaveFormatError(f"{path}: expected 'color' with numbers fx, fy, cx, cy ({error!r})") from None
-    return K, native_size
+    return _finite(path, "'color' fx, fy, cx, cy", K), native_size
 
 
 def read_world_to_camera(root, date: str) -> tuple[np.ndarray, np.ndarray]:
@@ -379,6 +379,7 @@ def read_world_to_camera(root, date: str) -> tuple[np.ndarray, np.ndarray]:
         translation = np.asarray(config["translation"], dtype=np.float64).reshape(3)
     except (KeyError, TypeError, ValueError) as error:
         raise BehaveFormatError(f"{path}: expected 'rotation' (9) and 'translation' (3) ({error!r})") from None
+    _finite(path, "'rotation' and 'translation'", np.concatenate([rotation.ravel(), translation]))
     if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4):
         raise BehaveFormatError(f"{path}: 'rotation' is not a rotation matrix")
     return rotation.T, -rotation.T @ translation
@@ -404,6 +405,7 @@ def read_object_fit(path) -> tuple[np.ndarray, np.ndarray]:
         trans = np.asarray(fit["trans"], dtype=np.float64).reshape(3)
     except (KeyError, TypeError, ValueError, IndexError) as error:
         raise BehaveFormatError(f"{path}: expected 'angle' (3) and 'trans' (3) ({error!r})") from None
+    _finite(path, "'angle' and 'trans'", np.concatenate([angle, trans]))
     return axis_angle_to_matrix(angle), trans
 
 
@@ -523,6 +525,7 @@ def _read_keypoints(path: Path, native_size: tuple[int, int], size: tuple[int, i
         joints = np.asarray(data["body_joints"], dtype=np.float64).reshape(25, 3)[list(BODY25_TO_COCO23)]
     except (KeyError, TypeError, ValueError) as error:
         raise BehaveFormatError(f"{path}: expected 'body_joints' with 25 x 3 numbers (BODY_25) ({error!r})") from None
+    _finite(path, "'body_joints'", joints)
     scale = np.array(size, dtype=np.float64) / np.array(native_size, dtype=np.float64)
     # Pixel centres map as u -> s (u + 0.5) - 0.5 under a resize (geometry/camera.py).
     return scale * (joints[:, :2] + 0.5) - 0.5, joints[:, 2]
@@ -580,7 +583,16 @@ def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise BehaveFormatError(f"{path}: not a readable mesh ({error!r})") from None
     if len(mesh.vertices) == 0:
         raise BehaveFormatError(f"{path}: mesh has no vertices")
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    vertices = _finite(path, "vertex coordinates", np.asarray(mesh.vertices, dtype=np.float64))
+    return vertices, np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _finite(path: Path, what: str, values: np.ndarray) -> np.ndarray:
+    """values, or BehaveFormatError naming the file if any is NaN or infinite."""
+    bad = int(np.count_nonzero(~np.isfinite(values)))
+    if bad:
+        raise BehaveFormatError(f"{path}: {what}: {bad} non-finite value(s)")
+    return values
 
 
 def _read_image(path: Path, flags: int) -> np.ndarray:

@@ -95,16 +95,24 @@ def load_mesh(path: Path) -> trimesh.Trimesh:
     Raises UnusableMeshError naming the file when it holds no usable triangle geometry, and
     whatever the format's parser raises when the file is broken.
     """
-    # Materials and textures are not needed for shape and are often missing in corpora.
-    loaded = trimesh.load(path, skip_materials=True)
+    # Materials and textures are not needed for shape and are often missing in corpora. Loaded
+    # unprocessed: trimesh's processing drops non-finite vertices with their faces, which would
+    # let a corrupt file through as a mesh with holes; it runs after the check.
+    loaded = trimesh.load(path, skip_materials=True, process=False)
     if isinstance(loaded, trimesh.Scene):
-        if not any(isinstance(g, trimesh.Trimesh) for g in loaded.geometry.values()):
+        meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
+        if not meshes:
             raise UnusableMeshError(f"{path}: no triangle geometry")
+        if not all(np.isfinite(g.vertices).all() for g in meshes):
+            raise UnusableMeshError(f"{path}: non-finite vertex coordinates")
         loaded = loaded.to_mesh()
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise UnusableMeshError(f"{path}: no triangles")
     if not np.isfinite(loaded.vertices).all():
         raise UnusableMeshError(f"{path}: non-finite vertex coordinates")
+    loaded.process()  # merge duplicate vertices, drop degenerate faces: what trimesh.load did before
+    if len(loaded.faces) == 0:
+        raise UnusableMeshError(f"{path}: no triangles")
     if float(loaded.extents.max()) <= 0.0:
         raise UnusableMeshError(f"{path}: all vertices coincide")
     return loaded

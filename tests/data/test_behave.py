@@ -467,6 +467,38 @@ def test_corrupt_frame_file_is_named(local_frame, relative, content, message):
         behave.read_frame(root, ref, size=(W, H))
 
 
+def _nan_in_mesh(path):
+    mesh = trimesh.load(path, process=False, force="mesh")
+    vertices = np.array(mesh.vertices)
+    vertices[0] = np.nan
+    trimesh.Trimesh(vertices, mesh.faces, process=False).export(path)
+
+
+def _nan_in_fit(path):
+    fit = pickle.loads(path.read_bytes())
+    fit["angle"] = [float("nan"), 0.0, 0.0]
+    path.write_bytes(pickle.dumps(fit))
+
+
+def _nan_in_calibration(path):
+    path.write_text(json.dumps({"color": dict(NATIVE_K, fx=float("nan"))}))  # json writes NaN
+
+
+@pytest.mark.parametrize("where, damage, what", [
+    ("frame", ("person/fit02/person_fit.ply", _nan_in_mesh), "vertex coordinates"),
+    ("frame", ("boxlarge/fit01/boxlarge_fit.pkl", _nan_in_fit), "'angle' and 'trans'"),
+    ("root", ("objects/boxlarge/boxlarge_f1000.ply", _nan_in_mesh), "vertex coordinates"),
+    ("root", ("calibs/intrinsics/1/calibration.json", _nan_in_calibration), "'color' fx, fy, cx, cy"),
+])
+def test_non_finite_values_in_a_file_are_refused_naming_it(local_frame, where, damage, what):
+    root, ref = local_frame
+    relative, write = damage
+    path = (ref.folder(root) if where == "frame" else root) / relative
+    write(path)
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: {what}: ") + r"\d+ non-finite value"):
+        behave.read_frame(root, ref, size=(W, H))
+
+
 def test_bad_calibration_and_depth_formats_are_named(local_frame):
     root, ref = local_frame
     depth = ref.folder(root) / "k1.depth.png"

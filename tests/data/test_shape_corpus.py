@@ -100,6 +100,23 @@ def shapenet_root(tmp_path):
     return root
 
 
+def test_a_mesh_with_one_non_finite_vertex_is_refused_not_read_with_holes(tmp_path):
+    from hoi_pipeline.data.shape_corpus import UnusableMeshError, load_mesh
+
+    box = _box([0.5, 0.4, 0.3])
+    lines = [f"v {x} {y} {z}" for x, y, z in box.vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in box.faces]
+    lines[0] = "v nan nan nan"  # trimesh's processing would drop it and its faces: a box with holes
+    path = tmp_path / "chair" / "corrupt.obj"
+    path.parent.mkdir()
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UnusableMeshError, match=r"corrupt.obj: non-finite vertex coordinates"):
+        load_mesh(path)
+    good = tmp_path / "chair" / "good.obj"
+    box.export(good)
+    mesh = load_mesh(good)
+    assert len(mesh.vertices) == 8 and len(mesh.faces) == 12 and mesh.is_watertight  # processed as before
+
+
 def test_shapenet_layout_is_read_rotated_and_scaled_to_a_real_size(shapenet_root):
     with pytest.warns(SkippedShapeWarning) as record:
         shapes = list(iter_shapenet(shapenet_root))
