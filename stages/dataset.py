@@ -42,7 +42,7 @@ class Params:
     chunk_size: int = param(8, hashed=False, help="frames per task")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     if p.source not in SOURCES:
         raise ConfigError(f"dataset.source: '{p.source}' is not one of {', '.join(SOURCES)}")
     if p.source == "behave" and not p.root:
@@ -56,7 +56,7 @@ def _check(p: Params) -> None:
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline.data.schema import SPLITS
 
-    _check(p)
+    check(p)
     size = (p.image_width, p.image_height)
     counts = {"train": p.n_train, "val": p.n_val, "test": p.n_test}
     if p.source == "behave":

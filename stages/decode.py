@@ -106,7 +106,7 @@ class Params:
     threads: int = param(0, hashed=False, help="torch CPU threads per worker (0 = torch's default)")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     from hoi_pipeline.data.schema import SPLITS
 
     if p.split not in SPLITS:
@@ -327,7 +327,7 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.detection import resize_images
 
-    _check(p)
+    check(p)
     tf_path = ctx.input_dir("train_decoder") / "model.pt"
     pv_path = ctx.input_dir("train_pvqvae") / "pvqvae.pt"
     tf_ckpt = checkpoints.load_checkpoint(tf_path, "HOICodeModel")

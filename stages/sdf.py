@@ -45,7 +45,7 @@ class Params:
     chunk_size: int = param(16, hashed=False, help="shapes per task")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     if p.resolution < 8 or p.resolution % 8:
         raise ConfigError(f"sdf.resolution: {p.resolution} is not a positive multiple of 8")
     if p.padding < 1.0:
@@ -79,7 +79,7 @@ def run(ctx, p: Params) -> dict:
 
     import numpy as np
 
-    _check(p)
+    check(p)
     shapes = ctx.input("dataset")["shapes"]
     verts = np.asarray(shapes["vertices"][:])
     faces = np.asarray(shapes["faces"][:])

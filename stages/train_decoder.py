@@ -83,7 +83,7 @@ class Params:
     log_every: int = param(100, hashed=False, help="steps between progress lines")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     from hoi_pipeline.conditioning import ORDERS
 
     if p.order not in ORDERS:
@@ -147,7 +147,7 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints, training_decoder as lib
     from hoi_pipeline.data.categories import CATEGORIES
 
-    _check(p)
+    check(p)
     if p.threads:
         torch.set_num_threads(p.threads)
     pv = checkpoints.load_checkpoint(ctx.input_dir("train_pvqvae") / "pvqvae.pt", "PVQVAE")

@@ -70,7 +70,7 @@ class Params:
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     if p.stem_stride not in (2, 4):
         raise ConfigError(f"train_detector.stem_stride: {p.stem_stride} is not 2 or 4")
     if p.out_stride not in (2 * p.stem_stride, 4 * p.stem_stride):
@@ -119,7 +119,7 @@ def run(ctx, p: Params) -> dict:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
         return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
                 "val": ckpt["history"].get("best_val"), "config": ckpt["config"]}
-    _check(p)
+    check(p)
     import torch
 
     from hoi_pipeline import detection

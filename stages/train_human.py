@@ -75,7 +75,7 @@ class Params:
                          "machine 2 threads made a step 13x slower than 1")
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     if p.crop_source not in CROP_SOURCES:
         raise ConfigError(f"train_human.crop_source: '{p.crop_source}' is not one of {', '.join(CROP_SOURCES)}")
     if p.stem_stride not in (2, 4) or p.input_size % (8 * p.stem_stride):
@@ -126,7 +126,7 @@ def run(ctx, p: Params) -> dict:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
         return {"installed": p.weights, "best_step": ckpt["history"].get("best_step"),
                 "val_mpjpe_cm": ckpt["history"].get("best_val"), "config": ckpt["config"]}
-    _check(p)
+    check(p)
     import numpy as np
     import torch
 

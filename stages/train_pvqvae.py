@@ -97,7 +97,7 @@ def train_config(p: Params, model_cfg):
                        seed=p.seed)
 
 
-def _check(p: Params) -> None:
+def check(p: Params) -> None:
     if p.steps < 1 or p.batch_size < 1 or p.points_per_shape < 1:
         raise ConfigError("train_pvqvae: steps, batch_size and points_per_shape must be >= 1")
     if p.n_codes < 2 or p.code_dim < 1:
@@ -119,7 +119,7 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline import checkpoints, shape_prior
 
-    _check(p)
+    check(p)
     if p.threads:
         torch.set_num_threads(p.threads)
     g = ctx.input("sdf")

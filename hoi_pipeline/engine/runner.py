@@ -180,6 +180,7 @@ class Runner:
         forced = set(force)
         if dry_run:
             states = self.plan(names)
+            self._check_params(states, forced)
             for st in states:
                 verb = "fresh, would skip" if st.status == FRESH and st.name not in forced else "would run"
                 why = "forced" if st.name in forced else st.reason
@@ -188,6 +189,7 @@ class Runner:
         for name in names:  # a missing external file fails before anything runs
             spec = self.pipeline.stages[name]
             self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
+        self._check_params(self.plan(names), forced)  # and so does a param out of range
         hashes: dict[str, str] = {}
         keys: dict[str, str] = {}
         done = []
@@ -208,6 +210,16 @@ class Runner:
         finally:
             self.executor.close()
         return done
+
+    def _check_params(self, states: list[StageState], forced: set[str]) -> None:
+        """Run each stage's ``check(params)`` (a ConfigError for a value out of range) for the
+        stages that will run, before the first of them does. Fresh stages are not checked: a
+        no-op run imports no stage's dependencies."""
+        for st in states:
+            if st.status != FRESH or st.name in forced:
+                check = getattr(self.pipeline.stages[st.name].module, "check", None)
+                if check is not None:
+                    check(self.params[st.name])
 
     def _execute(self, name: str, st: StageState, hashes: dict[str, str], keys: dict[str, str], force: bool) -> None:
         spec = self.pipeline.stages[name]

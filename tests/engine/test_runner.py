@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from hoi_pipeline.engine.errors import MissingInputError, PipelineError, StageFailed
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError, PipelineError, StageFailed
 from tests.engine.toy_stages import count
 
 ALL = {"source": 1, "double": 1, "total": 1}
@@ -111,6 +111,16 @@ def test_a_copy_that_lost_the_mtimes_is_not_taken_for_damage(toy):
     after = json.loads((folder / "manifest.json").read_text())
     assert after["stat_fingerprint"] != before  # the content hash matched: the new stat is recorded
     assert sorted(p.name for p in folder.parent.iterdir() if p.name.endswith(".tmp")) == []
+
+
+def test_a_param_out_of_range_fails_before_any_stage_runs(toy):
+    with pytest.raises(ConfigError, match="double.factor: -1.0 must be > 0"):
+        toy.run(sets=["double.factor=-1"])
+    assert not (toy.cache / "source").exists()  # source would have run first
+    with pytest.raises(ConfigError, match="double.factor: -1.0 must be > 0"):
+        toy.runner(sets=["double.factor=-1"]).run(dry_run=True)
+    toy.run()
+    assert toy.run(sets=["double.offset=1.0"]) == {"source": 0, "double": 1, "total": 1}  # checked, valid
 
 
 def test_a_path_param_keys_on_the_content_not_the_name(toy):

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hoi_pipeline.engine.errors import ConfigError
 from hoi_pipeline.engine.params import param
 from tests.engine.toy_stages import _count
 
@@ -14,6 +15,11 @@ VERSION = 1
 class Params:
     factor: float = 2.0
     offset: float = param(0.0, omit_default=True, help="added to every value; out of the key at 0")
+
+
+def check(p: Params) -> None:
+    if p.factor <= 0:
+        raise ConfigError(f"double.factor: {p.factor} must be > 0")
 
 
 def times(x: float, factor: float, offset: float) -> float:
