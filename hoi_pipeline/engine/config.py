@@ -118,6 +118,7 @@ def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | N
             raise ConfigError(f"{path}: stage '{name}' has unknown key(s) {sorted(bad)}; valid: {sorted(_STAGE_KEYS)}")
         if "module" not in body:
             raise ConfigError(f"{path}: stage '{name}' names no module")
+        _check_field_types(path, name, body)
         raw_inputs = body.get("inputs") or ()
         sources = dict(raw_inputs) if isinstance(raw_inputs, dict) else {i: i for i in raw_inputs}
         optional = body.get("optional", False)
@@ -153,6 +154,29 @@ def load_pipeline(path: str | Path = "pipeline.yaml", cache_root: str | Path | N
     if not root.is_absolute():
         root = path.resolve().parent / root
     return Pipeline(path=path, cache_root=root, stages=stages, profiles=profiles)
+
+
+def _names(value: Any) -> bool:
+    return isinstance(value, list) and all(isinstance(v, str) for v in value)
+
+
+def _check_field_types(path: Path, name: str, body: dict) -> None:
+    """A stage entry's fields have the types load_pipeline reads them as (else one ConfigError
+    naming the file, the stage and the key, not a TypeError from deep inside)."""
+    inputs = body.get("inputs")
+    expected = {
+        "module": (isinstance(body["module"], str), "a module name"),
+        "description": (isinstance(body.get("description", ""), str), "a string"),
+        "inputs": (inputs is None or _names(inputs) or (isinstance(inputs, dict) and all(
+            isinstance(k, str) and isinstance(v, str) for k, v in inputs.items())),
+            "a list of stage names or a mapping of input name -> stage"),
+        "outputs": (body.get("outputs") is None or _names(body["outputs"]), "a list of names"),
+        "params": (body.get("params") is None or isinstance(body["params"], dict), "a mapping of param -> value"),
+        "params_from": (body.get("params_from") is None or isinstance(body["params_from"], str), "a stage name"),
+    }
+    for key, (ok, what) in expected.items():
+        if key in body and not ok:
+            raise ConfigError(f"{path}: stage '{name}': {key} must be {what}, got {body[key]!r}")
 
 
 def _type_name(tp: Any) -> str:
@@ -227,8 +251,14 @@ def _profile_chain(pipeline: Pipeline, name: str) -> list[dict]:
         if name not in pipeline.profiles:
             raise ConfigError(f"unknown profile '{name}'; valid profiles: {', '.join(pipeline.profiles) or '(none)'}")
         seen.add(name)
-        body = dict(pipeline.profiles[name] or {})
-        name = body.pop("extends", None)
+        body = pipeline.profiles[name] or {}
+        if not isinstance(body, dict):
+            raise ConfigError(f"{pipeline.path}: profile '{name}' must be a mapping of stage -> params, got {body!r}")
+        body = dict(body)
+        child, name = name, body.pop("extends", None)
+        if name is not None and name not in pipeline.profiles:
+            raise ConfigError(f"{pipeline.path}: profile '{child}' extends unknown profile '{name}'; valid profiles: "
+                              f"{', '.join(pipeline.profiles)}")
         chain.append(body)
     return chain[::-1]
 
@@ -270,6 +300,7 @@ def resolve_params(
                     raise ConfigError(
                         f"{src}: unknown parameter '{name}.{key}'; valid for {name}: {', '.join(spec.param_names)}"
                     )
-                values[key] = coerce(value, hints[key], f"{name}.{key}")
+                where = f"{name}.{key}" if src == "--set" else f"{src}: {name}.{key}"
+                values[key] = coerce(value, hints[key], where)
         resolved[name] = cls(**values)
     return resolved

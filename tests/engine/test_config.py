@@ -51,6 +51,32 @@ def test_bad_pipeline_files(tmp_path):
         load_pipeline(tmp_path / "nope.yaml")
 
 
+@pytest.mark.parametrize("entry, message", [
+    ("    module: 3\n", "stage 'a': module must be a module name, got 3"),
+    ("    module: x\n    params: 3\n", "stage 'a': params must be a mapping of param -> value, got 3"),
+    ("    module: x\n    params: [seed, 1]\n", "stage 'a': params must be a mapping"),
+    ("    module: x\n    inputs: 3\n", "stage 'a': inputs must be a list of stage names or a mapping"),
+    ("    module: x\n    inputs: sdf\n", "stage 'a': inputs must be a list of stage names or a mapping"),
+    ("    module: x\n    outputs: 5\n", "stage 'a': outputs must be a list of names, got 5"),
+])
+def test_badly_typed_stage_fields_name_the_stage_and_key(tmp_path, entry, message):
+    bad = tmp_path / "pipeline.yaml"
+    bad.write_text("stages:\n  a:\n" + entry)
+    with pytest.raises(ConfigError, match=message):
+        load_pipeline(bad)
+
+
+@pytest.mark.parametrize("profile, message", [
+    ("  odd: 3\n", "profile 'odd' must be a mapping of stage -> params, got 3"),
+    ("  odd: {extends: nosuch}\n", "profile 'odd' extends unknown profile 'nosuch'"),
+    ("  odd: {source: {n: sixteen}}\n", "profile 'odd': source.n: expected int, got 'sixteen'"),
+])
+def test_badly_typed_profiles_name_the_profile(toy, profile, message):
+    toy.yaml.write_text(toy.yaml.read_text() + profile)
+    with pytest.raises(ConfigError, match=message):
+        resolve_params(load_pipeline(toy.yaml), profile="odd")
+
+
 def test_profile_naming_unknown_stage(toy):
     toy.yaml.write_text(toy.yaml.read_text() + "  odd:\n    sorce: {n: 1}\n")
     with pytest.raises(ConfigError, match="profile 'odd': unknown stage 'sorce'"):
