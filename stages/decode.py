@@ -301,12 +301,14 @@ def learned_placement(ckpt: dict, detect, human) -> dict:
 def params_unused(p: Params) -> tuple[str, ...]:
     """anchor, anchor_shift and placement move predicted boxes only: GT-box decoding keeps its key
     whatever they are. anchor_shift applies with anchor=human only. The learned placement anchors
-    as it was trained to, so it reads neither anchor nor anchor_shift."""
+    as it was trained to, so it reads neither anchor nor anchor_shift. Greedy decoding reads
+    neither top_k nor temperature."""
+    sampling = ("top_k", "temperature") if p.strategy == "greedy" else ()  # the argmax reads neither
     if p.box_mode == "gt":
-        return ("anchor", "anchor_shift", "placement")
+        return ("anchor", "anchor_shift", "placement") + sampling
     if p.placement == "learned":
-        return ("anchor", "anchor_shift")
-    return ("anchor_shift",) if p.anchor != "human" else ()
+        return ("anchor", "anchor_shift") + sampling
+    return (("anchor_shift",) if p.anchor != "human" else ()) + sampling
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -367,9 +369,9 @@ def run(ctx, p: Params) -> dict:
 
     out = ctx.output()
     out.attrs.update({"split": p.split, "box_mode": p.box_mode, "anchor": p.anchor if p.box_mode == "predicted" else "none",
-                      "strategy": p.strategy, "top_k": p.top_k,
+                      "strategy": p.strategy, "top_k": p.top_k if p.strategy == "topk" else None,
                       "cell_weight": p.cell_weight, "empty_bias": p.empty_bias,
-                      "temperature": p.temperature, "samples": S, "order": order_kind, "resolution": res,
+                      "temperature": p.temperature if p.strategy == "topk" else None, "samples": S, "order": order_kind, "resolution": res,
                       "padding": padding, "tau": float(pcfg["tau"]), "n_codes": int(pcfg["n_codes"]), "cells": k})
     if learned:
         out.attrs.update({"anchor": "human", "placement": "learned",

@@ -198,6 +198,10 @@ def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scor
     # read with predicted boxes only: the GT-box decoding keeps its key (params_unused)
     assert _key(tiny, "decode", sets=["decode.anchor_shift=0.5"]) == _key(tiny, "decode")
     assert _key(tiny, "decode", sets=["decode.anchor=none"]) == _key(tiny, "decode")
+    greedy = ["decode.strategy=greedy"]  # the argmax reads neither top_k nor temperature
+    assert _key(tiny, "decode", sets=greedy + ["decode.top_k=3", "decode.temperature=0.5"]) == _key(tiny, "decode", sets=greedy)
+    topk = ["decode.strategy=topk"]
+    assert _key(tiny, "decode", sets=topk + ["decode.top_k=3"]) != _key(tiny, "decode", sets=topk)
     assert _key(tiny, "decode", sets=sets + ["decode.anchor=none"]) == \
         _key(tiny, "decode", sets=PREDICTED + ["decode.anchor=none"])
     assert _key(tiny, "decode", sets=sets) != _key(tiny, "decode", sets=PREDICTED)
