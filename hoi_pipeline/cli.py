@@ -16,7 +16,7 @@ from typing import List, Optional
 import typer
 
 from .engine.config import load_pipeline, resolve_params
-from .engine.errors import PipelineError
+from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
 from .engine.runner import FRESH, Runner
 
@@ -192,7 +192,8 @@ def export(
 @app.command()
 def clean(
     stages: Optional[List[str]] = typer.Argument(None, help="Stages whose artifacts to delete."),
-    unreferenced: bool = typer.Option(False, "--unreferenced", help="Delete artifacts no `current` pointer names."),
+    unreferenced: bool = typer.Option(False, "--unreferenced", help="Delete artifacts no `current` pointer names, "
+                                      "and the partial work killed runs left (a rerun would resume from it)."),
     all_: bool = typer.Option(False, "--all", help="Delete every artifact of every stage."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask."),
     pipeline: str = PipelineOpt,
@@ -210,7 +211,7 @@ def clean(
     store = ArtifactStore(pipe.cache_root)
     if not (stages or unreferenced or all_):
         _fail(PipelineError("name stages, or pass --unreferenced or --all"))
-    victims = []
+    victims: dict[str, list] = {}
     for name in pipe.stages:
         if stages and name not in stages:
             continue
@@ -224,15 +225,23 @@ def clean(
             leftover = p.name.startswith((".partial-", ".trash-"))
             if unreferenced and not leftover and current and current.startswith(p.name):
                 continue
-            victims.append(p)
-    if not victims:
+            victims.setdefault(name, []).append(p)
+    n = sum(map(len, victims.values()))
+    if not n:
         typer.echo("nothing to delete")
         return
-    if not yes and not typer.confirm(f"delete {len(victims)} artifact folder(s)?"):
+    if not yes and not typer.confirm(f"delete {n} artifact folder(s)?"):
         raise typer.Exit(1)
-    for p in victims:
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
-    typer.echo(f"deleted {len(victims)} folder(s)")
+    deleted = 0
+    for name, paths in victims.items():
+        try:  # a running stage's partial folder is its work in progress: leave the stage alone
+            with store.lock(name, wait=False):
+                for p in paths:
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+                deleted += len(paths)
+        except LockedError as e:
+            typer.echo(f"skipped {len(paths)} folder(s) of {name}: {e}", err=True)
+    typer.echo(f"deleted {deleted} folder(s)")
 
 
 def main() -> None:

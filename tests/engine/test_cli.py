@@ -85,6 +85,18 @@ def test_run_status_inspect_clean_roundtrip(toy):
     assert "deleted 3 folder(s)" in invoke(toy, "clean", "--all", "--yes").stdout
 
 
+def test_clean_leaves_a_stage_that_a_run_holds_alone(toy):
+    from hoi_pipeline.engine.store import ArtifactStore
+
+    toy.run()
+    with ArtifactStore(toy.cache).lock("double", wait=False):  # as a run of double would
+        out = invoke(toy, "clean", "--all", "--yes")
+    assert "skipped 1 folder(s) of double: stage 'double' is being run by" in out.stderr
+    assert "deleted 2 folder(s)" in out.stdout
+    assert [p.name for p in (toy.cache / "double").iterdir() if not p.name.startswith(".") and p.is_dir()]
+    assert not [p for p in (toy.cache / "source").iterdir() if p.is_dir()]
+
+
 def test_stages_lists_graph(toy):
     out = invoke(toy, "stages").stdout
     assert "double" in out and "inputs: source" in out and "outputs: values" in out
