@@ -70,7 +70,8 @@ def run(
     profile: Optional[str] = ProfileOpt,
     split: Optional[str] = SplitOpt,
     set_: Optional[List[str]] = SetOpt,
-    force: bool = typer.Option(False, "--force", help="Rerun the named stages (all if none named) even if fresh."),
+    force: bool = typer.Option(False, "--force", help="Rerun the named stages even if fresh (none named: every "
+                               "stage the run brings up to date, the optional ones it reads included)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print what would run and why; run nothing."),
     scheduler: str = typer.Option("sync", "--scheduler", help="sync | threads | processes | tcp://HOST:PORT"),
     workers: int = typer.Option(2, "--workers", help="Local workers for threads/processes."),
@@ -83,7 +84,8 @@ def run(
         targets = stages or runner.pipeline.default_targets
         for t in targets:
             runner.pipeline.stage(t)
-        runner.run(targets, force=targets if force else (), dry_run=dry_run)
+        forced = (targets if stages else runner.closure(targets)) if force else ()
+        runner.run(targets, force=forced, dry_run=dry_run)
     except PipelineError as e:
         _fail(e)
 

@@ -97,6 +97,18 @@ def test_clean_leaves_a_stage_that_a_run_holds_alone(toy):
     assert not [p for p in (toy.cache / "source").iterdir() if p.is_dir()]
 
 
+def test_force_with_no_stage_named_reruns_the_optional_stages_the_run_reads(toy):
+    from tests.engine.test_runner import PICK
+
+    text = toy.yaml.read_text().replace("profiles:", PICK.lstrip("\n") + "profiles:")
+    toy.yaml.write_text(text.replace("    description: sums them\n", "    description: sums them\n    optional: true\n"))
+    sets = ["--set", "pick.with_total=true"]  # pick, a default target, reads the optional total
+    assert invoke(toy, "run", *sets).exit_code == 0
+    before = toy.runs()
+    assert invoke(toy, "run", "--force", *sets).exit_code == 0
+    assert {k: v - before[k] for k, v in toy.runs().items()} == {"source": 1, "double": 1, "total": 1}
+
+
 def test_stages_lists_graph(toy):
     out = invoke(toy, "stages").stdout
     assert "double" in out and "inputs: source" in out and "outputs: values" in out
