@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -57,6 +58,14 @@ def _progress(desc: str, total: int, done: int = 0):
             sys.stderr.flush()
 
     return update
+
+
+def _run_hint(stage: str, profile: str | None, split: str | None, sets: list[str] | None) -> str:
+    """The `hoi run` command that makes the artifact inspect or export was asked for."""
+    words = ["hoi", "run", stage] + (["--profile", profile] if profile else []) + (["--split", split] if split else [])
+    for expr in sets or ():
+        words += ["--set", shlex.quote(expr)]
+    return " ".join(words)
 
 
 def _fail(e: Exception) -> None:
@@ -137,12 +146,14 @@ def inspect(
 ) -> None:
     """Arrays of a stage's artifact with shapes, dtypes, units and stats; optionally a PNG."""
     try:
+        if sample is not None and sample < 0:
+            raise PipelineError(f"--sample {sample}: a row number must be >= 0")
         runner = _runner(pipeline, cache, profile, set_, split)
         spec = runner.pipeline.stage(stage)
         st, folder = runner.artifact(stage)
         if folder is None:
-            hint = f"hoi run {stage}" + (f" --profile {profile}" if profile else "")
-            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); run `{hint}`")
+            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
+                                f"run `{_run_hint(stage, profile, split, set_)}`")
         manifest = runner.store.manifest(stage, st.key)
         if as_json:
             typer.echo(json.dumps(manifest, indent=2, sort_keys=True))
@@ -182,9 +193,12 @@ def export(
         hook = getattr(spec.module, "export", None)
         if hook is None:
             raise PipelineError(f"stage '{stage}' exports nothing")
+        if dest.exists() and not dest.is_dir():
+            raise PipelineError(f"{dest}: exists and is not a folder; name a folder to write into")
         st, folder = runner.artifact(stage)
         if folder is None:
-            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason})")
+            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
+                                f"run `{_run_hint(stage, profile, split, set_)}`")
         n = hook(folder, fmt, dest, runner.params[stage])
         typer.echo(f"wrote {n} file(s) to {dest}")
     except PipelineError as e:

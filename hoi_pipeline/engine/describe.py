@@ -36,23 +36,42 @@ def _stats(arr, sample: int | None) -> str:
     return f"{data.dtype}"
 
 
+def _rows(arrays) -> int | None:
+    """A group's per-sample row count: the first dimension that most of its arrays share (the
+    smaller on a tie). Arrays with another first dimension (concatenated mesh vertices and faces
+    beside their per-shape offsets) are not indexed by ``--sample``."""
+    from collections import Counter
+
+    counts = Counter(a.shape[0] for a in arrays if a.ndim >= 1)
+    if not counts:
+        return None
+    return max(counts.items(), key=lambda kv: (kv[1], -kv[0]))[0]
+
+
 def describe_zarr(path: Path, sample: int | None = None) -> list[str]:
-    """One line per array of the zarr group at ``path`` (recursively)."""
+    """One line per array of the zarr group at ``path`` (recursively). With ``sample``, the
+    group's per-sample arrays (:func:`_rows`) show that row; the others their whole stats."""
     import zarr
 
     root = zarr.open_group(str(path), mode="r")
     lines = []
 
     def walk(group, prefix: str) -> None:
-        for name, member in sorted(group.members(), key=lambda kv: kv[0]):
+        members = sorted(group.members(), key=lambda kv: kv[0])
+        rows = _rows([m for _, m in members if not isinstance(m, zarr.Group)])
+        for name, member in members:
             full = f"{prefix}{name}"
             if isinstance(member, zarr.Group):
                 walk(member, full + "/")
                 continue
             attrs = dict(member.attrs)
             meta = ", ".join(f"{k}={attrs[k]}" for k in ("units", "frame") if k in attrs)
+            per_sample = sample is not None and member.ndim >= 1 and member.shape[0] == rows
+            stats = _stats(member, sample if per_sample else None)
+            if sample is not None and not per_sample:
+                stats += "  (not per-sample: whole array)"
             lines.append(f"{full:<32} {str(tuple(member.shape)):<20} {str(member.dtype):<8} "
-                         f"{meta + '  ' if meta else ''}{_stats(member, sample)}")
+                         f"{meta + '  ' if meta else ''}{stats}")
 
     walk(root, "")
     return lines

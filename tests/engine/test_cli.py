@@ -109,6 +109,29 @@ def test_force_with_no_stage_named_reruns_the_optional_stages_the_run_reads(toy)
     assert {k: v - before[k] for k, v in toy.runs().items()} == {"source": 1, "double": 1, "total": 1}
 
 
+def test_inspect_names_the_run_that_makes_the_artifact_and_refuses_a_negative_row(toy):
+    toy.run()
+    out = invoke(toy, "inspect", "double", "--set", "double.factor=3", "--split", "val")
+    assert out.exit_code == 1 and "run `hoi run double --split val --set double.factor=3`" in out.stderr
+    out = invoke(toy, "inspect", "source", "--sample", "-1")
+    assert out.exit_code == 1 and "--sample -1: a row number must be >= 0" in out.stderr
+
+
+def test_inspect_sample_indexes_the_per_sample_arrays_only(tmp_path):
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline.engine.describe import describe_zarr
+
+    g = zarr.open_group(str(tmp_path / "data.zarr"), mode="w")
+    g.create_array("score", shape=(3,), dtype="float64")[:] = [0.5, 1.5, 2.5]
+    g.create_array("ok", shape=(3,), dtype="bool")[:] = True
+    g.create_array("faces", shape=(7, 3), dtype="int32")[:] = np.arange(21).reshape(7, 3)  # concatenated
+    lines = {line.split()[0]: line for line in describe_zarr(tmp_path / "data.zarr", sample=1)}
+    assert "value 1.5" in lines["score"]
+    assert "(not per-sample: whole array)" in lines["faces"] and "max 20" in lines["faces"]
+
+
 def test_stages_lists_graph(toy):
     out = invoke(toy, "stages").stdout
     assert "double" in out and "inputs: source" in out and "outputs: values" in out
