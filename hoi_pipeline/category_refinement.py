@@ -62,13 +62,13 @@ def accuracy(model, crops, category) -> float:
     from hoi_pipeline.models.category_head import log_probs
 
     model.eval()
-    got = log_probs(model, crops).argmax(1).numpy()
+    got = log_probs(model, crops).argmax(1).cpu().numpy()
     model.train()
     return float((got == np.asarray(category)).mean()) if len(got) else 0.0
 
 
 def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: int, log=print,
-          state_path=None) -> tuple[dict, dict]:
+          state_path=None, device: str = "cpu") -> tuple[dict, dict]:
     """Fit a CategoryHead (models/category_head.py) to the categories of crops of ``train_set``'s
     boxes; keep the epoch with the best val accuracy (the last when ``val_set`` is empty). Seeded (crops, order, augmentation, dropout);
     the global torch RNG is left as it was.
@@ -78,9 +78,11 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
             both random generators, best state, history); a state found there is resumed from,
             which ends with the same bytes as a run straight through. The caller keys the path by
             everything that shapes the run (the stage passes a file in its partial folder).
+        device: where the network runs; the crops, their order and their augmentation are drawn
+            on the CPU whatever it is, so a GPU run sees the same batches.
 
     Returns:
-        (best state_dict, history: per epoch {epoch, loss, val_accuracy}; best_epoch, best_val, seconds).
+        (best state_dict on the CPU, history: per epoch {epoch, loss, val_accuracy}; best_epoch, best_val, seconds).
     """
     import json
     import time
@@ -92,13 +94,14 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
     from hoi_pipeline.models.category_head import to_input
 
     size, context = model.crop_size, model.context
+    model.to(device)
     rng = np.random.default_rng(seed)
     val_crops = val_set.crops(size, context, np.random.default_rng(seed + 1), cfg)
     n = len(train_set.category)
     steps_per_epoch = max(1, n // cfg.batch_size)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=cfg.epochs * steps_per_epoch)
-    labels = torch.as_tensor(np.asarray(train_set.category, np.int64))
+    labels = torch.as_tensor(np.asarray(train_set.category, np.int64)).to(device)
     history = {"epochs": [], "best_epoch": 0, "best_val": -1.0}
     best_state, t0, first, elapsed = None, time.perf_counter(), 1, 0.0
     with torch.random.fork_rng(devices=[]):
@@ -124,7 +127,7 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
                 flip = torch.rand(len(x)) < 0.5
                 x[flip] = x[flip].flip(3)
                 x = x * (1 + cfg.brightness * (torch.rand(len(x), 1, 1, 1) - 0.5)) + cfg.colour * (torch.rand(len(x), 3, 1, 1) - 0.5)
-                loss = F.cross_entropy(model(x), labels[idx], label_smoothing=cfg.label_smoothing)
+                loss = F.cross_entropy(model(x.to(device)), labels[idx.to(device)], label_smoothing=cfg.label_smoothing)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -135,7 +138,7 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
             log(f"epoch {epoch}: loss {total / steps_per_epoch:.4f}, val accuracy {val:.3f}")
             if val > history["best_val"] or not len(val_set.category):  # no val frames: the last epoch
                 history["best_val"], history["best_epoch"] = val, epoch
-                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
             if state_path is not None:
                 checkpoints.save_train_state(state_path, {
                     "epoch": epoch, "seconds": elapsed + time.perf_counter() - t0, "model": model.state_dict(),

@@ -43,6 +43,7 @@ class Params:
     batch_size: int = 128
     lr: float = 2e-3
     weight_decay: float = 5e-4
+    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
 
 
@@ -124,8 +125,10 @@ def run(ctx, p: Params) -> dict:
     cfg = category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay)
     ctx.log(f"training on {len(train_set.category)} frames ({len(val_set.category)} val), "
             f"{p.crop_size} px crops, context {p.context}")
+    device = checkpoints.pick_device(p.device)
+    ctx.log(f"device {device}")
     state, history = category_refinement.train(model, train_set, val_set, cfg, p.seed, log=ctx.log,
-                                               state_path=ctx.scratch_path("train_state.pt"))
+                                               state_path=ctx.scratch_path("train_state.pt"), device=device)
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name,
                                       **({"detector_frames": ctx.input_dir("detector_frames").name}

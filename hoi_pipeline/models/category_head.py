@@ -52,6 +52,6 @@ def log_probs(model: CategoryHead, crops, batch_size: int = 256) -> torch.Tensor
     with torch.no_grad():
         out = []
         for s in range(0, len(crops), batch_size):
-            x = to_input(crops[s:s + batch_size])
-            out.append((model(x).log_softmax(1) + model(x.flip(3)).log_softmax(1)) / 2)
+            x = to_input(crops[s:s + batch_size]).to(next(model.parameters()).device)
+            out.append(((model(x).log_softmax(1) + model(x.flip(3)).log_softmax(1)) / 2).cpu())
         return torch.cat(out) if out else torch.zeros(0, model.classify[-1].out_features)
