@@ -16,7 +16,8 @@ turns the aligned bodies as the human stage does (fitting.turn_to_box_heading) a
   profile's decode.anchor_shift), after that alignment: the quantity the predicted-box object
   Chamfer follows (bench/anchor.py).
 
-Choose the weight on ``--split val``; the test split then checks it.
+Choose the weight on ``--split val``; the test split (the default, which every profile has:
+the demo profile has no val frames) then checks it.
 
 Run: python bench/heading.py --profile small --split val [--weights 0,0.5,0.6,0.7,0.8,1]
      [--sigmas "1,1,4,2;1,1,8,2"] [--set ...]
@@ -36,7 +37,7 @@ def _median_deg(x) -> float:
 
 def main() -> None:
     ap = profile_parser(__doc__, frames=0)
-    ap.add_argument("--split", default="val")
+    ap.add_argument("--split", default="test")
     ap.add_argument("--weights", default="0,0.5,0.6,0.7,0.8,1")
     ap.add_argument("--sigmas", default="1,1,4,2", help="';'-separated human.heading_sigmas sets (a, b of "
                     "detect's box, a, b of the regressor, degrees) for the spread fusion; '' for none")
