@@ -39,13 +39,13 @@ from hoi_pipeline.data.categories import CATEGORIES, CATEGORY_NAMES
 from hoi_pipeline.geometry.boxes import (
     CORNER_SIGNS,
     Box,
+    allocentric_to_egocentric,
     box_corners,
     box_iou_3d,
+    decode_box_centre,
     egocentric_to_allocentric,
-    metric_from_virtual_depth,
-    ray_rotation,
+    encode_box_centre,
     rotation_error_deg,
-    virtual_from_metric_depth,
 )
 from hoi_pipeline.geometry.rotation import heading_angle, mean_rotation
 
@@ -167,16 +167,14 @@ def box_targets(centre, dims, rotation, K_net, grid: tuple[int, int], stride: in
     """
     import torch
 
-    from hoi_pipeline.geometry.camera import project_points
-
-    uv = project_points(centre, K_net)
+    uv, z_virtual = encode_box_centre(centre, K_net)
     c = pixel_to_cell(uv, stride)
     hi = torch.tensor([grid[0] - 1, grid[1] - 1], dtype=c.dtype, device=c.device)
     grid_xy = torch.minimum(torch.clamp(c, min=0.0), hi)
     cell = torch.round(grid_xy).long()
     return {
         "uv": uv, "grid_xy": grid_xy, "cell": cell, "offset": c - cell.to(c.dtype),
-        "z_virtual": virtual_from_metric_depth(centre[:, 2], K_net[:, 1, 1]),
+        "z_virtual": z_virtual,
         "rot_allo": egocentric_to_allocentric(rotation, centre),
         "centre": centre, "dims": dims, "rotation": rotation,
     }
@@ -225,16 +223,13 @@ def decode_regression(raw: dict, cell, K_net, mean_dims, log_depth_mean: float, 
         uv (B, 2) net pixels, z (B,) metres, centre (B, 3), dims (B, 3), rot_allo (B, 3, 3),
         rotation (B, 3, 3) egocentric (R_ego = M(ray through uv) R_allo).
     """
-    from hoi_pipeline.geometry.camera import backproject
-
     uv = cell_to_pixel(cell.to(raw["offset"].dtype) + raw["offset"], stride)
     z_virtual = (raw["depth"] + log_depth_mean).exp()
-    z = metric_from_virtual_depth(z_virtual, K_net[:, 1, 1])
-    centre = backproject(uv, z, K_net)
+    centre = decode_box_centre(uv, z_virtual, K_net)
     dims = raw["dims"].exp() * mean_dims
     rot_allo = rotation_from_6d(raw["rot6d"])
-    return {"uv": uv, "z": z, "centre": centre, "dims": dims, "rot_allo": rot_allo,
-            "rotation": ray_rotation(centre) @ rot_allo}
+    return {"uv": uv, "z": centre[:, 2], "centre": centre, "dims": dims, "rot_allo": rot_allo,
+            "rotation": allocentric_to_egocentric(rot_allo, centre)}
 
 
 def rotation_from_6d(d6):
@@ -484,7 +479,7 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
         p = decode_regression(raw, cells, K_r, mean_dims, model.log_depth_mean, stride)
         centre_uv = backproject(p["uv"], tr["centre"][:, 2], K_r)  # group: projected centre
         centre_z = backproject(tr["uv"], p["z"], K_r)  # group: depth
-        rot = box_corners(tr["centre"], tr["dims"], ray_rotation(tr["centre"]) @ p["rot_allo"])  # through the GT ray
+        rot = box_corners(tr["centre"], tr["dims"], allocentric_to_egocentric(p["rot_allo"], tr["centre"]))  # through the GT ray
         rot_term = corner_chamfer(rot, gt_c) if who == "object" else symmetric_corner_l1(rot, gt_c, perms)
         terms = {
             "center": corner_l1(box_corners(centre_uv, tr["dims"], tr["rotation"]), gt_c),
