@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from hoi_pipeline.engine.errors import ConfigError
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
@@ -64,14 +64,15 @@ def run(ctx, p: Params) -> dict:
     else:
         source = _SyntheticSource(p, size, counts)
     shapes = source.shapes(ctx)
-    if p.extra_shapes:
-        from hoi_pipeline.data.synthetic import corpus_shapes
-
-        shapes += corpus_shapes(Path(p.extra_shapes))
+    extra = _extra_shapes(ctx, Path(p.extra_shapes)) if p.extra_shapes else None
+    if extra is not None:
+        shapes += extra.pop("shapes")
     _write_shapes(ctx, shapes)
     ctx.array("body/faces", source.body_faces.shape, "int32")[:] = source.body_faces
 
     summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
+    if extra is not None:
+        summary["extra_shapes"] = extra
     for split in SPLITS:
         items = source.frames(split, shapes)
         writer = _FrameWriter(ctx, split, len(items))
@@ -79,6 +80,30 @@ def run(ctx, p: Params) -> dict:
         writer.finish(source.sizes, source.absent)
         summary["splits"][split] = _split_summary(ctx.output()[split])
     return summary
+
+
+def _extra_shapes(ctx, root: Path) -> dict:
+    """The extra corpus's shapes, and the files skipped (each also logged): {"shapes", "read",
+    "skipped": [messages]}. A corpus with no usable mesh is an error, not zero extra shapes."""
+    import warnings
+
+    from hoi_pipeline.data.shape_corpus import SkippedShapeWarning
+    from hoi_pipeline.data.synthetic import corpus_shapes
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SkippedShapeWarning)
+        shapes = corpus_shapes(root)
+    skipped = []
+    for w in caught:
+        if issubclass(w.category, SkippedShapeWarning):
+            skipped.append(str(w.message))
+            ctx.log(str(w.message))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)  # not ours: pass it on
+    if not shapes:
+        raise MissingInputError(f"dataset.extra_shapes: {root} holds no usable mesh"
+                                + (f" ({len(skipped)} file(s) skipped, e.g. {skipped[0]})" if skipped else ""))
+    return {"shapes": shapes, "read": len(shapes), "skipped": skipped}
 
 
 class _SyntheticSource:

@@ -1,13 +1,12 @@
 """The dataset stage on the tiny profile: schema, geometry consistency, splits, determinism."""
 
-import warnings
-
 import numpy as np
 import pytest
 
 from hoi_pipeline.data import synthetic
 from hoi_pipeline.data.categories import CATEGORY_NAMES
 from hoi_pipeline.data.schema import FRAME_FIELDS, SPLIT_IDS, SPLITS
+from hoi_pipeline.engine.errors import MissingInputError
 from hoi_pipeline.geometry.boxes import points_in_box
 
 
@@ -135,14 +134,17 @@ def test_corrupt_extra_shape_is_skipped_with_a_warning(tmp_path_factory):
     (corpus / "broken.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 9\nend_header\n1 2\n")
     sets = ["dataset.n_train=0", "dataset.n_val=0", "dataset.n_test=0", f"dataset.extra_shapes={corpus}"]
     p = Project(tmp_path_factory.mktemp("extra"))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        p.run("dataset", sets=sets)
-    assert any("broken.ply" in str(w.message) for w in caught)
-    _, g = p.artifact("dataset", sets=sets)
+    p.run("dataset", sets=sets)
+    assert any("skipping corpus file" in line and "broken.ply" in line for line in p.logs)
+    manifest, g = p.artifact("dataset", sets=sets)
+    extra = manifest["summary"]["extra_shapes"]
+    assert extra["read"] == 1 and len(extra["skipped"]) == 1 and "broken.ply" in extra["skipped"][0]
     ids = list(np.asarray(g["shapes/shape_id"][:]))
     assert "extra/good.ply" in ids and not any("broken" in i for i in ids)
     assert int(np.asarray(g["shapes/split"][:])[ids.index("extra/good.ply")]) == 3
+    (corpus / "good.ply").unlink()  # nothing usable left: an error, not zero extra shapes
+    with pytest.raises(MissingInputError, match=r"dataset.extra_shapes: .* holds no usable mesh \(1 file\(s\) skipped"):
+        p.run("dataset", sets=sets)
 
 
 def test_behave_fixture_through_the_stage(tmp_path_factory):
