@@ -104,17 +104,28 @@ def status(
     profile: Optional[str] = ProfileOpt,
     split: Optional[str] = SplitOpt,
     set_: Optional[List[str]] = SetOpt,
+    verify: bool = typer.Option(False, "--verify", help="Also check that each fresh artifact's files are still "
+                                "those its manifest recorded (a damaged one shows as 'damaged'; exit code 1)."),
     pipeline: str = PipelineOpt,
     cache: Optional[str] = CacheOpt,
 ) -> None:
     """Each stage: fresh, stale (and why), missing, or pending on an upstream stage."""
     try:
         runner = _runner(pipeline, cache, profile, set_, split)
+        damaged = 0
         for st in runner.plan():
             key = st.key[:12] if st.key else "-" * 12
-            typer.echo(f"{st.name:<16} {st.status:<8} {key}  {st.reason}")
+            status, reason = st.status, st.reason
+            if verify and status == "fresh":
+                try:
+                    runner.store.verify(st.name, st.key)
+                except PipelineError as e:
+                    status, reason, damaged = "damaged", str(e), damaged + 1
+            typer.echo(f"{st.name:<16} {status:<8} {key}  {reason}")
     except PipelineError as e:
         _fail(e)
+    if damaged:
+        raise typer.Exit(1)
 
 
 @app.command()

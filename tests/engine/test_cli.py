@@ -67,6 +67,9 @@ def test_missing_upstream_data_is_reported(toy):
     assert "hoi run source --force" in result.stderr and "Traceback" not in result.stderr
     shown = invoke(toy, "inspect", "source")
     assert shown.exit_code != 0 and "changed on disk" in shown.stderr
+    status = invoke(toy, "status", "--verify")
+    assert status.exit_code == 1 and status.stdout.split("\n")[0].split()[:2] == ["source", "damaged"]
+    assert invoke(toy, "status").exit_code == 0  # without --verify no file is read
 
 
 def test_run_status_inspect_clean_roundtrip(toy):
