@@ -28,21 +28,31 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _files_under(root: Path, exclude: Iterable[str]) -> list[Path]:
-    """The files under root as relative paths, sorted. Symlinked folders are followed (large
-    datasets are often linked in), each real folder once, so a link cycle ends."""
+def _files_under(root: Path, exclude: Iterable[str]) -> list[str]:
+    """The files under root as relative POSIX paths, sorted. Symlinked folders are followed
+    (large datasets are often linked in), each real folder once, so a link cycle ends.
+
+    Strings and os.scandir rather than Path objects: an artifact holds tens of thousands of zarr
+    chunk files in as many folders, and this runs before every stage that reads one.
+    """
     excluded = set(exclude)
-    files, seen = [], set()
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-        real = os.path.realpath(dirpath)
-        if real in seen:
-            dirnames[:] = []
+    files, seen, todo = [], set(), [("", os.fspath(root))]
+    while todo:
+        rel, folder = todo.pop()
+        st = os.stat(folder)
+        if (st.st_dev, st.st_ino) in seen:
             continue
-        seen.add(real)
-        rel_dir = Path(dirpath).relative_to(root)
-        dirnames[:] = sorted(d for d in dirnames if (rel_dir / d).as_posix() not in excluded)
-        files.extend(rel_dir / n for n in sorted(filenames) if (rel_dir / n).as_posix() not in excluded)
-    return sorted(files, key=lambda p: p.as_posix())
+        seen.add((st.st_dev, st.st_ino))
+        with os.scandir(folder) as entries:
+            for entry in entries:
+                name = f"{rel}/{entry.name}" if rel else entry.name
+                if name in excluded:
+                    continue
+                if entry.is_dir(follow_symlinks=True):
+                    todo.append((name, entry.path))
+                else:
+                    files.append(name)
+    return sorted(files)
 
 
 def stat_fingerprint(path: Path, exclude: Iterable[str] = ()) -> str:
@@ -50,11 +60,11 @@ def stat_fingerprint(path: Path, exclude: Iterable[str] = ()) -> str:
     cheap for an artifact of many gigabytes, and any write, truncation, addition or deletion
     changes it. A copy that does not keep mtimes changes it too: callers fall back to
     :func:`sha256_tree` to tell a copy from a change."""
-    root = Path(path)
+    root = os.fspath(path)
     rows = []
-    for rel in _files_under(root, exclude):
-        st = os.stat(root / rel)
-        rows.append([rel.as_posix(), st.st_size, st.st_mtime_ns])
+    for rel in _files_under(Path(root), exclude):
+        st = os.stat(os.path.join(root, rel))
+        rows.append([rel, st.st_size, st.st_mtime_ns])
     return sha256_json(rows)
 
 
@@ -71,7 +81,7 @@ def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Pa
         raise FileNotFoundError(path)
     h = hashlib.sha256()
     for rel in _files_under(path, exclude):
-        h.update(rel.as_posix().encode() + b"\0" + file_hash(path / rel).encode() + b"\n")
+        h.update(rel.encode() + b"\0" + file_hash(path / rel).encode() + b"\n")
     return h.hexdigest()
 
 
