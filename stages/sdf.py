@@ -63,6 +63,9 @@ def compute_one(item: dict, resolution: int, padding: float, tau: float) -> dict
 
     try:
         s = mesh_to_sdf_grid(item["vertices"], item["faces"], resolution, padding, tau)
+        bad = int(np.count_nonzero(~np.isfinite(s.sdf)))
+        if bad:  # downstream stages train on ok grids: never mark one with NaNs ok
+            raise ValueError(f"{bad} non-finite SDF value(s)")
     except (MeshError, ValueError) as e:
         nan3 = np.full(3, np.nan)
         return {"sdf": np.full((resolution,) * 3, np.nan, np.float16), "centre": nan3, "scale": np.nan,

@@ -147,6 +147,26 @@ def test_sdf_grids_errors_and_mesh_copy(project):
     assert s["ok"] == n - 2 and s["failed"] == 2 and len(s["errors"]) == 2
 
 
+def test_a_grid_with_non_finite_values_is_a_failed_shape_not_an_ok_one(monkeypatch):
+    import trimesh
+
+    import hoi_pipeline.shape_prior as shape_prior
+    from stages.sdf import compute_one
+
+    real = shape_prior.mesh_to_sdf_grid
+
+    def with_a_nan(*args):
+        grid = real(*args)
+        grid.sdf[0, 0, 0] = np.nan  # what a numerical failure of the SDF would leave
+        return grid
+
+    monkeypatch.setattr(shape_prior, "mesh_to_sdf_grid", with_a_nan)
+    box = trimesh.creation.box((0.4, 0.3, 0.2))
+    out = compute_one({"vertices": box.vertices, "faces": box.faces, "index": 4, "shape_id": "boxsmall/train/0000"},
+                      16, 1.1, 0.1)
+    assert not out["ok"] and "boxsmall/train/0000" in out["error"] and "1 non-finite SDF value(s)" in out["error"]
+
+
 def test_train_pvqvae_checkpoint_and_history(project):
     from hoi_pipeline import checkpoints, shape_prior
 
