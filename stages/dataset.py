@@ -64,15 +64,16 @@ def run(ctx, p: Params) -> dict:
     else:
         source = _SyntheticSource(p, size, counts)
     shapes = source.shapes(ctx)
-    extra = _extra_shapes(ctx, Path(p.extra_shapes)) if p.extra_shapes else None
-    if extra is not None:
-        shapes += extra.pop("shapes")
+    extra_record = None
+    if p.extra_shapes:
+        extra, extra_record = _extra_shapes(ctx, Path(p.extra_shapes))
+        shapes += extra
     _write_shapes(ctx, shapes)
     ctx.array("body/faces", source.body_faces.shape, "int32")[:] = source.body_faces
 
     summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
-    if extra is not None:
-        summary["extra_shapes"] = extra
+    if extra_record is not None:
+        summary["extra_shapes"] = extra_record
     for split in SPLITS:
         items = source.frames(split, shapes)
         writer = _FrameWriter(ctx, split, len(items))
@@ -82,9 +83,10 @@ def run(ctx, p: Params) -> dict:
     return summary
 
 
-def _extra_shapes(ctx, root: Path) -> dict:
-    """The extra corpus's shapes, and the files skipped (each also logged): {"shapes", "read",
-    "skipped": [messages]}. A corpus with no usable mesh is an error, not zero extra shapes."""
+def _extra_shapes(ctx, root: Path) -> tuple[list[dict], dict]:
+    """The extra corpus's shapes, and the record for the summary: {"read": n, "skipped":
+    [messages]} (each skipped file also logged). A corpus with no usable mesh is an error, not
+    zero extra shapes."""
     import warnings
 
     from hoi_pipeline.data.shape_corpus import SkippedShapeWarning
@@ -103,7 +105,7 @@ def _extra_shapes(ctx, root: Path) -> dict:
     if not shapes:
         raise MissingInputError(f"dataset.extra_shapes: {root} holds no usable mesh"
                                 + (f" ({len(skipped)} file(s) skipped, e.g. {skipped[0]})" if skipped else ""))
-    return {"shapes": shapes, "read": len(shapes), "skipped": skipped}
+    return shapes, {"read": len(shapes), "skipped": skipped}
 
 
 class _SyntheticSource:
