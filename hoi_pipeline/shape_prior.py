@@ -33,6 +33,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from hoi_pipeline.checkpoints import pick_device
 from hoi_pipeline.geometry.sdf import Grid, Normalisation, signed_distance, truncate_sdf, unit_cube_normalisation
 
 DEFAULT_PADDING = 1.1
@@ -289,15 +290,6 @@ class TrainConfig:
     val_max: int = 64
     log_every: int = 50
     seed: int = 0
-
-
-def pick_device(device: str = "auto") -> str:
-    """'auto' -> 'cuda' when torch sees a GPU, else 'cpu'; anything else is returned as is."""
-    import torch
-
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
 
 
 def build_model(cfg, seed: int = 0):

@@ -74,12 +74,12 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline import checkpoints, shape_prior
 
     if p.threads:
         torch.set_num_threads(p.threads)
     g = ctx.input("sdf")
-    device = shape_prior.pick_device(p.device)
+    device = checkpoints.pick_device(p.device)
     model, ckpt = load_pvqvae(ctx.input_dir("train_pvqvae"), device)
     attrs = dict(g["sdf"].attrs)
     r, padding, tau = int(attrs["resolution"]), float(attrs["padding"]), float(attrs["tau"])
