@@ -30,6 +30,20 @@ def pick_device(requested: str = "auto") -> str:
     return requested
 
 
+def training_device(requested: str = "auto") -> str:
+    """:func:`pick_device` for a training loop, with torch's deterministic algorithms on where it
+    trains on the CPU. There, with more than one thread, the backward of an indexed gather
+    (index_put with accumulate: the PVQ-VAE's) adds in a varying order, so two seeded runs of
+    train_pvqvae on 2 threads gave different weights; its deterministic version cost nothing
+    measurable (0.85-0.88 against 0.89-0.90 s per small-profile step). On a GPU torch's default
+    stays: deterministic convolutions are slower there."""
+    import torch
+
+    device = pick_device(requested)
+    torch.use_deterministic_algorithms(torch.device(device).type == "cpu", warn_only=True)
+    return device
+
+
 def native_bf16(device: str) -> bool:
     """Whether ``device`` ('cpu', 'cuda', 'cuda:1') does bfloat16 math in hardware: a CUDA GPU
     that supports it, or a CPU with AMX or AVX-512 BF16 units (Linux /proc/cpuinfo flags; False

@@ -125,7 +125,7 @@ def run(ctx, p: Params) -> dict:
     cfg = category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay)
     ctx.log(f"training on {len(train_set.category)} frames ({len(val_set.category)} val), "
             f"{p.crop_size} px crops, context {p.context}")
-    device = checkpoints.pick_device(p.device)
+    device = checkpoints.training_device(p.device)
     ctx.log(f"device {device}")
     state, history = category_refinement.train(model, train_set, val_set, cfg, p.seed, log=ctx.log,
                                                state_path=ctx.scratch_path("train_state.pt"), device=device)

@@ -192,7 +192,7 @@ def run(ctx, p: Params) -> dict:
                                   grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
                                   log_every=p.log_every, token_noise=p.token_noise,
                                   cell_loss_weight=p.cell_loss_weight, seed=p.seed)
-    device = checkpoints.pick_device(p.device)
+    device = checkpoints.training_device(p.device)
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
     t0 = time.perf_counter()

@@ -128,7 +128,7 @@ def run(ctx, p: Params) -> dict:
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
-    device = checkpoints.pick_device(p.device)
+    device = checkpoints.training_device(p.device)
     size = (p.input_width, p.input_height)
     data = ctx.input("dataset")
     train_set = load_split(data, "train", size, p.n_train)

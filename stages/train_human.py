@@ -136,7 +136,7 @@ def run(ctx, p: Params) -> dict:
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
-    device = checkpoints.pick_device(p.device)
+    device = checkpoints.training_device(p.device)
     data = ctx.input("dataset")
     train = load_crop_set(data, "train", p, p.n_train)
     if p.extra_frames:

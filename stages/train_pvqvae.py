@@ -149,7 +149,7 @@ def run(ctx, p: Params) -> dict:
         np.zeros((0,) + (resolution,) * 3, np.float32)
     mcfg = model_config(p, resolution, tau)
     tcfg = train_config(p, mcfg)
-    device = checkpoints.pick_device(p.device)
+    device = checkpoints.training_device(p.device)
     ctx.log(f"training on {len(train_rows)} shapes, validating on {len(grids_val)}, R={resolution}, "
             f"k={p.cells}, N={p.n_codes}, D={p.code_dim}, {p.steps} steps, device {device}")
 

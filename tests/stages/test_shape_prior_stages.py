@@ -183,6 +183,24 @@ def test_train_pvqvae_checkpoint_and_history(project):
     assert not list(project.folder("train_pvqvae").rglob("resume.pt"))  # the scratch state went at commit
 
 
+def test_train_pvqvae_on_two_threads_gives_the_same_weights_twice(tmp_path):
+    import torch
+
+    own = Project(tmp_path)  # not the module's project: retraining would make its encode stale
+
+    def weights():
+        own.runner(sets=["train_pvqvae.threads=2"]).run(["train_pvqvae"], force=["train_pvqvae"])
+        state = torch.load(own.folder("train_pvqvae") / "pvqvae.pt", weights_only=False)["state"]
+        return {k: v.clone() for k, v in state.items()}
+
+    try:
+        first, second = weights(), weights()
+    finally:
+        torch.set_num_threads(1)  # as the module's fixture left it
+    assert first.keys() == second.keys()
+    assert all(torch.equal(first[k], second[k]) for k in first)  # the indexed gathers' backward in a fixed order
+
+
 def test_encode_codes_metrics_and_summary(project):
     g = project.group("encode")
     n_codes = _tiny_profile()["train_pvqvae"]["n_codes"]
