@@ -63,6 +63,7 @@ class Runner:
         self.log = log
         self.progress = progress
         self._path_hashes: dict[str, str] = {}
+        self._verified: set[tuple[str, str]] = set()  # (stage, key) checked by this runner
         self._memo = HashMemo(pipeline.cache_root / ".file-hashes.json")
 
     # --- keys -----------------------------------------------------------------------------------
@@ -230,7 +231,7 @@ class Runner:
                 return
             used = self.used_inputs(name)
             for i in used:  # a damaged input must not be read as if it were complete
-                self.store.verify(spec.source(i), keys[spec.source(i)])
+                self._verify(spec.source(i), keys[spec.source(i)])
             workdir = self.store.open_partial(name, st.key)
             inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
@@ -260,6 +261,7 @@ class Runner:
                 "versions": _versions(),
             }
             self.store.commit(name, st.key, manifest)
+            self._verified.add((name, st.key))  # just fingerprinted by the commit
             self.log(f"{name}: done in {seconds:.1f} s (key {st.key[:12]})")
 
     def artifact(self, name: str) -> tuple[StageState, Path | None]:
@@ -269,8 +271,15 @@ class Runner:
         st = states[name]
         if st.status != FRESH:
             return st, None
-        self.store.verify(name, st.key)
+        self._verify(name, st.key)
         return st, self.store.artifact_dir(name, st.key)
+
+    def _verify(self, stage: str, key: str) -> None:
+        """ArtifactStore.verify, once per artifact and runner: the dataset, read by most stages,
+        is walked once per run, and an artifact this runner committed is not walked at all."""
+        if (stage, key) not in self._verified:
+            self.store.verify(stage, key)
+            self._verified.add((stage, key))
 
 
 def _output_exists(workdir: Path, output: str) -> bool:

@@ -110,9 +110,8 @@ class ArtifactStore:
                 f"truncated, added or deleted: its content no longer matches its manifest); rebuild it with "
                 f"`hoi run {stage} --force` and the same profile and --set options")
         # the temporary file goes beside the folder, not into it, where a concurrent verify would count it
-        tmp = folder.parent / f".{folder.name}.{MANIFEST}.{uuid.uuid4().hex[:8]}.tmp"
-        tmp.write_text(json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, folder / MANIFEST)
+        self._write_atomic(folder / MANIFEST, json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2,
+                                                         sort_keys=True) + "\n", tmp_dir=folder.parent)
 
     def commit(self, stage: str, key: str, manifest: dict) -> Path:
         """Write the manifest (with the files' stat fingerprint, for :meth:`verify`) and
@@ -160,9 +159,11 @@ class ArtifactStore:
                 fcntl.flock(f, fcntl.LOCK_UN)
 
     @staticmethod
-    def _write_atomic(path: Path, text: str) -> None:
+    def _write_atomic(path: Path, text: str, tmp_dir: Path | None = None) -> None:
+        """Write through a temporary file in ``tmp_dir`` (default: path's folder; the same
+        filesystem either way) and an atomic rename."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+        tmp = (tmp_dir or path.parent) / f".{path.parent.name}.{path.name}.{uuid.uuid4().hex[:8]}.tmp"
         tmp.write_text(text)
         os.replace(tmp, path)
 

@@ -100,6 +100,21 @@ def test_a_damaged_upstream_artifact_is_refused_before_a_stage_reads_it(toy, dam
     assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}  # rebuilt: read again
 
 
+def test_a_run_checks_each_input_artifact_once_and_not_those_it_made(toy, monkeypatch):
+    from hoi_pipeline.engine.store import ArtifactStore
+
+    checked = []
+    real = ArtifactStore.verify
+    monkeypatch.setattr(ArtifactStore, "verify", lambda self, stage, key: checked.append(stage) or real(self, stage, key))
+    toy.run()
+    assert checked == []  # every input was committed by this very run
+    runner = toy.runner()
+    runner.run(force=["double", "total"])
+    assert checked == ["source"]  # double's input; total reads the double this run made
+    runner.artifact("source")
+    assert checked == ["source"]  # already checked by this runner
+
+
 def test_a_copy_that_lost_the_mtimes_is_not_taken_for_damage(toy):
     toy.run()
     key = toy.runner().plan()[0].key
