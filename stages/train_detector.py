@@ -3,7 +3,7 @@
 Reads the dataset's train and val splits (images, K, human and object boxes, category), with
 ``extra_frames`` also the train split of ``detector_frames`` (more frames from another generator
 seed, for the detector only), fits the per-class mean dims and the depth prior on train, trains
-hoi_pipeline.models.detector's Detector from scratch (hoi_pipeline/detection.py: losses, loop) and keeps the state that scores
+hoi_pipeline.models.detector's Detector from scratch (hoi_pipeline/detection.py: losses; hoi_pipeline/detection_training.py: the loop) and keeps the state that scores
 best on val (object + human mean 3D IoU). With ``weights`` set it installs those shipped weights
 instead of training.
 
@@ -95,7 +95,8 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
     """A dataset split as a DetectionSet at the network input size (images resized in chunks)."""
     import numpy as np
 
-    from hoi_pipeline.detection import WHO, DetectionSet, resize_images
+    from hoi_pipeline.detection import WHO, resize_images
+    from hoi_pipeline.detection_training import DetectionSet
 
     if split not in group:
         raise MissingInputError(f"dataset has no split '{split}'")
@@ -122,7 +123,7 @@ def run(ctx, p: Params) -> dict:
     check(p)
     import torch
 
-    from hoi_pipeline import detection
+    from hoi_pipeline import detection, detection_training
     from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
     from hoi_pipeline.models.detector import Detector
 
@@ -150,7 +151,7 @@ def run(ctx, p: Params) -> dict:
     with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
         torch.manual_seed(p.seed)
         model = Detector(**config)
-    cfg = detection.TrainConfig(
+    cfg = detection_training.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
         colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
         amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every,
@@ -161,7 +162,7 @@ def run(ctx, p: Params) -> dict:
         ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
     ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
             f"{'bf16 autocast' if cfg.amp else 'float32'}")
-    state, history = detection.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
+    state, history = detection_training.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
                                      state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,

@@ -7,6 +7,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from hoi_pipeline import detection as D
+from hoi_pipeline import detection_training as T
 from hoi_pipeline.data.categories import CATEGORY_NAMES, category_id
 from hoi_pipeline.engine.errors import MissingInputError
 from hoi_pipeline.geometry.boxes import box_corners, rotation_error_deg, virtual_from_metric_depth
@@ -22,7 +23,7 @@ def rot_z(deg):
     return Rotation.from_euler("z", deg, degrees=True).as_matrix()
 
 
-def toy_set(n: int, seed: int, size=(W, H)) -> D.DetectionSet:
+def toy_set(n: int, seed: int, size=(W, H)) -> T.DetectionSet:
     """Frames of a person-sized and an object-sized upright box in front of a BEHAVE-like camera,
     drawn as filled rectangles (blue person, red object) on grey: signal a tiny net can learn."""
     rng = np.random.default_rng(seed)
@@ -43,10 +44,10 @@ def toy_set(n: int, seed: int, size=(W, H)) -> D.DetectionSet:
             uv = project_points(box_corners(c, d, R), K)
             lo, hi = np.floor(uv.min(0)).astype(int), np.ceil(uv.max(0)).astype(int)
             cv2.rectangle(images[i], tuple(int(v) for v in lo), tuple(int(v) for v in hi), colour, -1)
-    return D.DetectionSet(images, np.repeat(K[None], n, 0), {k: np.asarray(v) for k, v in boxes.items()}, category)
+    return T.DetectionSet(images, np.repeat(K[None], n, 0), {k: np.asarray(v) for k, v in boxes.items()}, category)
 
 
-def toy_model(data: D.DetectionSet, **kw) -> Detector:
+def toy_model(data: T.DetectionSet, **kw) -> Detector:
     f = data.K_net[:, 1, 1]
     priors = D.fit_priors(data.boxes["human_dims"], data.boxes["object_dims"], data.category,
                           virtual_from_metric_depth(data.boxes["human_center"][:, 2], f),
@@ -95,7 +96,7 @@ def data():
 
 @pytest.fixture(scope="module")
 def batch(data):
-    return D._batch_tensors(data, np.arange(len(data)), "cpu")
+    return T._batch_tensors(data, np.arange(len(data)), "cpu")
 
 
 # --- input --------------------------------------------------------------------------------------
@@ -242,7 +243,7 @@ def test_chamfer_rotation_term_ignores_a_half_turn_the_joint_term_does_not_for_a
 
 def test_flip_mirrors_images_intrinsics_and_boxes_consistently(batch):
     flip = torch.tensor([True, False] * (len(batch["category"]) // 2))
-    out = D.flip_batch(batch, flip)
+    out = T.flip_batch(batch, flip)
     assert torch.equal(out["images"][0], batch["images"][0].flip(1))
     assert torch.equal(out["images"][1], batch["images"][1])
     for who in D.WHO:
@@ -265,7 +266,7 @@ def test_flip_mirrors_images_intrinsics_and_boxes_consistently(batch):
 def test_zoom_moves_the_image_and_the_intrinsics_together(data, batch):
     scale = torch.tensor([1.25, 0.8] * (len(batch["category"]) // 2))
     centre = torch.tensor([[W / 2 - 3.0, H / 2 + 2.0]]).expand(len(scale), 2)
-    out = D.zoom_batch(batch, scale, centre)
+    out = T.zoom_batch(batch, scale, centre)
     for k in ("object_centre", "object_dims", "object_R", "category"):
         assert torch.equal(out[k], batch[k])  # the 3D boxes stay: only the camera changed
     torch.testing.assert_close(out["K_net"][:, 0, 0], batch["K_net"][:, 0, 0] * scale)
@@ -291,14 +292,14 @@ def test_zoom_moves_the_image_and_the_intrinsics_together(data, batch):
         np.testing.assert_allclose(hi2, hi_z, atol=1.0)
         checked += 1
     assert checked >= 3
-    same = D.zoom_batch(batch, torch.ones(len(scale)), centre)
+    same = T.zoom_batch(batch, torch.ones(len(scale)), centre)
     assert torch.equal(same["images"], batch["images"]) and torch.allclose(same["K_net"], batch["K_net"])
 
 
 def test_random_erase_hides_one_rectangle_of_rgb_only():
     x = torch.full((200, 5, H, W), 0.7)  # outside the noise's [-0.5, 0.5]: every erased pixel shows
-    assert torch.equal(D.random_erase(x, 0.0, torch.Generator().manual_seed(0)), x)
-    out = D.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
+    assert torch.equal(T.random_erase(x, 0.0, torch.Generator().manual_seed(0)), x)
+    out = T.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
     assert torch.equal(out[:, 3:], x[:, 3:])  # the ray channels: the camera is unchanged
     erased = out[:, :3] != x[:, :3]
     assert torch.equal(erased[:, 0], erased[:, 1]) and torch.equal(erased[:, 0], erased[:, 2])
@@ -308,9 +309,9 @@ def test_random_erase_hides_one_rectangle_of_rgb_only():
     for m in erased[:, 0]:  # one axis-aligned rectangle: its bounding box is filled
         ys, xs = torch.nonzero(m, as_tuple=True)
         assert m[ys.min():ys.max() + 1, xs.min():xs.max() + 1].all()
-    again = D.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
+    again = T.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
     assert torch.equal(out, again)  # seeded
-    half = D.random_erase(x, 0.5, torch.Generator().manual_seed(1))
+    half = T.random_erase(x, 0.5, torch.Generator().manual_seed(1))
     assert 0.35 < (half[:, :3] != x[:, :3]).flatten(1).any(1).float().mean() < 0.65
 
 
@@ -465,11 +466,11 @@ def test_flip_test_prediction_is_mirror_equivariant(data):
 def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
-    cfg = D.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
+    cfg = T.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
     runs = []
     for _ in range(2):
         model = toy_model(train_set)
-        state, hist = D.train(model, train_set, val_set, cfg, torch.Generator().manual_seed(0), log=lambda m: None)
+        state, hist = T.train(model, train_set, val_set, cfg, torch.Generator().manual_seed(0), log=lambda m: None)
         runs.append((state, hist))
     losses = [e["loss"] for e in runs[0][1]["epochs"]]
     assert losses[-1] < 0.75 * losses[0], losses
@@ -488,15 +489,15 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
     the augmentation)."""
     torch.set_num_threads(1)
     train_set, val_set = toy_set(16, seed=3), toy_set(8, seed=4)
-    cfg = D.TrainConfig(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
-    straight, straight_hist = D.train(toy_model(train_set), train_set, val_set, cfg,
+    cfg = T.TrainConfig(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
+    straight, straight_hist = T.train(toy_model(train_set), train_set, val_set, cfg,
                                       torch.Generator().manual_seed(0), log=lambda m: None)
     path = tmp_path / "train_state.pt"
-    kill_at(lambda log: D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
+    kill_at(lambda log: T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
                                 log=log, state_path=path), "epoch 3/", path)
     logged = []
     # a fresh model and generator: everything the run needs comes from the state file
-    resumed, hist = D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),
+    resumed, hist = T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),
                             log=logged.append, state_path=path)
     assert logged[0].startswith("resuming after epoch 3 of 5") and len(logged) == 3
     assert [e["loss"] for e in hist["epochs"]] == [e["loss"] for e in straight_hist["epochs"]]
@@ -505,7 +506,7 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
         assert torch.equal(resumed[k], straight[k]), k
     path.write_bytes(b"not a torch file")
     with pytest.raises(MissingInputError, match="train_state.pt: unreadable training state"):
-        D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator(), log=lambda m: None, state_path=path)
+        T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator(), log=lambda m: None, state_path=path)
 
 
 def test_channels_last_forward_matches_the_default_layout():
@@ -515,8 +516,8 @@ def test_channels_last_forward_matches_the_default_layout():
     x = D.network_input(torch.from_numpy(data.images), torch.from_numpy(data.K_net).float())
     model = toy_model(data).eval()
     with torch.no_grad():
-        nchw = D.forward(model, x)
-        nhwc = D.forward(model.to(memory_format=torch.channels_last), x, channels_last=True)
+        nchw = T.forward(model, x)
+        nhwc = T.forward(model.to(memory_format=torch.channels_last), x, channels_last=True)
     for k in nchw:
         torch.testing.assert_close(nhwc[k], nchw[k], atol=1e-4, rtol=1e-4)
 
@@ -524,8 +525,8 @@ def test_channels_last_forward_matches_the_default_layout():
 def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
-    cfg = D.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4, amp=True)
-    runs = [D.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
+    cfg = T.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4, amp=True)
+    runs = [T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
                     log=lambda m: None) for _ in range(2)]
     losses = [e["loss"] for e in runs[0][1]["epochs"]]
     assert losses[-1] < 0.75 * losses[0], losses
@@ -536,7 +537,7 @@ def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32
     x = D.network_input(torch.from_numpy(train_set.images[:4]), torch.from_numpy(train_set.K_net[:4]).float())
     model = toy_model(train_set).eval()
     with torch.no_grad():
-        full, mixed = model(x), D.forward(model, x, amp=True)
+        full, mixed = model(x), T.forward(model, x, amp=True)
     for k in full:  # the same network: bf16 rounding only
         assert mixed[k].dtype == torch.float32
         torch.testing.assert_close(mixed[k], full[k], atol=0.1 * float(full[k].abs().max()) + 1e-3, rtol=0.05)
