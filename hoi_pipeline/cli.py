@@ -19,7 +19,7 @@ import typer
 from .engine.config import load_pipeline, resolve_params
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
-from .engine.runner import FRESH, Runner
+from .engine.runner import Runner
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="hoi_pipeline: 3D human-object interaction reconstruction, as cached stages.")

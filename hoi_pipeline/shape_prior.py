@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
@@ -422,8 +422,6 @@ def _sample_points(x, n: int, surface_fraction: float, generator):
 
 
 def _evaluate(model, grids, device: str) -> dict:
-    import torch
-
     model.eval()
     codes, rec = reconstruct(model, grids, device)
     gt = np.asarray(grids, dtype=np.float32)

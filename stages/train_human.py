@@ -4,7 +4,7 @@ With ``extra_frames`` it also trains on the train split of ``detector_frames`` (
 people and shapes from another generator seed); validation stays on the dataset's val split.
 
 From each training frame's person crop (a perspective crop around the human 3D box's projection
-or the person mask's bounding box; hoi_pipeline/body/fitting.py) the HumanRegressor
+or the person mask's bounding box; hoi_pipeline/body/fitting.py; training: hoi_pipeline/body/regressor_training.py) the HumanRegressor
 (hoi_pipeline/models/human_regressor.py) learns the Anny root rotation in the crop camera's
 frame, the local-ref rotations of the main bones (6D), the six phenotypes and the crop's
 weak-perspective camera (s, tx, ty). Targets come from the GT: root R_crop^T R_cw R_root_world,
@@ -95,10 +95,10 @@ FIELDS = ("image", "K", "R_cw", "t_cw", "human_mask", "human_box_center", "human
 
 
 def load_crop_set(group, split: str, p: Params, limit: int = -1, chunk: int = 128):
-    """A dataset split as a fitting.CropSet (pre-crops built chunk by chunk to bound memory)."""
+    """A dataset split as a regressor_training.CropSet (pre-crops built chunk by chunk to bound memory)."""
     import numpy as np
 
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.body import regressor_training
 
     if split not in group:
         raise MissingInputError(f"train_human: the dataset has no split '{split}'")
@@ -111,11 +111,11 @@ def load_crop_set(group, split: str, p: Params, limit: int = -1, chunk: int = 12
     parts = []
     for s in range(0, n, chunk):
         frames = {f: np.asarray(g[f][s:min(n, s + chunk)]) for f in FIELDS}
-        parts.append(fitting.build_crop_set(frames, p.input_size, p.crop_margin, p.crop_headroom, p.crop_source,
+        parts.append(regressor_training.build_crop_set(frames, p.input_size, p.crop_margin, p.crop_headroom, p.crop_source,
                                             p.vertex_stride))
     if not parts:
         return None
-    return fitting.concat_crop_sets(parts)
+    return regressor_training.concat_crop_sets(parts)
 
 
 def run(ctx, p: Params) -> dict:
@@ -130,7 +130,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.body import regressor_training
     from hoi_pipeline.body.anny_body import get_body
     from hoi_pipeline.models.human_regressor import HumanRegressor
 
@@ -141,7 +141,7 @@ def run(ctx, p: Params) -> dict:
     train = load_crop_set(data, "train", p, p.n_train)
     if p.extra_frames:
         parts = [s for s in (train, load_crop_set(ctx.input("detector_frames"), "train", p)) if s is not None]
-        train = fitting.concat_crop_sets(parts) if parts else None
+        train = regressor_training.concat_crop_sets(parts) if parts else None
     if train is None or len(train) < 2:
         raise MissingInputError("train_human: the dataset has fewer than 2 training frames; train on a profile "
                                 "with training data, or set train_human.weights to shipped weights")
@@ -151,9 +151,9 @@ def run(ctx, p: Params) -> dict:
     with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
         torch.manual_seed(p.seed)
         model = HumanRegressor(**config)
-    mean = fitting.mean_targets(train)
+    mean = regressor_training.mean_targets(train)
     model.set_output_bias(mean["root_6d"], mean["bones_6d"], mean["phenotypes"], mean["cam"])
-    cfg = fitting.TrainConfig(
+    cfg = regressor_training.TrainConfig(
         steps=p.steps, batch_size=p.batch_size, lr=p.lr, lr_end=p.lr_end, weight_decay=p.weight_decay,
         jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, flip=p.flip, w_root=p.w_root,
         w_bones=p.w_bones, w_phenotypes=p.w_phenotypes, w_cam=p.w_cam, w_joints=p.w_joints,
@@ -161,7 +161,7 @@ def run(ctx, p: Params) -> dict:
         log_every=max(1, min(100, p.steps // 10)))
     body = get_body(device) if p.body_batch > 0 or val is not None else None
     ctx.log(f"training on {len(train)} frames ({0 if val is None else len(val)} val) at {p.input_size} px on {device}")
-    result = fitting.train_regressor(model, train, val, cfg, torch.Generator().manual_seed(p.seed), device=device,
+    result = regressor_training.train_regressor(model, train, val, cfg, torch.Generator().manual_seed(p.seed), device=device,
                                      body=body, log=ctx.log, state_path=ctx.scratch_path("train_state.pt"))
     history = {"loss": result.history["loss"], "val_step": result.history["val_step"], "val": result.history["val"],
                "best_step": result.best_step, "best_val": result.best_val, "seconds": result.seconds}

@@ -1,10 +1,12 @@
-"""body/fitting.py: alignment, weak <-> full perspective, crops, Anny frames, training, metrics."""
+"""body/fitting.py (alignment, weak <-> full perspective, crops, Anny frames, metrics) and
+body/regressor_training.py (crop sets, batches, the training loop)."""
 
 import numpy as np
 import pytest
 import torch
 
 from hoi_pipeline.body import fitting as F
+from hoi_pipeline.body import regressor_training as RT
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, intrinsics_matrix, look_at, project_points
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, geodesic_angle
 from tests.interrupt import kill_at
@@ -309,7 +311,7 @@ def test_perfect_predictions_align_close_to_the_truth(body):
 
 # --- training ---------------------------------------------------------------------------------
 
-def _toy_crop_set(n: int, size: int, rng) -> F.CropSet:
+def _toy_crop_set(n: int, size: int, rng) -> RT.CropSet:
     """Random-noise pre-crops with random camera-frame bodies: enough to see a loss go down."""
     P = int(size * 1.25)
     crops, root_R, root_t = [], [], []
@@ -320,7 +322,7 @@ def _toy_crop_set(n: int, size: int, rng) -> F.CropSet:
         root_t.append(T)
     root_R, root_t = np.stack(root_R), np.stack(root_t)
     points = (root_t[:, None] + rng.normal(0, 0.3, (n, 21 + 23 + 686, 3))).astype(np.float32)  # vertex stride 20
-    return F.CropSet(images=rng.integers(0, 255, (n, P, P, 3), dtype=np.uint8), crops=crops,
+    return RT.CropSet(images=rng.integers(0, 255, (n, P, P, 3), dtype=np.uint8), crops=crops,
                      half_extent=np.array([P / (2 * c.K[0, 0]) / 1.25 for c in crops]), root_R=root_R, root_t=root_t,
                      bone_R=axis_angle_to_matrix(rng.normal(0, 0.3, (n, 21, 3))), phenotypes=rng.uniform(0, 1, (n, 6)),
                      joints=points[:, :21].astype(np.float64), points=points)
@@ -332,11 +334,11 @@ def test_a_tiny_training_run_lowers_the_loss(body):
     torch.manual_seed(0)
     data = _toy_crop_set(8, 32, np.random.default_rng(7))
     model = HumanRegressor(input_size=32, width=8, hidden=64)
-    m = F.mean_targets(data)
+    m = RT.mean_targets(data)
     model.set_output_bias(m["root_6d"], m["bones_6d"], m["phenotypes"], m["cam"])
-    cfg = F.TrainConfig(steps=60, batch_size=8, lr=3e-3, body_batch=2, eval_every=30, log_every=1000,
+    cfg = RT.TrainConfig(steps=60, batch_size=8, lr=3e-3, body_batch=2, eval_every=30, log_every=1000,
                         jitter_scale=0.0, jitter_shift=0.0, colour=0.0, flip=False)  # noise images: memorise
-    result = F.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(0), body=body, log=lambda s: None)
+    result = RT.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(0), body=body, log=lambda s: None)
     loss = np.array(result.history["loss"])
     assert loss[-10:].mean() < 0.5 * loss[:5].mean()
     assert result.best_step in (30, 60) and np.isfinite(result.best_val)
@@ -347,12 +349,12 @@ def test_training_is_seeded():
     from hoi_pipeline.models.human_regressor import HumanRegressor
 
     data = _toy_crop_set(6, 32, np.random.default_rng(8))
-    cfg = F.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000)
+    cfg = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000)
     losses = []
     for _ in range(2):
         torch.manual_seed(0)
         model = HumanRegressor(input_size=32, width=8, hidden=32)
-        r = F.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
+        r = RT.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
         losses.append(r.history["loss"])
     assert losses[0] == losses[1]
 
@@ -363,12 +365,12 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
     from hoi_pipeline.models.human_regressor import HumanRegressor
 
     data = _toy_crop_set(6, 32, np.random.default_rng(8))
-    cfg = F.TrainConfig(steps=6, batch_size=4, body_batch=0, log_every=1000, eval_every=2, ema=0.9)
+    cfg = RT.TrainConfig(steps=6, batch_size=4, body_batch=0, log_every=1000, eval_every=2, ema=0.9)
 
     def run(log, generator_seed=3, state_path=None):
         torch.manual_seed(0)
         model = HumanRegressor(input_size=32, width=8, hidden=32)
-        return F.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(generator_seed), log=log,
+        return RT.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(generator_seed), log=log,
                                  state_path=state_path)
 
     straight = run(lambda s: None)
@@ -391,8 +393,8 @@ def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     model = HumanRegressor(input_size=32, width=8, hidden=32)
     start = {k: v.clone() for k, v in model.state_dict().items()}
     decay = 0.9
-    cfg = F.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=decay)
-    r = F.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
+    cfg = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=decay)
+    r = RT.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
     live = model.state_dict()
     params = {n for n, _ in model.named_parameters()}
     moved = 0
@@ -409,8 +411,8 @@ def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     def trained(d):
         torch.manual_seed(0)
         m = HumanRegressor(input_size=32, width=8, hidden=32)
-        c = F.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=d)
-        return m, F.train_regressor(m, data, None, c, torch.Generator().manual_seed(3), log=lambda s: None)
+        c = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=d)
+        return m, RT.train_regressor(m, data, None, c, torch.Generator().manual_seed(3), log=lambda s: None)
 
     m, r = trained(1e-12)
     for name, p in m.named_parameters():
@@ -422,7 +424,7 @@ def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     # the update itself: w_ema <- d w_ema + (1 - d) w
     a, b = HumanRegressor(input_size=32, width=8, hidden=32), HumanRegressor(input_size=32, width=8, hidden=32)
     before = [p.detach().clone() for p in a.parameters()]
-    F._ema_update(a, b, decay)
+    RT._ema_update(a, b, decay)
     for e0, e1, w in zip(before, a.parameters(), b.parameters()):
         torch.testing.assert_close(e1, decay * e0 + (1 - decay) * w)
 
@@ -433,8 +435,8 @@ def test_jittered_targets_follow_the_crop():
     rng = np.random.default_rng(9)
     data = _toy_crop_set(4, 32, rng)
     data.points[:] = data.root_t[:, None].astype(np.float32) + rng.normal(0, 0.002, data.points.shape)  # a tiny body
-    cfg = F.TrainConfig(jitter_scale=0.2, jitter_shift=0.2)
-    _, tgt = F.sample_batch(data, np.arange(4), 32, True, cfg, torch.Generator().manual_seed(0))
+    cfg = RT.TrainConfig(jitter_scale=0.2, jitter_shift=0.2)
+    _, tgt = RT.sample_batch(data, np.arange(4), 32, True, cfg, torch.Generator().manual_seed(0))
     for b in range(4):
         R = tgt["crop_R"][b]
         np.testing.assert_allclose(R.T @ data.root_R[b], tgt["root_R"][b], atol=1e-12)
@@ -481,15 +483,15 @@ def test_mirrored_samples_are_the_mirror_image_of_the_body(body):
     out = F.pose_in_frame(body, R_c, T, bones, ph)
     V, J, KP = (x.double().numpy() for x in (out.vertices, out.joints, out.keypoints))
     crops = [F.perspective_crop(project_points(V[i], K320), K320, 40, 1.5) for i in range(n)]
-    data = F.CropSet(images=rng.integers(0, 255, (n, 40, 40, 3), dtype=np.uint8), crops=crops,
+    data = RT.CropSet(images=rng.integers(0, 255, (n, 40, 40, 3), dtype=np.uint8), crops=crops,
                      half_extent=np.array([40 / (2 * c.K[0, 0]) / 1.25 for c in crops]), root_R=R_c, root_t=T,
                      bone_R=bones, phenotypes=ph, joints=J, points=F.target_points(J, KP, V, 20).astype(np.float32))
     mirror = F.mirror_maps(body)
     assert sorted(mirror.bones) == list(range(21)) and (mirror.bones[mirror.bones] == np.arange(21)).all()
-    cfg = F.TrainConfig(jitter_scale=0.0, jitter_shift=0.0)
-    plain, tgt0 = F.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(0), None)
+    cfg = RT.TrainConfig(jitter_scale=0.0, jitter_shift=0.0)
+    plain, tgt0 = RT.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(0), None)
     for seed in range(20):  # find a draw that flips the first sample and not the second
-        crops_u8, tgt = F.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(seed), mirror)
+        crops_u8, tgt = RT.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(seed), mirror)
         if tgt["flipped"].tolist() == [True, False]:
             break
     np.testing.assert_array_equal(crops_u8[0], plain[0][:, ::-1])

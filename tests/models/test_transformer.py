@@ -91,7 +91,7 @@ def test_cached_steps_equal_the_full_pass(kind):
 def _toy_batch(B, g):
     """Codes over raster order that need both the cell condition and the previous token:
     a_m = argmax of the first 4 image channels of cell m, code_m = 4 a_m + a_{m-1} (a_{-1} = 0)."""
-    k, M_ = 2, 8
+    M_ = 8
     image = torch.randn(B, M_, 6, generator=g)
     a = image[..., :4].argmax(-1)
     prev_a = torch.cat([torch.zeros(B, 1, dtype=torch.long), a[:, :-1]], 1)

@@ -511,7 +511,6 @@ def test_score_one_aligns_the_object_with_the_body_procrustes_only_in_predicted_
     from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
     from stages.score import score_one
 
-    rng = np.random.default_rng(0)
     body = trimesh.creation.icosphere(2, radius=0.3)
     gt_body = np.asarray(body.vertices) * [1.0, 2.5, 0.8] + [0.0, 0.0, 3.0]
     obj = trimesh.creation.box((0.4, 0.3, 0.2))
