@@ -32,7 +32,9 @@ TRAINING_STAGES := train_pvqvae train_detector train_category train_human train_
 weights: install
 	for s in $(TRAINING_STAGES); do $(HOI) export $$s models --format weights --profile small || exit 1; done
 
+# pyflakes first: an unused import or an undefined name fails the build before the suite runs.
 test: install
+	$(BIN)/python -m pyflakes hoi_pipeline stages bench tests
 	$(BIN)/python -m pytest -q
 
 bench: install
