@@ -117,6 +117,9 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
     n = g["image"].shape[0]
     if n == 0:
         return None, 0
+    if "human_joints" not in g:
+        raise MissingInputError(f"train_decoder: split '{split}' has no GT body joints to train on (a BEHAVE-read "
+                                "dataset has SMPL fits, not Anny joints); set train_decoder.weights to shipped weights")
     shape_index = np.asarray(g["shape_index"][:], np.int64)
     frame_codes = codes[shape_index].reshape(n, -1)
     keep = np.flatnonzero((frame_codes >= 0).all(1))
@@ -130,6 +133,21 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
                     np.asarray(g["object_box_dims"][:], np.float32), np.asarray(g["human_joints"][:], np.float32),
                     frame_codes.astype(np.int64), np.asarray(g["category"][:], np.int64))
     return d.subset(keep), int(n - len(keep))
+
+
+def body_joint_count(data) -> int:
+    """J, the body joints the transformer reads: the heads of Anny's MAIN_BONES, which the human
+    stage writes for every dataset and the synthetic dataset stores as its GT. A BEHAVE-read
+    dataset has no GT joints (SMPL fits), so J does not come from the dataset; GT joints of
+    another count are an error rather than a model the human stage could not feed."""
+    from hoi_pipeline.body.anny_body import MAIN_BONES
+
+    for split in ("train", "val", "test"):
+        key = f"{split}/human_joints"
+        if key in data and data[key].shape[1] != len(MAIN_BONES):
+            raise MissingInputError(f"train_decoder: the dataset's {key} has {data[key].shape[1]} joints per frame, "
+                                    f"not the {len(MAIN_BONES)} Anny MAIN_BONES heads that the human stage writes")
+    return len(MAIN_BONES)
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -154,8 +172,7 @@ def run(ctx, p: Params) -> dict:
     n_codes, cells = int(pv["config"]["n_codes"]), int(pv["config"]["cells"])
     padding = float(pv["data"]["padding"])
     data = ctx.input("dataset")
-    n_joints = int(data["train/human_joints"].shape[1]) if "train/human_joints" in data else \
-        int(data["test/human_joints"].shape[1])
+    n_joints = body_joint_count(data)
     path = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, path, lib.MODEL)

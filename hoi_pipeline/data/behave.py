@@ -191,14 +191,15 @@ def split_sequences(root) -> dict[str, list[str]]:
     sequences_dir = root / "sequences"
     if not sequences_dir.is_dir():
         raise BehaveFormatError(f"{sequences_dir}: missing (not a BEHAVE root)")
-    present = sorted(p.name for p in sequences_dir.iterdir() if p.is_dir())
+    # hidden folders (.ipynb_checkpoints, .git) are not sequences
+    present = sorted(p.name for p in sequences_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
     split_file = root / "split.json"
     if split_file.is_file():
         listed = _read_json(split_file)
-        try:
-            train_all, test = (sorted(set(listed[key]) & set(present)) for key in ("train", "test"))
-        except (KeyError, TypeError) as error:
-            raise BehaveFormatError(f"{split_file}: expected lists under 'train' and 'test' ({error!r})") from None
+        lists = [listed.get(key) if isinstance(listed, dict) else None for key in ("train", "test")]
+        if not all(isinstance(names, list) and all(isinstance(n, str) for n in names) for names in lists):
+            raise BehaveFormatError(f"{split_file}: expected lists of sequence names under 'train' and 'test'")
+        train_all, test = (sorted(set(names) & set(present)) for names in lists)
     else:
         test = [s for s in present if s.startswith(TEST_DATE + "_")]
         train_all = [s for s in present if not s.startswith(TEST_DATE + "_")]
@@ -218,7 +219,10 @@ def list_frames(root, split: str) -> list[FrameRef]:
     sequences_dir = Path(root) / "sequences"
     refs = []
     for sequence in split_sequences(root)[split]:
-        _, obj = parse_sequence_name(sequence)
+        try:
+            _, obj = parse_sequence_name(sequence)
+        except BehaveFormatError as error:
+            raise BehaveFormatError(f"{sequences_dir / sequence}: {error}") from None
         frames = sorted(p.name for p in (sequences_dir / sequence).glob("t*.000") if p.is_dir())
         refs += [FrameRef(sequence, frame, obj) for frame in frames]
     return refs
@@ -268,14 +272,14 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
     folder = ref.folder(root)
     camera = read_camera(root, ref.date, size)
     obj, obj_vertices, faces = _object_fields(root, ref, camera)
-    masks = _object_masks(folder, obj_vertices, faces, camera.K, size)
+    masks = _object_masks(folder, obj_vertices, faces, camera.K, size, camera.native_size)
     if visibility_threshold is not None and masks["visibility"] < visibility_threshold:
         return None
     image, native_size = _read_color(folder / f"k{CAMERA}.color.jpg", size, camera.native_size)
     frame = {
         "image": image,
-        "depth": _read_depth(folder / f"k{CAMERA}.depth.png", size),
-        "human_mask": _read_mask(_find(folder, f"k{CAMERA}.person_mask"), size),
+        "depth": _read_depth(folder / f"k{CAMERA}.depth.png", size, camera.native_size),
+        "human_mask": _read_mask(_find(folder, f"k{CAMERA}.person_mask"), size, camera.native_size),
         **masks,
         "K": camera.K,
         "R_cw": camera.R_cw,
@@ -317,7 +321,7 @@ def frame_visibility(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) 
     root = Path(root)
     camera = read_camera(root, ref.date, size)
     _, obj_vertices, faces = _object_fields(root, ref, camera)
-    return _object_masks(ref.folder(root), obj_vertices, faces, camera.K, size)["visibility"]
+    return _object_masks(ref.folder(root), obj_vertices, faces, camera.K, size, camera.native_size)["visibility"]
 
 
 def filter_visible(root, refs: Sequence[FrameRef], threshold: float,
@@ -436,7 +440,7 @@ def _object_fields(root: Path, ref: FrameRef, camera: Camera):
 
 
 def _object_masks(folder: Path, vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
-                  size: tuple[int, int]) -> dict:
+                  size: tuple[int, int], native_size: tuple[int, int]) -> dict:
     """object_mask, object_mask_full (H, W) bool and visibility (float).
 
     The full mask is BEHAVE's rendering without the human if shipped, else our ray cast of the
@@ -444,9 +448,9 @@ def _object_masks(folder: Path, vertices: np.ndarray, faces: np.ndarray, K: np.n
     of the unoccluded silhouette by definition (and a ray cast differs from BEHAVE's renderer
     along the outline), so that visibility stays <= 1.
     """
-    visible = _read_mask(_find(folder, f"k{CAMERA}.obj_rend_mask"), size)
+    visible = _read_mask(_find(folder, f"k{CAMERA}.obj_rend_mask"), size, native_size)
     full_file = _find(folder, f"k{CAMERA}.obj_rend_full", required=False)
-    full = _read_mask(full_file, size) if full_file else render_silhouette(vertices, faces, K, size)
+    full = _read_mask(full_file, size, native_size) if full_file else render_silhouette(vertices, faces, K, size)
     full |= visible
     n_full = int(full.sum())
     visibility = float(visible.sum()) / n_full if n_full else 0.0
@@ -484,6 +488,9 @@ def render_silhouette(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
 def _human_fields(path: Path, camera: Camera) -> dict:
     """human_vertices (V, 3) and the upright human box, camera frame, metres, float64."""
     vertices, _ = _read_mesh(path)
+    if len(vertices) != SMPL_VERTEX_COUNT:  # the store holds (N, 6890, 3) bodies, one topology
+        raise BehaveFormatError(f"{path}: {len(vertices)} vertices; BEHAVE's body fits have the SMPL(-H) "
+                                f"topology of {SMPL_VERTEX_COUNT}")
     vertices = vertices @ camera.R_cw.T + camera.t_cw
     rotation = upright_box_rotation(vertices)
     centre, dims = box_from_points(vertices, rotation)
@@ -609,10 +616,14 @@ def _resize(image: np.ndarray, size: tuple[int, int], interpolation: int) -> np.
 
 
 def _check_aspect(path: Path, image_size: tuple[int, int], native_size: tuple[int, int]) -> None:
-    """The colour image must have the calibration's aspect ratio (else K does not fit it)."""
+    """An image, mask or depth map must have the colour calibration's aspect ratio: all are
+    resized to the output size and read with the colour camera's K, so one of another aspect
+    (e.g. a raw 640 x 576 Kinect depth map, not registered to colour) would be stretched out of
+    line with it."""
     (w, h), (cw, ch) = image_size, native_size
     if abs(w * ch - h * cw) > 0.01 * w * ch:
-        raise BehaveFormatError(f"{path}: {w}x{h} does not have the aspect of the calibration's {cw}x{ch}")
+        raise BehaveFormatError(f"{path}: {w}x{h} does not have the aspect of the colour calibration's {cw}x{ch} "
+                                "(colour, masks and depth must be registered to the colour camera)")
 
 
 def _read_color(path: Path, size: tuple[int, int], native_size: tuple[int, int]):
@@ -623,17 +634,19 @@ def _read_color(path: Path, size: tuple[int, int], native_size: tuple[int, int])
     return cv2.cvtColor(_resize(bgr, size, cv2.INTER_AREA), cv2.COLOR_BGR2RGB), image_size
 
 
-def _read_mask(path: Path, size: tuple[int, int]) -> np.ndarray:
+def _read_mask(path: Path, size: tuple[int, int], native_size: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: grey level > MASK_THRESHOLD after an area resize (a majority vote when
     shrinking, which nearest-neighbour sampling of a JPEG mask is not)."""
     grey = _read_image(path, cv2.IMREAD_GRAYSCALE)
+    _check_aspect(path, grey.shape[1::-1], native_size)
     return _resize(grey, size, cv2.INTER_AREA) > MASK_THRESHOLD
 
 
-def _read_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
-    """(H, W) float64 metres from a uint16 millimetre png; 0 = no measurement. Nearest
-    neighbour, so that no depth is invented across an edge or next to a hole."""
+def _read_depth(path: Path, size: tuple[int, int], native_size: tuple[int, int]) -> np.ndarray:
+    """(H, W) float64 metres from a uint16 millimetre png registered to the colour image; 0 = no
+    measurement. Nearest neighbour, so that no depth is invented across an edge or next to a hole."""
     depth = _read_image(path, cv2.IMREAD_UNCHANGED)
     if depth.dtype != np.uint16 or depth.ndim != 2:
         raise BehaveFormatError(f"{path}: expected a one-channel uint16 png (mm), got {depth.dtype} {depth.shape}")
+    _check_aspect(path, depth.shape[1::-1], native_size)
     return _resize(depth, size, cv2.INTER_NEAREST_EXACT).astype(np.float64) / 1000.0

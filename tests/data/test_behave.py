@@ -230,6 +230,21 @@ def test_split_file_overrides_rule_and_skips_missing_sequences(fixture, tmp_path
     (local / "split.json").write_text(json.dumps({"train": []}))
     with pytest.raises(behave.BehaveFormatError, match="split.json"):
         behave.split_sequences(local)
+    (local / "split.json").write_text(json.dumps({"train": SEQ_TEST, "test": [SEQ_TRAIN]}))  # a name, not a list
+    with pytest.raises(behave.BehaveFormatError, match="split.json: expected lists of sequence names"):
+        behave.split_sequences(local)
+
+
+def test_hidden_folders_are_not_sequences_and_a_stray_folder_is_named(fixture, tmp_path):
+    root, _ = fixture
+    local = tmp_path / "behave"
+    shutil.copytree(root, local)
+    (local / "sequences" / ".ipynb_checkpoints").mkdir()
+    assert behave.split_sequences(local) == behave.split_sequences(root)
+    stray = local / "sequences" / "backup"
+    stray.mkdir()
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{stray}: ") + ".*not a BEHAVE sequence name"):
+        behave.list_frames(local, "train")
 
 
 def test_val_is_every_tenth_train_sequence(tmp_path):
@@ -496,6 +511,28 @@ def test_non_finite_values_in_a_file_are_refused_naming_it(local_frame, where, d
     path = (ref.folder(root) if where == "frame" else root) / relative
     write(path)
     with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: {what}: ") + r"\d+ non-finite value"):
+        behave.read_frame(root, ref, size=(W, H))
+
+
+@pytest.mark.parametrize("relative, image", [
+    ("k1.depth.png", np.zeros((576, 640), np.uint16)),  # a raw Kinect depth map, not registered to colour
+    ("k1.person_mask.jpg", np.zeros((W, W), np.uint8)),
+    ("k1.obj_rend_mask.jpg", np.zeros((W, W), np.uint8)),
+])
+def test_masks_and_depth_of_another_aspect_than_the_colour_camera_are_refused(local_frame, relative, image):
+    root, ref = local_frame
+    path = ref.folder(root) / relative
+    assert cv2.imwrite(str(path), image)
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: {image.shape[1]}x{image.shape[0]} does "
+                                                                 "not have the aspect")):
+        behave.read_frame(root, ref, size=(W, H))
+
+
+def test_a_body_mesh_without_smpl_topology_is_refused_naming_it(local_frame):
+    root, ref = local_frame
+    path = ref.folder(root) / "person" / "fit02" / "person_fit.ply"
+    trimesh.creation.icosphere(3).export(path)
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: 642 vertices") + ".*6890"):
         behave.read_frame(root, ref, size=(W, H))
 
 
