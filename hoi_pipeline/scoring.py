@@ -2,7 +2,9 @@
 
 Per frame: one similarity Procrustes (scale, rotation, translation) takes the reconstructed body
 onto the GT body (same mesh topology, vertex to vertex); the same transform is applied to the
-reconstructed object. Each mesh is then sampled with N area-uniform surface points and the
+reconstructed object. Bodies of different topologies (an Anny reconstruction against a BEHAVE
+SMPL fit) have no vertex correspondence: their similarity comes from ICP between the two
+vertex clouds instead (:data:`ALIGNMENTS`). Each mesh is then sampled with N area-uniform surface points and the
 Chamfer distance is the mean nearest-neighbour distance pred -> GT plus GT -> pred (L2, not
 squared, summed), reported in cm; F-score at a threshold (5 cm) alongside.
 
@@ -18,18 +20,32 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .geometry.chamfer import chamfer_distance, f_score, sample_surface
-from .geometry.procrustes import Similarity, apply_similarity, similarity_procrustes
+from .geometry.procrustes import Similarity, apply_similarity, similarity_icp, similarity_procrustes
 
 SAMPLES = 10_000
 FSCORE_THRESHOLD_M = 0.05
 VISIBILITY_SPLIT = 0.3
 
 
+ALIGNMENTS = {
+    "vertex": "similarity Procrustes, vertex to vertex (BEHAVE protocol)",
+    "icp": "similarity ICP between the vertex clouds (the bodies differ in topology, so the protocol's "
+           "vertex Procrustes does not apply)",
+}
+
+
+def alignment_kind(pred_body: np.ndarray, gt_body: np.ndarray) -> str:
+    """The key of :data:`ALIGNMENTS` that :func:`body_alignment` uses for these two bodies."""
+    return "vertex" if np.shape(pred_body) == np.shape(gt_body) else "icp"
+
+
 def body_alignment(pred_body: np.ndarray, gt_body: np.ndarray) -> Similarity:
-    """Similarity taking the reconstructed body's (V, 3) vertices onto the GT body's (V, 3)."""
-    if pred_body.shape != gt_body.shape:
-        raise ValueError(f"bodies differ in topology: {pred_body.shape} vs {gt_body.shape}")
-    return similarity_procrustes(np.asarray(pred_body, np.float64), np.asarray(gt_body, np.float64))
+    """Similarity taking the reconstructed body's (V, 3) vertices onto the GT body's (V', 3):
+    Procrustes when V == V' (one topology), else :func:`similarity_icp` from the clouds."""
+    pred_body, gt_body = np.asarray(pred_body, np.float64), np.asarray(gt_body, np.float64)
+    if alignment_kind(pred_body, gt_body) == "vertex":
+        return similarity_procrustes(pred_body, gt_body)
+    return similarity_icp(pred_body, gt_body)
 
 
 def mesh_distance(pred: tuple, gt: tuple, rng: np.random.Generator, transform: Similarity | None = None,
@@ -54,7 +70,8 @@ def box_mesh(centre: np.ndarray, dims: np.ndarray, rotation: np.ndarray) -> tupl
     return vertices, faces
 
 
-def _stats(values: Sequence[float]) -> dict:
+def mean_std(values: Sequence[float]) -> dict:
+    """{"mean", "std", "n"} of the finite values (None counts as missing); mean and std None if none."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
     if v.size == 0:
         return {"mean": None, "std": None, "n": 0}
@@ -70,15 +87,16 @@ def summarise(rows: Iterable[dict], metric: str = "chamfer_cm") -> dict:
     by_category = defaultdict(list)
     for r in ok:
         by_category[r["category"]].append(r[metric])
-    out = _stats([r[metric] for r in ok])
-    out["vis_ge_30"] = _stats([r[metric] for r in ok if r["visibility"] >= VISIBILITY_SPLIT])["mean"]
-    out["vis_lt_30"] = _stats([r[metric] for r in ok if r["visibility"] < VISIBILITY_SPLIT])["mean"]
+    out = mean_std([r[metric] for r in ok])
+    out["vis_ge_30"] = mean_std([r[metric] for r in ok if r["visibility"] >= VISIBILITY_SPLIT])["mean"]
+    out["vis_lt_30"] = mean_std([r[metric] for r in ok if r["visibility"] < VISIBILITY_SPLIT])["mean"]
     out["failed"] = len(rows) - len(ok)
-    out["by_category"] = {c: _stats(v) for c, v in sorted(by_category.items())}
+    out["by_category"] = {c: mean_std(v) for c, v in sorted(by_category.items())}
     return out
 
 
-def _fmt(s: dict) -> str:
+def format_mean_std(s: dict) -> str:
+    """"mean ± std" of a :func:`mean_std` result with one decimal, "-" without values."""
     return "-" if s.get("mean") is None else f"{s['mean']:.1f} ± {s['std']:.1f}"
 
 
@@ -91,12 +109,12 @@ def report_markdown(title: str, box_mode: str, methods: dict[str, dict], human: 
     for name, s in methods.items():
         ge = "-" if s["vis_ge_30"] is None else f"{s['vis_ge_30']:.1f}"
         lt = "-" if s["vis_lt_30"] is None else f"{s['vis_lt_30']:.1f}"
-        lines.append(f"| {name} | {_fmt(s)} | {ge} | {lt} | {s['failed']} |")
+        lines.append(f"| {name} | {format_mean_std(s)} | {ge} | {lt} | {s['failed']} |")
     if human is not None:
-        lines += ["", f"Human Chamfer (cm): {_fmt(human)}"]
+        lines += ["", f"Human Chamfer (cm): {format_mean_std(human)}"]
     categories = sorted({c for s in methods.values() for c in s["by_category"]})
     lines += ["", "| category | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
     for c in categories:
-        cells = [_fmt(s["by_category"].get(c, {})) for s in methods.values()]
+        cells = [format_mean_std(s["by_category"].get(c, {})) for s in methods.values()]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -25,7 +25,9 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
     cam (N, 3) float32              the regressor's weak-perspective crop camera (s, tx, ty)
     crop_K (N, 3, 3), crop_R (N, 3, 3) float32   the crop's intrinsics (crop pixels, side in attrs)
                                     and rotation crop camera -> image camera
-    vertices (N, 13718, 3) float16  aligned body mesh (faces: the dataset's body/faces)
+    vertices (N, 13718, 3) float16  aligned body mesh
+    faces (F, 3) int32              the Anny body's faces, the topology of vertices (a BEHAVE-read
+                                    dataset's body/faces are SMPL's)
     joints (N, 21, 3) float32       heads of MAIN_BONES
     keypoints3d (N, 23, 3) float32, keypoints2d (N, 23, 2) float32 px: COCO-17 + 6 foot keypoints
     residual_px (N,) float32        mean pixel distance left between the aligned projection and the
@@ -54,7 +56,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 2  # 2: flip_spread_deg, heading_weight
+VERSION = 3  # 2: flip_spread_deg, heading_weight; 3: faces
 HEADING_FUSIONS = ("", "spread")
 
 
@@ -221,7 +223,7 @@ def run(ctx, p: Params) -> dict:
     arr("cam", (3,), "float32", units="1, m, m", frame="crop", doc="weak-perspective crop camera (s, tx, ty)")
     arr("crop_K", (3, 3), "float32", units="px", frame="crop", doc=f"crop intrinsics ({size} px side)")
     arr("crop_R", (3, 3), "float32", units="1", frame="crop->camera", doc="crop camera rotation")
-    arr("vertices", (V, 3), "float16", chunk=64, units="m", frame="camera", doc="aligned body mesh (dataset body/faces)")
+    arr("vertices", (V, 3), "float16", chunk=64, units="m", frame="camera", doc="aligned body mesh (faces: faces)")
     arr("joints", (21, 3), "float32", units="m", frame="camera", doc="heads of MAIN_BONES")
     arr("keypoints3d", (23, 3), "float32", units="m", frame="camera", doc="COCO-17 + 6 foot keypoints")
     arr("keypoints2d", (23, 2), "float32", units="px", frame="image", doc="COCO-17 + 6 foot keypoints, projected with K")
@@ -236,7 +238,11 @@ def run(ctx, p: Params) -> dict:
             doc="turn toward detect's human-box heading, about its up axis")
         arr("heading_weight", (), "float32", units="1", frame="-", doc="weight of detect's heading in that turn")
 
-    scorer = _Scorer(g, n, p, ctx) if _has_anny_gt(g, V) else None
+    from hoi_pipeline.data.synthetic import body_faces
+
+    faces = body_faces()
+    ctx.array("faces", faces.shape, "int32", attrs={"doc": "Anny body faces, the topology of vertices"})[:] = faces
+    scorer = _Scorer(g, n, p, ctx, faces) if _has_anny_gt(g, V) else None
 
     def write(start: int, results: list[dict]) -> None:
         for k, res in enumerate(results):
@@ -299,11 +305,10 @@ class _Scorer:
              "closed_form_mpjpe_cm": "root-aligned joint error of the closed-form placement",
              "closed_form_translation_cm": "root position error of the closed-form placement"}
 
-    def __init__(self, g, n: int, p: Params, ctx):
+    def __init__(self, g, n: int, p: Params, ctx, faces):
         import numpy as np
 
-        self.g, self.p = g, p
-        self.faces = np.asarray(ctx.input("dataset")["body/faces"][:])
+        self.g, self.p, self.faces = g, p, faces  # the Anny faces of both bodies
         self.arrays = {name: ctx.array(f"metrics/{name}", (n,), "float32", fill_value=np.nan,
                                        attrs={"units": "deg" if name.endswith("deg") else "cm", "doc": doc})
                        for name, doc in self.NAMES.items()}

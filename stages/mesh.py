@@ -243,7 +243,8 @@ def _manifest(folder: Path) -> dict:
 
 def human_meshes(folder: Path):
     """(vertices (N, V, 3) array-like, faces (F, 3)) of the bodies the reconstruction goes with:
-    the dataset's GT bodies with box_mode=gt, human's aligned bodies with predicted."""
+    the dataset's GT bodies (its body/faces) with box_mode=gt, human's aligned bodies (its faces)
+    with predicted."""
     import numpy as np
     import zarr
 
@@ -251,13 +252,12 @@ def human_meshes(folder: Path):
     g = zarr.open_group(str(folder / "data.zarr"), mode="r")
     m = _manifest(folder)
     dataset = zarr.open_group(str(_upstream(folder, "dataset", m["inputs"]["dataset"]["key"]) / "data.zarr"), mode="r")
-    faces = np.asarray(dataset["body/faces"][:])
     split = g.attrs["split"]
     if g.attrs["box_mode"] == "gt":
-        return dataset[split]["human_vertices"], faces
+        return dataset[split]["human_vertices"], np.asarray(dataset["body/faces"][:])
     dm = _manifest(_upstream(folder, "decode", m["inputs"]["decode"]["key"]))
     human = zarr.open_group(str(_upstream(folder, "human", dm["inputs"]["human"]["key"]) / "data.zarr"), mode="r")
-    return human["vertices"], faces
+    return human["vertices"], np.asarray(human["faces"][:])
 
 
 def row_meshes(g, prefix: str, rows: range) -> list[tuple]:

@@ -3,7 +3,10 @@
 Per frame (hoi_pipeline/scoring.py; ../shared/REFERENCE.md B):
 
 - alignment: one similarity Procrustes from the reconstructed body to the GT body (same Anny
-  topology, vertex to vertex), applied to the reconstructed object. With box_mode=gt the
+  topology, vertex to vertex), applied to the reconstructed object. Against a BEHAVE-read
+  dataset's SMPL bodies, which share no vertices with the Anny reconstruction, the similarity
+  comes from ICP between the two vertex clouds (scoring.ALIGNMENTS; the summary's
+  ``body_alignment`` and the report name the one used). With box_mode=gt the
   "reconstructed" body decode used is the GT body, whose Procrustes onto itself is the
   identity: no alignment. With box_mode=predicted it is human's aligned body.
 - object Chamfer: ``samples`` (10,000) area-uniform surface samples per mesh, mean NN distance
@@ -25,7 +28,7 @@ scored) and the GT (red) from three angles (camera, side, top).
 Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_lt_30, failed,
 by_category}, object.fscore_5cm, object.oracle_chamfer_cm (S > 1), human.chamfer_cm.*,
 baselines.box.chamfer_cm.*, baselines.box.fscore_5cm, baselines.category_mean.chamfer_cm.*,
-baselines.category_mean.fscore_5cm, box_mode, split, n.
+baselines.category_mean.fscore_5cm, box_mode, body_alignment ("vertex" or "icp"), split, n.
 
 Store (data.zarr), N frames: object/chamfer_cm, object/fscore, object/oracle_chamfer_cm,
 human/chamfer_cm, human/fscore, box/chamfer_cm, box/fscore, category_mean/chamfer_cm,
@@ -42,7 +45,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
-VERSION = 1
+VERSION = 2  # 2: the body's own faces (human/faces) and ICP for bodies of another topology
 BLOCK = 64  # frames whose items are built at once
 
 
@@ -111,12 +114,12 @@ def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
                             "human_fscore", "box_chamfer_cm", "box_fscore", "category_mean_chamfer_cm",
                             "category_mean_fscore")}
     errors = []
-    body_faces = item["body_faces"]
     pred_body, gt_body = item["pred_body"], item["gt_body"]
-    # the human stage's body against the GT body, after their Procrustes
+    # the human stage's body against the GT body, after their Procrustes (or ICP)
     try:
         t_h = scoring.body_alignment(pred_body, gt_body)
-        d = GTSurface(gt_body, body_faces, stream, samples, threshold).distance((pred_body, body_faces), t_h)
+        d = GTSurface(gt_body, item["gt_body_faces"], stream, samples, threshold).distance(
+            (pred_body, item["pred_body_faces"]), t_h)
         out["human_chamfer_cm"], out["human_fscore"] = d["chamfer_cm"], d["fscore"]
     except (ValueError, MeshError) as e:
         t_h = None
@@ -174,7 +177,7 @@ def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
     g = data[split]
     shapes = data["shapes"]
     voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
-    body_faces = np.asarray(data["body/faces"][:])
+    gt_body_faces, pred_body_faces = np.asarray(data["body/faces"][:]), np.asarray(human["faces"][:])
     n, S = mesh["object/ok"].shape
     a, b = rows.start, rows.stop
     ok, selected = np.asarray(mesh["object/ok"][a:b]), np.asarray(mesh["selected"][a:b])
@@ -194,26 +197,14 @@ def _frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
         sel = int(selected[j])
         yield {"index": i, "box_mode": box_mode, "up": frame["R_cw"][j].astype(np.float64)[:, 2],
                "gt_vertices": v @ Ro.T + to, "gt_faces": np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
-               "gt_body": gt_bodies[j], "pred_body": pred_bodies[j], "body_faces": body_faces,
+               "gt_body": gt_bodies[j], "pred_body": pred_bodies[j], "gt_body_faces": gt_body_faces,
+               "pred_body_faces": pred_body_faces,
                "pred": objects[j * S + sel] if sel >= 0 else None,
                "pred_error": "" if sel >= 0 else "; ".join(errors[j * S:(j + 1) * S]),
                "others": [objects[j * S + s] for s in range(S) if with_others and s != sel and ok[j, s]],
                "box": (box[0][j], box[1][j], box[2][j]),
                "mean": means[j] if mean_ok[j] else None,
                "mean_error": "" if mean_ok[j] else str(mesh["category_mean/error"][i])}
-
-
-def _stats(values) -> dict:
-    import numpy as np
-
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
-    if v.size == 0:
-        return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
-
-
-def _fmt(s: dict) -> str:
-    return "-" if s.get("mean") is None else f"{s['mean']:.1f} ± {s['std']:.1f}"
 
 
 def summarise_all(rows: list[dict], S: int, threshold: float) -> dict:
@@ -231,13 +222,14 @@ def summarise_all(rows: list[dict], S: int, threshold: float) -> dict:
         s = scoring.summarise(rs)
         for name, cond in (("vis_ge_30_stats", lambda v: v >= scoring.VISIBILITY_SPLIT),
                            ("vis_lt_30_stats", lambda v: v < scoring.VISIBILITY_SPLIT)):
-            s[name] = _stats([r["chamfer_cm"] for r in rs if r["chamfer_cm"] is not None and cond(r["visibility"])])
-        f = _stats([r[f"{prefix}_fscore"] for r in rows])
+            s[name] = scoring.mean_std([r["chamfer_cm"] for r in rs
+                                        if r["chamfer_cm"] is not None and cond(r["visibility"])])
+        f = scoring.mean_std([r[f"{prefix}_fscore"] for r in rows])
         return {"chamfer_cm": s, fkey: f["mean"]}
 
     obj = method("object")
     if S > 1:
-        obj["oracle_chamfer_cm"] = _stats([r["object_oracle_chamfer_cm"] for r in rows])
+        obj["oracle_chamfer_cm"] = scoring.mean_std([r["object_oracle_chamfer_cm"] for r in rows])
     return {"object": obj, "human": method("human"),
             "baselines": {"box": method("box"), "category_mean": method("category_mean")}}
 
@@ -257,20 +249,24 @@ def report(summary: dict, threshold: float) -> str:
              f"{threshold * 100:.0f} cm ↑ |", "|---|---|---|"]
     for name, s in methods.items():
         f = s.get(fkey)
-        lines.append(f"| {name} | {_fmt(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
+        lines.append(f"| {name} | {scoring.format_mean_std(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
     lines += ["", "## Table 2 layout", "", "| B-Box Mode | Visibility | " + " | ".join(methods) + " |",
               "|---|---|" + "---|" * len(methods)]
     for label, key in (("All", None), ("≥ 30%", "vis_ge_30_stats"), ("< 30%", "vis_lt_30_stats")):
-        cells = [_fmt(s["chamfer_cm"] if key is None else s["chamfer_cm"][key]) for s in methods.values()]
+        cells = [scoring.format_mean_std(s["chamfer_cm"] if key is None else s["chamfer_cm"][key])
+                 for s in methods.values()]
         counts = summary["object"]["chamfer_cm"]["n"] if key is None else summary["object"]["chamfer_cm"][key]["n"]
         lines.append(f"| {pretty} | {label} (n = {counts}) | " + " | ".join(cells) + " |")
     other = "predicted" if mode == "gt" else "gt"
     lines += ["", f"The other box mode: `hoi run score --set decode.box_mode={other}` (cached beside this one)."]
     if "oracle_chamfer_cm" in summary["object"]:
         lines += ["", f"Best of {summary['samples']} samples (oracle): "
-                      f"{_fmt(summary['object']['oracle_chamfer_cm'])} cm."]
+                      f"{scoring.format_mean_std(summary['object']['oracle_chamfer_cm'])} cm."]
     h = summary["human"]["chamfer_cm"]
-    lines += ["", f"Human Chamfer (human's aligned body vs GT body, after Procrustes): {_fmt(h)} cm."]
+    alignment = scoring.ALIGNMENTS[summary.get("body_alignment", "vertex")]
+    lines += ["", "Human Chamfer (human's aligned body vs GT body, after the alignment): "
+                  f"{scoring.format_mean_std(h)} cm.",
+              "", f"Body alignment: {alignment}."]
     if summary.get("failed_frames"):
         lines += ["", f"Failed frames: {summary['failed_frames']} (see results.json `errors`)."]
     return md + "\n".join(lines) + "\n"
@@ -311,7 +307,10 @@ def run(ctx, p: Params) -> dict:
     gt_category = np.asarray(g["category"][:])
     rows = [{"frame": i, "category": CATEGORY_NAMES[int(gt_category[i])], "visibility": float(visibility[i]),
              **r} for i, r in enumerate(results)]
+    from hoi_pipeline import scoring
+
     summary = {"split": p.split, "box_mode": box_mode, "n": int(n), "samples": int(S),
+               "body_alignment": scoring.alignment_kind(human["vertices"][:1], g["human_vertices"][:1]),
                **summarise_all(rows, S, p.fscore_threshold)}
     errors = [r["error"] for r in rows if r["error"]]
     summary["failed_frames"] = int(sum(not np.isfinite(r["object_chamfer_cm"]) for r in rows))

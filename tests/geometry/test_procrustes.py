@@ -4,7 +4,7 @@ import torch
 from scipy.linalg import orthogonal_procrustes
 from scipy.spatial.transform import Rotation
 
-from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity, similarity_procrustes
+from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity, similarity_icp, similarity_procrustes
 
 
 def test_recovers_a_known_similarity():
@@ -56,3 +56,43 @@ def test_degenerate_inputs_are_errors():
         similarity_procrustes(np.ones((5, 3)), np.zeros((5, 3)))
     with pytest.raises(ValueError, match="point sets"):
         similarity_procrustes(np.zeros((5, 3)), np.zeros((4, 3)))
+
+
+def _asymmetric_surface(n: int, seed: int) -> np.ndarray:
+    """n area-uniform points on a 1 m box with a smaller box on one corner (no symmetry)."""
+    import trimesh
+
+    from hoi_pipeline.geometry.chamfer import sample_surface
+
+    corner = trimesh.transformations.translation_matrix((0.4, 0.2, 0.3))
+    parts = [trimesh.creation.box((1.0, 0.5, 0.3)), trimesh.creation.box((0.3, 0.2, 0.4), transform=corner)]
+    mesh = trimesh.util.concatenate(parts)
+    return sample_surface(mesh.vertices, mesh.faces, n, np.random.default_rng(seed))
+
+
+def test_icp_recovers_a_similarity_between_two_samplings_of_one_surface():
+    truth = Similarity(1.05, Rotation.from_rotvec(np.deg2rad(8.0) * np.array([0.3, 0.9, 0.3]) / np.linalg.norm(
+        [0.3, 0.9, 0.3])).as_matrix(), np.array([0.05, -0.03, 0.1]))
+    source = _asymmetric_surface(3000, seed=1)
+    target = apply_similarity(_asymmetric_surface(2500, seed=2), truth)  # other points: no correspondence
+    found = similarity_icp(source, target)
+    assert abs(found.scale - truth.scale) < 0.01
+    angle = np.degrees(np.arccos(np.clip((np.trace(found.rotation.T @ truth.rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.5
+    probe = _asymmetric_surface(500, seed=3)
+    assert np.abs(apply_similarity(probe, found) - apply_similarity(probe, truth)).max() < 0.01  # metres
+
+
+def test_icp_of_a_cloud_onto_its_own_transform_is_that_transform():
+    truth = Similarity(0.9, Rotation.from_rotvec([0.05, -0.1, 0.08]).as_matrix(), np.array([0.2, 0.0, -0.1]))
+    source = _asymmetric_surface(2000, seed=4)
+    found = similarity_icp(source, apply_similarity(source, truth))
+    np.testing.assert_allclose(found.rotation, truth.rotation, atol=1e-6)
+    np.testing.assert_allclose([found.scale, *found.translation], [truth.scale, *truth.translation], atol=1e-6)
+
+
+def test_icp_refuses_degenerate_inputs():
+    with pytest.raises(ValueError, match="coincide"):
+        similarity_icp(np.ones((5, 3)), np.random.default_rng(0).normal(size=(5, 3)))
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        similarity_icp(np.ones((5, 2)), np.ones((5, 3)))

@@ -517,7 +517,8 @@ def test_score_one_aligns_the_object_with_the_body_procrustes_only_in_predicted_
     gt_obj = np.asarray(obj.vertices) + [0.5, 0.2, 3.0]
     off = Similarity(1.2, axis_angle_to_matrix(np.array([0.1, 0.3, -0.2])), np.array([0.2, -0.1, 0.4]))
     item = {"index": 0, "box_mode": "predicted", "gt_vertices": gt_obj, "gt_faces": obj.faces,
-            "gt_body": gt_body, "pred_body": apply_similarity(gt_body, off), "body_faces": body.faces,
+            "gt_body": gt_body, "pred_body": apply_similarity(gt_body, off), "gt_body_faces": body.faces,
+            "pred_body_faces": body.faces,
             "pred": (apply_similarity(gt_obj, off), obj.faces), "pred_error": "", "others": [],
             "box": (np.array([0.5, 0.2, 3.0]), np.array([0.4, 0.3, 0.2]), np.eye(3)),
             "mean": None, "mean_error": "no train shape", "up": np.array([0.0, -1.0, 0.0])}
@@ -630,3 +631,32 @@ def test_mesh_clip_to_box_turns_a_grid_full_of_matter_into_its_box_and_can_be_sw
     assert r["ok"]
     np.testing.assert_allclose(r["vertices"].max(0), full["centre"] + full["dims"] / 2, atol=voxel / 2 + 1e-5)
     np.testing.assert_allclose(r["vertices"].min(0), full["centre"] - full["dims"] / 2, atol=voxel / 2 + 1e-5)
+
+
+@pytest.mark.slow
+def test_behave_read_data_runs_to_the_score_with_shipped_weights(tmp_path_factory):
+    """A BEHAVE root (SMPL bodies, no Anny GT) through every stage to the score with the weights
+    under models/: the decoder takes its joint count from the body model, and the score aligns
+    the Anny reconstruction to the SMPL fit by ICP, since the two share no vertices."""
+    from tests.conftest import REPO, Project
+    from tests.data.test_behave import write_fixture
+
+    root = tmp_path_factory.mktemp("behave-root")
+    write_fixture(root)
+    models = REPO / "models"
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "sdf.resolution=32",
+            *(f"{stage}.weights={models / stage}.pt" for stage in
+              ("train_pvqvae", "train_detector", "train_category", "train_human", "train_decoder")),
+            "decode.box_mode=predicted", "decode.samples=2", "score.samples=2000", "score.figures=1"]
+    p = Project(tmp_path_factory.mktemp("behave-score"))
+    p.run("score", sets=sets)
+    manifest, g = p.artifact("score", sets=sets)
+    summary = manifest["summary"]
+    assert summary["body_alignment"] == "icp" and summary["n"] == 1
+    _, human = p.artifact("human", sets=sets)
+    assert human["faces"].shape[1] == 3 and int(np.asarray(human["faces"]).max()) == human["vertices"].shape[1] - 1
+    # the body was scored: the error names no alignment failure
+    assert np.isfinite(g["human/chamfer_cm"][0]) and "alignment" not in str(g["error"][0])
+    assert np.isfinite(g["box/chamfer_cm"][0])
+    assert "Body alignment: similarity ICP" in (p.runner(sets=sets).artifact("score")[1] / "report.md").read_text()
