@@ -106,8 +106,10 @@ def run(ctx, p: Params) -> dict:
     error = ctx.array("error", (n,), str)
     ctx.array("split", (n,), "int8")[:] = split
     ctx.array("category", (n,), "int16")[:] = category
-    err = np.array(["" if o else f"shape {i} ({ids[i]}): no SDF grid" for i, o in enumerate(ok)], dtype=object)
-    error[:] = np.array([str(e) for e in err])
+    # only the rows without a grid: the others keep what finished chunks of a killed run wrote
+    no_grid = np.flatnonzero(~ok)
+    if len(no_grid):
+        error.oindex[no_grid] = np.array([f"shape {i} ({ids[i]}): no SDF grid" for i in no_grid])
 
     rows = np.flatnonzero(ok)
     fn = functools.partial(metrics_one, samples=p.chamfer_samples, seed=p.seed)

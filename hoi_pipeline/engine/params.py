@@ -4,7 +4,9 @@ A stage's parameters are a frozen dataclass. Field metadata tells the runner how
 the cache key:
 
 - hashed (default): the value is part of the key, so changing it reruns the stage.
-- ``hashed=False``: execution detail that cannot change the output (workers, device).
+- ``hashed=False``: execution detail that does not change the result (workers, device, threads,
+  batch and chunk sizes); torch's float32 kernels may round differently with them (about 1e-7
+  relative, docs/ARCHITECTURE.md "Executor"), which is not a reason to rerun.
 - ``path=True``: the value names an external file or folder; its *content* hash enters the key,
   so editing the file reruns the stage and moving it does not.
 - ``omit_default=True``: for a param added to a stage that already has artifacts, whose default

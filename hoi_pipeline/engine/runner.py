@@ -21,6 +21,7 @@ the stage each came from.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -51,6 +52,24 @@ class StageState:
     reason: str
     key: str | None = None
     material: dict | None = None
+
+
+@contextlib.contextmanager
+def _torch_threads_restored():
+    """Put torch's thread count back after a stage. Stages set it for the whole process (a
+    ``threads`` param; a per-frame worker that runs in this process under the sync scheduler), and
+    the next stage of the run must see what it would see in a process of its own: a training stage
+    with ``threads: 0`` trained on 1 thread after an in-process dataset stage, on 2 without it, and
+    gave other weights under the same key. torch is imported here, when a stage runs (never for
+    status or a no-op run), so that its count is known before any stage can change it."""
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
 
 
 class Runner:
@@ -237,12 +256,14 @@ class Runner:
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
-                summary = spec.module.run(ctx, self._stage_params(name)) or {}
+                with _torch_threads_restored():
+                    summary = spec.module.run(ctx, self._stage_params(name)) or {}
             except PipelineError:
                 raise
             except Exception as e:
                 raise StageFailed(
-                    f"stage '{name}' failed: {type(e).__name__}: {e} (finished chunks kept in {workdir}; rerun resumes)"
+                    f"stage '{name}' failed: {type(e).__name__}: {e} (the work it finished is kept in {workdir}: "
+                    "a rerun with the same inputs and params resumes from it)"
                 ) from e
             missing = [o for o in spec.outputs if not _output_exists(workdir, o)]
             if missing:

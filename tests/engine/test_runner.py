@@ -7,6 +7,7 @@ import shutil
 import pytest
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError, PipelineError, StageFailed
+from tests.engine import toy_double
 from tests.engine.toy_stages import count
 
 ALL = {"source": 1, "double": 1, "total": 1}
@@ -162,6 +163,34 @@ def test_a_relative_path_param_names_the_same_file_from_any_working_directory(to
     manifest = runner.store.manifest("total", state.key)
     assert manifest["summary"]["extra"] == "beside pipeline.yaml"  # the stage opened the same file
     assert manifest["params"]["extra"] == "extra.txt"  # the key keeps the value as written
+
+
+def test_a_stage_that_sets_torchs_threads_leaves_the_next_stage_the_count_it_found(toy, monkeypatch):
+    """Under the sync scheduler a stage's per-item work runs in this process: a thread count it
+    sets must not carry over to the stages after it (they would compute other bytes)."""
+    import torch
+
+    import tests.engine.toy_stages as toy_stages
+
+    real, seen = toy_stages.square, []
+
+    def one_thread_square(i, **kw):
+        torch.set_num_threads(1)  # as the dataset's frame generator does
+        return real(i, **kw)
+
+    def double_run(ctx, p, run=toy_double.run):
+        seen.append(torch.get_num_threads())
+        return run(ctx, p)
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        monkeypatch.setattr(toy_stages, "square", one_thread_square)
+        monkeypatch.setattr(toy_double, "run", double_run)
+        toy.run("double")
+        assert seen == [2] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_crash_leaves_no_complete_artifact_and_rerun_resumes_chunks(toy):

@@ -296,3 +296,40 @@ def test_inspect_picture_and_cli_summary(project, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.output)["summary"]
     assert {"iou_mean", "chamfer_cm_mean", "codes_used", "codebook_size", "perplexity"} <= set(summary)
+
+
+def test_a_killed_encode_resumes_to_the_same_arrays_errors_included(project, tmp_path, monkeypatch):
+    """Errors written by the chunks that finished before a kill survive the rerun (the run used to
+    reset the error array and only the rerun chunks wrote theirs back)."""
+    import shutil
+
+    import stages.encode as encode
+    from hoi_pipeline.engine.errors import PipelineError
+
+    own = Project(tmp_path)
+    for stage in ("dataset", "sdf", "train_pvqvae"):
+        shutil.copytree(project.root / "cache" / stage, tmp_path / "cache" / stage)
+    real = encode.metrics_one
+
+    def marked(item, **kw):  # a metric error in the first chunk, as "no surface" would be
+        m = real(item, **kw)
+        return {**m, "error": "shape 1: marked"} if item["index"] == 1 else m
+
+    def killed(item, **kw):
+        if item["index"] >= 9:
+            raise RuntimeError("killed")
+        return marked(item, **kw)
+
+    sets = ["encode.chunk_size=2"]  # unhashed: the module project's key
+    monkeypatch.setattr(encode, "metrics_one", killed)
+    with pytest.raises(PipelineError, match="killed"):
+        own.runner(sets).run(["encode"])
+    monkeypatch.setattr(encode, "metrics_one", marked)
+    own.runner(sets).run(["encode"])
+    assert any("already done" in line for line in own.logs), own.logs
+    resumed, straight = own.group("encode"), project.group("encode")
+    expected = [str(e) for e in straight["error"][:]]
+    expected[1] = "shape 1: marked"
+    assert [str(e) for e in resumed["error"][:]] == expected
+    for name in ("codes", "iou", "chamfer_cm"):
+        np.testing.assert_array_equal(np.asarray(resumed[name][:]), np.asarray(straight[name][:]))
