@@ -60,11 +60,17 @@ def _progress(desc: str, total: int, done: int = 0):
     return update
 
 
-def _run_hint(stage: str, profile: str | None, split: str | None, sets: list[str] | None) -> str:
-    """The `hoi run` command that makes the artifact inspect or export was asked for."""
+def _run_hint(stage: str, profile: str | None, split: str | None, sets: list[str] | None,
+              pipeline: str, cache: str | None) -> str:
+    """The `hoi run` command that makes the artifact inspect or export was asked for (with the
+    --pipeline and --cache it was asked in, unless they are the defaults the command would use)."""
     words = ["hoi", "run", stage] + (["--profile", profile] if profile else []) + (["--split", split] if split else [])
     for expr in sets or ():
         words += ["--set", shlex.quote(expr)]
+    if pipeline != PipelineOpt.default:
+        words += ["--pipeline", shlex.quote(pipeline)]
+    if cache is not None and cache != CacheOpt.default:
+        words += ["--cache", shlex.quote(cache)]
     return " ".join(words)
 
 
@@ -164,7 +170,7 @@ def inspect(
         st, folder = runner.artifact(stage)
         if folder is None:
             raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
-                                f"run `{_run_hint(stage, profile, split, set_)}`")
+                                f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
         manifest = runner.store.manifest(stage, st.key)
         if as_json:
             typer.echo(json.dumps(manifest, indent=2, sort_keys=True))
@@ -209,7 +215,7 @@ def export(
         st, folder = runner.artifact(stage)
         if folder is None:
             raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
-                                f"run `{_run_hint(stage, profile, split, set_)}`")
+                                f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
         n = hook(folder, fmt, dest, runner.params[stage])
         typer.echo(f"wrote {n} file(s) to {dest}")
     except PipelineError as e:

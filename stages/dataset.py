@@ -39,7 +39,7 @@ class Params:
     max_tries: int = param(30, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
     seed: int = 0
-    chunk_size: int = param(8, hashed=False, help="frames per task")
+    chunk_size: int = param(8, hashed=False, minimum=1, help="frames per task")
 
 
 def check(p: Params) -> None:

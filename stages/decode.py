@@ -101,7 +101,7 @@ class Params:
     empty_bias: float = param(0.0, help="b: subtract b from the logit of the empty cell's code at every step (0 = off)")
     seed: int = param(0, help="seeds the top-k draws and random generation orders")
     resolution: int = param(0, help="voxels per axis of the decoded SDF (0 = the PVQ-VAE's R)")
-    batch: int = param(8, help="objects decoded together (hashed: the draws of a batch share one generator)")
+    batch: int = param(8, minimum=1, help="objects decoded together (hashed: the draws of a batch share one generator)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads per worker (0 = torch's default)")
 

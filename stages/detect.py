@@ -53,7 +53,7 @@ class Params:
     flip_test: bool = param(True, help="average the predictions of the image and of its mirror image, mirrored back (2x cost)")
     category_fusion: float = param(0.0, omit_default=True, help="weight a of train_category's crop head in the fused "
                                    "categories, softmax(a log p_head + (1 - a) log p_detector); 0: the detector's alone")
-    batch_size: int = param(32, hashed=False, help="images per forward pass (and per task)")
+    batch_size: int = param(32, hashed=False, minimum=1, help="images per forward pass (and per task)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
 
@@ -94,6 +94,16 @@ def crop_head_log_probs(ckpt: dict, group, centre, dims, R, chunk: int = 256):
     return out
 
 
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"detect.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if not 0.0 <= p.category_fusion <= 1.0:
+        raise ConfigError(f"detect.category_fusion: {p.category_fusion} is not in [0, 1]")
+
+
 def run(ctx, p: Params) -> dict:
     import hashlib
     import time
@@ -101,14 +111,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline import checkpoints, detection
-    from hoi_pipeline.data.schema import SPLITS
 
-    if p.split not in SPLITS:
-        raise ConfigError(f"detect.split: '{p.split}' is not one of {', '.join(SPLITS)}")
-    if p.batch_size < 1:
-        raise ConfigError("detect.batch_size must be >= 1")
-    if not 0.0 <= p.category_fusion <= 1.0:
-        raise ConfigError(f"detect.category_fusion: {p.category_fusion} is not in [0, 1]")
+    check(p)
     ckpt_path = ctx.input_dir("train_detector") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "Detector")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()

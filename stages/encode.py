@@ -41,8 +41,8 @@ class Params:
     seed: int = 0
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
-    batch: int = param(16, hashed=False, help="shapes per encode/decode batch")
-    chunk_size: int = param(8, hashed=False, help="shapes per metrics task")
+    batch: int = param(16, hashed=False, minimum=1, help="shapes per encode/decode batch")
+    chunk_size: int = param(8, hashed=False, minimum=1, help="shapes per metrics task")
 
 
 def metrics_one(item: dict, samples: int, seed: int) -> dict:

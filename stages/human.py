@@ -81,7 +81,7 @@ class Params:
     align_lr: float = 0.01
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
     chamfer_samples: int = param(10_000, help="surface samples per mesh for the Chamfer metric")
-    batch_size: int = param(16, hashed=False, help="images per forward pass (and per task)")
+    batch_size: int = param(16, hashed=False, minimum=1, help="images per forward pass (and per task)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(1, hashed=False, help="torch CPU threads per worker (0 = torch's default); small "
                          "tensors: 1 is fastest, use --scheduler processes for more cores")
@@ -159,20 +159,15 @@ def _detect_boxes(ctx, split: str, n: int):
     return detect
 
 
-def run(ctx, p: Params) -> dict:
-    import hashlib
-    import time
-
-    import numpy as np
-
-    from hoi_pipeline import checkpoints
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
     from hoi_pipeline.body import fitting
     from hoi_pipeline.data.schema import SPLITS
 
     if p.split not in SPLITS:
         raise ConfigError(f"human.split: '{p.split}' is not one of {', '.join(SPLITS)}")
-    if p.batch_size < 1 or p.align_steps < 0 or p.align_vertex_stride < 1 or p.chamfer_samples < 1:
-        raise ConfigError("human: batch_size >= 1, align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
+    if p.align_steps < 0 or p.align_vertex_stride < 1 or p.chamfer_samples < 1:
+        raise ConfigError("human: align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
     if p.crop_source not in CROP_SOURCES:
         raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box, mask or detect")
     if not 0.0 <= p.box_heading_weight <= 1.0:
@@ -189,6 +184,18 @@ def run(ctx, p: Params) -> dict:
             fitting.spread_weights(0.0, 0.0, p.heading_sigmas)
         except ValueError as e:
             raise ConfigError(f"human.heading_sigmas: {e}") from None
+
+
+def run(ctx, p: Params) -> dict:
+    import hashlib
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.body import fitting
+
+    check(p)
     ckpt_path = ctx.input_dir("train_human") / "model.pt"
     ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
     digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()

@@ -61,7 +61,7 @@ class Params:
     clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
     select: str = param("consensus", help="the sample scored: consensus (agrees most with the others) | likely")
     fill_weight: float = param(0.0, help="consensus: + this x log(1 + occupied voxels) per sample (favours fuller shapes)")
-    chunk_size: int = param(16, hashed=False, help="grids per task")
+    chunk_size: int = param(16, hashed=False, minimum=1, help="grids per task")
 
 
 def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True, tau: float = 0.1) -> dict:
@@ -307,6 +307,7 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
             count += 1
         if selected[i] < 0:
             (out / "failed.txt").write_text("\n".join(str(g["object/error"][i * S + s]) for s in range(S)) + "\n")
+            count += 1
         trimesh.Trimesh(np.asarray(bodies[i], np.float64), body_faces, process=False).export(out / f"human.{fmt}")
         count += 1
     return count

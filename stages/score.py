@@ -28,7 +28,8 @@ scored) and the GT (red) from three angles (camera, side, top).
 Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_lt_30, failed,
 by_category}, object.fscore_5cm, object.oracle_chamfer_cm (S > 1), human.chamfer_cm.*,
 baselines.box.chamfer_cm.*, baselines.box.fscore_5cm, baselines.category_mean.chamfer_cm.*,
-baselines.category_mean.fscore_5cm, box_mode, body_alignment ("vertex" or "icp"), split, n.
+baselines.category_mean.fscore_5cm, box_mode, body_alignment ("vertex" or "icp"),
+frames_by_visibility.{all, vis_ge_30, vis_lt_30} (frames in each bin of Table 2), split, n.
 
 Store (data.zarr), N frames: object/chamfer_cm, object/fscore, object/oracle_chamfer_cm,
 human/chamfer_cm, human/fscore, box/chamfer_cm, box/fscore, category_mean/chamfer_cm,
@@ -57,7 +58,7 @@ class Params:
     fscore_threshold: float = param(0.05, help="F-score distance threshold, m")
     figures: int = param(6, help="Fig.-4-like figures (frames spread over the split)")
     figure_size: int = param(192, help="pixels per side of each 3D view in the figures")
-    chunk_size: int = param(4, hashed=False, help="frames per task")
+    chunk_size: int = param(4, hashed=False, minimum=1, help="frames per task")
 
 
 def _identity():
@@ -252,11 +253,18 @@ def report(summary: dict, threshold: float) -> str:
         lines.append(f"| {name} | {scoring.format_mean_std(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
     lines += ["", "## Table 2 layout", "", "| B-Box Mode | Visibility | " + " | ".join(methods) + " |",
               "|---|---|" + "---|" * len(methods)]
-    for label, key in (("All", None), ("≥ 30%", "vis_ge_30_stats"), ("< 30%", "vis_lt_30_stats")):
-        cells = [scoring.format_mean_std(s["chamfer_cm"] if key is None else s["chamfer_cm"][key])
-                 for s in methods.values()]
-        counts = summary["object"]["chamfer_cm"]["n"] if key is None else summary["object"]["chamfer_cm"][key]["n"]
-        lines.append(f"| {pretty} | {label} (n = {counts}) | " + " | ".join(cells) + " |")
+    frames = summary.get("frames_by_visibility", {})
+    for label, key, bin_key in (("All", None, "all"), ("≥ 30%", "vis_ge_30_stats", "vis_ge_30"),
+                                ("< 30%", "vis_lt_30_stats", "vis_lt_30")):
+        n_bin = frames.get(bin_key)
+        cells = []
+        for s in methods.values():
+            stats = s["chamfer_cm"] if key is None else s["chamfer_cm"][key]
+            # a method that failed on some of the bin's frames averages fewer: say over how many
+            scored = f" (n = {stats['n']})" if n_bin is not None and 0 < stats["n"] < n_bin else ""
+            cells.append(scoring.format_mean_std(stats) + scored)
+        count = "" if n_bin is None else f" ({n_bin} frames)"
+        lines.append(f"| {pretty} | {label}{count} | " + " | ".join(cells) + " |")
     other = "predicted" if mode == "gt" else "gt"
     lines += ["", f"The other box mode: `hoi run score --set decode.box_mode={other}` (cached beside this one)."]
     if "oracle_chamfer_cm" in summary["object"]:
@@ -314,6 +322,8 @@ def run(ctx, p: Params) -> dict:
                **summarise_all(rows, S, p.fscore_threshold)}
     errors = [r["error"] for r in rows if r["error"]]
     summary["failed_frames"] = int(sum(not np.isfinite(r["object_chamfer_cm"]) for r in rows))
+    visible = visibility >= scoring.VISIBILITY_SPLIT
+    summary["frames_by_visibility"] = {"all": int(n), "vis_ge_30": int(visible.sum()), "vis_lt_30": int((~visible).sum())}
     summary["seconds"] = round(seconds, 3)
 
     arrays = {"object/chamfer_cm": "object_chamfer_cm", "object/fscore": "object_fscore",

@@ -42,7 +42,7 @@ class Params:
     resolution: int = param(32, help="voxels per axis R (a multiple of 8: k = 8 cells of R/8 voxels)")
     padding: float = param(1.1, help="grid side / largest AABB side (>= 1)")
     tau: float = param(0.1, help="truncation in normalised units (the unit cube of the AABB)")
-    chunk_size: int = param(16, hashed=False, help="shapes per task")
+    chunk_size: int = param(16, hashed=False, minimum=1, help="shapes per task")
 
 
 def check(p: Params) -> None:

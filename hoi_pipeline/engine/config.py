@@ -7,6 +7,7 @@ dataclass defaults < ``params`` of the stage in pipeline.yaml < profile (followi
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import math
@@ -214,6 +215,9 @@ def coerce(value: Any, tp: Any, where: str) -> Any:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
     elif tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
+            with contextlib.suppress(ValueError):
+                value = float(value)
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             if not math.isfinite(value):  # NaN / inf cannot be hashed into a key (strict JSON)
                 raise ConfigError(f"{where}: expected a finite number, got {value!r}")
@@ -302,5 +306,9 @@ def resolve_params(
                     )
                 where = f"{name}.{key}" if src == "--set" else f"{src}: {name}.{key}"
                 values[key] = coerce(value, hints[key], where)
+        for f in dataclasses.fields(cls):
+            least, value = f.metadata.get("minimum"), values.get(f.name, f.default)
+            if least is not None and value is not None and value < least:
+                raise ConfigError(f"{name}.{f.name}: {value!r} is below its minimum {least!r}")
         resolved[name] = cls(**values)
     return resolved

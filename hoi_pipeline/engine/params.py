@@ -22,9 +22,10 @@ from typing import Any
 
 
 def param(default: Any, *, hashed: bool = True, path: bool = False, omit_default: bool = False,
-          help: str = "") -> Any:
-    """A dataclass field with the runner's metadata (see the module docstring)."""
-    meta = {"hashed": hashed, "path": path, "omit_default": omit_default, "help": help}
+          minimum: float | None = None, help: str = "") -> Any:
+    """A dataclass field with the runner's metadata (see the module docstring); ``minimum``: the
+    smallest value allowed, checked when the params are resolved (a ConfigError naming the key)."""
+    meta = {"hashed": hashed, "path": path, "omit_default": omit_default, "minimum": minimum, "help": help}
     if isinstance(default, (list, dict, set)):
         raise TypeError("mutable defaults are not allowed in frozen params; use a tuple")
     return dataclasses.field(default=default, metadata=meta)

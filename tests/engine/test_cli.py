@@ -115,7 +115,11 @@ def test_force_with_no_stage_named_reruns_the_optional_stages_the_run_reads(toy)
 def test_inspect_names_the_run_that_makes_the_artifact_and_refuses_a_negative_row(toy):
     toy.run()
     out = invoke(toy, "inspect", "double", "--set", "double.factor=3", "--split", "val")
-    assert out.exit_code == 1 and "run `hoi run double --split val --set double.factor=3`" in out.stderr
+    hint = f"run `hoi run double --split val --set double.factor=3 --pipeline {toy.yaml}`"
+    assert out.exit_code == 1 and hint in out.stderr
+    other = toy.root / "other-cache"  # the command names the cache that was asked for
+    out = invoke(toy, "inspect", "double", "--cache", str(other))
+    assert out.exit_code == 1 and f"run `hoi run double --pipeline {toy.yaml} --cache {other}`" in out.stderr
     out = invoke(toy, "inspect", "source", "--sample", "-1")
     assert out.exit_code == 1 and "--sample -1: a row number must be >= 0" in out.stderr
 

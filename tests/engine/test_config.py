@@ -13,6 +13,8 @@ def test_layers_apply_in_order(toy):
     assert p["source"].scale == 3.0     # profile 'big'
     assert p["double"].factor == 2.0    # dataclass default
     assert isinstance(resolve_params(pipe, sets=["source.scale=2"])["source"].scale, float)
+    # YAML 1.1 reads 1e-4 (no dot) as a string; a float param takes it as the number
+    assert resolve_params(pipe, sets=["source.scale=1e-4"])["source"].scale == 1e-4
 
 
 @pytest.mark.parametrize(
@@ -26,6 +28,7 @@ def test_layers_apply_in_order(toy):
         ({"sets": ["source.scale=.nan"]}, "source.scale: expected a finite number, got nan"),
         ({"sets": ["source.scale=-.inf"]}, "source.scale: expected a finite number, got -inf"),
         ({"profile": "huge"}, "unknown profile 'huge'; valid profiles: tiny, big"),
+        ({"sets": ["source.workers=0"]}, "source.workers: 0 is below its minimum 1"),
     ],
 )
 def test_bad_overrides_name_the_problem(toy, kwargs, message):

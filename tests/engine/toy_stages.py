@@ -40,7 +40,7 @@ class Params:
     comment: str = param("", help="hashed, but does not change the output")
     fail_at: int = param(-1, hashed=False, help="raise on this item (crash injection)")
     sleep: float = param(0.0, hashed=False, help="seconds per item")
-    workers: int = param(2, hashed=False)
+    workers: int = param(2, hashed=False, minimum=1)
 
 
 def square(i: int, scale: float, fail_at: int, sleep: float) -> float:

@@ -261,3 +261,13 @@ def test_behave_read_data_through_both_stages(tmp_path_factory):
     manifest, g = p.artifact("detect", sets=sets)
     assert g["object/center"].shape == (1, 3)
     assert manifest["summary"]["n"] == 1 and "iou_mean" in manifest["summary"]["object"]
+
+
+@pytest.mark.parametrize("stage", ["detect", "human"])
+def test_a_bad_split_is_refused_before_any_stage_runs(tiny, stage):
+    from hoi_pipeline.engine.errors import ConfigError
+
+    tiny.logs.clear()
+    with pytest.raises(ConfigError, match=f"{stage}.split: 'bogus' is not one of"):
+        tiny.run(stage, sets=[f"{stage}.split=bogus"])
+    assert not any(": running" in line for line in tiny.logs), tiny.logs

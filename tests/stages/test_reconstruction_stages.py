@@ -415,7 +415,8 @@ def test_export_writes_object_and_human_meshes_per_image(tiny, scored_predicted,
         dest = tmp_path / fmt
         count = stage.export(folder, fmt, dest, tiny.runner(sets=sets).params["mesh"])
         ok = np.asarray(m["object/ok"][:])
-        assert count == 6 + int(ok.sum())
+        failed = int((np.asarray(m["selected"][:]) < 0).sum())
+        assert count == 6 + int(ok.sum()) + failed == len([f for f in dest.rglob("*") if f.is_file()])
         for i in range(6):
             human = trimesh.load(dest / f"frame_{i:04d}" / f"human.{fmt}", process=False)
             assert len(human.vertices) == 13718
@@ -459,6 +460,11 @@ def test_score_writes_summary_tables_results_and_figures(tiny, scored, scored_pr
         report = (folder / "report.md").read_text()
         assert "Table 2 layout" in report and ("| GT |" in report or "| Predicted |" in report)
         assert "3D box" in report and "category mean shape" in report and "F-score" in report
+        bins = s["frames_by_visibility"]
+        assert bins["all"] == 6 == bins["vis_ge_30"] + bins["vis_lt_30"] and " | All (6 frames) | " in report
+        row = next(line for line in report.splitlines() if " | All (6 frames) | " in line)
+        n_ours = s["object"]["chamfer_cm"]["n"]  # a mean over fewer frames than the bin's says so
+        assert (f"(n = {n_ours})" in row.split(" | ")[2]) == (0 < n_ours < 6)
         results = json.loads((folder / "results.json").read_text())
         assert len(results["frames"]) == 6 and results["summary"]["box_mode"] == s["box_mode"]
         figs = sorted((folder / "figures").glob("*.png"))
