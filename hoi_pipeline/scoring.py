@@ -3,8 +3,8 @@
 Per frame: one similarity Procrustes (scale, rotation, translation) takes the reconstructed body
 onto the GT body (same mesh topology, vertex to vertex); the same transform is applied to the
 reconstructed object. Bodies of different topologies (an Anny reconstruction against a BEHAVE
-SMPL fit) have no vertex correspondence: their similarity comes from ICP between the two
-vertex clouds instead (:data:`ALIGNMENTS`). Each mesh is then sampled with N area-uniform surface points and the
+SMPL fit) have no vertex correspondence: their similarity comes from ICP between samples of the
+two surfaces instead (:data:`ALIGNMENTS`). Each mesh is then sampled with N area-uniform surface points and the
 Chamfer distance is the mean nearest-neighbour distance pred -> GT plus GT -> pred (L2, not
 squared, summed), reported in cm; F-score at a threshold (5 cm) alongside.
 
@@ -29,8 +29,8 @@ VISIBILITY_SPLIT = 0.3
 
 ALIGNMENTS = {
     "vertex": "similarity Procrustes, vertex to vertex (BEHAVE protocol)",
-    "icp": "similarity ICP between the vertex clouds (the bodies differ in topology, so the protocol's "
-           "vertex Procrustes does not apply)",
+    "icp": "similarity ICP between area-uniform samples of the two body surfaces (the bodies differ in "
+           "topology, so the protocol's vertex Procrustes does not apply)",
 }
 
 
@@ -39,13 +39,23 @@ def alignment_kind(pred_body: np.ndarray, gt_body: np.ndarray) -> str:
     return "vertex" if np.shape(pred_body) == np.shape(gt_body) else "icp"
 
 
-def body_alignment(pred_body: np.ndarray, gt_body: np.ndarray) -> Similarity:
+ICP_SAMPLES = 5000  # area-uniform surface points per body for ICP
+
+
+def body_alignment(pred_body: np.ndarray, gt_body: np.ndarray, pred_faces=None, gt_faces=None) -> Similarity:
     """Similarity taking the reconstructed body's (V, 3) vertices onto the GT body's (V', 3):
-    Procrustes when V == V' (one topology), else :func:`similarity_icp` from the clouds."""
+    Procrustes when V == V' (one topology), else :func:`similarity_icp`. With both bodies' faces
+    ICP runs on ICP_SAMPLES area-uniform surface points of each (seeded: the same every time), so
+    that where one mesh has denser vertices (an Anny face, an SMPL hand) does not pull the fit
+    toward it; without faces, on the vertices."""
     pred_body, gt_body = np.asarray(pred_body, np.float64), np.asarray(gt_body, np.float64)
     if alignment_kind(pred_body, gt_body) == "vertex":
         return similarity_procrustes(pred_body, gt_body)
-    return similarity_icp(pred_body, gt_body)
+    if pred_faces is None or gt_faces is None:
+        return similarity_icp(pred_body, gt_body)
+    rng = np.random.default_rng(0)
+    return similarity_icp(sample_surface(pred_body, pred_faces, ICP_SAMPLES, rng),
+                          sample_surface(gt_body, gt_faces, ICP_SAMPLES, rng))
 
 
 def mesh_distance(pred: tuple, gt: tuple, rng: np.random.Generator, transform: Similarity | None = None,

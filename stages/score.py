@@ -5,7 +5,7 @@ Per frame (hoi_pipeline/scoring.py; ../shared/REFERENCE.md B):
 - alignment: one similarity Procrustes from the reconstructed body to the GT body (same Anny
   topology, vertex to vertex), applied to the reconstructed object. Against a BEHAVE-read
   dataset's SMPL bodies, which share no vertices with the Anny reconstruction, the similarity
-  comes from ICP between the two vertex clouds (scoring.ALIGNMENTS; the summary's
+  comes from ICP between area-uniform samples of the two surfaces (scoring.ALIGNMENTS; the summary's
   ``body_alignment`` and the report name the one used). With box_mode=gt the
   "reconstructed" body decode used is the GT body, whose Procrustes onto itself is the
   identity: no alignment. With box_mode=predicted it is human's aligned body.
@@ -118,7 +118,7 @@ def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
     pred_body, gt_body = item["pred_body"], item["gt_body"]
     # the human stage's body against the GT body, after their Procrustes (or ICP)
     try:
-        t_h = scoring.body_alignment(pred_body, gt_body)
+        t_h = scoring.body_alignment(pred_body, gt_body, item["pred_body_faces"], item["gt_body_faces"])
         d = GTSurface(gt_body, item["gt_body_faces"], stream, samples, threshold).distance(
             (pred_body, item["pred_body_faces"]), t_h)
         out["human_chamfer_cm"], out["human_fscore"] = d["chamfer_cm"], d["fscore"]
@@ -419,7 +419,9 @@ def figure(item: dict, image, K, size: int, path: Path, row: dict) -> None:
     pred = item["pred"]
     if pred is not None and item["box_mode"] != "gt":
         try:
-            pred = (apply_similarity(pred[0], scoring.body_alignment(item["pred_body"], item["gt_body"])), pred[1])
+            transform = scoring.body_alignment(item["pred_body"], item["gt_body"], item["pred_body_faces"],
+                                               item["gt_body_faces"])
+            pred = (apply_similarity(pred[0], transform), pred[1])
         except ValueError:
             pass
     views = _views(pred, (item["gt_vertices"], item["gt_faces"]), size, item["up"])

@@ -162,6 +162,26 @@ def test_object_conditions_shapes():
     torch.testing.assert_close(img, torch.ones_like(img))  # the box projects inside the image
 
 
+def test_object_conditions_read_each_cells_rectangle_and_its_centres_distances_to_the_joints():
+    """The two inputs are wired to the right cells: image features sampled in each cell's own
+    projected rectangle of a non-constant map, pose features of each cell's own centre against
+    non-zero joints at a non-unit pose scale (each part is tested against a naive reference)."""
+    centre, dims, R = _box(3)
+    B, k = 2, 3
+    t = lambda a: torch.tensor(np.stack([a] * B), dtype=torch.float32)  # noqa: E731
+    g = torch.Generator().manual_seed(0)
+    fmap = torch.randn(B, 6, 30, 40, generator=g)
+    joints = torch.randn(B, 4, 3, generator=g) * 0.3 + t(centre)[:, None]
+    side = C.cube_side(t(dims), 1.1)
+    img, pose = C.object_conditions(fmap, IMAGE_SIZE, t(K_NP), t(centre), t(R), side, k, joints, n_samples=2,
+                                    pose_freqs=2, pose_scale=0.5)
+    rects = C.cell_rects(t(centre), t(R), side, k, t(K_NP))
+    torch.testing.assert_close(img, C.sample_cell_features(fmap, rects, IMAGE_SIZE, 2))
+    torch.testing.assert_close(pose, C.pose_features(C.cell_centres(t(centre), t(R), side, k), joints, 2, 0.5))
+    assert not torch.allclose(img[:, 0], img[:, -1])  # opposite corner cells read other pixels
+    assert not torch.allclose(pose, C.pose_features(C.cell_centres(t(centre), t(R), side, k), joints, 2, 1.0))
+
+
 def test_orders():
     raster = C.generation_order("raster", 3, 2)
     assert raster.shape == (2, 27) and (raster == torch.arange(27)).all()

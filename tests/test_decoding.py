@@ -1,5 +1,7 @@
 """Decoding: KV-cache loop == full re-forward loop (same tokens), greedy/top-k, S samples."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -85,6 +87,41 @@ def test_top_k_draws_only_among_the_k_largest():
         choose(logits, "beam")
     with pytest.raises(ValueError, match="temperature"):
         choose(logits, "topk", temperature=0.0)
+
+
+def test_top_k_draws_follow_the_softmax_of_the_kept_logits_over_the_temperature():
+    logits = torch.tensor([[0.0, 1.0, 2.0, -3.0]]).expand(20000, 4)
+    for temperature in (0.5, 2.0):
+        picks = choose(logits, "topk", top_k=3, temperature=temperature, generator=torch.Generator().manual_seed(0))
+        freq = torch.bincount(picks, minlength=4).double() / len(picks)
+        expected = torch.softmax(torch.tensor([0.0, 1.0, 2.0]) / temperature, 0).double()
+        assert freq[3] == 0  # outside the top 3
+        # binomial standard error of a frequency from 20,000 draws is <= 0.0036: 5 of them
+        torch.testing.assert_close(freq[:3], expected, rtol=0, atol=0.018)
+    cold = choose(logits, "topk", top_k=3, temperature=0.05, generator=torch.Generator().manual_seed(0))
+    assert (cold == 2).double().mean() > 0.999
+
+
+@pytest.mark.parametrize("cell_weight", [0.0, 0.7])
+def test_log_prob_is_the_sum_of_the_chosen_tokens_log_softmax(cell_weight):
+    """log_prob against an independent teacher-forced pass over the decoded tokens (greedy, raster),
+    with the cell head mixed in as decode documents: logits + w log_softmax(cell logits)."""
+    torch.manual_seed(0)
+    model = CodeTransformer(dataclasses.replace(CFG, cell_head=True))
+    model.eval()
+    g = torch.Generator().manual_seed(5)
+    cond = model.encode_condition(torch.randn(2, M, 6, generator=g), torch.randn(2, M, model.pose_in_dim, generator=g))
+    order = C.generation_order("raster", K, 2, torch.Generator().manual_seed(6))
+    with torch.no_grad():
+        out = decode(model, cond, order, cell_weight=cell_weight)
+        tokens = C.to_generation_order(out.codes[:, 0], order)
+        logits = model(tokens, order, cond).double()
+        if cell_weight:
+            cell = model.cell_logits(cond).double()  # (B, M, N) in cell order
+            cell = torch.gather(cell, 1, order[..., None].expand(-1, -1, cell.shape[-1]))
+            logits = logits + cell_weight * torch.log_softmax(cell, -1)
+    expected = torch.log_softmax(logits, -1).gather(-1, tokens[..., None])[..., 0].sum(-1)
+    torch.testing.assert_close(out.log_prob[:, 0], expected, rtol=0, atol=1e-4)
 
 
 def test_decode_takes_the_full_model_and_checks_order_shape(setup):

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from hoi_pipeline.geometry.rotation import matrix_to_rotation_6d
+from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, matrix_to_rotation_6d, rotation_6d_to_matrix
 from hoi_pipeline.models.human_regressor import HumanRegressor
 
 
@@ -30,7 +30,7 @@ def test_head_starts_at_the_given_mean():
     torch.manual_seed(0)
     model = HumanRegressor(input_size=32, width=8, hidden=32).eval()
     root = matrix_to_rotation_6d(torch.tensor([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
-    bones = matrix_to_rotation_6d(torch.eye(3)).expand(21, 6)
+    bones = matrix_to_rotation_6d(axis_angle_to_matrix(torch.linspace(-0.5, 0.5, 63).reshape(21, 3)))  # one per bone
     pheno, cam = torch.full((6,), 0.3), torch.tensor([0.9, 0.05, -0.1])
     model.set_output_bias(root, bones, pheno, cam)
     out = model(torch.rand(2, 3, 32, 32))
@@ -38,6 +38,8 @@ def test_head_starts_at_the_given_mean():
     torch.testing.assert_close(out["root_6d"], root.expand(2, 6), atol=0.02, rtol=0)
     torch.testing.assert_close(out["phenotypes"], pheno.expand(2, 6), atol=0.02, rtol=0)
     torch.testing.assert_close(out["cam"], cam.expand(2, 3), atol=0.02, rtol=0)
+    torch.testing.assert_close(out["bones_6d"], bones.expand(2, 21, 6), atol=0.02, rtol=0)
+    torch.testing.assert_close(out["bones_R"], rotation_6d_to_matrix(bones).expand(2, 21, 3, 3), atol=0.03, rtol=0)
 
 
 def test_overfits_four_crops():
