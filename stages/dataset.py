@@ -30,6 +30,10 @@ class Params:
     source: str = param("synthetic", help="synthetic | behave")
     root: str = param("", path=True, help="BEHAVE root folder (source=behave)")
     extra_shapes: str = param("", path=True, help="folder of meshes or ShapeNetCore root: extra shape-prior training shapes")
+    extra_shapes_up: str = param("z", omit_default=True, help="up axis of extra_shapes' mesh files: z, or y (glTF, "
+                                 "most exporters); ShapeNetCore v2 is read as Y-up in any case")
+    extra_shapes_largest_side: float = param(0.0, omit_default=True, help="scale each extra mesh to this largest "
+                                             "side, m (0: keep the file's units, which must then be metres)")
     n_train: int = param(40, help="frames per split (behave: at most this many; -1 = all)")
     n_val: int = 8
     n_test: int = 20
@@ -51,6 +55,13 @@ def check(p: Params) -> None:
         raise ConfigError(f"dataset.image_width/height: {p.image_width}x{p.image_height} is not 4:3")
     if p.source == "synthetic" and (min(p.n_train, p.n_val, p.n_test) < 0 or p.shapes_per_category < 1):
         raise ConfigError("dataset: synthetic frame counts must be >= 0 and shapes_per_category >= 1")
+    if p.extra_shapes and not Path(p.extra_shapes).is_dir():
+        raise ConfigError(f"dataset.extra_shapes: {p.extra_shapes} is not a folder (a folder of meshes or a "
+                          "ShapeNetCore root)")
+    if p.extra_shapes_up not in ("z", "y"):
+        raise ConfigError(f"dataset.extra_shapes_up: '{p.extra_shapes_up}' is not z or y")
+    if p.extra_shapes_largest_side < 0:
+        raise ConfigError(f"dataset.extra_shapes_largest_side: {p.extra_shapes_largest_side} < 0")
 
 
 def run(ctx, p: Params) -> dict:
@@ -63,11 +74,10 @@ def run(ctx, p: Params) -> dict:
         source = _BehaveSource(Path(p.root), size, counts, p.min_visibility)
     else:
         source = _SyntheticSource(p, size, counts)
-    shapes = source.shapes(ctx)
-    extra_record = None
-    if p.extra_shapes:
-        extra, extra_record = _extra_shapes(ctx, Path(p.extra_shapes))
-        shapes += extra
+    extra, extra_record = [], None
+    if p.extra_shapes:  # first: a corpus that cannot be used fails before the synthetic shapes are built
+        extra, extra_record = _extra_shapes(ctx, p)
+    shapes = source.shapes(ctx) + extra
     _write_shapes(ctx, shapes)
     ctx.array("body/faces", source.body_faces.shape, "int32")[:] = source.body_faces
 
@@ -83,18 +93,28 @@ def run(ctx, p: Params) -> dict:
     return summary
 
 
-def _extra_shapes(ctx, root: Path) -> tuple[list[dict], dict]:
+PLAUSIBLE_SIDE_M = (0.01, 10.0)  # largest sides outside this are not objects a person handles, in metres
+
+
+def _extra_shapes(ctx, p: Params) -> tuple[list[dict], dict]:
     """The extra corpus's shapes, and the record for the summary: {"read": n, "skipped":
-    [messages]} (each skipped file also logged). A corpus with no usable mesh is an error, not
-    zero extra shapes."""
+    [messages], "implausible_size": [...], "note": ...} (each skipped file, implausible size and
+    note also logged). A corpus with no usable mesh is an error, not zero extra shapes."""
     import warnings
 
-    from hoi_pipeline.data.shape_corpus import SkippedShapeWarning
+    from hoi_pipeline.data.shape_corpus import MESH_SUFFIXES, SkippedShapeWarning, shapenet_layout
     from hoi_pipeline.data.synthetic import corpus_shapes
 
+    root = Path(p.extra_shapes)
+    record: dict = {}
+    if shapenet_layout(root) == "v1":
+        record["note"] = (f"{root} looks like ShapeNetCore v1 (<synset>/<model>/model.obj): read as a mesh folder, "
+                          "in the files' units and with dataset.extra_shapes_up; v2's layout is read with its "
+                          "Y-up orientation and scaled to metric sizes per category")
+        ctx.log(record["note"])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedShapeWarning)
-        shapes = corpus_shapes(root)
+        shapes = corpus_shapes(root, p.extra_shapes_up, p.extra_shapes_largest_side or None)
     skipped = []
     for w in caught:
         if issubclass(w.category, SkippedShapeWarning):
@@ -103,9 +123,21 @@ def _extra_shapes(ctx, root: Path) -> tuple[list[dict], dict]:
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)  # not ours: pass it on
     if not shapes:
+        found = sorted({f.suffix.lower() for f in root.rglob("*") if f.is_file()} - set(MESH_SUFFIXES))
         raise MissingInputError(f"dataset.extra_shapes: {root} holds no usable mesh"
-                                + (f" ({len(skipped)} file(s) skipped, e.g. {skipped[0]})" if skipped else ""))
-    return shapes, {"read": len(shapes), "skipped": skipped}
+                                + (f" ({len(skipped)} file(s) skipped, e.g. {skipped[0]})" if skipped else "")
+                                + f"; mesh files are read with the suffixes {', '.join(MESH_SUFFIXES)}"
+                                + (f" (found others: {', '.join(found)})" if found else ""))
+    low, high = PLAUSIBLE_SIDE_M
+    implausible = []
+    for s in shapes:
+        side = float((s["vertices"].max(0) - s["vertices"].min(0)).max())
+        if not low <= side <= high:
+            implausible.append(f"{s['shape_id']}: largest side {side:.3g} m")
+    if implausible:
+        ctx.log(f"dataset.extra_shapes: {len(implausible)} shape(s) with a largest side outside {low}-{high} m, "
+                f"e.g. {implausible[0]} (millimetres? set dataset.extra_shapes_largest_side, or rescale the files)")
+    return shapes, {"read": len(shapes), "skipped": skipped, "implausible_size": implausible, **record}
 
 
 class _SyntheticSource:

@@ -2,6 +2,7 @@
 
     iter_mesh_folder(root, up="z", largest_side=None) -> Iterator[CorpusShape]
     iter_shapenet(root, synsets=None, largest_side=SHAPENET_LARGEST_SIDE) -> Iterator[CorpusShape]
+    shapenet_layout(root) -> "v2" | "v1" | None
 
 Each yields CorpusShape(shape_id, label, mesh), in sorted order of shape_id. The mesh is put in
 the canonical object frame of the procedural objects (docs/CONVENTIONS.md): Z up, front -Y,
@@ -31,7 +32,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 import trimesh
 
-MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb")
+MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
 
 # ShapeNetCore v2 models: +Y up, front -Z. This proper rotation takes +Y to +Z and -Z to -Y.
 Y_UP_FRONT_MINUS_Z_TO_CANONICAL = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -110,7 +111,7 @@ def load_mesh(path: Path) -> trimesh.Trimesh:
         raise UnusableMeshError(f"{path}: no triangles")
     if not np.isfinite(loaded.vertices).all():
         raise UnusableMeshError(f"{path}: non-finite vertex coordinates")
-    loaded.process()  # merge duplicate vertices, drop degenerate faces: what trimesh.load did before
+    loaded.process()  # merge duplicate vertices, what trimesh.load did before (degenerate faces stay: sdf checks area)
     if len(loaded.faces) == 0:
         raise UnusableMeshError(f"{path}: no triangles")
     if float(loaded.extents.max()) <= 0.0:
@@ -130,6 +131,15 @@ def _read(path: Path) -> trimesh.Trimesh | None:
         problem = f"{path}: cannot read: {type(error).__name__}: {error}"
     warnings.warn(f"skipping corpus file {problem}", SkippedShapeWarning)
     return None
+
+
+def shapenet_layout(root: str | Path) -> str | None:
+    """"v2" for ShapeNetCore v2's <synset>/<model>/models/model_normalized.obj, "v1" for v1's
+    <synset>/<model>/model.obj, None for anything else (a plain mesh folder)."""
+    root = Path(root)
+    if any(root.glob(f"*/*/{_SHAPENET_MODEL_FILE.as_posix()}")):
+        return "v2"
+    return "v1" if any(root.glob("*/*/model.obj")) else None
 
 
 def iter_mesh_folder(

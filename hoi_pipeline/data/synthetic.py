@@ -67,15 +67,17 @@ def build_shape(spec: ShapeSpec) -> dict:
     }
 
 
-def corpus_shapes(root: Path) -> list[dict]:
-    """Shapes of an extra corpus (ShapeNetCore layout if it looks like one, else any mesh folder),
-    as training material for the shape prior only (split EXTRA_SPLIT, never framed)."""
-    from .shape_corpus import iter_mesh_folder, iter_shapenet
+def corpus_shapes(root: Path, up: str = "z", largest_side: float | None = None) -> list[dict]:
+    """Shapes of an extra corpus (ShapeNetCore v2 layout if it looks like one, else any mesh
+    folder, its files read with ``up`` as their up axis and scaled to ``largest_side`` metres
+    unless that is None), as training material for the shape prior only (split EXTRA_SPLIT,
+    never framed)."""
+    from .shape_corpus import iter_mesh_folder, iter_shapenet, shapenet_layout
 
     root = Path(root)
-    is_shapenet = any(root.glob("*/*/models/model_normalized.obj"))
+    corpus = iter_shapenet(root) if shapenet_layout(root) == "v2" else iter_mesh_folder(root, up, largest_side)
     shapes = []
-    for shape in (iter_shapenet(root) if is_shapenet else iter_mesh_folder(root)):
+    for shape in corpus:
         shapes.append({
             "vertices": np.asarray(shape.mesh.vertices, np.float32),
             "faces": np.asarray(shape.mesh.faces, np.int32),

@@ -102,7 +102,9 @@ class Runner:
     def _external_hash(self, stage: str, field: str, value: str) -> str:
         path = self._resolve_path(value)
         if not path.exists():
-            raise MissingInputError(f"{stage}.{field}: '{value}' does not exist")
+            where = "" if Path(value).expanduser().is_absolute() else \
+                f" ({path}: a relative path is read from pipeline.yaml's folder)"
+            raise MissingInputError(f"{stage}.{field}: '{value}' does not exist{where}")
         if str(path) not in self._path_hashes:
             self._path_hashes[str(path)] = sha256_tree(path, file_hash=self._memo)
             self._memo.save()
@@ -239,7 +241,7 @@ class Runner:
             if st.status != FRESH or st.name in forced:
                 check = getattr(self.pipeline.stages[st.name].module, "check", None)
                 if check is not None:
-                    check(self.params[st.name])
+                    check(self._stage_params(st.name))  # path params resolved, as run() gets them
 
     def _execute(self, name: str, st: StageState, hashes: dict[str, str], keys: dict[str, str], force: bool) -> None:
         spec = self.pipeline.stages[name]

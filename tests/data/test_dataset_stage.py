@@ -147,6 +147,58 @@ def test_corrupt_extra_shape_is_skipped_with_a_warning(tmp_path_factory):
         p.run("dataset", sets=sets)
 
 
+def test_extra_shapes_units_and_up_axis_are_the_users_to_set_and_odd_sizes_are_reported(tmp_path_factory):
+    import trimesh
+
+    from tests.conftest import Project
+
+    corpus = tmp_path_factory.mktemp("corpus-units")
+    trimesh.creation.box((450.0, 300.0, 900.0)).export(corpus / "chair_mm.ply")  # millimetres, Z up
+    for name, data in trimesh.creation.box((0.4, 0.9, 0.3)).export(file_type="gltf").items():  # glTF: Y up
+        (corpus / name).write_bytes(data)
+    base = ["dataset.n_train=0", "dataset.n_val=0", "dataset.n_test=0", f"dataset.extra_shapes={corpus}"]
+    p = Project(tmp_path_factory.mktemp("extra-units"))
+    p.run("dataset", sets=base)
+    manifest, _ = p.artifact("dataset", sets=base)
+    odd = manifest["summary"]["extra_shapes"]["implausible_size"]
+    assert len(odd) == 1 and odd[0].startswith("extra/chair_mm.ply: largest side 900 m")
+    assert any("extra_shapes_largest_side" in line for line in p.logs)
+    sets = base + ["dataset.extra_shapes_largest_side=0.9", "dataset.extra_shapes_up=y"]
+    p.run("dataset", sets=sets)
+    manifest, g = p.artifact("dataset", sets=sets)
+    assert manifest["summary"]["extra_shapes"]["implausible_size"] == []
+    ids = [str(i) for i in g["shapes/shape_id"][:]]
+    voff = np.asarray(g["shapes/vertex_offsets"][:])
+    extents = {}
+    for i, shape_id in enumerate(ids):
+        v = np.asarray(g["shapes/vertices"][voff[i]:voff[i + 1]], np.float64)
+        extents[shape_id] = v.max(0) - v.min(0)
+    np.testing.assert_allclose(extents["extra/model.gltf"], [0.4, 0.3, 0.9], atol=1e-5)  # Y up turned to Z up
+    np.testing.assert_allclose(extents["extra/chair_mm.ply"].max(), 0.9, atol=1e-5)  # scaled to 0.9 m
+
+
+def test_extra_shapes_that_cannot_be_read_fail_first_and_say_why(tmp_path_factory, monkeypatch):
+    import stages.dataset
+    from hoi_pipeline.engine.errors import ConfigError
+    from tests.conftest import Project
+
+    def no_synthetic_shapes_first(self, ctx):
+        raise AssertionError("the synthetic shapes were built before the extra corpus was read")
+
+    monkeypatch.setattr(stages.dataset._SyntheticSource, "shapes", no_synthetic_shapes_first)
+
+    folder = tmp_path_factory.mktemp("corpus-notes")
+    (folder / "notes.txt").write_text("not a mesh")
+    p = Project(tmp_path_factory.mktemp("extra-bad"))
+    sets = ["dataset.n_train=0", "dataset.n_val=0", "dataset.n_test=0"]
+    with pytest.raises(ConfigError, match="dataset.extra_shapes: .*notes.txt is not a folder"):
+        p.run("dataset", sets=sets + [f"dataset.extra_shapes={folder / 'notes.txt'}"])
+    assert not any(": running" in line for line in p.logs)  # refused before the stage ran
+    with pytest.raises(MissingInputError, match=r"holds no usable mesh; mesh files are read with the suffixes "
+                                                r".*\.gltf \(found others: \.txt\)"):
+        p.run("dataset", sets=sets + [f"dataset.extra_shapes={folder}"])
+
+
 def test_behave_fixture_through_the_stage(tmp_path_factory):
     from tests.conftest import Project
     from tests.data.test_behave import SEQ_TEST, SEQ_TRAIN, write_fixture

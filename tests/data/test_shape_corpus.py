@@ -141,3 +141,16 @@ def test_shapenet_one_size_for_all_and_synset_filter(shapenet_root):
     assert shapes[0].mesh.extents.max() == pytest.approx(2.0)
     with pytest.raises(FileNotFoundError, match="01234567"):
         list(iter_shapenet(shapenet_root, synsets=["01234567"]))
+
+
+def test_shapenet_layout_tells_v2_from_v1_from_a_plain_folder(tmp_path):
+    from hoi_pipeline.data.shape_corpus import shapenet_layout
+
+    v1, v2, plain = tmp_path / "v1", tmp_path / "v2", tmp_path / "plain"
+    (v1 / "03001627" / "abc").mkdir(parents=True)
+    (v1 / "03001627" / "abc" / "model.obj").write_text("v 0 0 0\n")
+    (v2 / "03001627" / "abc" / "models").mkdir(parents=True)
+    (v2 / "03001627" / "abc" / "models" / "model_normalized.obj").write_text("v 0 0 0\n")
+    (plain / "chair").mkdir(parents=True)
+    (plain / "chair" / "a.obj").write_text("v 0 0 0\n")
+    assert [shapenet_layout(r) for r in (v1, v2, plain)] == ["v1", "v2", None]
