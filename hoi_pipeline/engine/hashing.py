@@ -29,8 +29,11 @@ def sha256_file(path: Path) -> str:
 
 
 def _files_under(root: Path, exclude: Iterable[str]) -> list[str]:
-    """The files under root as relative POSIX paths, sorted. Symlinked folders are followed
-    (large datasets are often linked in), each real folder once, so a link cycle ends.
+    """The files under root as relative POSIX paths, sorted, and each empty folder below root as
+    its path with a trailing "/": a reader may list folders (BEHAVE's splits are its sequence
+    folders), so adding an empty one must change the hash; a tree without empty folders hashes as
+    if folders were not listed. Symlinked folders are followed (large datasets are often linked
+    in), each real folder once, so a link cycle ends.
 
     Strings and os.scandir rather than Path objects: an artifact holds tens of thousands of zarr
     chunk files in as many folders, and this runs before every stage that reads one.
@@ -43,15 +46,19 @@ def _files_under(root: Path, exclude: Iterable[str]) -> list[str]:
         if (st.st_dev, st.st_ino) in seen:
             continue
         seen.add((st.st_dev, st.st_ino))
+        empty = True
         with os.scandir(folder) as entries:
             for entry in entries:
                 name = f"{rel}/{entry.name}" if rel else entry.name
                 if name in excluded:
                     continue
+                empty = False
                 if entry.is_dir(follow_symlinks=True):
                     todo.append((name, entry.path))
                 else:
                     files.append(name)
+        if empty and rel:
+            files.append(rel + "/")
     return sorted(files)
 
 
@@ -63,6 +70,9 @@ def stat_fingerprint(path: Path, exclude: Iterable[str] = ()) -> str:
     root = os.fspath(path)
     rows = []
     for rel in _files_under(Path(root), exclude):
+        if rel.endswith("/"):  # an empty folder: its name is its content
+            rows.append([rel, 0, 0])
+            continue
         st = os.stat(os.path.join(root, rel))
         rows.append([rel, st.st_size, st.st_mtime_ns])
     return sha256_json(rows)
@@ -81,7 +91,8 @@ def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Pa
         raise FileNotFoundError(path)
     h = hashlib.sha256()
     for rel in _files_under(path, exclude):
-        h.update(rel.encode() + b"\0" + file_hash(path / rel).encode() + b"\n")
+        content = "" if rel.endswith("/") else file_hash(path / rel)  # an empty folder: its name alone
+        h.update(rel.encode() + b"\0" + content.encode() + b"\n")
     return h.hexdigest()
 
 
