@@ -104,7 +104,9 @@ class Runner:
         if not path.exists():
             where = "" if Path(value).expanduser().is_absolute() else \
                 f" ({path}: a relative path is read from pipeline.yaml's folder)"
-            raise MissingInputError(f"{stage}.{field}: '{value}' does not exist{where}")
+            raise MissingInputError(f"{stage}.{field}: '{value}' does not exist{where}; the keys of {stage} and of "
+                                    "every stage after it hash its content, so it must be readable (mounted) even "
+                                    "to inspect their artifacts")
         if str(path) not in self._path_hashes:
             self._path_hashes[str(path)] = sha256_tree(path, file_hash=self._memo)
             self._memo.save()
