@@ -183,7 +183,10 @@ profiles:
     # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
-  # Paper-sized settings, for a GPU machine.
+  # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes. The project's
+  # additions to the method (the decoder's category embedding, cell head, token noise and box
+  # corners; the PVQ-VAE's loss and optimiser) stay as in the small profile (docs/ARCHITECTURE.md,
+  # "Method departures").
   paper:
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
     train_detector: {input_width: 320, input_height: 240, stem_stride: 4, widths: [32, 64, 128, 256], head_width: 96, epochs: 80}

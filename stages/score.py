@@ -11,7 +11,9 @@ Per frame (hoi_pipeline/scoring.py; ../shared/REFERENCE.md B):
   identity: no alignment. With box_mode=predicted it is human's aligned body.
 - object Chamfer: ``samples`` (10,000) area-uniform surface samples per mesh, mean NN distance
   pred -> GT plus GT -> pred (L2, not squared, summed), in cm; F-score at ``fscore_threshold``
-  (5 cm). The object scored is mesh's ``selected`` sample (the most likely one with a surface);
+  (5 cm). The object scored is mesh's ``selected`` sample (with ``mesh.select=consensus``, the
+  default, the sample with a surface that agrees most with the others; with ``likely`` the most
+  likely one with a surface);
   a frame without one counts as failed and is reported apart. With S > 1 samples the best of
   them (an oracle) is reported too.
 - human Chamfer: human's aligned body against the GT body after their own Procrustes (in both

@@ -23,9 +23,9 @@ The input of step t (one token per step) is the concatenation
     | cond[order[t]]: image features and pose encoding of that next cell ]
 
 projected to d_model, then pre-LayerNorm blocks of causal multi-head self-attention and an MLP,
-and a linear head to N logits. Attention is written out (no fused kernel) so that the
-incremental path is the same arithmetic: :meth:`CodeTransformer.step` feeds one new token,
-appends its keys and values to a per-layer :class:`KVCache` and attends over the cache.
+and a linear head to N logits. Attention is torch's fused ``scaled_dot_product_attention`` on
+both paths: :meth:`CodeTransformer.step` feeds one new token, appends its keys and values to a
+per-layer :class:`KVCache` and attends over the cache (the same tokens as the full pass, tested).
 :meth:`CodeTransformer.forward` is the full teacher-forcing pass with a causal mask.
 
 The Fourier positional encoding reads the cell centre in normalised box coordinates [-1, 1]^3
