@@ -37,8 +37,10 @@ test: install
 	$(BIN)/python -m pyflakes hoi_pipeline stages bench tests
 	$(BIN)/python -m pytest -q
 
+# cache_verify last: it times the artifacts the others left in the cache and runs nothing itself.
 bench: install
-	for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in $(sort $(filter-out bench/cache_verify.py,$(wildcard bench/[!_]*.py))) bench/cache_verify.py; do \
+		echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # One target per stage: `make sdf PROFILE=small` runs sdf and whatever stale stages it needs.
 $(STAGES): install

@@ -1,7 +1,7 @@
 """Benchmark: what checking an artifact before a stage reads it costs (ArtifactStore.verify).
 
 For each artifact of the profile's stages that is already in the cache (this bench runs
-nothing), it times the stat fingerprint verify compares (paths, sizes, mtimes; no file read)
+nothing, so it reports what the other benches or runs left: `make bench` runs it last), it times the stat fingerprint verify compares (paths, sizes, mtimes; no file read)
 against the full content hash it falls back to when the fingerprint differs (every file read),
 best of ``--repeats`` rounds, the two interleaved. The ratio is the point: the check a stage pays
 is the fingerprint; the content hash is paid once, after a copy that lost the mtimes (or for an
@@ -23,13 +23,16 @@ from hoi_pipeline.engine.runner import FRESH, Runner
 from hoi_pipeline.engine.store import CHUNKS, MANIFEST
 
 
-def best_seconds(fn, repeats: int) -> float:
-    times = []
+def best_seconds_interleaved(fns: dict, repeats: int) -> dict:
+    """Best of ``repeats`` rounds of each function, the functions taking turns within each round,
+    so that a slow spell of a shared machine counts alike for all."""
+    best = {name: float("inf") for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
@@ -47,8 +50,10 @@ def main() -> None:
             continue
         folder = runner.store.artifact_dir(st.name, st.key)
         files = [f for f in folder.rglob("*") if f.is_file() and f.name != MANIFEST]
-        fingerprint = best_seconds(lambda: stat_fingerprint(folder, exclude=(MANIFEST, CHUNKS)), args.repeats)
-        content = best_seconds(lambda: runner.store.content_hash(folder), args.repeats)
+        best = best_seconds_interleaved({
+            "fingerprint": lambda: stat_fingerprint(folder, exclude=(MANIFEST, CHUNKS)),
+            "content": lambda: runner.store.content_hash(folder)}, args.repeats)
+        fingerprint, content = best["fingerprint"], best["content"]
         rows.append({"stage": st.name, "files": len(files), "gb": round(sum(f.stat().st_size for f in files) / 1e9, 3),
                      "fingerprint_s": round(fingerprint, 3), "content_hash_s": round(content, 3),
                      "ratio": round(content / max(fingerprint, 1e-9), 1)})

@@ -147,7 +147,7 @@ def main():
         print(f"  KV cache        {summary['kv_cache_s']:8.3f} s  ({summary['kv_ms_per_step']} ms/step)")
         print(f"  full re-forward {summary['full_reforward_s']:8.3f} s")
         print(f"  speed ratio     {summary['speed_ratio']:8.1f} x   identical tokens: {summary['identical_tokens']}")
-    print(json.dumps(summary))
+    print(json.dumps({"bench": "decode", **summary}))
 
 
 if __name__ == "__main__":

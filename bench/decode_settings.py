@@ -9,7 +9,10 @@ decode stage's own batch function, meshes them with the mesh stage's (clipped to
 sample kept as mesh.select would keep it) and scores them against the GT object with the score
 stage's sampling (GT boxes: no body alignment), fewer surface samples than the stage (default
 3,000) so that a sweep is quick. It chooses settings; the numbers to report come from
-``hoi inspect score``. The box baseline on the same frames is printed as the reference.
+``hoi inspect score``. The box baseline on the same frames is printed as the reference. A frame
+for which a setting finds no surface counts in its ``failed``; the means and medians of the summary
+are over the frames every setting scored (``common_frames``), the box baseline's too
+(``box_baseline_cm_common``), so that a setting that fails on hard frames does not look better.
 
 Run: python bench/decode_settings.py --profile small --frames 300 \
          --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
@@ -81,7 +84,7 @@ def main() -> None:
            for i in range(n)]
     print(f"{n} {args.split} frames, GT boxes; box baseline {np.mean(box):.2f} cm")
 
-    results = []
+    results, per_setting = [], []
     for text in args.setting or ["topk:30:1.0:1:0", "topk:30:1.0:8:0:likely", "topk:30:1.0:8:0:consensus"]:
         strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
         select = rest[0] if rest else "likely"
@@ -93,7 +96,7 @@ def main() -> None:
                     "empty_bias": empty_bias}
         run = functools.partial(decode_batch, digest, tf, pv, settings)
         t0 = time.perf_counter()
-        chamfer, failed = [], 0
+        chamfer = np.full(n, np.nan)  # a frame without a surface stays NaN
         for item in items:
             out = run(item)
             for j in range(len(out["log_prob"])):
@@ -109,17 +112,30 @@ def main() -> None:
                     if m["ok"]:
                         mesh = m
                         break
-                if mesh is None:
-                    failed += 1
-                    continue
-                chamfer.append(gts[i].distance((mesh["vertices"], mesh["faces"]))["chamfer_cm"])
-        row = {"setting": text, "chamfer_cm_mean": round(float(np.mean(chamfer)), 3),
-               "chamfer_cm_median": round(float(np.median(chamfer)), 3), "failed": failed,
+                if mesh is not None:
+                    chamfer[i] = gts[i].distance((mesh["vertices"], mesh["faces"]))["chamfer_cm"]
+        scored = np.isfinite(chamfer)
+        row = {"setting": text, "failed": int((~scored).sum()),
+               "chamfer_cm_mean_scored": _rounded(np.mean(chamfer[scored]) if scored.any() else None),
                "seconds": round(time.perf_counter() - t0, 1)}
+        per_setting.append(chamfer)
         results.append(row)
         print(json.dumps(row))
+    # every setting and the box on the same frames: those that every setting gave a surface
+    common = np.all([np.isfinite(c) for c in per_setting], axis=0)
+    for row, chamfer in zip(results, per_setting):
+        row["chamfer_cm_mean"] = _rounded(np.mean(chamfer[common]) if common.any() else None)
+        row["chamfer_cm_median"] = _rounded(np.median(chamfer[common]) if common.any() else None)
+    print(f"{int(common.sum())} of {n} frames scored by every setting; box baseline on them "
+          f"{np.mean(np.asarray(box)[common]) if common.any() else float('nan'):.2f} cm")
     print(json.dumps({"bench": "decode_settings", "profile": args.profile, "split": args.split, "frames": n,
-                      "box_baseline_cm": round(float(np.mean(box)), 3), "results": results}))
+                      "common_frames": int(common.sum()), "box_baseline_cm": round(float(np.mean(box)), 3),
+                      "box_baseline_cm_common": _rounded(np.mean(np.asarray(box)[common]) if common.any() else None),
+                      "results": results}))
+
+
+def _rounded(value):
+    return None if value is None else round(float(value), 3)
 
 
 if __name__ == "__main__":

@@ -2,12 +2,13 @@
 
 Per batch, as the stage does it: perspective crops of 320 x 240 images around a projected human
 box, the HumanRegressor at the small profile's size (random weights: speed does not depend on
-them), Anny posing in the crop frame, the closed form and the Adam alignment with the human
-stage's default steps. The project's CPU budget is 2 cores; aim >= 10 images/s on them. The
+them) with the stage's flip test (``human.flip_test``: the crop and its mirror image), Anny posing
+in the crop frame, the closed form and the Adam alignment with the human stage's default steps. The project's CPU budget is 2 cores; aim >= 10 images/s on them. The
 work is many small tensors, for which torch's intra-op threads only add synchronisation (on a
 busy machine two threads were 2x slower than one), so it runs as the stage does by default: one
 thread per process, here two processes side by side (``--processes``), throughput = all images
-over the wall time. The last stdout line is the summary as JSON.
+over the longest process's measured time (its best pass; process start and model loading are left
+out, as they are once per stage run). The last stdout line is the summary as JSON.
 
 Run: python bench/human.py [--processes 2] [--threads 1] [--images 64]
 """
@@ -65,7 +66,7 @@ def measure(threads: int, n_images: int) -> dict:
                 pixels.append(fitting.warp_crop(images[i], c))
                 crops.append(c)
             t1 = time.perf_counter()
-            pred = fitting.regress(model, np.stack(pixels))
+            pred = fitting.regress(model, np.stack(pixels), flip_test=hp.flip_test)
             t2 = time.perf_counter()
             fitting.align_predictions(body, pred, crops, align)
             t3 = time.perf_counter()
@@ -95,7 +96,8 @@ def main() -> None:
         results = pool.map(_worker, [(args.threads, args.images)] * args.processes)
     wall = max(sum(t.values()) for t in results)
     per_image = {k: round(1000 * float(np.mean([t[k] for t in results])) / args.images, 2) for k in results[0]}
-    summary = {"images_per_s": round(args.processes * args.images / wall, 1), "processes": args.processes,
+    summary = {"bench": "human", "images_per_s": round(args.processes * args.images / wall, 1),
+               "processes": args.processes, "flip_test": hp.flip_test,
                "threads_per_process": args.threads, "batch_size": hp.batch_size, "images": args.processes * args.images,
                "input_size": tp.input_size, "align_steps": hp.align_steps, "ms_per_image_per_process": per_image,
                "target_images_per_s": 10, "model": dataclasses.asdict(tp) | {"weights": "random"}}

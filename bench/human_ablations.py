@@ -26,7 +26,10 @@ from _profile import artifact_folders, first_n, profile_parser
 def main() -> None:
     ap = profile_parser(__doc__, frames=100)
     ap.add_argument("--margins", type=float, nargs="*", default=[1.1, 1.3])
-    ap.add_argument("--surface-samples", type=int, default=5000)
+    from stages.human import Params as HumanParams
+
+    ap.add_argument("--surface-samples", type=int, default=HumanParams.chamfer_samples,
+                    help="surface samples per body for the Chamfer (default: the human stage's)")
     args = ap.parse_args()
 
     import torch

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-TRAINING = {"train_pvqvae": "pvqvae.pt", "train_detector": "model.pt", "train_human": "model.pt",
+TRAINING = {"train_pvqvae": "pvqvae.pt", "train_detector": "model.pt", "train_category": "model.pt", "train_human": "model.pt",
             "train_placement": "model.pt", "train_decoder": "model.pt"}
 TIMED = ("detect", "human", "decode", "mesh", "score")
 
