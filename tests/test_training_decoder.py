@@ -164,6 +164,32 @@ def test_box_corners_join_the_joints_of_the_pose_encoding():
                                T.batch_condition(plain, wider, np.arange(3), "cpu"))
 
 
+def test_box_corners_enter_as_the_boxs_own_corners_after_the_joints():
+    """The corner points condition() appends are the box's corners (geometry/boxes.box_corners,
+    camera frame), not just any points that change with the box."""
+    from hoi_pipeline.geometry.boxes import box_corners
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+
+    cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, token_dim=8,
+                         pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,), input_size=(32, 24),
+                         box_corners=True)
+    model = T.build_model(cfg, seed=0).eval()
+    seen = {}
+
+    def record(images, K, centre, rotation, dims, joints, category=None):
+        seen["joints"] = joints
+        return torch.zeros(1)
+
+    model.condition = record
+    centre, dims = torch.tensor([[0.2, -0.1, 2.5]]), torch.tensor([[0.6, 0.4, 0.3]])
+    R = torch.as_tensor(axis_angle_to_matrix(np.array([0.2, 0.5, -0.3])), dtype=torch.float32)[None]
+    joints = torch.randn(1, J, 3)
+    T.condition(model, torch.zeros(1, 3, 24, 32), torch.eye(3)[None], centre, R, dims, joints)
+    torch.testing.assert_close(seen["joints"][:, :J], joints)
+    expected = box_corners(centre[0].double().numpy(), dims[0].double().numpy(), R[0].double().numpy())
+    torch.testing.assert_close(seen["joints"][0, J:].double(), torch.as_tensor(expected), atol=1e-6, rtol=0)
+
+
 def test_free_run_is_greedy_decoding_scored_against_the_codes(trained):
     from hoi_pipeline.decoding import decode, sample_orders
 
