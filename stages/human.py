@@ -245,9 +245,7 @@ def run(ctx, p: Params) -> dict:
             doc="turn toward detect's human-box heading, about its up axis")
         arr("heading_weight", (), "float32", units="1", frame="-", doc="weight of detect's heading in that turn")
 
-    from hoi_pipeline.data.synthetic import body_faces
-
-    faces = body_faces()
+    faces = _anny_faces(data, V)
     ctx.array("faces", faces.shape, "int32", attrs={"doc": "Anny body faces, the topology of vertices"})[:] = faces
     scorer = _Scorer(g, n, p, ctx, faces) if _has_anny_gt(g, V) else None
 
@@ -292,6 +290,20 @@ def run(ctx, p: Params) -> dict:
     else:
         summary["metrics"] = "skipped: the split has no Anny ground truth (BEHAVE data)"
     return summary
+
+
+def _anny_faces(data, n_vertices: int):
+    """(F, 3) int32 faces of the Anny body: the dataset's body/faces when they index Anny's
+    n_vertices (synthetic data), else from the body model (a BEHAVE-read dataset's are SMPL's;
+    building the model here costs seconds, which the common case does not pay)."""
+    import numpy as np
+
+    faces = np.asarray(data["body/faces"][:])
+    if faces.size and int(faces.max()) + 1 == n_vertices:
+        return faces.astype(np.int32)
+    from hoi_pipeline.data.synthetic import body_faces
+
+    return body_faces()
 
 
 def _has_anny_gt(g, n_vertices: int) -> bool:
