@@ -156,7 +156,9 @@ def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
     np.testing.assert_allclose(heading_difference(g["root_R"][:].astype(np.float64), box_R), 0.0, atol=1e-4)
     np.testing.assert_allclose(np.radians(g["heading_turn_deg"][:]), before, atol=1e-4)
     assert np.abs(before).max() > 0.01  # the tiny regressor's heading was not detect's already
-    np.testing.assert_allclose(g["residual_px"][:], plain["residual_px"][:])  # the alignment's, untouched
+    # the alignment's, untouched: equal to float32 rounding (torch's kernels on 2 threads can round
+    # differently from one run to the next; a turn that reached the alignment would move pixels)
+    np.testing.assert_allclose(g["residual_px"][:], plain["residual_px"][:], rtol=1e-5)
     np.testing.assert_allclose(manifest["summary"]["pa_mpjpe_cm"], humans[0]["summary"]["pa_mpjpe_cm"], rtol=1e-4)
     assert "heading_turn_deg" not in plain  # the default writes what it wrote before
 
