@@ -42,8 +42,17 @@ class Params:
     image_height: int = 240
     max_tries: int = param(30, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
+    cameras: str = param("orbit", omit_default=True, help="synthetic: orbit (each frame's camera at a random distance, "
+                         "elevation and azimuth) | rig (a fixed height, distance and pitch, as in a capture studio)")
+    rig_height: float = param(1.5, omit_default=True, help="cameras=rig: camera height above the floor, m")
+    rig_distance: float = param(3.0, omit_default=True, help="cameras=rig: horizontal distance to the capture centre, m")
+    rig_look_height: float = param(0.8, omit_default=True, help="cameras=rig: height of the point looked at, m")
+    rig_area: float = param(0.6, omit_default=True, help="cameras=rig: radius of the capture area the scenes land in, m")
     seed: int = 0
     chunk_size: int = param(8, hashed=False, minimum=1, help="frames per task")
+
+
+_RIG_FIELDS = ("rig_height", "rig_distance", "rig_look_height", "rig_area")
 
 
 def check(p: Params) -> None:
@@ -62,6 +71,17 @@ def check(p: Params) -> None:
         raise ConfigError(f"dataset.extra_shapes_up: '{p.extra_shapes_up}' is not z or y")
     if p.extra_shapes_largest_side < 0:
         raise ConfigError(f"dataset.extra_shapes_largest_side: {p.extra_shapes_largest_side} < 0")
+    if p.cameras not in ("orbit", "rig"):
+        raise ConfigError(f"dataset.cameras: '{p.cameras}' is not orbit or rig")
+    if p.cameras == "rig" and p.source != "synthetic":
+        raise ConfigError("dataset.cameras: rig places synthetic cameras; a BEHAVE folder has its own")
+    defaults = Params()
+    for name in _RIG_FIELDS:
+        if p.cameras != "rig" and getattr(p, name) != getattr(defaults, name):
+            raise ConfigError(f"dataset.{name}: read with cameras=rig only (cameras is {p.cameras})")
+    if p.rig_height <= 0 or p.rig_distance <= 0 or p.rig_area < 0 or p.rig_look_height < 0:
+        raise ConfigError(f"dataset.rig_*: height {p.rig_height} and distance {p.rig_distance} must be > 0, "
+                          f"area {p.rig_area} and look_height {p.rig_look_height} >= 0 (metres)")
 
 
 def run(ctx, p: Params) -> dict:
@@ -82,6 +102,8 @@ def run(ctx, p: Params) -> dict:
     ctx.array("body/faces", source.body_faces.shape, "int32")[:] = source.body_faces
 
     summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
+    if p.source == "synthetic":
+        summary["cameras"] = p.cameras
     if extra_record is not None:
         summary["extra_shapes"] = extra_record
     for split in SPLITS:
@@ -155,7 +177,12 @@ class _SyntheticSource:
         return ctx.map(self.lib.build_shape, specs, chunk_size=20, desc="shapes")
 
     def frames(self, split: str, shapes: list[dict]) -> list:
-        return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries)
+        rig = None
+        if self.p.cameras == "rig":
+            from hoi_pipeline.data.viewpoints import CameraRig
+
+            rig = CameraRig(self.p.rig_height, self.p.rig_distance, self.p.rig_look_height, self.p.rig_area)
+        return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig)
 
 
 class _BehaveSource:

@@ -16,6 +16,7 @@ import numpy as np
 
 from .categories import CATEGORY_NAMES, category, category_id
 from .schema import EXTRA_SPLIT, SPLIT_IDS
+from .viewpoints import CameraRig, rig_viewpoint, sample_viewpoint
 
 # Purposes of the seed streams: a stream is SeedSequence([seed, purpose, split, ...]).
 _SHAPE_STREAM, _FRAME_STREAM, _ASSIGN_STREAM, _FALLBACK_STREAM = 11, 12, 13, 14
@@ -112,16 +113,19 @@ class FrameSpec:
     shapes: tuple[FrameShape, ...]
     size: tuple[int, int]  # (W, H)
     max_tries: int  # per shape
+    rig: CameraRig | None = None  # a fixed camera rig; None: orbit cameras (viewpoints.py)
 
 
 FALLBACK_SHAPES = 2
 
 
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
-                max_tries: int) -> list[FrameSpec]:
+                max_tries: int, rig: CameraRig | None = None) -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
     appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
-    up to FALLBACK_SHAPES others of them (from their own stream) back it up."""
+    up to FALLBACK_SHAPES others of them (from their own stream) back it up. ``rig``: the fixed
+    camera rig every frame is seen from, None for orbit cameras (hoi_pipeline/data/viewpoints.py);
+    the scenes are the same either way."""
     split_id = SPLIT_IDS[split]
     pools = {name: [i for i, s in enumerate(shapes) if s["split"] == split_id and s["category"] == category_id(name)]
              for name in CATEGORY_NAMES}
@@ -139,7 +143,7 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         picks = [k] + [others[j] for j in fallback.permutation(len(others))[:FALLBACK_SHAPES]]
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
         candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
-        frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries))
+        frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig))
     return frames
 
 
@@ -210,7 +214,6 @@ def generate_frame(spec: FrameSpec) -> dict:
 
     from .categories import INTERACTION_KINDS
     from .render import FLOOR, HUMAN, OBJECT, SceneMesh, render, sample_light, sample_material
-    from .viewpoints import sample_viewpoint
 
     _one_torch_thread()
     rng = np.random.default_rng(spec.seed)
@@ -224,7 +227,10 @@ def generate_frame(spec: FrameSpec) -> dict:
     object_w = shape.vertices.astype(np.float64) @ R_wo.T + t_wo
 
     target = 0.5 * (np.asarray(inter.body.root_translation[0], np.float64) + t_wo)
-    K, R_cw, t_cw = sample_viewpoint(rng, target, size=spec.size)
+    if spec.rig is None:
+        K, R_cw, t_cw = sample_viewpoint(rng, target, size=spec.size)
+    else:
+        K, R_cw, t_cw = rig_viewpoint(rng, target, spec.rig, size=spec.size)
     floor_v, floor_f = _floor_mesh()
     scene = [
         SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, sample_material(rng)),

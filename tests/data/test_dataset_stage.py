@@ -124,6 +124,32 @@ def test_same_seed_same_bytes(tiny, tmp_path_factory):
     assert other.artifact("dataset", sets=sets + ["dataset.seed=1"])[0]["content_hash"] != hashes[0]
 
 
+def test_rig_cameras_change_the_cameras_not_the_scenes(dataset, tmp_path_factory):
+    from hoi_pipeline.engine.errors import ConfigError
+    from tests.conftest import Project
+
+    _, orbit = dataset
+    n = orbit["test"]["image"].shape[0]
+    sets = ["dataset.cameras=rig", "dataset.rig_height=1.3"]
+    p = Project(tmp_path_factory.mktemp("rig"))
+    p.run("dataset", sets=sets)
+    manifest, rig = p.artifact("dataset", sets=sets)
+    assert manifest["summary"]["cameras"] == "rig"
+    assert rig["test"]["image"].shape[0] == n
+    for i in range(n):
+        R, t = np.asarray(rig["test"]["R_cw"][i]), np.asarray(rig["test"]["t_cw"][i])
+        assert (-R.T @ t)[2] == pytest.approx(1.3)
+        # The same person in the same pose with the same object: only the camera moved.
+        np.testing.assert_array_equal(rig["test"]["human_phenotypes"][i], orbit["test"]["human_phenotypes"][i])
+        np.testing.assert_array_equal(rig["test"]["shape_index"][i], orbit["test"]["shape_index"][i])
+        to_world = lambda g: (np.asarray(g["test"]["human_joints"][i]) - np.asarray(g["test"]["t_cw"][i])) @ np.asarray(g["test"]["R_cw"][i])
+        np.testing.assert_allclose(to_world(rig), to_world(orbit), atol=1e-5)
+    with pytest.raises(ConfigError, match="rig_height: read with cameras=rig only"):
+        p.run("dataset", sets=["dataset.rig_height=1.3"])
+    with pytest.raises(ConfigError, match="is not orbit or rig"):
+        p.run("dataset", sets=["dataset.cameras=fixed"])
+
+
 def test_corrupt_extra_shape_is_skipped_with_a_warning(tmp_path_factory):
     import trimesh
 

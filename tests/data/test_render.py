@@ -16,7 +16,7 @@ from hoi_pipeline.data.render import (
     sample_light,
     sample_material,
 )
-from hoi_pipeline.data.viewpoints import sample_viewpoint
+from hoi_pipeline.data.viewpoints import CameraRig, rig_viewpoint, sample_viewpoint
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics
 
 PERSON_CENTRE = np.array([0.0, 0.0, 0.85])
@@ -225,6 +225,35 @@ def test_viewpoints_follow_their_ranges():
         assert R_cw[0, 2] == pytest.approx(0.0, abs=1e-12) and R_cw[1, 2] < 0
     with pytest.raises(ValueError, match="4:3"):
         sample_viewpoint(rng, target, size=(320, 200))
+
+
+def test_rig_cameras_keep_height_pitch_and_distance_and_see_the_scene_anywhere_in_the_area():
+    rng = np.random.default_rng(0)
+    rig = CameraRig(height=1.4, distance=2.5, look_height=0.9, area=0.5)
+    target = np.array([0.3, -0.2, 0.8])
+    spots = []
+    for _ in range(200):
+        K, R_cw, t_cw = rig_viewpoint(rng, target, rig)
+        np.testing.assert_allclose(K, behave_k1_intrinsics(320, 240))
+        np.testing.assert_allclose(R_cw @ R_cw.T, np.eye(3), atol=1e-12)
+        eye = -R_cw.T @ t_cw
+        assert eye[2] == pytest.approx(1.4)
+        # The optical axis meets the look height at the rig's horizontal distance: a fixed pitch.
+        axis = R_cw[2]
+        steps = (0.9 - eye[2]) / axis[2]
+        centre = eye + steps * axis
+        assert np.linalg.norm((centre - eye)[:2]) == pytest.approx(2.5)
+        assert np.degrees(np.arcsin(-axis[2])) == pytest.approx(np.degrees(np.arctan2(0.5, 2.5)))
+        assert R_cw[0, 2] == pytest.approx(0.0, abs=1e-12)  # no roll
+        spots.append((target - centre)[:2])
+    radius = np.linalg.norm(spots, axis=1)
+    assert radius.max() <= 0.5 + 1e-9
+    # Uniform over the disc: half the spots lie within 1 / sqrt(2) of its radius.
+    assert np.mean(radius < 0.5 / np.sqrt(2)) == pytest.approx(0.5, abs=0.1)
+    with pytest.raises(ValueError, match="not positive"):
+        rig_viewpoint(rng, target, CameraRig(distance=0.0))
+    with pytest.raises(ValueError, match="4:3"):
+        rig_viewpoint(rng, target, rig, size=(320, 200))
 
 
 def test_low_visibility_frames_occur_naturally(scene):
