@@ -48,7 +48,7 @@ from pathlib import Path
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError, PipelineError
 from hoi_pipeline.engine.params import param
 
-VERSION = 2  # 2: the box SDF of clip_to_box truncated at the grid's tau
+VERSION = 3  # 2: the box SDF of clip_to_box truncated at the grid's tau; 3: box/dims and box/R carry decode's frames (box, box->camera)
 FORMATS = ("ply", "obj")
 SELECTIONS = ("consensus", "likely")
 TRAIN_SPLIT = 0
@@ -210,9 +210,10 @@ def run(ctx, p: Params) -> dict:
     _write_ragged(ctx, "category_mean", base_results)
     ctx.array("category_mean/ok", (n,), "bool")[:] = np.array([r["ok"] for r in base_results], bool)
     ctx.array("category_mean/error", (n,), str)[:] = np.array([r["error"] for r in base_results], dtype=str)
-    for f, a in (("center", centre), ("dims", dims), ("R", R)):
-        ctx.array(f"box/{f}", a.shape, "float32", attrs={"units": "m" if f != "R" else "1",
-                                                         "frame": "camera", "doc": "decode's box"})[:] = a
+    for f, a in (("center", centre), ("dims", dims), ("R", R)):  # decode's units and frames
+        ctx.array(f"box/{f}", a.shape, "float32", attrs={"units": d[f"box/{f}"].attrs["units"],
+                                                         "frame": d[f"box/{f}"].attrs["frame"],
+                                                         "doc": "decode's box"})[:] = a
     ctx.array("category", (n,), "int16", attrs={"doc": "category of the box (decode's)"})[:] = category
 
     failed = [e for e in errors if e]

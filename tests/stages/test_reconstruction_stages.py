@@ -322,6 +322,15 @@ def test_mesh_places_each_surface_in_its_box_and_records_the_rest_as_failed(tiny
         assert len(f) and np.linalg.norm(v.mean(0) - corners.mean(0)) < np.asarray(d["box/dims"][0]).max()
 
 
+def test_mesh_copies_decode_boxes_with_their_units_and_frames(tiny, scored):
+    _, m = tiny.artifact("mesh")
+    _, d = tiny.artifact("decode")
+    for f, frame in (("center", "camera"), ("dims", "box"), ("R", "box->camera")):
+        np.testing.assert_array_equal(m[f"box/{f}"][:], d[f"box/{f}"][:])
+        assert m[f"box/{f}"].attrs["frame"] == d[f"box/{f}"].attrs["frame"] == frame, f
+        assert m[f"box/{f}"].attrs["units"] == d[f"box/{f}"].attrs["units"], f
+
+
 def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
     from hoi_pipeline import shape_prior
 
