@@ -23,7 +23,7 @@ stages:
   # errors that detect and human make on unseen images, as on the test split.
   placement_frames:
     module: stages.dataset
-    description: Held-out synthetic frames (another seed), read by train_placement only.
+    description: Held-out synthetic frames (another seed), read by placement_detect, placement_human and train_placement only.
     optional: true
     params: {seed: 2, n_val: 0, n_test: 0}
     outputs: [shapes, train, val, test]
@@ -90,7 +90,7 @@ stages:
     outputs: [vertices, joints, keypoints2d, residual_px]
   train_placement:
     module: stages.train_placement
-    description: Learn the object's offset from detect's box in the reconstructed body's frame (read by decode.placement=learned).
+    description: Learn the object box's offset, dims factors and turn from detect's box in the reconstructed body's frame (read by decode.placement=learned).
     optional: true
     inputs: {dataset: placement_frames, detect: placement_detect, human: placement_human}
     outputs: [model.pt]

@@ -1,6 +1,6 @@
 """Rotation representations: 6D (Zhou et al. 2019), axis-angle, matrices, geodesic angle.
 
-Every function but :func:`mean_rotation` (numpy only) takes numpy arrays or torch tensors
+Every function but :func:`mean_rotation` and :func:`heading_angle` (numpy only) takes numpy arrays or torch tensors
 (batched over any leading dims ``...``), returns the same kind with the same float dtype and
 device, and is differentiable under torch autograd (including at the identity rotation).
 
