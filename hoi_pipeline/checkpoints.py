@@ -13,11 +13,12 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from hoi_pipeline.engine.errors import MissingInputError
 
 FORMAT = "hoi-checkpoint-1"
+_PARTS = ("config", "state", "history", "data")  # dicts every checkpoint holds (save_checkpoint)
 _WORKER_MODULES: dict = {}  # per process: checkpoint digest -> built module
 
 
@@ -97,6 +98,8 @@ def load_checkpoint(path: Path, model: str | None = None) -> dict:
     import torch
 
     path = Path(path)
+    if path.is_dir():
+        raise MissingInputError(f"{path}: is a folder, not a checkpoint file")
     if not path.is_file():
         raise MissingInputError(f"{path}: checkpoint not found")
     try:
@@ -107,12 +110,50 @@ def load_checkpoint(path: Path, model: str | None = None) -> dict:
         raise MissingInputError(f"{path}: not a {FORMAT} checkpoint")
     if model is not None and ckpt.get("model") != model:
         raise MissingInputError(f"{path}: holds a {ckpt.get('model')} model, expected {model}")
+    for part in _PARTS:  # the stages index them without looking: a KeyError would not name the file
+        if not isinstance(ckpt.get(part), dict):
+            raise MissingInputError(f"{path}: a {FORMAT} checkpoint without its '{part}' dict (damaged or hand-made)")
+    nonfinite = [k for k, v in ckpt["state"].items()
+                 if torch.is_tensor(v) and v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if nonfinite:  # NaN weights give NaN boxes and bodies downstream, not an error
+        raise MissingInputError(f"{path}: {len(nonfinite)} weight tensor(s) hold NaN or inf values (e.g. "
+                                f"{nonfinite[0]}): the training that wrote it diverged, or the file was damaged")
     return ckpt
 
 
-def install_weights(src: str | Path, dest: Path, model: str) -> dict:
-    """Use shipped weights instead of training: validate ``src`` and copy it to ``dest``."""
+def check_fits(ckpt: dict, build: Callable[[dict], Any], path: Path) -> None:
+    """Check that ``build(ckpt["config"])`` makes a module that ``ckpt["state"]`` loads into
+    (same names and shapes), as the stages that read the checkpoint will build it. A checkpoint
+    of another version of the model, or an edited one, fails here naming the file, rather than
+    in a later stage with torch's list of every mismatched tensor."""
+    import torch
+
+    model = ckpt.get("model")
+    try:
+        with torch.random.fork_rng(devices=[]):  # initialisation draws: leave the caller's RNG alone
+            module = build(ckpt["config"])
+    except Exception as e:  # noqa: BLE001 - a config the model class does not take: the file's problem
+        raise MissingInputError(f"{path}: its config does not make a {model} ({type(e).__name__}: {e})") from None
+    want, got = module.state_dict(), ckpt["state"]
+    missing = [k for k in want if k not in got]
+    unexpected = [k for k in got if k not in want]
+    shapes = [f"{k} is {tuple(got[k].shape)}, the model's {tuple(want[k].shape)}" for k in want
+              if k in got and tuple(getattr(got[k], "shape", ())) != tuple(want[k].shape)]
+    problems = ([f"{len(shapes)} tensor(s) of another shape, e.g. {shapes[0]}"] if shapes else []) + \
+        ([f"{len(missing)} missing, e.g. {missing[0]}"] if missing else []) + \
+        ([f"{len(unexpected)} unexpected, e.g. {unexpected[0]}"] if unexpected else [])
+    if problems:
+        raise MissingInputError(f"{path}: its weights do not fit the {model} its config describes "
+                                f"({'; '.join(problems)}): a checkpoint of another version of the model, or edited")
+
+
+def install_weights(src: str | Path, dest: Path, model: str, build: Callable[[dict], Any] | None = None) -> dict:
+    """Use shipped weights instead of training: validate ``src`` and copy it to ``dest``.
+    ``build`` (config -> module, as the stages that read the checkpoint make it) also checks
+    that the weights load into the model (:func:`check_fits`)."""
     ckpt = load_checkpoint(Path(src), model)
+    if build is not None:
+        check_fits(ckpt, build, Path(src))
     shutil.copyfile(src, dest)
     return ckpt
 

@@ -92,19 +92,19 @@ def load_crop_set(splits, chunk: int = 256):
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
+    from hoi_pipeline.models.category_head import CategoryHead
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
-        return {"installed": p.weights, "best_epoch": ckpt["history"]["best_epoch"],
-                "val_accuracy": ckpt["history"]["best_val"], "config": ckpt["config"]}
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: CategoryHead(**cfg))
+        return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
+                "val_accuracy": ckpt["history"].get("best_val"), "config": ckpt["config"]}
     if min(p.width, p.crop_size, p.epochs) < 1 or p.batch_size < 2 or p.context <= 0:
         raise ConfigError("train_category: width, crop_size and epochs must be >= 1, batch_size >= 2, context > 0")
     import torch
 
     from hoi_pipeline import category_refinement
     from hoi_pipeline.detection import N_CATEGORIES
-    from hoi_pipeline.models.category_head import CategoryHead
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)

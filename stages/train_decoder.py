@@ -175,7 +175,7 @@ def run(ctx, p: Params) -> dict:
     n_joints = body_joint_count(data)
     path = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, path, lib.MODEL)
+        ckpt = checkpoints.install_weights(p.weights, path, lib.MODEL, lib.build_model)
         tf = ckpt["config"]["transformer"]
         body_joints = ckpt["config"].get("body_joints", tf["n_joints"])
         if (tf["n_codes"], tf["cells"], body_joints) != (n_codes, cells, n_joints):

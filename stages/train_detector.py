@@ -114,10 +114,11 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
+    from hoi_pipeline.models.detector import Detector
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: Detector(**cfg))
         return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
                 "val": ckpt["history"].get("best_val"), "config": ckpt["config"]}
     check(p)
@@ -125,7 +126,6 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline import detection, detection_training
     from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
-    from hoi_pipeline.models.detector import Detector
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)

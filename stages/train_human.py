@@ -120,10 +120,11 @@ def load_crop_set(group, split: str, p: Params, limit: int = -1, chunk: int = 12
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
+    from hoi_pipeline.models.human_regressor import HumanRegressor
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: HumanRegressor(**cfg))
         return {"installed": p.weights, "best_step": ckpt["history"].get("best_step"),
                 "val_mpjpe_cm": ckpt["history"].get("best_val"), "config": ckpt["config"]}
     check(p)
@@ -132,7 +133,6 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline.body import regressor_training
     from hoi_pipeline.body.anny_body import get_body
-    from hoi_pipeline.models.human_regressor import HumanRegressor
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)

@@ -109,8 +109,10 @@ def run(ctx, p: Params) -> dict:
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, dest, MODEL)
-        return {"installed": p.weights, "val_cm": ckpt["history"]["centre"]["best_val"], "config": ckpt["config"]}
+        from hoi_pipeline.placement import build_placement
+
+        ckpt = checkpoints.install_weights(p.weights, dest, MODEL, build_placement)
+        return {"installed": p.weights, "val_cm": ckpt["history"].get("centre", {}).get("best_val"), "config": ckpt["config"]}
     if not 0.0 <= p.anchor_shift <= 1.0:
         raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
     if (not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1

@@ -126,7 +126,10 @@ def run(ctx, p: Params) -> dict:
     resolution, padding, tau = grid_meta(g)
     path = ctx.output_path(CHECKPOINT)
     if p.weights:
-        ckpt = checkpoints.install_weights(p.weights, path, MODEL)
+        from hoi_pipeline.models.pvqvae import PVQVAEConfig
+
+        ckpt = checkpoints.install_weights(p.weights, path, MODEL,
+                                           lambda cfg: shape_prior.build_model(PVQVAEConfig(**cfg)))
         cfg = ckpt["config"]
         if cfg.get("resolution") != resolution or abs(cfg.get("tau", -1) - tau) > 1e-9:
             raise MissingInputError(f"{p.weights}: PVQVAE for R={cfg.get('resolution')}, tau={cfg.get('tau')}; "

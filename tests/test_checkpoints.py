@@ -1,0 +1,84 @@
+"""hoi_pipeline/checkpoints.py: a damaged, hand-made or mismatched checkpoint is refused with
+an error naming the file, before a stage installs it or builds a model from it."""
+
+import pytest
+import torch
+from torch import nn
+
+from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.errors import MissingInputError
+
+
+def _linear(cfg):
+    return nn.Linear(**cfg)
+
+
+def _save(path, config=None, state=None, drop=()):
+    config = config or {"in_features": 3, "out_features": 2}
+    state = state if state is not None else nn.Linear(3, 2).state_dict()
+    checkpoints.save_checkpoint(path, model="Linear", config=config, state=state, history={}, data={})
+    if drop:
+        ckpt = torch.load(path, weights_only=False)
+        for part in drop:
+            del ckpt[part]
+        torch.save(ckpt, path)
+    return path
+
+
+def test_a_good_checkpoint_is_installed(tmp_path):
+    src = _save(tmp_path / "w.pt")
+    ckpt = checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+    assert ckpt["config"]["out_features"] == 2
+    assert (tmp_path / "out.pt").read_bytes() == src.read_bytes()
+
+
+def test_a_folder_is_not_called_missing(tmp_path):
+    with pytest.raises(MissingInputError, match=r"is a folder, not a checkpoint file"):
+        checkpoints.load_checkpoint(tmp_path)
+
+
+@pytest.mark.parametrize("part", ["history", "state", "config", "data"])
+def test_a_checkpoint_without_one_of_its_parts_is_refused(tmp_path, part):
+    src = _save(tmp_path / "w.pt", drop=[part])
+    with pytest.raises(MissingInputError, match=rf"w\.pt: .*without its '{part}'"):
+        checkpoints.load_checkpoint(src, "Linear")
+
+
+def test_nan_weights_are_refused(tmp_path):
+    state = nn.Linear(3, 2).state_dict()
+    state["bias"][1] = float("nan")
+    src = _save(tmp_path / "w.pt", state=state)
+    with pytest.raises(MissingInputError, match=r"w\.pt: 1 weight tensor\(s\) hold NaN or inf values \(e\.g\. bias\)"):
+        checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+    assert not (tmp_path / "out.pt").exists()
+
+
+def test_weights_that_do_not_fit_their_config_are_refused_before_they_are_installed(tmp_path):
+    src = _save(tmp_path / "w.pt", config={"in_features": 4, "out_features": 2})
+    with pytest.raises(MissingInputError, match=r"w\.pt: its weights do not fit the Linear its config describes "
+                                                r"\(1 tensor\(s\) of another shape, e\.g\. weight is \(2, 3\), the model's \(2, 4\)\)"):
+        checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+    assert not (tmp_path / "out.pt").exists()
+
+
+def test_missing_and_unexpected_tensors_are_named(tmp_path):
+    state = nn.Linear(3, 2).state_dict()
+    state["extra"] = state.pop("bias")
+    src = _save(tmp_path / "w.pt", state=state)
+    with pytest.raises(MissingInputError, match=r"1 missing, e\.g\. bias; 1 unexpected, e\.g\. extra"):
+        checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+
+
+def test_a_config_the_model_does_not_take_is_refused(tmp_path):
+    src = _save(tmp_path / "w.pt", config={"in_features": 3, "out_features": 2, "bogus": 1})
+    with pytest.raises(MissingInputError, match=r"w\.pt: its config does not make a Linear \(TypeError: "):
+        checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+
+
+def test_checking_the_fit_leaves_the_global_rng_alone(tmp_path):
+    src = _save(tmp_path / "w.pt")
+    torch.manual_seed(0)
+    expected = torch.rand(3)
+    torch.manual_seed(0)
+    checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
+    assert torch.equal(torch.rand(3), expected)
