@@ -216,7 +216,17 @@ def export(
         if folder is None:
             raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
                                 f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
-        n = hook(folder, fmt, dest, runner.params[stage])
+        try:
+            dest.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            raise PipelineError(f"{dest}: a folder above it is a file, not a folder") from None
+        except OSError as e:
+            raise PipelineError(f"{dest}: cannot make the output folder ({e.strerror or e})") from None
+        try:
+            n = hook(folder, fmt, dest, runner.params[stage])
+        except OSError as e:  # a file the hook writes under dest: its path, not a traceback
+            where = f" ({e.filename})" if e.filename else ""
+            raise PipelineError(f"export to {dest} failed: {e.strerror or e}{where}") from None
         typer.echo(f"wrote {n} file(s) to {dest}")
     except PipelineError as e:
         _fail(e)

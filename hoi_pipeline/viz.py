@@ -97,9 +97,23 @@ def side_by_side(images: Sequence[np.ndarray], height: int | None = None) -> np.
 
 
 def save_png(path: Path, image: np.ndarray) -> None:
+    """Write an RGB image, making its folder. A path that cannot take it (a folder, a suffix
+    OpenCV has no writer for, a folder that cannot be made or written) is a PipelineError
+    naming the path, which the CLI reports in one line (`hoi inspect --png`)."""
     import cv2
 
+    from hoi_pipeline.engine.errors import PipelineError
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise PipelineError(f"{path}: is a folder; name the picture's file (e.g. {path / 'picture.png'})")
+    if not cv2.haveImageWriter(str(path)):
+        raise PipelineError(f"{path}: no image format for the suffix '{path.suffix}'; name a .png file")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise PipelineError(f"{path}: {path.parent} or a folder above it is a file, not a folder") from None
+    except OSError as e:
+        raise PipelineError(f"{path}: cannot make its folder {path.parent} ({e.strerror or e})") from None
     if not cv2.imwrite(str(path), image[..., ::-1]):
-        raise OSError(f"could not write {path}")
+        raise PipelineError(f"{path}: could not write the picture (is {path.parent} writable?)")

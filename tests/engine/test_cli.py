@@ -124,6 +124,40 @@ def test_inspect_names_the_run_that_makes_the_artifact_and_refuses_a_negative_ro
     assert out.exit_code == 1 and "--sample -1: a row number must be >= 0" in out.stderr
 
 
+def _one_line_error(out, *parts):
+    err = out.stderr.strip()
+    assert out.exit_code == 1 and err.count("\n") == 0 and "Traceback" not in out.output, out.output
+    assert all(part in err for part in parts), err
+
+
+def test_inspect_png_to_a_path_that_cannot_take_it_is_a_one_line_error(toy):
+    toy.run()
+    blocker = toy.root / "a-file"
+    blocker.write_text("")
+    for png, parts in [(toy.root, [f"{toy.root}: is a folder; name the picture's file"]),
+                       (toy.root / "x.txt", ["x.txt: no image format for the suffix '.txt'; name a .png file"]),
+                       (blocker / "x.png", [f"{blocker} or a folder above it is a file, not a folder"])]:
+        _one_line_error(invoke(toy, "inspect", "total", "--png", str(png)), str(png), *parts)
+    ok = toy.root / "pictures" / "total.png"
+    out = invoke(toy, "inspect", "total", "--png", str(ok))
+    assert out.exit_code == 0 and ok.stat().st_size > 0
+
+
+def test_export_to_a_path_that_cannot_take_it_is_a_one_line_error(toy):
+    toy.run()
+    blocker = toy.root / "a-file"
+    blocker.write_text("")
+    _one_line_error(invoke(toy, "export", "total", str(blocker), "--format", "txt"), "exists and is not a folder")
+    _one_line_error(invoke(toy, "export", "total", str(blocker / "sub"), "--format", "txt"),
+                    f"{blocker / 'sub'}: a folder above it is a file, not a folder")
+    dest = toy.root / "out"
+    (dest / "total.txt").mkdir(parents=True)  # where the hook writes its file
+    _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "txt"),
+                    f"export to {dest} failed: Is a directory ({dest / 'total.txt'})")
+    out = invoke(toy, "export", "total", str(toy.root / "fresh" / "folder"), "--format", "csv")
+    assert out.exit_code == 0 and (toy.root / "fresh" / "folder" / "total.csv").read_text().strip() == "110.0"
+
+
 def test_inspect_sample_indexes_the_per_sample_arrays_only(tmp_path):
     import numpy as np
     import zarr

@@ -24,3 +24,18 @@ def run(ctx, p: Params) -> dict:
     ctx.output_path("total.txt").write_text(f"{total}\n")
     extra = Path(p.extra) if p.extra else None
     return {"total": total, "extra": extra.read_text() if extra and extra.is_file() else None}
+
+
+def export(folder, fmt: str, dest, params: Params) -> int:
+    """`hoi export total DEST --format F`: total.txt copied to DEST/total.F."""
+    import shutil
+
+    shutil.copyfile(Path(folder) / "total.txt", Path(dest) / f"total.{fmt}")
+    return 1
+
+
+def inspect_png(folder, sample: int, png, params: Params, split=None) -> None:
+    """`hoi inspect total --png FILE`: a grey square."""
+    from hoi_pipeline import viz
+
+    viz.save_png(png, np.full((8, 8, 3), 128, np.uint8))
