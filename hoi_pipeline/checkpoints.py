@@ -222,8 +222,13 @@ def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str) -> int:
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     stage = Path(folder).parent.name
-    out = dest / f"{stage}.pt"
-    shutil.copyfile(src, out)
+    out, info = dest / f"{stage}.pt", dest / f"{stage}.json"
+    # A killed export leaves either both files or a .pt without its .json, never a torn .pt or
+    # an older export's .json beside a new .pt (its sha256 would not be the file's).
+    info.unlink(missing_ok=True)
+    tmp = dest / f".{out.name}.tmp"
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, out)
     manifest = json.loads((Path(folder) / MANIFEST).read_text())
     record = {
         "file": out.name,
@@ -234,5 +239,7 @@ def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str) -> int:
         "versions": manifest.get("versions", {}),
         "made_by": lineage(folder),
     }
-    (dest / f"{stage}.json").write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    tmp = dest / f".{info.name}.tmp"
+    tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, info)
     return 2

@@ -82,3 +82,34 @@ def test_checking_the_fit_leaves_the_global_rng_alone(tmp_path):
     torch.manual_seed(0)
     checkpoints.install_weights(src, tmp_path / "out.pt", "Linear", _linear)
     assert torch.equal(torch.rand(3), expected)
+
+
+def _artifact(root, stage="train_toy"):
+    import json
+
+    folder = root / "cache" / stage / ("a" * 16)
+    folder.mkdir(parents=True)
+    _save(folder / "model.pt")
+    (folder / "manifest.json").write_text(json.dumps({"key": "a" * 64, "params": {}, "inputs": {}}))
+    return folder
+
+
+def test_a_killed_weights_export_leaves_no_torn_file_and_no_stale_record(tmp_path, monkeypatch):
+    import json
+
+    folder, dest = _artifact(tmp_path), tmp_path / "shipped"
+    assert checkpoints.export_weights(folder, "weights", dest, "model.pt") == 2
+    first = (dest / "train_toy.pt").read_bytes()
+    assert json.loads((dest / "train_toy.json").read_text())["bytes"] == len(first)
+
+    def torn_copy(src, dst):
+        with open(dst, "wb") as f:
+            f.write(open(src, "rb").read()[:10])
+        raise KeyboardInterrupt  # the run killed mid-copy
+
+    monkeypatch.setattr(checkpoints.shutil, "copyfile", torn_copy)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoints.export_weights(folder, "weights", dest, "model.pt")
+    assert (dest / "train_toy.pt").read_bytes() == first  # the previous export, whole
+    assert not (dest / "train_toy.json").exists()  # no record that could describe another file
+    assert sorted(p.name for p in dest.iterdir() if not p.name.startswith(".")) == ["train_toy.pt"]
