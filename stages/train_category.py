@@ -97,6 +97,11 @@ def run(ctx, p: Params) -> dict:
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: CategoryHead(**cfg))
+        from hoi_pipeline.detection import N_CATEGORIES
+
+        if ckpt["config"].get("n_categories") != N_CATEGORIES:  # detect fuses its scores with the detector's
+            raise MissingInputError(f"{p.weights}: CategoryHead for {ckpt['config'].get('n_categories')} categories; "
+                                    f"the detector and the dataset have {N_CATEGORIES}")
         return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
                 "val_accuracy": ckpt["history"].get("best_val"), "config": ckpt["config"]}
     if min(p.width, p.crop_size, p.epochs) < 1 or p.batch_size < 2 or p.context <= 0:

@@ -36,3 +36,16 @@ def test_shipped_weights_with_nan_are_refused(tiny, tmp_path):
     torch.save(ckpt, bad)
     with pytest.raises(PipelineError, match=rf"{bad}: 1 weight tensor\(s\) hold NaN or inf values \(e\.g\. {name}\)"):
         tiny.run("train_category", sets=[f"train_category.weights={bad}"])
+
+
+def test_a_category_head_for_another_number_of_categories_is_refused(tiny, tmp_path):
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.models.category_head import CategoryHead
+
+    ckpt = torch.load(MODELS / "train_category.pt", map_location="cpu", weights_only=False)
+    config = {**ckpt["config"], "n_categories": 5}
+    other = tmp_path / "five.pt"
+    checkpoints.save_checkpoint(other, model="CategoryHead", config=config, state=CategoryHead(**config).state_dict(),
+                                history=ckpt["history"], data=ckpt["data"])
+    with pytest.raises(PipelineError, match=rf"{other}: CategoryHead for 5 categories; the detector and the dataset have 20"):
+        tiny.run("train_category", sets=[f"train_category.weights={other}"])
