@@ -77,7 +77,8 @@ def check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
     # Relative to the extent: collinear or coincident vertices give round-off-sized areas.
     if area <= 1e-12 * extent**2:
         raise DegenerateMeshError(
-            f"mesh has zero surface area ({area:.3g}) for an extent of {extent:.3g}"
+            f"mesh has zero surface area for its size ({area:.3g} for an extent of {extent:.3g}): collinear or "
+            "coincident vertices, or a vertex far from the rest"
         )
     return vertices, faces
 

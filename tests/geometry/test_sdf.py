@@ -78,6 +78,8 @@ def test_open_topped_box_signs_by_winding_number():
         ([[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]], [[0, 1, 2]], DegenerateMeshError, "non-finite"),
         ([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]], DegenerateMeshError, "zero surface area"),
         (np.zeros((3, 3)), [[0, 1, 2]], DegenerateMeshError, "zero surface area"),
+        ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1e30, 0, 0]], [[0, 1, 2]], DegenerateMeshError,
+         r"zero surface area for its size \(0\.5 for an extent of 1e\+30\): .* or a vertex far from the rest"),
         (np.eye(3), [[0, 1, 3]], DegenerateMeshError, "face indices"),
     ],
 )
