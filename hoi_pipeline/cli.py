@@ -6,6 +6,7 @@ Heavy modules (torch, dask, zarr, trimesh) are imported only by the stages that 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shlex
@@ -20,6 +21,7 @@ from .engine.config import load_pipeline, resolve_params
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
 from .engine.runner import Runner
+from .engine.store import LOCKS
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="hoi_pipeline: 3D human-object interaction reconstruction, as cached stages.")
@@ -263,7 +265,7 @@ def clean(
             continue
         current = store.current_key(name)
         for p in sorted(d.iterdir()):
-            if p.name in (".lock", "current"):
+            if p.name in (".lock", LOCKS, "current"):  # .lock: the per-stage lock of older caches
                 continue
             leftover = p.name.startswith((".partial-", ".trash-"))
             if unreferenced and not leftover and current and current.startswith(p.name):
@@ -277,13 +279,17 @@ def clean(
         raise typer.Exit(1)
     deleted = 0
     for name, paths in victims.items():
-        try:  # a running stage's partial folder is its work in progress: leave the stage alone
-            with store.lock(name, wait=False):
-                for p in paths:
+        for p in paths:
+            # A key that a run holds: its partial folder is work in progress, leave the key alone.
+            # A .trash- folder is a replaced artifact a commit is deleting: no key of its own.
+            key = p.name.removeprefix(".partial-")
+            held = contextlib.nullcontext() if p.name.startswith(".trash-") else store.lock(name, key, wait=False)
+            try:
+                with held:
                     shutil.rmtree(p) if p.is_dir() else p.unlink()
-                deleted += len(paths)
-        except LockedError as e:
-            typer.echo(f"skipped {len(paths)} folder(s) of {name}: {e}", err=True)
+                deleted += 1
+            except LockedError as e:
+                typer.echo(f"skipped {p}: {e}", err=True)
     typer.echo(f"deleted {deleted} folder(s)")
 
 

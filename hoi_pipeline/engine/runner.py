@@ -247,7 +247,7 @@ class Runner:
 
     def _execute(self, name: str, st: StageState, hashes: dict[str, str], keys: dict[str, str], force: bool) -> None:
         spec = self.pipeline.stages[name]
-        with self.store.lock(name, on_wait=lambda who: self.log(f"{name}: waiting for {who} to finish")):
+        with self.store.lock(name, st.key, on_wait=lambda who: self.log(f"{name}: waiting for {who} to finish")):
             if not force and self.store.manifest(name, st.key):
                 self.log(f"{name}: produced meanwhile by another run, skipped")
                 self.store.set_current(name, st.key)

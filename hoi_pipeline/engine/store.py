@@ -8,10 +8,12 @@
     <root>/<stage>/.partial-<key[:16]>/   work in progress; kept after a crash so a rerun resumes
         .chunks/                          per-chunk completion markers of ctx.map
     <root>/<stage>/current                the key of the artifact last produced or used
-    <root>/<stage>/.lock                  held (flock) while a run works on the stage
+    <root>/<stage>/.locks/<key[:16]>      held (flock) while a run works on that key of the stage
 
 The partial folder is named by key, not by a random id, so that a rerun with the same inputs
 finds the chunks a killed run finished.
+The lock is per key, so two runs of one stage with other params (a sweep, or two machines sharing
+the cache) work side by side, while a second run of the same key waits and then finds it made.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from .hashing import sha256_tree, stat_fingerprint
 
 MANIFEST = "manifest.json"
 CHUNKS = ".chunks"
+LOCKS = ".locks"
 # Bump when the layout of artifacts changes: every key changes with it.
 STORE_FORMAT_VERSION = 1
 
@@ -132,18 +135,19 @@ class ArtifactStore:
         return final
 
     @contextlib.contextmanager
-    def lock(self, stage: str, wait: bool = True, on_wait=None) -> Iterator[None]:
-        """Exclusive lock of one stage across processes (flock on <stage>/.lock)."""
-        d = self.stage_dir(stage)
+    def lock(self, stage: str, key: str, wait: bool = True, on_wait=None) -> Iterator[None]:
+        """Exclusive lock of one key of a stage across processes (flock on <stage>/.locks/<key[:16]>)."""
+        d = self.stage_dir(stage) / LOCKS
         d.mkdir(parents=True, exist_ok=True)
-        with open(d / ".lock", "a+") as f:
+        with open(d / key[:16], "a+") as f:
             try:
                 fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 f.seek(0)
                 holder = f.read().strip() or "another process"
                 if not wait:
-                    raise LockedError(f"stage '{stage}' is being run by {holder}; try again when it finishes")
+                    raise LockedError(f"stage '{stage}' (key {key[:12]}) is being run by {holder}; "
+                                      "try again when it finishes")
                 if on_wait:
                     on_wait(holder)
                 fcntl.flock(f, fcntl.LOCK_EX)

@@ -88,16 +88,17 @@ def test_run_status_inspect_clean_roundtrip(toy):
     assert "deleted 3 folder(s)" in invoke(toy, "clean", "--all", "--yes").stdout
 
 
-def test_clean_leaves_a_stage_that_a_run_holds_alone(toy):
+def test_clean_leaves_a_key_that_a_run_holds_alone(toy):
     from hoi_pipeline.engine.store import ArtifactStore
 
     toy.run()
-    with ArtifactStore(toy.cache).lock("double", wait=False):  # as a run of double would
+    key = {st.name: st.key for st in toy.runner().plan(["double"])}["double"]
+    with ArtifactStore(toy.cache).lock("double", key, wait=False):  # as a run of double would
         out = invoke(toy, "clean", "--all", "--yes")
-    assert "skipped 1 folder(s) of double: stage 'double' is being run by" in out.stderr
+    assert f"stage 'double' (key {key[:12]}) is being run by" in out.stderr
     assert "deleted 2 folder(s)" in out.stdout
     assert [p.name for p in (toy.cache / "double").iterdir() if not p.name.startswith(".") and p.is_dir()]
-    assert not [p for p in (toy.cache / "source").iterdir() if p.is_dir()]
+    assert not [p for p in (toy.cache / "source").iterdir() if p.is_dir() and p.name != ".locks"]
 
 
 def test_force_with_no_stage_named_reruns_the_optional_stages_the_run_reads(toy):
