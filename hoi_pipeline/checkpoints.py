@@ -103,7 +103,10 @@ def load_checkpoint(path: Path, model: str | None = None) -> dict:
     if not path.is_file():
         raise MissingInputError(f"{path}: checkpoint not found")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        # weights_only: a checkpoint holds tensors, numbers, strings, lists and dicts, so torch's
+        # restricted unpickler reads it; a shipped file that asks for anything else (code to run
+        # on load) is refused instead of executed.
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds on a truncated or foreign file
         raise MissingInputError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:

@@ -44,6 +44,22 @@ def test_a_checkpoint_without_one_of_its_parts_is_refused(tmp_path, part):
         checkpoints.load_checkpoint(src, "Linear")
 
 
+class _RunsOnLoad:
+    """Unpickling this calls a function: what a malicious weights file would do."""
+
+    def __reduce__(self):
+        return (print, ("code ran on load",))
+
+
+def test_a_checkpoint_that_would_run_code_on_load_is_refused_unrun(tmp_path, capsys):
+    path = tmp_path / "w.pt"
+    torch.save({"format": checkpoints.FORMAT, "model": "Linear", "config": {}, "state": {}, "history": {},
+                "data": {"payload": _RunsOnLoad()}}, path)
+    with pytest.raises(MissingInputError, match=r"w\.pt: not a readable checkpoint"):
+        checkpoints.load_checkpoint(path, "Linear")
+    assert "code ran on load" not in capsys.readouterr().out
+
+
 def test_nan_weights_are_refused(tmp_path):
     state = nn.Linear(3, 2).state_dict()
     state["bias"][1] = float("nan")
