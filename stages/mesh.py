@@ -288,6 +288,8 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
     import trimesh
     import zarr
 
+    from hoi_pipeline.engine.files import atomic_path
+
     if fmt not in FORMATS:
         raise PipelineError(f"mesh exports {', '.join(FORMATS)}, not '{fmt}'")
     g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
@@ -304,12 +306,15 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
                 continue
             v, f = samples[s]
             name = "object" if s == selected[i] else f"object_s{s}"
-            trimesh.Trimesh(v, f, process=False).export(out / f"{name}.{fmt}")
+            with atomic_path(out / f"{name}.{fmt}") as tmp:
+                trimesh.Trimesh(v, f, process=False).export(tmp, file_type=fmt)
             count += 1
         if selected[i] < 0:
-            (out / "failed.txt").write_text("\n".join(str(g["object/error"][i * S + s]) for s in range(S)) + "\n")
+            with atomic_path(out / "failed.txt") as tmp:
+                tmp.write_text("\n".join(str(g["object/error"][i * S + s]) for s in range(S)) + "\n")
             count += 1
-        trimesh.Trimesh(np.asarray(bodies[i], np.float64), body_faces, process=False).export(out / f"human.{fmt}")
+        with atomic_path(out / f"human.{fmt}") as tmp:
+            trimesh.Trimesh(np.asarray(bodies[i], np.float64), body_faces, process=False).export(tmp, file_type=fmt)
         count += 1
     return count
 

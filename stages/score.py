@@ -462,6 +462,8 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
     """`hoi export score DIR --format report`: report.md, results.json and figures/ into DIR."""
     import shutil
 
+    from hoi_pipeline.engine.files import atomic_path
+
     if fmt != "report":
         raise ConfigError(f"unknown export format {fmt!r} for score (use 'report')")
     folder, dest = Path(folder), Path(dest)
@@ -470,5 +472,6 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
     for f in files:
         out = dest / f.relative_to(folder)
         out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(f, out)
+        with atomic_path(out) as tmp:
+            shutil.copyfile(f, tmp)
     return len(files)

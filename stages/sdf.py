@@ -165,6 +165,7 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
 
     from hoi_pipeline.data.categories import CATEGORIES
     from hoi_pipeline.engine.errors import PipelineError
+    from hoi_pipeline.engine.files import atomic_path
 
     if fmt not in FORMATS:
         raise PipelineError(f"sdf exports {', '.join(FORMATS)}, not '{fmt}'")
@@ -184,7 +185,7 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
         out = Path(dest) / cat / ids[i].replace("/", "_") / "ori_sample_grid.h5"
         out.parent.mkdir(parents=True, exist_ok=True)
         grid = np.asarray(g["sdf"][i], np.float32)
-        with h5py.File(out, "w") as f:
+        with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
             kw = dict(compression="gzip", compression_opts=4)
             f.create_dataset("pc_sdf_original", data=np.zeros((1, 3), np.float32), **kw)
             f.create_dataset("pc_sdf_sample", data=grid.transpose(2, 1, 0).reshape(-1, 1), **kw)
