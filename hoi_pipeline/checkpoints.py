@@ -10,12 +10,12 @@ whose content hash enters the key): it then validates and copies them rather tha
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any, Callable
 
 from hoi_pipeline.engine.errors import MissingInputError
+from hoi_pipeline.engine.files import atomic_path
 
 FORMAT = "hoi-checkpoint-1"
 _PARTS = ("config", "state", "history", "data")  # dicts every checkpoint holds (save_checkpoint)
@@ -75,9 +75,8 @@ def save_train_state(path: Path, state: dict) -> None:
     killed while writing leaves the previous state, never a torn file."""
     import torch
 
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
 
 
 def load_train_state(path: Path | None) -> dict | None:
@@ -229,9 +228,8 @@ def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str) -> int:
     # A killed export leaves either both files or a .pt without its .json, never a torn .pt or
     # an older export's .json beside a new .pt (its sha256 would not be the file's).
     info.unlink(missing_ok=True)
-    tmp = dest / f".{out.name}.tmp"
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        shutil.copyfile(src, tmp)
     manifest = json.loads((Path(folder) / MANIFEST).read_text())
     record = {
         "file": out.name,
@@ -242,7 +240,6 @@ def export_weights(folder: Path, fmt: str, dest: Path, checkpoint: str) -> int:
         "versions": manifest.get("versions", {}),
         "made_by": lineage(folder),
     }
-    tmp = dest / f".{info.name}.tmp"
-    tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, info)
+    with atomic_path(info) as tmp:
+        tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     return 2
