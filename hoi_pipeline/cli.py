@@ -117,7 +117,8 @@ def status(
     pipeline: str = PipelineOpt,
     cache: Optional[str] = CacheOpt,
 ) -> None:
-    """Each stage: fresh, stale (and why), missing, or pending on an upstream stage."""
+    """Each stage: fresh, stale (and why), missing, running (by another process), or pending on an
+    upstream stage."""
     try:
         runner = _runner(pipeline, cache, profile, set_, split)
         damaged = 0
@@ -129,6 +130,9 @@ def status(
                     runner.store.verify(st.name, st.key)
                 except PipelineError as e:
                     status, reason, damaged = "damaged", str(e), damaged + 1
+            holder = runner.store.holder(st.name, st.key) if st.key and status != "fresh" else None
+            if holder:  # another process works on this very key: a run now would wait for it
+                status, reason = "running", f"by {holder} ({reason})"
             typer.echo(f"{st.name:<16} {status:<8} {key}  {reason}")
     except PipelineError as e:
         _fail(e)

@@ -162,6 +162,22 @@ class ArtifactStore:
                 f.truncate()
                 fcntl.flock(f, fcntl.LOCK_UN)
 
+    def holder(self, stage: str, key: str) -> str | None:
+        """Who runs this key of the stage now ("pid N since HH:MM:SS"), or None if no run does.
+        Takes and drops the lock at once when it is free; makes no lock file."""
+        path = self.stage_dir(stage) / LOCKS / key[:16]
+        try:
+            f = open(path, "r+")
+        except FileNotFoundError:
+            return None
+        with f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return f.read().strip() or "another process"
+            fcntl.flock(f, fcntl.LOCK_UN)
+            return None
+
     @staticmethod
     def _write_atomic(path: Path, text: str, tmp_dir: Path | None = None) -> None:
         """Write through a temporary file in ``tmp_dir`` (default: path's folder; the same

@@ -101,6 +101,22 @@ def test_clean_leaves_a_key_that_a_run_holds_alone(toy):
     assert not [p for p in (toy.cache / "source").iterdir() if p.is_dir() and p.name != ".locks"]
 
 
+def test_status_names_the_process_that_runs_a_key(toy):
+    from hoi_pipeline.engine.store import ArtifactStore
+
+    toy.run("source")
+    key = {st.name: st.key for st in toy.runner().plan()}["double"]
+    store = ArtifactStore(toy.cache)
+    assert store.holder("double", key) is None  # no lock file yet: none made by asking
+    assert not (toy.cache / "double" / ".locks").exists()
+    with store.lock("double", key, wait=False):
+        line = next(l for l in invoke(toy, "status").stdout.splitlines() if l.startswith("double"))
+        assert f"running  {key[:12]}  by pid {os.getpid()} since" in line, line
+    line = next(l for l in invoke(toy, "status").stdout.splitlines() if l.startswith("double"))
+    assert line.split()[1] == "missing", line  # never run, its input fresh
+    assert store.holder("double", key) is None
+
+
 def test_force_with_no_stage_named_reruns_the_optional_stages_the_run_reads(toy):
     from tests.engine.test_runner import PICK
 
