@@ -35,6 +35,9 @@ from hoi_pipeline.engine.params import param
 
 VERSION = 1
 FORMATS = ("autosdf-h5",)
+# The shapes table is all sdf reads of the dataset: other frames or cameras leave it (and the
+# shape prior after it) fresh (hoi_pipeline/engine/runner.py).
+INPUT_PARTS = {"dataset": ("shapes",)}
 
 
 @dataclass(frozen=True)

@@ -25,11 +25,13 @@ class StageContext:
         executor: Executor,
         log: Callable[[str], None] = print,
         progress: Callable | None = None,
+        parts: dict[str, tuple[str, ...]] | None = None,
     ):
         self.stage = stage
         self.key = key
         self.workdir = workdir
         self._inputs = inputs
+        self._parts = parts or {}  # input -> the data.zarr entries the stage's key covers
         self._executor = executor
         self._log = log
         self._progress = progress
@@ -44,16 +46,21 @@ class StageContext:
                 f"stage '{self.stage}' reads '{name}', which is not among its inputs (pipeline.yaml, or "
                 "the stage's inputs_used for these params)"
             )
+        if name in self._parts:
+            raise MissingInputError(f"stage '{self.stage}' declares that it reads only {', '.join(self._parts[name])} "
+                                    f"of '{name}' (INPUT_PARTS): read them with ctx.input, not the folder")
         return self._inputs[name]
 
     def input(self, name: str):
         """The upstream artifact's arrays as a read-only zarr group."""
         import zarr
 
-        path = self.input_dir(name) / DATA
+        parts = self._parts.get(name)
+        path = (self._inputs[name] if parts and name in self._inputs else self.input_dir(name)) / DATA
         if not path.exists():
             raise MissingInputError(f"stage '{self.stage}': input '{name}' has no data at {path}")
-        return zarr.open_group(str(path), mode="r")
+        group = zarr.open_group(str(path), mode="r")
+        return _Parts(group, parts, f"stage '{self.stage}'", name) if parts else group
 
     # --- outputs ----------------------------------------------------------------------------
     def output(self):
@@ -149,6 +156,23 @@ class StageContext:
 
     def log(self, message: str) -> None:
         self._log(f"  {message}")
+
+
+class _Parts:
+    """An input group that hands out only the entries the stage's key covers (INPUT_PARTS): reading
+    another would make the stage depend on data that does not rerun it when it changes."""
+
+    def __init__(self, group, parts: tuple[str, ...], who: str, name: str):
+        self._group, self._parts, self._who, self._name = group, parts, who, name
+
+    def __getitem__(self, path: str):
+        if path.strip("/").split("/")[0] not in self._parts:
+            raise MissingInputError(f"{self._who} reads '{path}' of '{self._name}', but its key covers only "
+                                    f"{', '.join(self._parts)} of it (INPUT_PARTS): declare it there")
+        return self._group[path]
+
+    def __contains__(self, path: str) -> bool:
+        return path.strip("/").split("/")[0] in self._parts and path in self._group
 
 
 def _dump(path: Path, obj: Any) -> None:

@@ -13,6 +13,11 @@ fresh. Without it every declared input is used. Likewise ``params_unused(p) -> t
 names params that these params make the stage not read (decode's anchor_shift with GT boxes):
 they stay out of the key, so changing them reruns nothing.
 
+A stage that reads only some top-level entries of an input's data.zarr declares them:
+``INPUT_PARTS = {"dataset": ("shapes",)}`` (sdf reads the shapes, not the frames). Its key then
+holds the hash of those entries instead of the whole artifact's, so a new test split or other
+cameras leave the shape prior fresh; ``ctx.input`` hands the stage those entries only.
+
 An input is named as the module reads it (``ctx.input("dataset")``); pipeline.yaml may map that
 name to another stage (``inputs: {dataset: placement_frames}``), so one module runs on several
 artifacts. The key material and the manifest list inputs by that name; the manifest also names
@@ -84,6 +89,7 @@ class Runner:
         self._path_hashes: dict[str, str] = {}
         self._verified: set[tuple[str, str]] = set()  # (stage, key) checked by this runner
         self._memo = HashMemo(pipeline.cache_root / ".file-hashes.json")
+        self._artifact_keys: dict[str, str] = {}  # stage -> key of the artifact whose hash the keys use
 
     # --- keys -----------------------------------------------------------------------------------
     def _resolve_path(self, value: str) -> Path:
@@ -148,6 +154,35 @@ class Runner:
                                 "Params does not have")
         return unused
 
+    def input_parts(self, name: str) -> dict[str, tuple[str, ...]]:
+        """The inputs of which the stage reads only some entries (its module's INPUT_PARTS)."""
+        spec = self.pipeline.stages[name]
+        parts = dict(getattr(spec.module, "INPUT_PARTS", {}))
+        unknown = set(parts) - set(spec.inputs)
+        if unknown:
+            raise PipelineError(f"stage '{name}': INPUT_PARTS names {', '.join(sorted(unknown))}, which "
+                                f"pipeline.yaml does not list among its inputs ({', '.join(spec.inputs)})")
+        return parts
+
+    def _input_hash(self, name: str, i: str, upstream_hashes: dict[str, str]) -> str:
+        """What the key holds of input ``i``: the upstream artifact's content hash, or, for an input
+        the stage reads only parts of, the hash of those parts' files (memoised by stat, so a
+        status reads them once)."""
+        source = self.pipeline.stages[name].source(i)
+        parts = self.input_parts(name).get(i)
+        key = self._artifact_keys.get(source)
+        if not parts or key is None:  # no artifact yet (a placeholder hash while checking params)
+            return upstream_hashes[source]
+        data = self.store.artifact_dir(source, key) / "data.zarr"
+        hashes = {}
+        for part in parts:
+            if not (data / part).exists():
+                raise MissingInputError(f"stage '{name}' reads '{part}' of {source}, which its artifact {data} "
+                                        "does not have")
+            hashes[part] = sha256_tree(data / part, file_hash=self._memo)
+        self._memo.save()
+        return "parts " + sha256_json(hashes)
+
     def key_material(self, name: str, upstream_hashes: dict[str, str]) -> dict:
         spec = self.pipeline.stages[name]
         p = self.params[name]
@@ -169,7 +204,7 @@ class Runner:
             "format": STORE_FORMAT_VERSION,
             "params": hashed,
             "external": external,
-            "inputs": {i: upstream_hashes[spec.source(i)] for i in self.used_inputs(name)},
+            "inputs": {i: self._input_hash(name, i, upstream_hashes) for i in self.used_inputs(name)},
         }
 
     def state(self, name: str, upstream_hashes: dict[str, str]) -> StageState:
@@ -195,6 +230,7 @@ class Runner:
             st = self.state(name, hashes)
             if st.status == FRESH:
                 hashes[name] = self.store.manifest(name, st.key)["content_hash"]
+                self._artifact_keys[name] = st.key
             states.append(st)
         return states
 
@@ -229,7 +265,7 @@ class Runner:
                     self.log(f"{name}: running ({why})")
                     self._execute(name, st, hashes, keys, force=name in forced)
                 hashes[name] = self.store.manifest(name, st.key)["content_hash"]
-                keys[name] = st.key
+                keys[name] = self._artifact_keys[name] = st.key
                 done.append(st)
         finally:
             self.executor.close()
@@ -257,7 +293,8 @@ class Runner:
                 self._verify(spec.source(i), keys[spec.source(i)])
             workdir = self.store.open_partial(name, st.key)
             inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
-            ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress)
+            ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress,
+                               parts=self.input_parts(name))
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
                 with _torch_threads_restored():
@@ -334,7 +371,9 @@ def _explain(old: dict, new: dict) -> str:
         elif k not in oi:
             reasons.append(f"input {k} now read")
         elif oi[k] != ni[k]:
-            reasons.append(f"input {k} changed")
+            parts_now = str(ni[k]).startswith("parts ") and not str(oi[k]).startswith("parts ")
+            reasons.append(f"input {k} now keyed on the parts the stage reads (INPUT_PARTS)" if parts_now
+                           else f"input {k} changed")
     return "; ".join(reasons) or "key differs"
 
 
