@@ -60,7 +60,9 @@ class Params:
     fscore_threshold: float = param(0.05, help="F-score distance threshold, m")
     figures: int = param(6, help="Fig.-4-like figures (frames spread over the split)")
     figure_size: int = param(192, help="pixels per side of each 3D view in the figures")
-    chunk_size: int = param(4, hashed=False, minimum=1, help="frames per task")
+    # 2: a task carries its frames' meshes (every sample's) and bodies by value, about 2.5 MB a frame on the
+    # demo; 4 frames made tasks over dask's 10 MiB "large graph" warning
+    chunk_size: int = param(2, hashed=False, minimum=1, help="frames per task")
 
 
 def _identity():
