@@ -39,24 +39,29 @@ class StageContext:
         self._output = None
 
     # --- inputs -----------------------------------------------------------------------------
-    def input_dir(self, name: str) -> Path:
-        """Folder of the upstream artifact ``name`` (for files beside data.zarr, e.g. weights)."""
+    def _input_folder(self, name: str) -> Path:
         if name not in self._inputs:
             raise MissingInputError(
                 f"stage '{self.stage}' reads '{name}', which is not among its inputs (pipeline.yaml, or "
                 "the stage's inputs_used for these params)"
             )
+        return self._inputs[name]
+
+    def input_dir(self, name: str) -> Path:
+        """Folder of the upstream artifact ``name`` (for files beside data.zarr, e.g. weights)."""
+        folder = self._input_folder(name)
         if name in self._parts:
             raise MissingInputError(f"stage '{self.stage}' declares that it reads only {', '.join(self._parts[name])} "
                                     f"of '{name}' (INPUT_PARTS): read them with ctx.input, not the folder")
-        return self._inputs[name]
+        return folder
 
     def input(self, name: str):
-        """The upstream artifact's arrays as a read-only zarr group."""
+        """The upstream artifact's arrays as a read-only zarr group (only the INPUT_PARTS entries of
+        an input the stage declares them for)."""
         import zarr
 
         parts = self._parts.get(name)
-        path = (self._inputs[name] if parts and name in self._inputs else self.input_dir(name)) / DATA
+        path = self._input_folder(name) / DATA
         if not path.exists():
             raise MissingInputError(f"stage '{self.stage}': input '{name}' has no data at {path}")
         group = zarr.open_group(str(path), mode="r")

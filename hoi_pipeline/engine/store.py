@@ -38,6 +38,17 @@ LOCKS = ".locks"
 STORE_FORMAT_VERSION = 1
 
 
+def _try_lock(f) -> str | None:
+    """Take the exclusive flock of the open lock file ``f`` if it is free (None), else return who
+    holds it, as the holder wrote it ("pid N since HH:MM:SS")."""
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return None
+    except BlockingIOError:
+        f.seek(0)
+        return f.read().strip() or "another process"
+
+
 class ArtifactStore:
     def __init__(self, root: str | Path):
         self.root = Path(root)
@@ -140,11 +151,8 @@ class ArtifactStore:
         d = self.stage_dir(stage) / LOCKS
         d.mkdir(parents=True, exist_ok=True)
         with open(d / key[:16], "a+") as f:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                f.seek(0)
-                holder = f.read().strip() or "another process"
+            holder = _try_lock(f)
+            if holder is not None:
                 if not wait:
                     raise LockedError(f"stage '{stage}' (key {key[:12]}) is being run by {holder}; "
                                       "try again when it finishes")
@@ -171,12 +179,10 @@ class ArtifactStore:
         except FileNotFoundError:
             return None
         with f:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                return f.read().strip() or "another process"
-            fcntl.flock(f, fcntl.LOCK_UN)
-            return None
+            holder = _try_lock(f)
+            if holder is None:
+                fcntl.flock(f, fcntl.LOCK_UN)
+            return holder
 
     @staticmethod
     def _write_atomic(path: Path, text: str, tmp_dir: Path | None = None) -> None:

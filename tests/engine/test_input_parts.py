@@ -94,3 +94,14 @@ def test_a_key_made_before_the_parts_were_declared_says_so(project):
     finally:
         prior.INPUT_PARTS = old
     assert _states(project)["prior"].reason == "input scene now keyed on the parts the stage reads (INPUT_PARTS)"
+
+
+def test_the_folder_of_a_parts_input_is_refused_and_an_undeclared_input_is_named(tmp_path):
+    from hoi_pipeline.engine.context import StageContext
+
+    ctx = StageContext("prior", "k" * 64, {"scene": tmp_path}, tmp_path / "work", executor=None,
+                       parts={"scene": ("shapes",)})
+    with pytest.raises(MissingInputError, match=r"reads only shapes of 'scene' \(INPUT_PARTS\)"):
+        ctx.input_dir("scene")
+    with pytest.raises(MissingInputError, match=r"reads 'lights', which is not among its inputs"):
+        ctx.input("lights")
