@@ -5,14 +5,16 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def profile_parser(doc: str, frames: int):
+def profile_parser(doc: str, frames: int | None):
     """An argparse parser with the options the per-split benches share: ``--profile`` (demo),
-    ``--frames`` (first N frames of the split, 0 = all) and ``--set``; described by doc's first line."""
+    ``--frames`` (first N frames of the split, 0 = all; no such option when ``frames`` is None, for
+    a bench that reads a stage's whole-split summary) and ``--set``; described by doc's first line."""
     import argparse
 
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--profile", default="demo")
-    ap.add_argument("--frames", type=int, default=frames, help="first N frames of the split (0 = all)")
+    if frames is not None:
+        ap.add_argument("--frames", type=int, default=frames, help="first N frames of the split (0 = all)")
     # As in `hoi run`: e.g. a training stage's weights, so that the bench installs shipped weights
     # instead of training.
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="STAGE.PARAM=VALUE",

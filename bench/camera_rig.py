@@ -51,7 +51,7 @@ def lookup(summary: dict, path: tuple[str, ...]):
 
 
 def main() -> None:
-    ap = profile_parser(__doc__, 0)
+    ap = profile_parser(__doc__, None)  # detect's summary covers the whole test split
     # tiny by default (seconds; `make bench` runs every bench with its defaults): the machinery, not
     # numbers. The demo profile installs the shipped detector instead of training one per camera kind.
     ap.set_defaults(profile="tiny")
