@@ -20,7 +20,7 @@ from _profile import REPO
 from hoi_pipeline.engine.config import load_pipeline, resolve_params
 from hoi_pipeline.engine.hashing import stat_fingerprint
 from hoi_pipeline.engine.runner import FRESH, Runner
-from hoi_pipeline.engine.store import CHUNKS, MANIFEST
+from hoi_pipeline.engine.store import UNHASHED
 
 
 def best_seconds_interleaved(fns: dict, repeats: int) -> dict:
@@ -49,9 +49,9 @@ def main() -> None:
         if st.status != FRESH:
             continue
         folder = runner.store.artifact_dir(st.name, st.key)
-        files = [f for f in folder.rglob("*") if f.is_file() and f.name != MANIFEST]
+        files = [f for f in folder.rglob("*") if f.is_file() and f.relative_to(folder).parts[0] not in UNHASHED]
         best = best_seconds_interleaved({
-            "fingerprint": lambda: stat_fingerprint(folder, exclude=(MANIFEST, CHUNKS)),
+            "fingerprint": lambda: stat_fingerprint(folder, exclude=UNHASHED),
             "content": lambda: runner.store.content_hash(folder)}, args.repeats)
         fingerprint, content = best["fingerprint"], best["content"]
         rows.append({"stage": st.name, "files": len(files), "gb": round(sum(f.stat().st_size for f in files) / 1e9, 3),

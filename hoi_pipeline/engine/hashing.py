@@ -78,6 +78,25 @@ def stat_fingerprint(path: Path, exclude: Iterable[str] = ()) -> str:
     return sha256_json(rows)
 
 
+def file_hashes(path: Path, exclude: Iterable[str] = (),
+                file_hash: Callable[[Path], str] = sha256_file) -> dict[str, str]:
+    """Each file under a folder (relative POSIX path) with its hash, in sorted order; an empty
+    folder is listed as its path with a trailing "/" and an empty hash (its name is its content).
+    ``exclude`` and ``file_hash`` as in :func:`sha256_tree`."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(path)
+    return {rel: "" if rel.endswith("/") else file_hash(path / rel) for rel in _files_under(path, exclude)}
+
+
+def tree_digest(hashes: dict[str, str]) -> str:
+    """The folder hash of :func:`sha256_tree` from its :func:`file_hashes`."""
+    h = hashlib.sha256()
+    for rel in sorted(hashes):
+        h.update(rel.encode() + b"\0" + hashes[rel].encode() + b"\n")
+    return h.hexdigest()
+
+
 def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Path], str] = sha256_file) -> str:
     """Hash of a file, or of a folder as the sorted list of (relative path, file hash).
 
@@ -87,13 +106,18 @@ def sha256_tree(path: Path, exclude: Iterable[str] = (), file_hash: Callable[[Pa
     path = Path(path)
     if path.is_file():
         return file_hash(path)
-    if not path.is_dir():
-        raise FileNotFoundError(path)
-    h = hashlib.sha256()
-    for rel in _files_under(path, exclude):
-        content = "" if rel.endswith("/") else file_hash(path / rel)  # an empty folder: its name alone
-        h.update(rel.encode() + b"\0" + content.encode() + b"\n")
-    return h.hexdigest()
+    return tree_digest(file_hashes(path, exclude, file_hash))
+
+
+def changed_files(recorded: dict[str, str], now: dict[str, str]) -> dict[str, list[str]]:
+    """The paths that differ between two :func:`file_hashes` listings, by kind (sorted lists):
+    ``changed`` (in both, another hash), ``added`` and ``deleted``. Recorded hashes may be
+    prefixes of the full ones (an artifact's files listing keeps 16 hex digits)."""
+    return {
+        "changed": sorted(r for r in recorded.keys() & now.keys() if not now[r].startswith(recorded[r])),
+        "added": sorted(now.keys() - recorded.keys()),
+        "deleted": sorted(recorded.keys() - now.keys()),
+    }
 
 
 class HashMemo:

@@ -318,7 +318,6 @@ class Runner:
                 "inputs": {i: {"stage": spec.source(i), "key": keys[spec.source(i)],
                                "content_hash": hashes[spec.source(i)]} for i in used},
                 "summary": _jsonable(summary),
-                "content_hash": self.store.content_hash(workdir),
                 "timings": {"started": started, "seconds": round(seconds, 3)},
                 "versions": _versions(),
             }

@@ -4,6 +4,8 @@
         data.zarr/                        arrays (zarr v3)
         manifest.json                     key, params, inputs, summary, timings, versions, the
                                           content hash and stat fingerprint of the other files
+        manifest.files.json               each other file's hash (16 hex digits), so that a damaged
+                                          artifact's message names the files that changed
         ...                               other files a stage writes (checkpoints, reports)
     <root>/<stage>/.partial-<key[:16]>/   work in progress; kept after a crash so a rerun resumes
         .chunks/                          per-chunk completion markers of ctx.map
@@ -29,10 +31,13 @@ from pathlib import Path
 from typing import Iterator
 
 from .errors import LockedError, MissingInputError
-from .hashing import sha256_tree, stat_fingerprint
+from .hashing import changed_files, file_hashes, stat_fingerprint, tree_digest
 
 MANIFEST = "manifest.json"
+FILES = "manifest.files.json"
 CHUNKS = ".chunks"
+# What an artifact's content hash and stat fingerprint leave out: the records of them, and markers.
+UNHASHED = (MANIFEST, FILES, CHUNKS)
 LOCKS = ".locks"
 # Bump when the layout of artifacts changes: every key changes with it.
 STORE_FORMAT_VERSION = 1
@@ -98,7 +103,7 @@ class ArtifactStore:
 
     def content_hash(self, folder: Path) -> str:
         """Hash of an artifact's files, leaving out the manifest (which records it) and markers."""
-        return sha256_tree(folder, exclude=(MANIFEST, CHUNKS))
+        return tree_digest(file_hashes(folder, exclude=UNHASHED))
 
     def verify(self, stage: str, key: str) -> None:
         """Check that a complete artifact's files are still those its manifest recorded.
@@ -115,24 +120,43 @@ class ArtifactStore:
         manifest = self.manifest(stage, key)
         if manifest is None:
             raise MissingInputError(f"{stage}: no complete artifact {folder} (run `hoi run {stage}`)")
-        fingerprint = stat_fingerprint(folder, exclude=(MANIFEST, CHUNKS))
+        fingerprint = stat_fingerprint(folder, exclude=UNHASHED)
         if manifest.get("stat_fingerprint") == fingerprint:
             return
-        if self.content_hash(folder) != manifest.get("content_hash"):
+        hashes = file_hashes(folder, exclude=UNHASHED)
+        if tree_digest(hashes) != manifest.get("content_hash"):
             raise MissingInputError(
-                f"{stage}: the artifact {folder} changed on disk after it was made (a file in it was edited, "
-                f"truncated, added or deleted: its content no longer matches its manifest); rebuild it with "
+                f"{stage}: the artifact {folder} changed on disk after it was made ({self._damage(folder, hashes)}: "
+                f"its content no longer matches its manifest); rebuild it with "
                 f"`hoi run {stage} --force` and the same profile and --set options")
         # the temporary file goes beside the folder, not into it, where a concurrent verify would count it
         self._write_atomic(folder / MANIFEST, json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2,
                                                          sort_keys=True) + "\n", tmp_dir=folder.parent)
 
+    @staticmethod
+    def _damage(folder: Path, hashes: dict[str, str], shown: int = 3) -> str:
+        """The files of a damaged artifact that differ from its files listing, a few named per kind.
+        Artifacts made before the listing existed (or with it lost) get the general description."""
+        try:
+            recorded = json.loads((folder / FILES).read_text())
+        except (OSError, ValueError):
+            return "a file in it was edited, truncated, added or deleted"
+        parts = []
+        for kind, paths in changed_files(recorded, hashes).items():
+            if paths:
+                more = f" and {len(paths) - shown} more" if len(paths) > shown else ""
+                parts.append(f"{kind}: {', '.join(paths[:shown])}{more}")
+        return "; ".join(parts) or "its files listing matches but the content hash does not"
+
     def commit(self, stage: str, key: str, manifest: dict) -> Path:
-        """Write the manifest (with the files' stat fingerprint, for :meth:`verify`) and
-        atomically move the partial folder into place."""
+        """Write the files listing and the manifest (with the files' content hash and stat
+        fingerprint, for :meth:`verify`) and atomically move the partial folder into place."""
         partial = self.partial_dir(stage, key)
         shutil.rmtree(partial / CHUNKS, ignore_errors=True)
-        manifest = {**manifest, "stat_fingerprint": stat_fingerprint(partial, exclude=(MANIFEST, CHUNKS))}
+        hashes = file_hashes(partial, exclude=UNHASHED)
+        self._write_atomic(partial / FILES, json.dumps({rel: h[:16] for rel, h in hashes.items()}) + "\n")
+        manifest = {**manifest, "content_hash": tree_digest(hashes),
+                    "stat_fingerprint": stat_fingerprint(partial, exclude=UNHASHED)}
         self._write_atomic(partial / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         final = self.artifact_dir(stage, key)
         if final.exists():  # a forced rerun replaces the old artifact

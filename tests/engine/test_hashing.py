@@ -3,7 +3,7 @@
 import hashlib
 import os
 
-from hoi_pipeline.engine.hashing import sha256_file, sha256_tree, stat_fingerprint
+from hoi_pipeline.engine.hashing import changed_files, file_hashes, sha256_file, sha256_tree, stat_fingerprint, tree_digest
 
 
 def _naive_tree_hash(root):
@@ -62,3 +62,16 @@ def test_excluded_paths_and_symlinked_folders(tmp_path):
     assert sha256_tree(root, exclude=["manifest.json"]) != with_link
     (outside / "loop").symlink_to(outside, target_is_directory=True)  # a cycle ends
     assert isinstance(sha256_tree(root), str)
+
+
+def test_file_hashes_give_the_tree_hash_and_name_what_changed(tmp_path):
+    root = _tree(tmp_path / "t")
+    recorded = {rel: h[:16] for rel, h in file_hashes(root).items()}  # the artifact's listing keeps 16 digits
+    assert tree_digest(file_hashes(root)) == sha256_tree(root)
+    assert changed_files(recorded, file_hashes(root)) == {"changed": [], "added": [], "deleted": []}
+    (root / "a" / "one.bin").write_bytes(b"\x00\x02")
+    (root / "top.txt").unlink()
+    (root / "a" / "new.txt").write_text("new")
+    (root / "empty").mkdir()
+    assert changed_files(recorded, file_hashes(root)) == {
+        "changed": ["a/one.bin"], "added": ["a/new.txt", "empty/"], "deleted": ["top.txt"]}

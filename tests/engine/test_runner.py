@@ -2,11 +2,13 @@
 
 import json
 import os
+import re
 import shutil
 
 import pytest
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError, PipelineError, StageFailed
+from hoi_pipeline.engine.store import FILES, UNHASHED
 from tests.engine import toy_double
 from tests.engine.toy_stages import count
 
@@ -81,7 +83,7 @@ def test_external_file_content_enters_the_key(toy):
 
 
 def _files(folder):
-    return sorted(f for f in folder.rglob("*") if f.is_file() and f.name != "manifest.json")
+    return sorted(f for f in folder.rglob("*") if f.is_file() and f.name not in UNHASHED)
 
 
 @pytest.mark.parametrize("damage", ["truncate", "delete", "rewrite"])
@@ -95,10 +97,32 @@ def test_a_damaged_upstream_artifact_is_refused_before_a_stage_reads_it(toy, dam
         chunk.unlink()  # zarr would read the fill value in its place, silently
     else:
         chunk.write_bytes(bytes(reversed(chunk.read_bytes())))  # same size, other bytes
-    with pytest.raises(MissingInputError, match=r"source: the artifact .* changed on disk .* `hoi run source --force`"):
+    kind = "deleted" if damage == "delete" else "changed"
+    rel = re.escape(chunk.relative_to(toy.cache / "source" / key[:16]).as_posix())
+    with pytest.raises(MissingInputError, match=rf"source: the artifact .* changed on disk after it was made \({kind}: {rel}: its content .* "
+                                                rf"`hoi run source --force`"):
         toy.run("double", force=["double"])
     assert toy.run("source", force=["source"]) == {"source": 1, "double": 0, "total": 0}
     assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}  # rebuilt: read again
+
+
+def test_the_damage_message_names_added_files_and_counts_the_rest(toy):
+    toy.run()
+    folder = toy.cache / "source" / toy.runner().plan()[0].key[:16]
+    for i in range(5):
+        (folder / f"stray{i}.txt").write_text("x")
+    with pytest.raises(MissingInputError, match=r"\(added: stray0.txt, stray1.txt, stray2.txt and 2 more: "):
+        toy.run("double", force=["double"])
+
+
+def test_an_artifact_without_a_files_listing_still_reports_its_damage(toy):
+    toy.run()  # an artifact made before the listing existed, or with it lost
+    folder = toy.cache / "source" / toy.runner().plan()[0].key[:16]
+    (folder / FILES).unlink()
+    assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}  # not damage by itself
+    (folder / "stray.txt").write_text("x")
+    with pytest.raises(MissingInputError, match=r"changed on disk after it was made \(a file in it was edited, truncated, added or deleted"):
+        toy.run("double", force=["double"])
 
 
 def test_a_run_checks_each_input_artifact_once_and_not_those_it_made(toy, monkeypatch):
