@@ -182,7 +182,7 @@ def run(ctx, p: Params) -> dict:
             raise MissingInputError(
                 f"{p.weights}: HOICodeModel for N={tf['n_codes']}, k={tf['cells']}, J={body_joints}; the PVQ-VAE "
                 f"has N={n_codes}, k={cells} and the dataset J={n_joints} joints")
-        _write_history(ctx, ckpt.get("history", {}))
+        ctx.write_history(ckpt.get("history", {}))
         return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
                 "best_val_ce": ckpt["data"].get("best_val_ce"), "order": ckpt["data"].get("order")}
 
@@ -225,7 +225,7 @@ def run(ctx, p: Params) -> dict:
                 "train_config": ckpt["train_config"]}
     checkpoints.save_checkpoint(path, model=lib.MODEL, config=mcfg, state=ckpt["state"], history=hist,
                                 data=data_rec)
-    _write_history(ctx, hist)
+    ctx.write_history(hist)
     return {"train_frames": train.n, "val_frames": data_rec["val_frames"],
             "frames_without_codes": data_rec["frames_without_codes"], "order": p.order, "device": device,
             "parameters": int(n_params), "best_step": ckpt["best_step"], "best_val_ce": ckpt["best_val_ce"],
@@ -234,16 +234,6 @@ def run(ctx, p: Params) -> dict:
             "val_free_run": {k[len("free_run_"):]: v[0] for k, v in hist.items() if k.startswith("free_run_")} or None,
             "seconds": round(seconds, 2),
             "seconds_per_step": seconds / p.steps}
-
-
-def _write_history(ctx, history: dict) -> None:
-    import numpy as np
-
-    for k, v in history.items():
-        a = np.asarray(v, dtype=np.float64)
-        if a.ndim != 1:
-            continue
-        ctx.array(f"history/{k}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a
 
 
 def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:

@@ -134,7 +134,7 @@ def run(ctx, p: Params) -> dict:
         if cfg.get("resolution") != resolution or abs(cfg.get("tau", -1) - tau) > 1e-9:
             raise MissingInputError(f"{p.weights}: PVQVAE for R={cfg.get('resolution')}, tau={cfg.get('tau')}; "
                                     f"the sdf grids have R={resolution}, tau={tau}")
-        _write_history(ctx, ckpt.get("history", {}))
+        ctx.write_history(ckpt.get("history", {}))
         return {"installed": p.weights, "best_step": ckpt["data"].get("best_step"),
                 "best_val_iou": ckpt["data"].get("best_val_iou")}
 
@@ -170,7 +170,7 @@ def run(ctx, p: Params) -> dict:
             "train_config": ckpt["train_config"]}
     checkpoints.save_checkpoint(path, model=MODEL, config=ckpt["config"], state=ckpt["state"],
                                 history=history, data=data)
-    _write_history(ctx, history)
+    ctx.write_history(history)
     steps_run = p.steps - (int(resume["step"]) if resume else 0)
     val_used = history["val_used"][-1] if history["val_used"] else None
     return {"train_shapes": int(len(train_rows)), "val_shapes": int(len(grids_val)), "device": device,
@@ -180,16 +180,6 @@ def run(ctx, p: Params) -> dict:
             "seconds": seconds, "seconds_per_step": seconds / max(1, steps_run),
             "train_seconds": history["seconds"][-1], "cpu_seconds_per_step": history["cpu_seconds"][-1] / p.steps,
             "threads": torch.get_num_threads(), "resumed_at": resume["step"] if resume else None}
-
-
-def _write_history(ctx, history: dict) -> None:
-    import numpy as np
-
-    for k, v in history.items():
-        a = np.asarray(v, dtype=np.float64)
-        if a.ndim != 1:
-            continue
-        ctx.array(f"history/{k}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:

@@ -108,6 +108,16 @@ class StageContext:
             arr.attrs.update(attrs)
         return arr
 
+    def write_history(self, history: dict, group: str = "history") -> None:
+        """A training history's 1-D series as float64 arrays ``<group>/<name>`` (one chunk each),
+        for `hoi inspect` and the stage's curves; entries that are not 1-D series are left out."""
+        import numpy as np
+
+        for name, values in history.items():
+            a = np.asarray(values, dtype=np.float64)
+            if a.ndim == 1:
+                self.array(f"{group}/{name}", a.shape, "float64", chunks=(max(1, len(a)),))[:] = a
+
     def scratch_path(self, name: str) -> Path:
         """A file for work in progress (a training loop's state to resume from), kept in the
         partial folder when a run is killed, so that the rerun with the same key finds it, and
