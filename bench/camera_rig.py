@@ -11,7 +11,8 @@ train on the same schedule, and reports detect's test-split summary side by side
 
 The detector alone is compared: ``detect.category_fusion=0`` is always set (the category head
 would need its own training on each kind of camera), and ``train_detector.extra_frames=false``
-unless ``--set`` says otherwise (detector_frames would need ``detector_frames.cameras`` too).
+unless ``--set`` says otherwise; ``detector_frames.cameras`` follows the dataset's, so that with
+extra frames each detector trains on its own kind of camera only (unused, it leaves the key alone).
 
 Run: python bench/camera_rig.py --profile small --set train_detector.epochs=16 [--set ...]
 (the default profile, tiny, trains on 20 frames: it checks the bench runs, its numbers mean nothing)
@@ -40,7 +41,8 @@ COLUMNS = (  # (label, summary path)
 
 def detect_summary(profile: str, kind: str, sets: list[str]) -> dict:
     """detect's manifest summary (test split) with the dataset's cameras set to ``kind``."""
-    folder = artifact_folders(profile, ["detect"], [*sets, f"dataset.cameras={kind}"])["detect"]
+    folder = artifact_folders(profile, ["detect"], [*sets, f"dataset.cameras={kind}",
+                                                    f"detector_frames.cameras={kind}"])["detect"]
     return json.loads((folder / "manifest.json").read_text())["summary"]
 
 
