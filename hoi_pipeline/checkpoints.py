@@ -10,6 +10,7 @@ whose content hash enters the key): it then validates and copies them rather tha
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 from typing import Any, Callable
@@ -79,6 +80,20 @@ def save_train_state(path: Path, state: dict) -> None:
         torch.save(state, tmp)
 
 
+def _load_error(e: Exception) -> str:
+    """One line for a failed ``torch.load(weights_only=True)``. torch's own text runs to several
+    lines and advises loading with weights_only=False, which would run whatever code the file
+    asks for; the line keeps only the reason its unpickler gave, or the first line of another error."""
+    text = str(e)
+    found = re.search(r"WeightsUnpickler error:\s*(.+)", text)
+    if found:
+        reason = found.group(1).split(". Please use")[0].strip().rstrip(".")
+        if reason.startswith("Unsupported global"):
+            return f"it asks to run code on load ({reason}), which is refused"
+        return f"not a file torch.save wrote, or damaged ({reason})"
+    return f"{type(e).__name__}: {text.strip().splitlines()[0] if text.strip() else 'no message'}"
+
+
 def load_train_state(path: Path | None) -> dict | None:
     """The state :func:`save_train_state` wrote at ``path``, or None where there is none."""
     import torch
@@ -88,8 +103,8 @@ def load_train_state(path: Path | None) -> dict | None:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - a damaged state is reported with its file, never half-used
-        raise MissingInputError(f"{path}: unreadable training state ({type(e).__name__}: {e}); delete it to "
-                                "train from the start") from e
+        raise MissingInputError(f"{path}: unreadable training state ({_load_error(e)}); delete it to "
+                                "train from the start") from None
 
 
 def load_checkpoint(path: Path, model: str | None = None) -> dict:
@@ -107,7 +122,7 @@ def load_checkpoint(path: Path, model: str | None = None) -> dict:
         # on load) is refused instead of executed.
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds on a truncated or foreign file
-        raise MissingInputError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+        raise MissingInputError(f"{path}: not a readable checkpoint ({_load_error(e)})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise MissingInputError(f"{path}: not a {FORMAT} checkpoint")
     if model is not None and ckpt.get("model") != model:

@@ -55,9 +55,20 @@ def test_a_checkpoint_that_would_run_code_on_load_is_refused_unrun(tmp_path, cap
     path = tmp_path / "w.pt"
     torch.save({"format": checkpoints.FORMAT, "model": "Linear", "config": {}, "state": {}, "history": {},
                 "data": {"payload": _RunsOnLoad()}}, path)
-    with pytest.raises(MissingInputError, match=r"w\.pt: not a readable checkpoint"):
+    with pytest.raises(MissingInputError, match=r"w\.pt: not a readable checkpoint \(it asks to run code on load "
+                                                r"\(Unsupported global: GLOBAL print .*\), which is refused\)$") as e:
         checkpoints.load_checkpoint(path, "Linear")
     assert "code ran on load" not in capsys.readouterr().out
+    assert "weights_only" not in str(e.value)  # torch's advice to load it anyway is not passed on
+
+
+@pytest.mark.parametrize("content", [b"\x80\x02garbage" * 40, b'{"a": 1}\n', b""])
+def test_a_file_torch_did_not_write_is_refused_in_one_line(tmp_path, content):
+    path = tmp_path / "w.pt"
+    path.write_bytes(content)
+    with pytest.raises(MissingInputError, match=r"w\.pt: not a readable checkpoint \(") as e:
+        checkpoints.load_checkpoint(path, "Linear")
+    assert "\n" not in str(e.value) and "weights_only" not in str(e.value)
 
 
 def test_nan_weights_are_refused(tmp_path):
