@@ -87,13 +87,28 @@ class Pipeline:
         return self.stages[name]
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """safe_load that refuses a key given twice in one mapping: PyYAML keeps the last one, so a
+    second entry for a stage or param would silently replace the first."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (its first entry would be silently dropped)", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def _read_yaml(path: Path) -> Any:
     try:
         text = path.read_text()
     except OSError as e:
         raise ConfigError(f"cannot read {path}: {e.strerror or e}") from e
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         where = getattr(e, "problem_mark", None)
         at = f" at line {where.line + 1}" if where else ""
@@ -247,7 +262,8 @@ def parse_set(expr: str, pipeline: Pipeline) -> tuple[str, str, Any]:
     return stage, key, value
 
 
-def _profile_chain(pipeline: Pipeline, name: str) -> list[dict]:
+def _profile_chain(pipeline: Pipeline, name: str) -> list[tuple[str, dict]]:
+    """(profile name, its own body without ``extends``) from the root of the chain to ``name``."""
     chain, seen = [], set()
     while name is not None:
         if name in seen:
@@ -263,7 +279,7 @@ def _profile_chain(pipeline: Pipeline, name: str) -> list[dict]:
         if name is not None and name not in pipeline.profiles:
             raise ConfigError(f"{pipeline.path}: profile '{child}' extends unknown profile '{name}'; valid profiles: "
                               f"{', '.join(pipeline.profiles)}")
-        chain.append(body)
+        chain.append((child, body))
     return chain[::-1]
 
 
@@ -276,7 +292,8 @@ def resolve_params(
     """Params instance per stage after applying every layer of overrides; validates all of them."""
     layers: list[tuple[str, dict]] = [(f"{pipeline.path}: stage params", {n: s.defaults for n, s in pipeline.stages.items()})]
     if profile:
-        layers += [(f"profile '{profile}'", body) for body in _profile_chain(pipeline, profile)]
+        layers += [(f"{pipeline.path}: profile '{name}'" + (f" (extended by '{profile}')" if name != profile else ""), body)
+                   for name, body in _profile_chain(pipeline, profile)]
     overrides: dict[str, dict] = {}
     for expr in sets:
         stage, key, value = parse_set(expr, pipeline)

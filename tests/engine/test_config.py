@@ -84,3 +84,20 @@ def test_profile_naming_unknown_stage(toy):
     toy.yaml.write_text(toy.yaml.read_text() + "  odd:\n    sorce: {n: 1}\n")
     with pytest.raises(ConfigError, match="profile 'odd': unknown stage 'sorce'"):
         resolve_params(load_pipeline(toy.yaml), profile="odd")
+
+
+def test_a_bad_key_in_an_extended_profile_names_that_profile_and_the_file(toy):
+    toy.yaml.write_text(toy.yaml.read_text() + "  base: {source: {m: 1}}\n  odd: {extends: base}\n")
+    with pytest.raises(ConfigError, match=rf"^{toy.yaml}: profile 'base' \(extended by 'odd'\): unknown parameter 'source\.m'"):
+        resolve_params(load_pipeline(toy.yaml), profile="odd")
+
+
+@pytest.mark.parametrize("extra, key", [
+    ("  odd: {source: {n: 1}}\n  odd: {source: {n: 2}}\n", "odd"),  # a profile given twice
+    ("  odd: {source: {n: 1, n: 2}}\n", "n"),  # a param given twice
+])
+def test_a_key_given_twice_in_the_pipeline_file_is_an_error(toy, extra, key):
+    toy.yaml.write_text(toy.yaml.read_text() + extra)
+    line = len(toy.yaml.read_text().splitlines())
+    with pytest.raises(ConfigError, match=rf"is not valid YAML at line {line}: duplicate key '{key}'"):
+        load_pipeline(toy.yaml)
