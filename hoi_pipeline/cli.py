@@ -121,8 +121,10 @@ def status(
     upstream stage."""
     try:
         runner = _runner(pipeline, cache, profile, set_, split)
+        states = runner.plan()
+        runner.check_params(states)  # a value out of range is an error here too, not "stale"
         damaged = 0
-        for st in runner.plan():
+        for st in states:
             key = st.key[:12] if st.key else "-" * 12
             status, reason = st.status, st.reason
             if verify and status == "fresh":

@@ -238,18 +238,17 @@ class Runner:
     def run(self, targets: Iterable[str] | None = None, force: Iterable[str] = (), dry_run: bool = False) -> list[StageState]:
         names = self.closure(targets or self.pipeline.default_targets)
         forced = set(force)
+        for name in names:  # a missing external file fails before anything runs, or a dry run says so
+            spec = self.pipeline.stages[name]
+            self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
+        states = self.plan(names)
+        self.check_params(states, forced)  # and so does a param out of range
         if dry_run:
-            states = self.plan(names)
-            self._check_params(states, forced)
             for st in states:
                 verb = "fresh, would skip" if st.status == FRESH and st.name not in forced else "would run"
                 why = "forced" if st.name in forced else st.reason
                 self.log(f"{st.name}: {verb} ({why})")
             return states
-        for name in names:  # a missing external file fails before anything runs
-            spec = self.pipeline.stages[name]
-            self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
-        self._check_params(self.plan(names), forced)  # and so does a param out of range
         hashes: dict[str, str] = {}
         keys: dict[str, str] = {}
         done = []
@@ -271,12 +270,12 @@ class Runner:
             self.executor.close()
         return done
 
-    def _check_params(self, states: list[StageState], forced: set[str]) -> None:
+    def check_params(self, states: list[StageState], forced: Iterable[str] = ()) -> None:
         """Run each stage's ``check(params)`` (a ConfigError for a value out of range) for the
         stages that will run, before the first of them does. Fresh stages are not checked: a
         no-op run imports no stage's dependencies."""
         for st in states:
-            if st.status != FRESH or st.name in forced:
+            if st.status != FRESH or st.name in set(forced):
                 check = getattr(self.pipeline.stages[st.name].module, "check", None)
                 if check is not None:
                     check(self._stage_params(st.name))  # path params resolved, as run() gets them

@@ -32,6 +32,8 @@ def invoke(toy, *args):
         (["run", "--set", "source.bogus=1"], "unknown parameter 'source.bogus'"),
         (["run", "--set", "source.n=many"], "source.n: expected int, got 'many'"),
         (["run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
+        (["run", "--dry-run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
+        (["status", "--set", "double.factor=-1"], "double.factor: -1.0 must be > 0"),
         (["run", "--profile", "nosuch"], "unknown profile 'nosuch'"),
         (["status", "--set", "double.x=1"], "unknown parameter 'double.x'"),
         (["inspect", "total"], "stage 'total' has no artifact for this config"),
