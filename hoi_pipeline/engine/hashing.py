@@ -127,9 +127,11 @@ class HashMemo:
     def __init__(self, path: Path):
         self.path = Path(path)
         try:
-            self._memo = json.loads(self.path.read_text())
+            memo = json.loads(self.path.read_text())
         except (OSError, ValueError):
-            self._memo = {}
+            memo = None
+        # a damaged memo only costs a rehash: anything but a mapping is read as empty
+        self._memo = memo if isinstance(memo, dict) else {}
         self._dirty = False
 
     def __call__(self, file: Path) -> str:
@@ -137,7 +139,7 @@ class HashMemo:
         sig = [st.st_size, st.st_mtime_ns, st.st_ino]
         key = str(Path(file).resolve())
         hit = self._memo.get(key)
-        if hit and hit[0] == sig:
+        if isinstance(hit, list) and len(hit) == 2 and hit[0] == sig and isinstance(hit[1], str):
             return hit[1]
         digest = sha256_file(file)
         self._memo[key] = [sig, digest]

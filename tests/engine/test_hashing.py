@@ -3,6 +3,8 @@
 import hashlib
 import os
 
+import pytest
+
 from hoi_pipeline.engine.hashing import changed_files, file_hashes, sha256_file, sha256_tree, stat_fingerprint, tree_digest
 
 
@@ -75,3 +77,13 @@ def test_file_hashes_give_the_tree_hash_and_name_what_changed(tmp_path):
     (root / "empty").mkdir()
     assert changed_files(recorded, file_hashes(root)) == {
         "changed": ["a/one.bin"], "added": ["a/new.txt", "empty/"], "deleted": ["top.txt"]}
+
+
+@pytest.mark.parametrize("memo", ["[1, 2]", "null", '{"FILE": 3}', '{"FILE": [1]}', "{not json"])
+def test_a_damaged_hash_memo_is_read_as_empty_and_rehashes(tmp_path, memo):
+    from hoi_pipeline.engine.hashing import HashMemo
+
+    f = tmp_path / "data.bin"
+    f.write_bytes(b"abc")
+    (tmp_path / "memo.json").write_text(memo.replace("FILE", str(f.resolve())))  # an entry for the file itself
+    assert HashMemo(tmp_path / "memo.json")(f) == sha256_file(f)
