@@ -23,7 +23,7 @@ $(VENV)/.installed: pyproject.toml
 # the stages it reads (not encode, which only training the transformer needs).
 demo: install
 	$(HOI) run score --profile demo --scheduler processes --workers 2
-	$(HOI) export score out/demo --format report --profile demo
+	$(HOI) export score out/demo --format report --profile demo --overwrite
 	@cat out/demo/report.md
 	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"
 

@@ -17,9 +17,11 @@ from typing import List, Optional
 
 import typer
 
+from .checkpoints import WEIGHTS_FORMAT
 from .engine.config import load_pipeline, resolve_params
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
+from .engine.files import publish_folder, staging_folder
 from .engine.runner import Runner
 from .engine.store import LOCKS
 
@@ -205,6 +207,8 @@ def export(
     stage: str = typer.Argument(..., help="Stage whose artifact to export (e.g. sdf, mesh)."),
     dest: Path = typer.Argument(..., help="Output folder."),
     fmt: str = typer.Option(..., "--format", help="Format the stage offers (e.g. autosdf-h5, ply, obj)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the content of a folder that is not "
+                                   "empty (weights exports add their stage's files to the folder instead)."),
     profile: Optional[str] = ProfileOpt,
     split: Optional[str] = SplitOpt,
     set_: Optional[List[str]] = SetOpt,
@@ -224,17 +228,30 @@ def export(
         if folder is None:
             raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
                                 f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
+        # Weights files are named by stage, so every training stage exports into one folder
+        # (models/); other exports own their folder, and an earlier export's files left beside
+        # the new ones would read as part of it.
+        merge = fmt == WEIGHTS_FORMAT
         try:
-            dest.mkdir(parents=True, exist_ok=True)
+            dest.parent.mkdir(parents=True, exist_ok=True)
         except (FileExistsError, NotADirectoryError):
             raise PipelineError(f"{dest}: a folder above it is a file, not a folder") from None
         except OSError as e:
             raise PipelineError(f"{dest}: cannot make the output folder ({e.strerror or e})") from None
         try:
-            n = hook(folder, fmt, dest, runner.params[stage])
-        except OSError as e:  # a file the hook writes under dest: its path, not a traceback
-            where = f" ({e.filename})" if e.filename else ""
-            raise PipelineError(f"export to {dest} failed: {e.strerror or e}{where}") from None
+            with staging_folder(dest) as staging:  # a killed export leaves dest as it was
+                try:
+                    n = hook(folder, fmt, staging, runner.params[stage])
+                except OSError as e:  # a file the hook writes: its path under dest, not a traceback
+                    where = f" ({str(e.filename).replace(str(staging), str(dest))})" if e.filename else ""
+                    raise PipelineError(f"export to {dest} failed: {e.strerror or e}{where}") from None
+                # checked after the hook, so that a format the stage does not offer is named first
+                if not merge and not overwrite and dest.is_dir() and any(dest.iterdir()):
+                    raise PipelineError(f"{dest}: not empty; name a new or empty folder, or pass --overwrite to "
+                                        "replace its content with this export")
+                publish_folder(staging, dest, merge)
+        except OSError as e:  # the folder beside dest, or the renames into it
+            raise PipelineError(f"export to {dest} failed: {e.strerror or e} ({e.filename})") from None
         typer.echo(f"wrote {n} file(s) to {dest}")
     except PipelineError as e:
         _fail(e)

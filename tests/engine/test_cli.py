@@ -169,12 +169,37 @@ def test_export_to_a_path_that_cannot_take_it_is_a_one_line_error(toy):
     _one_line_error(invoke(toy, "export", "total", str(blocker), "--format", "txt"), "exists and is not a folder")
     _one_line_error(invoke(toy, "export", "total", str(blocker / "sub"), "--format", "txt"),
                     f"{blocker / 'sub'}: a folder above it is a file, not a folder")
-    dest = toy.root / "out"
-    (dest / "total.txt").mkdir(parents=True)  # where the hook writes its file
-    _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "txt"),
-                    f"export to {dest} failed: Is a directory ({dest / 'total.txt'})")
     out = invoke(toy, "export", "total", str(toy.root / "fresh" / "folder"), "--format", "csv")
     assert out.exit_code == 0 and (toy.root / "fresh" / "folder" / "total.csv").read_text().strip() == "110.0"
+
+
+def test_an_export_replaces_a_folder_only_when_asked_and_leaves_nothing_of_the_last(toy):
+    toy.run()
+    dest = toy.root / "out"
+    (dest / "frame_0099").mkdir(parents=True)  # what an export of a larger artifact left
+    _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "txt"),
+                    f"{dest}: not empty; name a new or empty folder, or pass --overwrite")
+    assert _tree(dest) == ["frame_0099"]
+    assert invoke(toy, "export", "total", str(dest), "--format", "txt", "--overwrite").exit_code == 0
+    assert _tree(dest) == ["total.txt"]
+    assert [p.name for p in toy.root.iterdir() if p.name.startswith(".")] == []  # no staging folder left
+
+
+def test_a_failed_export_leaves_the_folder_as_it_was_and_names_the_file(toy, monkeypatch):
+    import errno
+
+    from tests.engine import toy_total
+
+    def fails_midway(folder, fmt, dest, params):
+        (Path(dest) / "part.txt").write_text("half")
+        raise OSError(errno.ENOSPC, "No space left on device", str(Path(dest) / "total.txt"))
+
+    toy.run()
+    monkeypatch.setattr(toy_total, "export", fails_midway)
+    dest = toy.root / "out"
+    _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "txt"),
+                    f"export to {dest} failed: No space left on device ({dest / 'total.txt'})")
+    assert not dest.exists() and [p.name for p in toy.root.iterdir() if p.name.startswith(".")] == []
 
 
 def test_inspect_sample_indexes_the_per_sample_arrays_only(tmp_path):

@@ -1,8 +1,8 @@
-"""hoi_pipeline/engine/files.py: a file appears whole under its name, or not at all."""
+"""hoi_pipeline/engine/files.py: a file or an export folder appears whole under its name, or not at all."""
 
 import pytest
 
-from hoi_pipeline.engine.files import atomic_path
+from hoi_pipeline.engine.files import atomic_path, publish_folder, staging_folder
 
 
 def test_the_file_appears_when_the_block_ends(tmp_path):
@@ -31,3 +31,31 @@ def test_the_temporary_name_is_hidden_and_beside_the_file(tmp_path):
         tmp.parent.mkdir()
         tmp.write_bytes(b"x")
     assert (tmp_path / "sub" / "a.h5").read_bytes() == b"x"
+
+
+def _tree(root):
+    return {p.relative_to(root).as_posix(): p.read_text() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _staged(dest, files):
+    with staging_folder(dest) as staging:
+        for rel, text in files.items():
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            (staging / rel).write_text(text)
+        yield staging
+
+
+def test_publishing_a_staged_export_replaces_the_folder_or_merges_its_entries(tmp_path):
+    dest = tmp_path / "models"
+    dest.mkdir()
+    (dest / "train_a.pt").write_text("old a")
+    (dest / "train_b.pt").write_text("b")
+    (dest / "figures").mkdir()
+    (dest / "figures" / "stale.png").write_text("stale")
+    for staging in _staged(dest, {"train_a.pt": "new a", "figures/new.png": "new"}):
+        publish_folder(staging, dest, merge=True)  # same-named entries replaced whole, others kept
+    assert _tree(dest) == {"train_a.pt": "new a", "train_b.pt": "b", "figures/new.png": "new"}
+    for staging in _staged(dest, {"report.md": "r"}):
+        publish_folder(staging, dest, merge=False)  # the folder becomes the export
+    assert _tree(dest) == {"report.md": "r"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["models"]  # no staging or set-aside folder left
