@@ -99,6 +99,8 @@ def run(
 ) -> None:
     """Run stages (and the stale stages they need), skipping what is fresh."""
     try:
+        if workers < 1:
+            raise PipelineError(f"--workers {workers}: must be at least 1")
         runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers)
         targets = stages or runner.pipeline.default_targets
         for t in targets:

@@ -34,6 +34,7 @@ def invoke(toy, *args):
         (["run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
         (["run", "--dry-run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
         (["status", "--set", "double.factor=-1"], "double.factor: -1.0 must be > 0"),
+        (["run", "--workers", "0"], "--workers 0: must be at least 1"),
         (["run", "--profile", "nosuch"], "unknown profile 'nosuch'"),
         (["status", "--set", "double.x=1"], "unknown parameter 'double.x'"),
         (["inspect", "total"], "stage 'total' has no artifact for this config"),
