@@ -125,10 +125,9 @@ def status(
     upstream stage."""
     try:
         runner = _runner(pipeline, cache, profile, set_, split)
-        states = runner.plan()
-        runner.check_params(states)  # a value out of range is an error here too, not "stale"
         damaged = 0
-        for st in states:
+        for st in runner.plan():  # no stage checks: they may import torch, and status stays light
+
             key = st.key[:12] if st.key else "-" * 12
             status, reason = st.status, st.reason
             if verify and status == "fresh":

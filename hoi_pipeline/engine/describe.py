@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import PipelineError
+
 # Stats of large arrays are taken over a bounded prefix so that inspect stays quick.
 _STATS_MAX_ELEMENTS = 5_000_000
 
@@ -54,11 +56,13 @@ def describe_zarr(path: Path, sample: int | None = None) -> list[str]:
     import zarr
 
     root = zarr.open_group(str(path), mode="r")
-    lines = []
+    lines, group_rows = [], []
 
     def walk(group, prefix: str) -> None:
         members = sorted(group.members(), key=lambda kv: kv[0])
         rows = _rows([m for _, m in members if not isinstance(m, zarr.Group)])
+        if rows is not None:
+            group_rows.append(rows)
         for name, member in members:
             full = f"{prefix}{name}"
             if isinstance(member, zarr.Group):
@@ -74,4 +78,8 @@ def describe_zarr(path: Path, sample: int | None = None) -> list[str]:
                          f"{meta + '  ' if meta else ''}{stats}")
 
     walk(root, "")
+    if sample is not None and group_rows and sample >= max(group_rows):
+        # a row no group has: an error, not a screen of "(no sample ...)" lines
+        raise PipelineError(f"--sample {sample}: no such row; the artifact's per-sample arrays have "
+                            f"{max(group_rows)} rows at most (rows 0 to {max(group_rows) - 1})")
     return lines

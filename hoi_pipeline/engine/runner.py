@@ -242,7 +242,7 @@ class Runner:
             spec = self.pipeline.stages[name]
             self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
         states = self.plan(names)
-        self.check_params(states, forced)  # and so does a param out of range
+        self._check_params(states, forced)  # and so does a param out of range
         if dry_run:
             for st in states:
                 verb = "fresh, would skip" if st.status == FRESH and st.name not in forced else "would run"
@@ -270,12 +270,12 @@ class Runner:
             self.executor.close()
         return done
 
-    def check_params(self, states: list[StageState], forced: Iterable[str] = ()) -> None:
+    def _check_params(self, states: list[StageState], forced: set[str]) -> None:
         """Run each stage's ``check(params)`` (a ConfigError for a value out of range) for the
         stages that will run, before the first of them does. Fresh stages are not checked: a
         no-op run imports no stage's dependencies."""
         for st in states:
-            if st.status != FRESH or st.name in set(forced):
+            if st.status != FRESH or st.name in forced:
                 check = getattr(self.pipeline.stages[st.name].module, "check", None)
                 if check is not None:
                     check(self._stage_params(st.name))  # path params resolved, as run() gets them

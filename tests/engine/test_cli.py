@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hoi_pipeline.cli import app
+from hoi_pipeline.engine.errors import PipelineError
 
 cli = CliRunner()
 
@@ -33,7 +34,6 @@ def invoke(toy, *args):
         (["run", "--set", "source.n=many"], "source.n: expected int, got 'many'"),
         (["run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
         (["run", "--dry-run", "--set", "total.extra=/does/not/exist"], "total.extra: '/does/not/exist' does not exist"),
-        (["status", "--set", "double.factor=-1"], "double.factor: -1.0 must be > 0"),
         (["run", "--workers", "0"], "--workers 0: must be at least 1"),
         (["run", "--profile", "nosuch"], "unknown profile 'nosuch'"),
         (["status", "--set", "double.x=1"], "unknown parameter 'double.x'"),
@@ -216,6 +216,8 @@ def test_inspect_sample_indexes_the_per_sample_arrays_only(tmp_path):
     lines = {line.split()[0]: line for line in describe_zarr(tmp_path / "data.zarr", sample=1)}
     assert "value 1.5" in lines["score"]
     assert "(not per-sample: whole array)" in lines["faces"] and "max 20" in lines["faces"]
+    with pytest.raises(PipelineError, match=r"--sample 3: no such row; .* 3 rows at most \(rows 0 to 2\)"):
+        describe_zarr(tmp_path / "data.zarr", sample=3)
 
 
 def test_stages_lists_graph(toy):
