@@ -356,12 +356,16 @@ def _explain(old: dict, new: dict) -> str:
     if old.get("format") != new["format"]:
         reasons.append(f"store format {old.get('format')} -> {new['format']}")
     op, np_ = old.get("params", {}), new["params"]
+    eo, en = old.get("external", {}), new["external"]
+    files_changed = {k for k in set(eo) | set(en) if eo.get(k) != en.get(k)}
     for k in sorted(set(op) | set(np_)):
-        if op.get(k) != np_.get(k):
+        # a path param's value is keyed by its file's hash (the path itself is left out, so
+        # that moving the file changes nothing): the file line below says it
+        if op.get(k) != np_.get(k) and k not in files_changed:
             reasons.append(f"param {k}: {json.dumps(op.get(k))} -> {json.dumps(np_.get(k))}")
-    for k in sorted(set(old.get("external", {})) | set(new["external"])):
-        if old.get("external", {}).get(k) != new["external"].get(k):
-            reasons.append(f"file of {k} changed")
+    for k in sorted(files_changed):
+        reasons.append(f"file of {k} now given" if k not in eo else
+                       f"file of {k} no longer given" if k not in en else f"file of {k} changed")
     oi, ni = old.get("inputs", {}), new["inputs"]
     for k in sorted(set(oi) | set(ni)):
         if k not in ni:

@@ -60,6 +60,22 @@ def test_reason_for_rerun_is_reported(toy):
     assert any("double: running (input source changed)" in line for line in toy.logs), toy.logs
 
 
+def test_the_reason_for_a_path_param_names_its_file_not_the_keyed_value(toy):
+    extra = toy.root / "extra.txt"
+    extra.write_text("a")
+    toy.run()
+    without = toy.runner().plan()[2].key
+    toy.logs.clear()
+    toy.run(sets=[f"total.extra={extra}"])
+    assert "total: running (file of extra now given)" in toy.logs, toy.logs
+    extra.write_text("b")
+    toy.run(sets=[f"total.extra={extra}"])
+    assert "total: running (file of extra changed)" in toy.logs, toy.logs
+    shutil.rmtree(toy.cache / "total" / without[:16])  # else the first artifact is fresh again
+    toy.run()
+    assert "total: running (file of extra no longer given)" in toy.logs, toy.logs
+
+
 def test_deleted_artifact_reruns(toy):
     toy.run()
     key = toy.runner().plan()[1].key
