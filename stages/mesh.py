@@ -60,8 +60,19 @@ class Params:
     level: float = param(0.0, help="iso-level of the marching cubes, normalised units (0 = the surface)")
     clip_to_box: bool = param(True, help="intersect every grid with its box before meshing (the object lies in its box)")
     select: str = param("consensus", help="the sample scored: consensus (agrees most with the others) | likely")
-    fill_weight: float = param(0.0, help="consensus: + this x log(1 + occupied voxels) per sample (favours fuller shapes)")
+    fill_weight: float = param(0.0, minimum=0.0,
+                               help="consensus: + this x log(1 + occupied voxels) per sample (favours fuller shapes)")
     chunk_size: int = param(16, hashed=False, minimum=1, help="grids per task")
+
+
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"mesh.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if p.select not in SELECTIONS:
+        raise ConfigError(f"mesh.select: '{p.select}' is not one of {', '.join(SELECTIONS)}")
 
 
 def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True, tau: float = 0.1) -> dict:
@@ -142,10 +153,7 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline import shape_prior
 
-    if p.select not in SELECTIONS:
-        raise ConfigError(f"mesh.select: '{p.select}' is not one of {', '.join(SELECTIONS)}")
-    if p.fill_weight < 0:
-        raise ConfigError(f"mesh.fill_weight: {p.fill_weight} < 0")
+    check(p)
     d = ctx.input("decode")
     attrs = dict(d.attrs)
     if attrs.get("split") != p.split:

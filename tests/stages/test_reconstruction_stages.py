@@ -359,10 +359,6 @@ def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
             assert occupied[want_full[0]] == occupied[ok[i]].max()
     assert m.attrs["select"] == "consensus" and likely.attrs["select"] == "likely"
     assert m.attrs["fill_weight"] == 0.0 and full.attrs["fill_weight"] == 1e6
-    with pytest.raises(PipelineError, match="mesh.select"):
-        tiny.run("mesh", sets=four + ["mesh.select=best"])
-    with pytest.raises(PipelineError, match="mesh.fill_weight: -1.0 < 0"):
-        tiny.run("mesh", sets=four + ["mesh.fill_weight=-1.0"])
 
 
 def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):

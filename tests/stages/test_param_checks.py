@@ -1,0 +1,24 @@
+"""Param values a stage refuses are refused before any stage runs, by a dry run too, with a
+message naming the key: through the real Runner on the real pipeline.yaml tiny profile."""
+
+import re
+
+import pytest
+
+from hoi_pipeline.engine.errors import ConfigError
+from tests.conftest import Project
+
+BAD = [
+    ("mesh.split=bogus", "mesh.split: 'bogus' is not one of train, val, test"),
+    ("mesh.select=bogus", "mesh.select: 'bogus' is not one of consensus, likely"),
+    ("mesh.fill_weight=-1", "mesh.fill_weight: -1.0 is below its minimum 0.0"),
+]
+
+
+@pytest.mark.parametrize("dry_run", [True, False], ids=["dry-run", "run"])
+@pytest.mark.parametrize("setting, message", BAD, ids=[s for s, _ in BAD])
+def test_a_bad_value_is_refused_naming_its_key_before_any_stage_runs(tmp_path, setting, message, dry_run):
+    project = Project(tmp_path)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        project.runner(sets=[setting]).run([setting.split(".")[0]], dry_run=dry_run)
+    assert not any(": running" in line for line in project.logs), project.logs
