@@ -55,14 +55,24 @@ BLOCK = 64  # frames whose items are built at once
 @dataclass(frozen=True)
 class Params:
     split: str = "test"
-    seed: int = param(0, help="seeds the surface samples")
-    samples: int = param(10_000, help="area-uniform surface samples per mesh")
+    seed: int = param(0, minimum=0, help="seeds the surface samples")
+    samples: int = param(10_000, minimum=100, help="area-uniform surface samples per mesh")
     fscore_threshold: float = param(0.05, help="F-score distance threshold, m")
-    figures: int = param(6, help="Fig.-4-like figures (frames spread over the split)")
-    figure_size: int = param(192, help="pixels per side of each 3D view in the figures")
+    figures: int = param(6, minimum=0, help="Fig.-4-like figures (frames spread over the split)")
+    figure_size: int = param(192, minimum=1, help="pixels per side of each 3D view in the figures")
     # 2: a task carries its frames' meshes (every sample's) and bodies by value, about 2.5 MB a frame on the
     # demo; 4 frames made tasks over dask's 10 MiB "large graph" warning
     chunk_size: int = param(2, hashed=False, minimum=1, help="frames per task")
+
+
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
+    from hoi_pipeline.data.schema import SPLITS
+
+    if p.split not in SPLITS:
+        raise ConfigError(f"score.split: '{p.split}' is not one of {', '.join(SPLITS)}")
+    if not p.fscore_threshold > 0:
+        raise ConfigError(f"score.fscore_threshold: {p.fscore_threshold} must be > 0")
 
 
 def _identity():
@@ -291,8 +301,7 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline.data.categories import CATEGORY_NAMES
 
-    if p.samples < 100 or not p.fscore_threshold > 0 or p.figures < 0:
-        raise ConfigError("score: samples >= 100, fscore_threshold > 0, figures >= 0")
+    check(p)
     mesh = ctx.input("mesh")
     if mesh.attrs.get("split") != p.split:
         raise ConfigError(f"score.split is '{p.split}' but mesh ran on split '{mesh.attrs.get('split')}': "

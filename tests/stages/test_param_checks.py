@@ -12,6 +12,13 @@ BAD = [
     ("mesh.split=bogus", "mesh.split: 'bogus' is not one of train, val, test"),
     ("mesh.select=bogus", "mesh.select: 'bogus' is not one of consensus, likely"),
     ("mesh.fill_weight=-1", "mesh.fill_weight: -1.0 is below its minimum 0.0"),
+    ("score.split=bogus", "score.split: 'bogus' is not one of train, val, test"),
+    ("score.samples=0", "score.samples: 0 is below its minimum 100"),
+    ("score.fscore_threshold=-1", "score.fscore_threshold: -1.0 must be > 0"),
+    ("score.fscore_threshold=0", "score.fscore_threshold: 0.0 must be > 0"),
+    ("score.figures=-2", "score.figures: -2 is below its minimum 0"),
+    ("score.figure_size=0", "score.figure_size: 0 is below its minimum 1"),
+    ("score.seed=-1", "score.seed: -1 is below its minimum 0"),
 ]
 
 
