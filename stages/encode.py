@@ -37,10 +37,10 @@ BLOCK = 128  # shapes decoded per block in this process; their metrics then run 
 
 @dataclass(frozen=True)
 class Params:
-    chamfer_samples: int = param(10000, help="area-uniform samples per surface for Chamfer")
-    seed: int = 0
+    chamfer_samples: int = param(10000, minimum=1, help="area-uniform samples per surface for Chamfer")
+    seed: int = param(0, minimum=0, help="seeds the Chamfer samples")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    threads: int = param(0, hashed=False, minimum=0, help="torch CPU threads (0 = torch's default)")
     batch: int = param(16, hashed=False, minimum=1, help="shapes per encode/decode batch")
     chunk_size: int = param(8, hashed=False, minimum=1, help="shapes per metrics task")
 

@@ -19,6 +19,9 @@ BAD = [
     ("score.figures=-2", "score.figures: -2 is below its minimum 0"),
     ("score.figure_size=0", "score.figure_size: 0 is below its minimum 1"),
     ("score.seed=-1", "score.seed: -1 is below its minimum 0"),
+    ("encode.chamfer_samples=0", "encode.chamfer_samples: 0 is below its minimum 1"),
+    ("encode.seed=-1", "encode.seed: -1 is below its minimum 0"),
+    ("encode.threads=-1", "encode.threads: -1 is below its minimum 0"),
 ]
 
 
