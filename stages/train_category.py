@@ -31,20 +31,31 @@ CHECKPOINT = "model.pt"
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
+    seed: int = param(0, minimum=0, help="seeds the initialisation, the crops' jitter and the batch order")
     weights: str = param("", path=True, help="shipped CategoryHead checkpoint to install instead of training")
     extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
                                "(frames of other shapes and people from another generator seed)")
-    width: int = param(24, help="channels of the first stage (then 2x, 4x, 4x)")
-    crop_size: int = param(48, help="crop side in pixels")
+    width: int = param(24, minimum=1, help="channels of the first stage (then 2x, 4x, 4x)")
+    # the head's three 2x2 max-pools leave a smaller crop no pixel
+    crop_size: int = param(48, minimum=8, help="crop side in pixels")
     context: float = param(1.6, help="crop side over the side of the box's projected bounding square")
     dropout: float = 0.3
-    epochs: int = param(32, help="passes over the training frames, each with newly jittered crops")
-    batch_size: int = 128
+    epochs: int = param(32, minimum=1, help="passes over the training frames, each with newly jittered crops")
+    batch_size: int = param(128, minimum=2, help="crops per training step")
     lr: float = 2e-3
-    weight_decay: float = 5e-4
+    weight_decay: float = param(5e-4, minimum=0.0, help="AdamW's decoupled weight decay")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+
+
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
+    if not p.context > 0:
+        raise ConfigError(f"train_category.context: {p.context} must be > 0")
+    if not 0.0 <= p.dropout < 1.0:
+        raise ConfigError(f"train_category.dropout: {p.dropout} is not in [0, 1)")
+    if not p.lr > 0:
+        raise ConfigError(f"train_category.lr: {p.lr} must be > 0")
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -94,6 +105,7 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.models.category_head import CategoryHead
 
+    check(p)
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: CategoryHead(**cfg))
@@ -104,8 +116,6 @@ def run(ctx, p: Params) -> dict:
                                     f"the detector and the dataset have {N_CATEGORIES}")
         return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
                 "val_accuracy": ckpt["history"].get("best_val"), "config": ckpt["config"]}
-    if min(p.width, p.crop_size, p.epochs) < 1 or p.batch_size < 2 or p.context <= 0:
-        raise ConfigError("train_category: width, crop_size and epochs must be >= 1, batch_size >= 2, context > 0")
     import torch
 
     from hoi_pipeline import category_refinement

@@ -22,6 +22,15 @@ BAD = [
     ("encode.chamfer_samples=0", "encode.chamfer_samples: 0 is below its minimum 1"),
     ("encode.seed=-1", "encode.seed: -1 is below its minimum 0"),
     ("encode.threads=-1", "encode.threads: -1 is below its minimum 0"),
+    ("train_category.epochs=0", "train_category.epochs: 0 is below its minimum 1"),
+    ("train_category.width=0", "train_category.width: 0 is below its minimum 1"),
+    ("train_category.crop_size=7", "train_category.crop_size: 7 is below its minimum 8"),
+    ("train_category.batch_size=1", "train_category.batch_size: 1 is below its minimum 2"),
+    ("train_category.weight_decay=-0.1", "train_category.weight_decay: -0.1 is below its minimum 0.0"),
+    ("train_category.seed=-1", "train_category.seed: -1 is below its minimum 0"),
+    ("train_category.context=0", "train_category.context: 0.0 must be > 0"),
+    ("train_category.dropout=1", "train_category.dropout: 1.0 is not in [0, 1)"),
+    ("train_category.lr=0", "train_category.lr: 0.0 must be > 0"),
 ]
 
 
