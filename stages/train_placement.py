@@ -42,24 +42,36 @@ CHECKPOINT = "model.pt"
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
+    seed: int = param(0, minimum=0, help="seeds the val frames and each member (part k from seed + k)")
     weights: str = param("", path=True, help="shipped PlacementMLP checkpoint to install instead of training")
     anchor_shift: float = param(0.5, help="the anchor_to_body shift of the centre the model corrects "
                                 "(decode applies the model's own)")
-    hidden: int = param(128, help="units of each of the MLP's two hidden layers")
+    hidden: int = param(128, minimum=1, help="units of each of the MLP's two hidden layers")
     dropout: float = 0.2
-    members: int = param(5, help="MLPs from different seeds whose offsets are averaged")
-    dims_members: int = param(2, help="MLPs for the log factors on detect's box dims (0: keep its dims)")
-    rotation_members: int = param(2, help="MLPs for the body-frame turn of detect's box (0: keep its rotation)")
+    members: int = param(5, minimum=1, help="MLPs from different seeds whose offsets are averaged")
+    dims_members: int = param(2, minimum=0, help="MLPs for the log factors on detect's box dims (0: keep its dims)")
+    rotation_members: int = param(2, minimum=0, help="MLPs for the body-frame turn of detect's box (0: keep its rotation)")
     mirror: bool = param(True, help="train on every frame's left-right mirror image too; the model averages its "
                          "offset with the mirrored one of the mirror image")
-    epochs: int = param(150, help="passes over the frames (with mirror, twice as many of them)")
-    batch_size: int = 64
+    epochs: int = param(150, minimum=1, help="passes over the frames (with mirror, twice as many of them)")
+    batch_size: int = param(64, minimum=1, help="frames per training step")
     lr: float = 1e-3
-    weight_decay: float = 1e-3
+    weight_decay: float = param(1e-3, minimum=0.0, help="AdamW's decoupled weight decay")
     val_fraction: float = param(0.1, help="share of the frames held out to choose the epoch")
-    eval_every: int = param(10, help="epochs between validations")
+    eval_every: int = param(10, minimum=1, help="epochs between validations")
     threads: int = param(1, hashed=False, help="torch CPU threads (a small MLP: 1 is fastest)")
+
+
+def check(p: Params) -> None:
+    """Param values a run would refuse, before any stage runs (Runner._check_params)."""
+    if not 0.0 <= p.anchor_shift <= 1.0:
+        raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
+    if not 0.0 < p.val_fraction < 1.0:
+        raise ConfigError(f"train_placement.val_fraction: {p.val_fraction} is not in (0, 1)")
+    if not 0.0 <= p.dropout < 1.0:
+        raise ConfigError(f"train_placement.dropout: {p.dropout} is not in [0, 1)")
+    if not p.lr > 0:
+        raise ConfigError(f"train_placement.lr: {p.lr} must be > 0")
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -107,18 +119,13 @@ def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
 
+    check(p)
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         from hoi_pipeline.placement import build_placement
 
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL, build_placement)
         return {"installed": p.weights, "val_cm": ckpt["history"].get("centre", {}).get("best_val"), "config": ckpt["config"]}
-    if not 0.0 <= p.anchor_shift <= 1.0:
-        raise ConfigError(f"train_placement.anchor_shift: {p.anchor_shift} is not in [0, 1]")
-    if (not 0.0 < p.val_fraction < 1.0 or min(p.epochs, p.batch_size, p.hidden, p.members, p.eval_every) < 1
-            or min(p.dims_members, p.rotation_members) < 0):
-        raise ConfigError("train_placement: val_fraction must be in (0, 1); epochs, batch_size, hidden, members "
-                          "and eval_every >= 1; dims_members and rotation_members >= 0")
     import time
 
     import numpy as np

@@ -31,6 +31,19 @@ BAD = [
     ("train_category.context=0", "train_category.context: 0.0 must be > 0"),
     ("train_category.dropout=1", "train_category.dropout: 1.0 is not in [0, 1)"),
     ("train_category.lr=0", "train_category.lr: 0.0 must be > 0"),
+    ("train_placement.anchor_shift=3", "train_placement.anchor_shift: 3.0 is not in [0, 1]"),
+    ("train_placement.val_fraction=1", "train_placement.val_fraction: 1.0 is not in (0, 1)"),
+    ("train_placement.dropout=-0.1", "train_placement.dropout: -0.1 is not in [0, 1)"),
+    ("train_placement.lr=-1", "train_placement.lr: -1.0 must be > 0"),
+    ("train_placement.epochs=0", "train_placement.epochs: 0 is below its minimum 1"),
+    ("train_placement.batch_size=0", "train_placement.batch_size: 0 is below its minimum 1"),
+    ("train_placement.hidden=0", "train_placement.hidden: 0 is below its minimum 1"),
+    ("train_placement.members=0", "train_placement.members: 0 is below its minimum 1"),
+    ("train_placement.dims_members=-1", "train_placement.dims_members: -1 is below its minimum 0"),
+    ("train_placement.rotation_members=-1", "train_placement.rotation_members: -1 is below its minimum 0"),
+    ("train_placement.eval_every=0", "train_placement.eval_every: 0 is below its minimum 1"),
+    ("train_placement.weight_decay=-1", "train_placement.weight_decay: -1.0 is below its minimum 0.0"),
+    ("train_placement.seed=-1", "train_placement.seed: -1 is below its minimum 0"),
 ]
 
 
