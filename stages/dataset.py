@@ -299,12 +299,18 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
 
     from hoi_pipeline import viz
     from hoi_pipeline.data.categories import CATEGORY_NAMES
+    from hoi_pipeline.data.schema import SPLITS
     from hoi_pipeline.geometry.boxes import box_corners
 
-    g = zarr.open_group(str(folder / "data.zarr"), mode="r")[split or "test"]
+    split = split or "test"
+    root = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    if split not in SPLITS or split not in root:  # its other groups (shapes, body) are no splits
+        raise ConfigError(f"--split {split}: not a split of the dataset; valid: "
+                          f"{', '.join(s for s in SPLITS if s in root)}")
+    g = root[split]
     n = g["image"].shape[0]
     if not 0 <= sample < n:
-        raise ConfigError(f"--sample {sample}: split '{split or 'test'}' has {n} frames")
+        raise ConfigError(f"--sample {sample}: split '{split}' has {n} frames")
     image = np.asarray(g["image"][sample])
     K = np.asarray(g["K"][sample], np.float64)
     pic = viz.overlay_mask(image, np.asarray(g["human_mask"][sample]), viz.BLUE, 0.35)

@@ -6,7 +6,7 @@ import pytest
 from hoi_pipeline.data import synthetic
 from hoi_pipeline.data.categories import CATEGORY_NAMES
 from hoi_pipeline.data.schema import FRAME_FIELDS, SPLIT_IDS, SPLITS
-from hoi_pipeline.engine.errors import MissingInputError
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.geometry.boxes import points_in_box
 
 
@@ -94,6 +94,16 @@ def test_keypoints_project_with_K(dataset):
         k3 = np.asarray(g["human_keypoints3d"][i], np.float64)
         uv = k3 @ np.asarray(g["K"][i], np.float64).T
         np.testing.assert_allclose(uv[:, :2] / uv[:, 2:], g["human_keypoints2d"][i], atol=1e-3)
+
+
+@pytest.mark.parametrize("split", ["bogus", "shapes"])  # shapes: a group of the artifact, not a split
+def test_inspect_of_an_unknown_split_names_the_valid_ones(tiny, dataset, tmp_path, split):
+    from stages import dataset as stage
+
+    runner = tiny.runner()
+    _, folder = runner.artifact("dataset")
+    with pytest.raises(ConfigError, match=f"^--split {split}: not a split of the dataset; valid: train, val, test$"):
+        stage.inspect_png(folder, 0, tmp_path / "x.png", runner.params["dataset"], split)
 
 
 def test_every_category_appears_in_each_split_of_the_small_profile():
