@@ -18,6 +18,7 @@ synsets not listed). Pass a float to scale every shape to that largest side inst
 
 A file that cannot be read, or holds no triangles, or has non-finite or zero-size geometry,
 is skipped with a SkippedShapeWarning naming the file and the problem; the rest is read.
+Finite means finite in float32, the dtype the dataset stores the normalised coordinates in.
 
 This module imports trimesh: import it lazily (inside functions) from anything the CLI loads.
 """
@@ -119,16 +120,26 @@ def load_mesh(path: Path) -> trimesh.Trimesh:
     return loaded
 
 
-def _read(path: Path) -> trimesh.Trimesh | None:
-    """load_mesh, or None after a SkippedShapeWarning when the file cannot be used."""
+def _read(path: Path, up: Literal["z", "y"], largest_side: float | None) -> trimesh.Trimesh | None:
+    """load_mesh then normalise, or None after a SkippedShapeWarning when the file cannot be used."""
     try:
-        return load_mesh(path)
+        mesh = load_mesh(path)
     except UnusableMeshError as error:
         problem = str(error)
     # Broken files raise whatever their format's parser trips on (ValueError, IndexError,
     # struct.error, UnicodeDecodeError, ...); any of them means: skip this file, read the rest.
     except Exception as error:  # noqa: BLE001
         problem = f"{path}: cannot read: {type(error).__name__}: {error}"
+    else:
+        mesh = normalise(mesh, up, largest_side)
+        # The dataset stores the coordinates as float32 (data/synthetic.py): a finite float64
+        # beyond its range would be stored as +-inf.
+        with np.errstate(over="ignore"):  # the overflow is what is checked, and reported below
+            fits = np.isfinite(mesh.vertices.astype(np.float32)).all()
+        if fits:
+            return mesh
+        problem = (f"{path}: non-finite vertex coordinates as float32 (up to {np.abs(mesh.vertices).max():.3g} "
+                   "after normalising, beyond its range)")
     warnings.warn(f"skipping corpus file {problem}", SkippedShapeWarning)
     return None
 
@@ -158,10 +169,10 @@ def iter_mesh_folder(
         key=lambda rel: rel.as_posix(),
     )
     for rel in files:
-        mesh = _read(root / rel)
+        mesh = _read(root / rel, up, largest_side)
         if mesh is not None:
             label = rel.parts[0] if len(rel.parts) > 1 else root.name
-            yield CorpusShape(rel.as_posix(), label, normalise(mesh, up, largest_side))
+            yield CorpusShape(rel.as_posix(), label, mesh)
 
 
 def iter_shapenet(
@@ -198,6 +209,6 @@ def iter_shapenet(
             if not path.is_file():
                 warnings.warn(f"skipping corpus file {path}: missing", SkippedShapeWarning)
                 continue
-            mesh = _read(path)
+            mesh = _read(path, "y", size)
             if mesh is not None:
-                yield CorpusShape(f"{synset_dir.name}/{model_dir.name}", label, normalise(mesh, "y", size))
+                yield CorpusShape(f"{synset_dir.name}/{model_dir.name}", label, mesh)

@@ -117,6 +117,22 @@ def test_a_mesh_with_one_non_finite_vertex_is_refused_not_read_with_holes(tmp_pa
     assert len(mesh.vertices) == 8 and len(mesh.faces) == 12 and mesh.is_watertight  # processed as before
 
 
+def test_coordinates_beyond_float32_are_refused_unless_scaled_into_its_range(tmp_path):
+    box = _box([0.5, 0.4, 0.3])
+    lines = [f"v {x} {y} {z}" for x, y, z in box.vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in box.faces]
+    lines[0] = "v 1e40 0 0"  # finite in float64, +inf in float32
+    root = tmp_path / "corpus"
+    root.mkdir()
+    (root / "huge.obj").write_text("\n".join(lines) + "\n")
+    box.export(root / "good.obj")
+    with pytest.warns(SkippedShapeWarning, match=r"huge.obj: non-finite vertex coordinates as float32") as record:
+        shapes = list(iter_mesh_folder(root))
+    assert len([w for w in record if w.category is SkippedShapeWarning]) == 1  # trimesh's vertex merging warns too
+    assert [s.shape_id for s in shapes] == ["good.obj"]
+    scaled = {s.shape_id: s.mesh for s in iter_mesh_folder(root, largest_side=0.5)}  # stored within 0.5 m: fits
+    assert scaled["huge.obj"].extents.max() == pytest.approx(0.5)
+
+
 def test_shapenet_layout_is_read_rotated_and_scaled_to_a_real_size(shapenet_root):
     with pytest.warns(SkippedShapeWarning) as record:
         shapes = list(iter_shapenet(shapenet_root))
