@@ -198,6 +198,13 @@ class _BehaveSource:
             if min_visibility > 0:
                 refs = behave.filter_visible(root, refs, min_visibility, size)
             self.refs[split] = refs if n < 0 else refs[:n]
+        # Before the first frame is read: the root's content is in the stage's key, so a file
+        # restored after a run stopped at its frame would start the stage over.
+        missing = behave.missing_frame_files(root, [r for refs in self.refs.values() for r in refs])
+        if missing:
+            shown = ", ".join(str(path) for path in missing[:3]) + (", ..." if len(missing) > 3 else "")
+            raise MissingInputError(f"dataset.root: {len(missing)} file(s) that the selected BEHAVE frames need are "
+                                    f"missing or empty: {shown} (checked before any frame is stored)")
         self.objects = sorted({r.object_name for refs in self.refs.values() for r in refs})
         first = next((refs[0] for refs in self.refs.values() if refs), None)
         if first is None:

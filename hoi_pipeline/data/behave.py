@@ -75,6 +75,10 @@ DEFAULT_SIZE = (320, 240)
 CAMERA = 1
 """The Kinect whose frames are read (BEHAVE tests on k1)."""
 
+# Files of a frame folder that read_frame cannot do without; the masks are .jpg or .png (_find).
+_COLOR, _DEPTH = f"k{CAMERA}.color.jpg", f"k{CAMERA}.depth.png"
+_PERSON_MASK, _OBJECT_MASK = f"k{CAMERA}.person_mask", f"k{CAMERA}.obj_rend_mask"
+
 VAL_EVERY = 10
 """Every VAL_EVERY-th train sequence (sorted) goes to val."""
 
@@ -131,6 +135,14 @@ class FrameRef(NamedTuple):
 
     def folder(self, root) -> Path:
         return Path(root) / "sequences" / self.sequence / self.frame
+
+    def object_fit(self, root) -> Path:
+        """BEHAVE's fit of the object to this frame."""
+        return self.folder(root) / self.object_name / "fit01" / f"{self.object_name}_fit.pkl"
+
+    def body_fit(self, root) -> Path:
+        """BEHAVE's SMPL-H body mesh fitted to this frame."""
+        return self.folder(root) / "person" / "fit02" / "person_fit.ply"
 
 
 class Template(NamedTuple):
@@ -211,8 +223,8 @@ def split_sequences(root) -> dict[str, list[str]]:
 def list_frames(root, split: str) -> list[FrameRef]:
     """Frames (``t*.000`` folders) of the split's sequences, sorted by sequence then frame.
 
-    Frames are listed without opening their files: a frame missing one raises in
-    :func:`read_frame`.
+    Frames are listed without opening their files: :func:`missing_frame_files` finds the
+    files they lack, and a frame with a damaged one raises in :func:`read_frame`.
     """
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
@@ -226,6 +238,24 @@ def list_frames(root, split: str) -> list[FrameRef]:
         frames = sorted(p.name for p in (sequences_dir / sequence).glob("t*.000") if p.is_dir())
         refs += [FrameRef(sequence, frame, obj) for frame in frames]
     return refs
+
+
+def missing_frame_files(root, refs: Sequence[FrameRef]) -> list[Path]:
+    """The files that :func:`read_frame` needs of these frames and that are missing or empty, in
+    frame order. By stat alone (nothing is decoded), so that a reader can refuse them before it
+    reads the first frame rather than fail at the frame that lacks one; a mask with neither a
+    .jpg nor a .png is named by its .jpg.
+    """
+    root = Path(root)
+    missing = []
+    for ref in refs:
+        folder = ref.folder(root)
+        needed = [folder / _COLOR, folder / _DEPTH]
+        needed += [_find(folder, stem, required=False) or folder / f"{stem}.jpg"
+                   for stem in (_PERSON_MASK, _OBJECT_MASK)]
+        needed += [ref.object_fit(root), ref.body_fit(root)]
+        missing += [path for path in needed if not (path.is_file() and path.stat().st_size > 0)]
+    return missing
 
 
 def absent_fields(frame: dict | None = None) -> frozenset[str]:
@@ -275,17 +305,17 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
     masks = _object_masks(folder, obj_vertices, faces, camera.K, size, camera.native_size)
     if visibility_threshold is not None and masks["visibility"] < visibility_threshold:
         return None
-    image, native_size = _read_color(folder / f"k{CAMERA}.color.jpg", size, camera.native_size)
+    image, native_size = _read_color(folder / _COLOR, size, camera.native_size)
     frame = {
         "image": image,
-        "depth": _read_depth(folder / f"k{CAMERA}.depth.png", size, camera.native_size),
-        "human_mask": _read_mask(_find(folder, f"k{CAMERA}.person_mask"), size, camera.native_size),
+        "depth": _read_depth(folder / _DEPTH, size, camera.native_size),
+        "human_mask": _read_mask(_find(folder, _PERSON_MASK), size, camera.native_size),
         **masks,
         "K": camera.K,
         "R_cw": camera.R_cw,
         "t_cw": camera.t_cw,
         **obj,
-        **_human_fields(folder / "person" / "fit02" / "person_fit.ply", camera),
+        **_human_fields(ref.body_fit(root), camera),
     }
     keypoints_file = folder / f"k{CAMERA}.color.json"
     if keypoints_file.is_file():
@@ -296,7 +326,7 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
 
 def read_body_faces(root, ref: FrameRef) -> np.ndarray:
     """(F, 3) int32 faces of the fitted body mesh of a frame (the topology of human_vertices)."""
-    _, faces = _read_mesh(ref.folder(Path(root)) / "person" / "fit02" / "person_fit.ply")
+    _, faces = _read_mesh(ref.body_fit(root))
     return faces.astype(np.int32)
 
 
@@ -421,8 +451,7 @@ def _object_fields(root: Path, ref: FrameRef, camera: Camera):
         (V, 3) float64 camera frame, metres; faces (F, 3) int64.
     """
     template = read_template(root, ref.object_name)
-    fit_file = ref.folder(root) / ref.object_name / "fit01" / f"{ref.object_name}_fit.pkl"
-    R_fit, t_fit = read_object_fit(fit_file)
+    R_fit, t_fit = read_object_fit(ref.object_fit(root))
     # v_world = R_fit (v_canonical + fit_offset) + t_fit, then world -> camera.
     rotation = camera.R_cw @ R_fit
     translation = camera.R_cw @ (R_fit @ template.fit_offset + t_fit) + camera.t_cw
@@ -448,7 +477,7 @@ def _object_masks(folder: Path, vertices: np.ndarray, faces: np.ndarray, K: np.n
     of the unoccluded silhouette by definition (and a ray cast differs from BEHAVE's renderer
     along the outline), so that visibility stays <= 1.
     """
-    visible = _read_mask(_find(folder, f"k{CAMERA}.obj_rend_mask"), size, native_size)
+    visible = _read_mask(_find(folder, _OBJECT_MASK), size, native_size)
     full_file = _find(folder, f"k{CAMERA}.obj_rend_full", required=False)
     full = _read_mask(full_file, size, native_size) if full_file else render_silhouette(vertices, faces, K, size)
     full |= visible

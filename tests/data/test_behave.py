@@ -452,9 +452,21 @@ def local_frame(fixture, tmp_path):
 def test_missing_frame_file_is_named(local_frame, relative):
     root, ref = local_frame
     path = ref.folder(root) / relative
+    assert behave.missing_frame_files(root, [ref]) == []
     path.unlink()
     with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: missing")):
         behave.read_frame(root, ref, size=(W, H))
+    assert behave.missing_frame_files(root, [ref]) == [path]  # found up front, by stat alone
+
+
+def test_missing_and_empty_frame_files_are_listed_in_frame_order(local_frame):
+    root, ref = local_frame
+    other = ref_of(SEQ_TEST, "t0010.000")
+    mask = other.folder(root) / "k1.obj_rend_mask.png"
+    mask.unlink()  # neither .png nor .jpg: named by its .jpg
+    (ref.folder(root) / "k1.depth.png").write_bytes(b"")
+    assert behave.missing_frame_files(root, [ref, other]) == [
+        ref.folder(root) / "k1.depth.png", other.folder(root) / "k1.obj_rend_mask.jpg"]
 
 
 def test_missing_calibration_and_template_are_named(local_frame):

@@ -1,5 +1,7 @@
 """The dataset stage on the tiny profile: schema, geometry consistency, splits, determinism."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -255,6 +257,30 @@ def test_behave_fixture_through_the_stage(tmp_path_factory):
     assert g["train/human_keypoints2d"].shape == (2, 23, 2)
     assert np.isnan(np.asarray(g["train/human_keypoints2d"][:])).all()  # no OpenPose files there
     assert manifest["summary"]["splits"]["test"]["frames"] == 1
+
+
+def test_behave_frames_missing_files_are_refused_before_any_frame_is_read(tmp_path_factory, monkeypatch):
+    from hoi_pipeline.data import behave
+    from stages.dataset import _BehaveSource
+    from tests.conftest import Project
+    from tests.data.test_behave import SEQ_TEST, SEQ_TRAIN, write_fixture
+
+    def no_frame_read(item):
+        raise AssertionError(f"frame {item[1]} read before the missing files were reported")
+
+    monkeypatch.setattr(behave, "read_frame_for_store", no_frame_read)
+    root = tmp_path_factory.mktemp("behave-root-missing")
+    write_fixture(root)
+    colour = root / "sequences" / SEQ_TRAIN / "t0004.000" / "k1.color.jpg"  # the last train frame's
+    colour.unlink()
+    body = root / "sequences" / SEQ_TEST / "t0010.000" / "person" / "fit02" / "person_fit.ply"
+    body.write_bytes(b"")
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+    with pytest.raises(MissingInputError, match=re.escape(f"dataset.root: 2 file(s) that the selected BEHAVE frames "
+                                                          f"need are missing or empty: {colour}, {body} (")):
+        Project(tmp_path_factory.mktemp("behave-cache-missing")).run("dataset", sets=sets)
+    _BehaveSource(root, (64, 48), {"train": 1, "val": 0, "test": 0}, 0.0)  # frames left out need none of their files
 
 
 def test_unhashed_chunk_size_changes_no_byte(tmp_path_factory):
