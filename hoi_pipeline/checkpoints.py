@@ -24,11 +24,20 @@ _WORKER_MODULES: dict = {}  # per process: checkpoint digest -> built module
 
 
 def pick_device(requested: str = "auto") -> str:
-    """'auto' -> 'cuda' when a GPU is present, else 'cpu'; anything else is used as given."""
+    """'auto' -> 'cuda' when a GPU is present, else 'cpu'; anything else is used as given, once
+    torch knows it and, for a GPU, one is there (torch's own errors come later, mid-stage)."""
     import torch
+
+    from hoi_pipeline.engine.errors import ConfigError
 
     if requested == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        kind = torch.device(requested).type
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"device {requested!r}: not a torch device; use auto, cpu, cuda or cuda:N") from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {requested!r}: this machine has no CUDA GPU that torch can use; use auto or cpu")
     return requested
 
 

@@ -1,6 +1,8 @@
 """hoi_pipeline/checkpoints.py: a damaged, hand-made or mismatched checkpoint is refused with
 an error naming the file, before a stage installs it or builds a model from it."""
 
+import re
+
 import pytest
 import torch
 from torch import nn
@@ -140,3 +142,16 @@ def test_a_killed_weights_export_leaves_no_torn_file_and_no_stale_record(tmp_pat
     assert (dest / "train_toy.pt").read_bytes() == first  # the previous export, whole
     assert not (dest / "train_toy.json").exists()  # no record that could describe another file
     assert sorted(p.name for p in dest.iterdir() if not p.name.startswith(".")) == ["train_toy.pt"]
+
+
+@pytest.mark.parametrize("device, message", [
+    ("bogus", "device 'bogus': not a torch device; use auto, cpu, cuda or cuda:N"),
+    ("cuda:0", "device 'cuda:0': this machine has no CUDA GPU that torch can use; use auto or cpu"),
+])
+def test_a_device_torch_cannot_use_is_refused_by_name(device, message, monkeypatch):
+    from hoi_pipeline.engine.errors import ConfigError
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # as on the machines CI runs on
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        checkpoints.pick_device(device)
+    assert checkpoints.pick_device("auto") == checkpoints.pick_device("cpu") == "cpu"
