@@ -1,4 +1,5 @@
-"""Pictures for `hoi inspect`: masks and projected 3D boxes on images, top views of a scene.
+"""Pictures for `hoi inspect`: masks and projected 3D boxes on images, top views of a scene,
+SDF slices and training curves.
 
 Images are (H, W, 3) uint8 RGB; colours are RGB tuples. Points and boxes are in the camera
 frame (OpenCV, metres). Drawing is done with OpenCV (which expects BGR only when saving).
@@ -94,6 +95,71 @@ def side_by_side(images: Sequence[np.ndarray], height: int | None = None) -> np.
     resized = [cv2.resize(im, (max(1, round(im.shape[1] * h / im.shape[0])), h), interpolation=cv2.INTER_AREA)
                if im.shape[0] != h else im for im in images]
     return np.concatenate(resized, axis=1)
+
+
+def line_chart(series: Sequence[tuple[str, np.ndarray, np.ndarray, tuple]], title: str, xlabel: str,
+               size: tuple[int, int] = (480, 300)) -> np.ndarray:
+    """A line chart of ``(name, x, y, colour)`` series on shared axes (the range of their finite
+    values; non-finite points are left out), with the title, the legend and the axis ends written
+    on it. For training curves (`hoi inspect train_* --png`)."""
+    import cv2
+
+    W, H = size
+    m = 44  # margin for the labels
+    img = np.full((H, W, 3), 255, np.uint8)
+    pts = []
+    for name, x, y, colour in series:
+        x, y = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+        ok = np.isfinite(x) & np.isfinite(y)
+        pts.append((name, x[ok], y[ok], colour))
+    xs = np.concatenate([x for _, x, _, _ in pts] + [np.zeros(0)])
+    ys = np.concatenate([y for _, _, y, _ in pts] + [np.zeros(0)])
+    x0, x1 = (float(xs.min()), float(xs.max())) if xs.size else (0.0, 1.0)
+    y0, y1 = (float(ys.min()), float(ys.max())) if ys.size else (0.0, 1.0)
+    x1, y1 = max(x1, x0 + 1e-9), max(y1, y0 + 1e-9)
+
+    def px(x, y):
+        u = m + (x - x0) / (x1 - x0) * (W - 2 * m)
+        v = H - m - (y - y0) / (y1 - y0) * (H - 2 * m)
+        return np.stack([u, v], -1).round().astype(np.int32)
+
+    font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
+    cv2.rectangle(img, (m, m), (W - m, H - m), black, 1)
+    for i, (name, x, y, colour) in enumerate(pts):
+        if len(x) == 1:
+            cv2.circle(img, tuple(int(v) for v in px(x, y)[0]), 3, colour, -1)
+        elif len(x):
+            cv2.polylines(img, [px(x, y).reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
+        cv2.putText(img, name, (m + 4 + 110 * i, m - 6), font, 0.4, colour, 1, cv2.LINE_AA)
+    cv2.putText(img, title, (4, 14), font, 0.45, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{y1:.4g}", (2, m + 4), font, 0.35, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{y0:.4g}", (2, H - m), font, 0.35, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{x0:.4g}", (m, H - m + 16), font, 0.35, black, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{xlabel} {x1:.4g}", (W - m - 90, H - m + 16), font, 0.35, black, 1, cv2.LINE_AA)
+    return img
+
+
+def sdf_slices(grid: np.ndarray, tau: float, size: int = 192) -> np.ndarray:
+    """The three central slices of an (R, R, R) SDF grid indexed [x, y, z] (normalised units),
+    side by side: x-y (top view), x-z (front) and y-z (side), z up in the last two. Blue inside,
+    red outside, white at the surface, saturated at +-tau; the zero level in black."""
+    import cv2
+
+    g = np.asarray(grid, np.float32)
+    R = g.shape[0]
+    panels = []
+    for name, plane in (("x-y (top)", g[:, :, R // 2]), ("x-z (front)", g[:, R // 2, :]), ("y-z (side)", g[R // 2, :, :])):
+        a = np.flipud(plane.T)  # rows: the second axis, growing upwards
+        t = np.clip(a / tau, -1.0, 1.0)[..., None]
+        white = np.ones(3, np.float32)
+        rgb = np.where(t < 0, white + (-t) * (np.array(BLUE, np.float32) / 255 - white),
+                       white + t * (np.array(RED, np.float32) / 255 - white))
+        img = cv2.resize((rgb * 255).astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST)
+        big = cv2.resize(a, (size, size), interpolation=cv2.INTER_LINEAR)
+        edge = (np.sign(big[:-1, :]) != np.sign(big[1:, :]))[:, :-1] | (np.sign(big[:, :-1]) != np.sign(big[:, 1:]))[:-1, :]
+        img[:-1, :-1][edge] = 0
+        panels.append(label(img, name))
+    return np.concatenate([np.pad(p, ((0, 0), (0, 4), (0, 0)), constant_values=255) for p in panels], axis=1)
 
 
 def save_png(path: Path, image: np.ndarray) -> None:

@@ -257,6 +257,7 @@ def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split
     from hoi_pipeline import shape_prior
     from hoi_pipeline.engine.store import ArtifactStore
     from hoi_pipeline.viz import save_png, side_by_side
+    from stages.sdf import shape_row
 
     folder = Path(folder)
     manifest = json.loads((folder / "manifest.json").read_text())
@@ -265,18 +266,7 @@ def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split
     model_dir = store.artifact_dir("train_pvqvae", manifest["inputs"]["train_pvqvae"]["key"])
     g = zarr.open_group(str(folder / "data.zarr"), mode="r")
     s = zarr.open_group(str(sdf_dir / "data.zarr"), mode="r")
-    n = g["codes"].shape[0]
-    row = sample
-    if split is not None:
-        ids = {v: k for k, v in SPLIT_NAMES.items()}
-        if split not in ids:
-            raise PipelineError(f"encode: unknown split '{split}'; valid: {', '.join(ids)}")
-        rows = np.flatnonzero(np.asarray(g["split"][:]) == ids[split])
-        if not 0 <= sample < len(rows):
-            raise PipelineError(f"encode: no sample {sample} in split {split} ({len(rows)} shapes)")
-        row = int(rows[sample])
-    if not 0 <= row < n:
-        raise PipelineError(f"encode: no sample {row} ({n} shapes)")
+    row = shape_row(g["split"][:], sample, split, "encode")
     codes = np.asarray(g["codes"][row])
     if codes.min() < 0:
         raise PipelineError(f"encode: sample {row} has no codes: {g['error'][row]}")

@@ -21,7 +21,8 @@ Store (data.zarr; S = number of shapes, rows in the dataset's shapes order):
                                       the dataset's meshes, copied: the ground truth that encode
                                       measures real-scale Chamfer against
 
-`hoi export sdf DIR --format autosdf-h5` writes AutoSDF-style files (see :func:`export`).
+`hoi export sdf DIR --format autosdf-h5` writes AutoSDF-style files (see :func:`export`);
+`hoi inspect sdf --sample I [--split S] --png FILE` draws shape I's central slices.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from hoi_pipeline.engine.errors import ConfigError
+from hoi_pipeline.engine.errors import ConfigError, PipelineError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
@@ -200,3 +201,48 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
                             "sign": "negative inside"})
         n += 1
     return n
+
+
+def shape_row(splits, sample: int, split: str | None, stage: str) -> int:
+    """The row of the shapes table that ``--sample`` names: the row itself, or with ``split``
+    the sample-th shape of that split (train, val, test, or extra: an extra corpus's shapes).
+    ``splits``: the table's (S,) split ids. A PipelineError names what exists otherwise."""
+    import numpy as np
+
+    from hoi_pipeline.data.schema import EXTRA_SPLIT, SPLIT_IDS
+
+    splits = np.asarray(splits)
+    if split is None:
+        if not 0 <= sample < len(splits):
+            raise PipelineError(f"{stage}: no sample {sample} ({len(splits)} shapes)")
+        return sample
+    ids = {**SPLIT_IDS, "extra": EXTRA_SPLIT}
+    if split not in ids:
+        raise PipelineError(f"{stage}: unknown split '{split}'; valid: {', '.join(ids)}")
+    rows = np.flatnonzero(splits == ids[split])
+    if not 0 <= sample < len(rows):
+        raise PipelineError(f"{stage}: no sample {sample} in split {split} ({len(rows)} shapes)")
+    return int(rows[sample])
+
+
+def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split: str | None = None) -> None:
+    """The central x-y, x-z and y-z slices of shape ``sample``'s grid (a row of the shapes table,
+    or with ``split`` the sample-th shape of that split), blue inside, red outside, the surface
+    in black (viz.sdf_slices)."""
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline import viz
+
+    g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
+    row = shape_row(g["split"][:], sample, split, "sdf")
+    if not bool(g["ok"][row]):
+        raise PipelineError(f"sdf: sample {row} has no grid ({g['error'][row]})")
+    tau = float(g["sdf"].attrs["tau"])
+    picture = viz.sdf_slices(np.asarray(g["sdf"][row], np.float32), tau)
+    dims = np.asarray(g["box_dims"][row])
+    surface = "" if bool(g["has_surface"][row]) else ", no surface (thinner than a voxel)"
+    text = (f"{g['shape_id'][row]}: box {dims[0]:.2f} x {dims[1]:.2f} x {dims[2]:.2f} m, "
+            f"{g['sdf'].shape[1]}^3, tau {tau:g}{surface}")
+    viz.save_png(Path(png_path), np.concatenate([viz.label(np.full((18, picture.shape[1], 3), 255, np.uint8), text),
+                                                 picture], axis=0))

@@ -147,6 +147,29 @@ def test_sdf_grids_errors_and_mesh_copy(project):
     assert s["ok"] == n - 2 and s["failed"] == 2 and len(s["errors"]) == 2
 
 
+def test_sdf_picture_shows_the_slices_of_the_chosen_shape(project, tmp_path):
+    import cv2
+
+    from hoi_pipeline.engine.errors import PipelineError
+    from stages import sdf
+
+    params = project.runner().params["sdf"]
+    png = tmp_path / "slices.png"
+    sdf.inspect_png(project.folder("sdf"), 1, png, params)  # row 1: the sphere
+    pic = cv2.imread(str(png))[..., ::-1]
+    body = pic[18:, :192]  # the top view below the caption line
+    centre, corner = body[96, 96].astype(int), body[182, 182].astype(int)
+    assert centre[2] > centre[0] + 100 and corner[0] > corner[2] + 100  # blue inside, red outside
+    assert (body.sum(-1) == 0).sum() > 100  # the zero level drawn in black
+    sdf.inspect_png(project.folder("sdf"), 0, png, params, split="val")  # the val split's first shape
+    with pytest.raises(PipelineError, match=r"sdf: sample 13 has no grid \(shape 13 \(empty/13\): EmptyMeshError"):
+        sdf.inspect_png(project.folder("sdf"), EMPTY, png, params)
+    with pytest.raises(PipelineError, match=r"sdf: no sample 2 in split val \(2 shapes\)"):
+        sdf.inspect_png(project.folder("sdf"), 2, png, params, split="val")
+    with pytest.raises(PipelineError, match=r"sdf: unknown split 'bogus'; valid: train, val, test, extra"):
+        sdf.inspect_png(project.folder("sdf"), 0, png, params, split="bogus")
+
+
 def test_a_grid_with_non_finite_values_is_a_failed_shape_not_an_ok_one(monkeypatch):
     import trimesh
 
