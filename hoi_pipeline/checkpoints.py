@@ -147,6 +147,23 @@ def load_checkpoint(path: Path, model: str | None = None) -> dict:
     return ckpt
 
 
+def training_history(folder: Path, checkpoint: str) -> dict:
+    """The training history a training stage's checkpoint keeps (installed weights keep the one
+    of the run that made them), for the stage's curves (`hoi inspect train_* --png`)."""
+    return load_checkpoint(Path(folder) / checkpoint)["history"]
+
+
+def record_series(records: list, *keys: str) -> list[float]:
+    """``records[i][keys[0]][keys[1]]...`` for each record, NaN where a record lacks the entry
+    (an epoch without validation, with ``eval_every`` > 1)."""
+    out = []
+    for record in records:
+        for key in keys:
+            record = record.get(key) if isinstance(record, dict) else None
+        out.append(float(record) if isinstance(record, (int, float)) else float("nan"))
+    return out
+
+
 def check_fits(ckpt: dict, build: Callable[[dict], Any], path: Path) -> None:
     """Check that ``build(ckpt["config"])`` makes a module that ``ckpt["state"]`` loads into
     (same names and shapes), as the stages that read the checkpoint will build it. A checkpoint

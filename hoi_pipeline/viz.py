@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 RED, GREEN, BLUE, YELLOW, WHITE = (230, 40, 40), (40, 200, 60), (40, 90, 230), (240, 200, 30), (255, 255, 255)
+PALETTE = (BLUE, RED, GREEN, YELLOW, (150, 60, 200), (30, 170, 190), (120, 120, 120))  # one per series of a chart
 
 
 def overlay_mask(image: np.ndarray, mask: np.ndarray, colour, alpha: float = 0.45) -> np.ndarray:
@@ -125,18 +126,28 @@ def line_chart(series: Sequence[tuple[str, np.ndarray, np.ndarray, tuple]], titl
 
     font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
     cv2.rectangle(img, (m, m), (W - m, H - m), black, 1)
-    for i, (name, x, y, colour) in enumerate(pts):
+    legend_x = m + 4
+    for name, x, y, colour in pts:
         if len(x) == 1:
             cv2.circle(img, tuple(int(v) for v in px(x, y)[0]), 3, colour, -1)
         elif len(x):
             cv2.polylines(img, [px(x, y).reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
-        cv2.putText(img, name, (m + 4 + 110 * i, m - 6), font, 0.4, colour, 1, cv2.LINE_AA)
+        cv2.putText(img, name, (legend_x, m - 6), font, 0.4, colour, 1, cv2.LINE_AA)
+        legend_x += cv2.getTextSize(name, font, 0.4, 1)[0][0] + 12
     cv2.putText(img, title, (4, 14), font, 0.45, black, 1, cv2.LINE_AA)
     cv2.putText(img, f"{y1:.4g}", (2, m + 4), font, 0.35, black, 1, cv2.LINE_AA)
     cv2.putText(img, f"{y0:.4g}", (2, H - m), font, 0.35, black, 1, cv2.LINE_AA)
     cv2.putText(img, f"{x0:.4g}", (m, H - m + 16), font, 0.35, black, 1, cv2.LINE_AA)
     cv2.putText(img, f"{xlabel} {x1:.4g}", (W - m - 90, H - m + 16), font, 0.35, black, 1, cv2.LINE_AA)
     return img
+
+
+def save_charts(path: Path, charts: Sequence[tuple[str, str, Sequence[tuple[str, object, object]]]]) -> None:
+    """Write charts side by side: each ``(title, xlabel, [(name, x, y), ...])``, its series in
+    :data:`PALETTE` order (:func:`line_chart`)."""
+    images = [line_chart([(name, x, y, PALETTE[i % len(PALETTE)]) for i, (name, x, y) in enumerate(series)],
+                         title, xlabel) for title, xlabel, series in charts]
+    save_png(path, side_by_side(images))
 
 
 def sdf_slices(grid: np.ndarray, tau: float, size: int = 192) -> np.ndarray:

@@ -154,6 +154,21 @@ def run(ctx, p: Params) -> dict:
             "seconds": history["seconds"]}
 
 
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves from the checkpoint's history: the loss and the validation accuracy (on
+    crops of the GT boxes) per epoch."""
+    from pathlib import Path
+
+    from hoi_pipeline import checkpoints, viz
+
+    epochs = checkpoints.training_history(folder, CHECKPOINT)["epochs"]
+    x = checkpoints.record_series(epochs, "epoch")
+    viz.save_charts(Path(png), [
+        ("training loss", "epoch", [("loss", x, checkpoints.record_series(epochs, "loss"))]),
+        ("val accuracy", "epoch", [("accuracy", x, checkpoints.record_series(epochs, "val_accuracy"))]),
+    ])
+
+
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_category DIR --format weights`: DIR/train_category.pt and its lineage."""
     from hoi_pipeline import checkpoints

@@ -237,45 +237,18 @@ def run(ctx, p: Params) -> dict:
 
 
 def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
-    """Training curves: training loss per logged step, train and validation CE per evaluation."""
+    """Training curves from the checkpoint's history: the loss per logged step; the train and
+    validation cross-entropy and the validation accuracy per evaluation."""
     from pathlib import Path
 
-    import cv2
-    import numpy as np
-    import zarr
+    from hoi_pipeline import checkpoints, viz
 
-    from hoi_pipeline import viz
-
-    g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
-    series = [("loss", "step", viz.BLUE), ("train_ce", "eval_step", viz.GREEN), ("val_ce", "eval_step", viz.RED)]
-    W, H, m = 480, 320, 40
-    img = np.full((H, W, 3), 255, np.uint8)
-    pts = {name: (np.asarray(g[f"history/{x}"][:]), np.asarray(g[f"history/{name}"][:]))
-           for name, x, _ in series if f"history/{name}" in g}
-    allx = np.concatenate([x for x, _ in pts.values()]) if pts else np.zeros(1)
-    ally = np.concatenate([y[np.isfinite(y)] for _, y in pts.values()]) if pts else np.zeros(1)
-    x0, x1 = float(allx.min()), float(max(allx.max(), allx.min() + 1))
-    y0, y1 = float(ally.min()) if ally.size else 0.0, float(ally.max()) if ally.size else 1.0
-    y1 = max(y1, y0 + 1e-6)
-
-    def px(x, y):
-        return (int(m + (x - x0) / (x1 - x0) * (W - 2 * m)), int(H - m - (y - y0) / (y1 - y0) * (H - 2 * m)))
-
-    cv2.rectangle(img, (m, m), (W - m, H - m), (0, 0, 0), 1)
-    for i, (name, _, colour) in enumerate(series):
-        if name not in pts:
-            continue
-        x, y = pts[name]
-        ok = np.isfinite(y)
-        line = np.array([px(a, b) for a, b in zip(x[ok], y[ok])], np.int32)
-        if len(line):
-            cv2.polylines(img, [line.reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
-        cv2.putText(img, name, (m + 5 + 90 * i, m - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
-    cv2.putText(img, f"{y1:.2f}", (2, m + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, f"{y0:.2f}", (2, H - m), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, f"step {x1:.0f}", (W - m - 60, H - m + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
-                cv2.LINE_AA)
-    viz.save_png(Path(png), img)
+    h = checkpoints.training_history(folder, CHECKPOINT)
+    viz.save_charts(Path(png), [
+        ("training loss", "step", [("loss", h["step"], h["loss"])]),
+        ("cross-entropy", "step", [("train", h["eval_step"], h["train_ce"]), ("val", h["eval_step"], h["val_ce"])]),
+        ("val accuracy", "step", [("accuracy", h["eval_step"], h["val_accuracy"])]),
+    ])
 
 
 def export(folder, fmt: str, dest, params: Params) -> int:

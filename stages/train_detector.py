@@ -176,6 +176,25 @@ def run(ctx, p: Params) -> dict:
             "final_loss": history["epochs"][-1].get("loss")}
 
 
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves from the checkpoint's history: the loss per epoch, and the validation mean
+    3D IoU and median centre error (cm) of the human and object boxes at each evaluated epoch."""
+    from pathlib import Path
+
+    from hoi_pipeline import checkpoints, viz
+
+    epochs = checkpoints.training_history(folder, CHECKPOINT)["epochs"]
+    x = checkpoints.record_series(epochs, "epoch")
+    val = {(who, k): checkpoints.record_series(epochs, "val", who, k)
+           for who in ("human", "object") for k in ("iou_mean", "center_err_cm_median")}
+    viz.save_charts(Path(png), [
+        ("training loss", "epoch", [("loss", x, checkpoints.record_series(epochs, "loss"))]),
+        ("val 3D IoU (mean)", "epoch", [(who, x, val[who, "iou_mean"]) for who in ("human", "object")]),
+        ("val centre error cm (median)", "epoch", [(who, x, val[who, "center_err_cm_median"])
+                                                   for who in ("human", "object")]),
+    ])
+
+
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_detector DIR --format weights`: DIR/train_detector.pt and its lineage DIR/train_detector.json."""
     from hoi_pipeline import checkpoints

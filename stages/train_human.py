@@ -179,6 +179,22 @@ def run(ctx, p: Params) -> dict:
             "device": device}
 
 
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves from the checkpoint's history: the loss per step and the validation
+    root-relative MPJPE (cm) at each validation."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints, viz
+
+    h = checkpoints.training_history(folder, CHECKPOINT)
+    viz.save_charts(Path(png), [
+        ("training loss", "step", [("loss", np.arange(1, len(h["loss"]) + 1), h["loss"])]),
+        ("val MPJPE cm", "step", [("val", h["val_step"], h["val"])]),
+    ])
+
+
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_human DIR --format weights`: DIR/train_human.pt and its lineage DIR/train_human.json."""
     from hoi_pipeline import checkpoints

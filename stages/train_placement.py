@@ -193,6 +193,24 @@ def run(ctx, p: Params) -> dict:
     return summary
 
 
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves from the checkpoint's history: for the centre (cm), dims (%) and rotation
+    (degrees) heads, each ensemble member's validation error per logged epoch; the titles give
+    the error of the uncorrected boxes."""
+    from pathlib import Path
+
+    from hoi_pipeline import checkpoints, viz
+
+    h = checkpoints.training_history(folder, CHECKPOINT)
+    charts = []
+    for head, unit in (("centre", "cm"), ("dims", "%"), ("rotation", "deg")):
+        members = h[head]["members"]
+        charts.append((f"{head} val {unit} (uncorrected {h[head]['val_uncorrected']:.3g})", "epoch",
+                       [(f"member {i}", checkpoints.record_series(m["epochs"], "epoch"),
+                         checkpoints.record_series(m["epochs"], "val")) for i, m in enumerate(members)]))
+    viz.save_charts(Path(png), charts)
+
+
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_placement DIR --format weights`: DIR/train_placement.pt and its lineage."""
     from hoi_pipeline import checkpoints

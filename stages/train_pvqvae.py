@@ -182,6 +182,22 @@ def run(ctx, p: Params) -> dict:
             "threads": torch.get_num_threads(), "resumed_at": resume["step"] if resume else None}
 
 
+def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
+    """Training curves from the checkpoint's history: the loss and its reconstruction and VQ
+    terms per logged step; the validation IoU of the decoded grids and the codes in use per
+    evaluation."""
+    from pathlib import Path
+
+    from hoi_pipeline import checkpoints, viz
+
+    h = checkpoints.training_history(folder, CHECKPOINT)
+    viz.save_charts(Path(png), [
+        ("training loss", "step", [(k, h["step"], h[k]) for k in ("loss", "recon", "vq")]),
+        ("val IoU", "step", [("iou", h["eval_step"], h["val_iou"])]),
+        ("val codes used", "step", [("used", h["eval_step"], h["val_used"])]),
+    ])
+
+
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_pvqvae DIR --format weights`: DIR/train_pvqvae.pt and its lineage DIR/train_pvqvae.json."""
     from hoi_pipeline import checkpoints
