@@ -101,3 +101,14 @@ def test_a_key_given_twice_in_the_pipeline_file_is_an_error(toy, extra, key):
     line = len(toy.yaml.read_text().splitlines())
     with pytest.raises(ConfigError, match=rf"is not valid YAML at line {line}: duplicate key '{key}'"):
         load_pipeline(toy.yaml)
+
+
+
+def test_yaml_merge_keys_still_work_and_an_unhashable_key_is_named(toy):
+    text = toy.yaml.read_text()
+    toy.yaml.write_text(text + "  base: &base {source: {n: 4}}\n  merged: {<<: *base, double: {factor: 3.0}}\n")
+    p = resolve_params(load_pipeline(toy.yaml), profile="merged")
+    assert p["source"].n == 4 and p["double"].factor == 3.0
+    toy.yaml.write_text(text + "  odd: {? [1, 2] : 3}\n")
+    with pytest.raises(ConfigError, match="is not valid YAML at line .*: a key must be a name, not list"):
+        load_pipeline(toy.yaml)
