@@ -32,12 +32,14 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror, dims, rotation
 MODEL = "PlacementMLP"
 CHECKPOINT = "model.pt"
+FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 
 
 @dataclass(frozen=True)
@@ -194,22 +196,27 @@ def run(ctx, p: Params) -> dict:
 
 
 def inspect_png(folder, sample: int, png, params: Params, split: str | None = None) -> None:
-    """Training curves from the checkpoint's history: for the centre (cm), dims (%) and rotation
-    (degrees) heads, each ensemble member's validation error per logged epoch; the titles give
-    the error of the uncorrected boxes."""
+    """Training curves from the checkpoint's history: for each head that was trained (centre in
+    cm, dims in %, rotation in degrees), each ensemble member's validation error per logged
+    epoch; the titles give the error of the uncorrected boxes."""
     from pathlib import Path
+
+    import numpy as np
 
     from hoi_pipeline import checkpoints, viz
 
     h = checkpoints.training_history(folder, CHECKPOINT)
+    # the val errors are x 100 (placement.train): cm, about %, and centiradians, shown in degrees
+    heads = (("centre", "cm", 1.0), ("dims", "%", 1.0), ("rotation", "deg", np.degrees(1.0) / 100))
     charts = []
-    for head, unit in (("centre", "cm"), ("dims", "%"), ("rotation", "deg")):
-        members = h[head]["members"]
-        charts.append((f"{head} val {unit} (uncorrected {h[head]['val_uncorrected']:.3g})", "epoch",
-                       [(f"member {i}", checkpoints.record_series(m["epochs"], "epoch"),
-                         checkpoints.record_series(m["epochs"], "val")) for i, m in enumerate(members)]))
+    for head, unit, to_unit in heads:
+        if head not in h:  # dims or rotation with 0 members: the box keeps detect's
+            continue
+        series = [(f"member {i}", checkpoints.record_series(m["epochs"], "epoch"),
+                   np.asarray(checkpoints.record_series(m["epochs"], "val")) * to_unit)
+                  for i, m in enumerate(h[head]["members"])]
+        charts.append((f"{head} val {unit} (uncorrected {h[head]['val_uncorrected'] * to_unit:.3g})", "epoch", series))
     viz.save_charts(Path(png), charts)
-
 
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_placement DIR --format weights`: DIR/train_placement.pt and its lineage."""

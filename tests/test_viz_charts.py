@@ -47,8 +47,22 @@ def test_each_training_stage_draws_its_curves_from_the_checkpoint(stage, tmp_pat
     module.inspect_png(folder, 0, png, module.Params())
     img = cv2.imread(str(png))[..., ::-1]
     assert img.shape[1] == 480 * CHARTS[stage]  # one chart each
-    blue = (np.abs(img.astype(int) - viz.BLUE).sum(-1) < 60).sum()
-    assert blue > 200, blue  # the first series of each chart is drawn, not only the axes
+    for i in range(CHARTS[stage]):  # each chart's first series is drawn, not only its axes
+        blue = (np.abs(img[:, 480 * i:480 * (i + 1)].astype(int) - viz.BLUE).sum(-1) < 60).sum()
+        assert blue > 200, (i, blue)
+
+
+def test_the_placement_curves_leave_out_a_head_trained_with_no_members(tmp_path):
+    import torch
+
+    from stages import train_placement
+
+    ckpt = torch.load(REPO / "models" / "train_placement.pt", weights_only=True)
+    del ckpt["history"]["dims"]  # as dims_members=0 leaves it
+    (tmp_path / "a").mkdir()
+    torch.save(ckpt, tmp_path / "a" / train_placement.CHECKPOINT)
+    train_placement.inspect_png(tmp_path / "a", 0, tmp_path / "c.png", train_placement.Params())
+    assert cv2.imread(str(tmp_path / "c.png")).shape[1] == 2 * 480  # centre and rotation
 
 
 def test_sdf_slices_put_inside_blue_outside_red_and_the_surface_black():
