@@ -140,7 +140,9 @@ class ArtifactStore:
         try:
             recorded = json.loads((folder / FILES).read_text())
         except (OSError, ValueError):
-            return "a file in it was edited, truncated, added or deleted"
+            recorded = None
+        if not (isinstance(recorded, dict) and all(isinstance(h, str) for h in recorded.values())):
+            return "a file in it was edited, truncated, added or deleted"  # no listing, or a damaged one
         parts = []
         for kind, paths in changed_files(recorded, hashes).items():
             if paths:

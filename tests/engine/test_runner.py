@@ -137,8 +137,11 @@ def test_an_artifact_without_a_files_listing_still_reports_its_damage(toy):
     (folder / FILES).unlink()
     assert toy.run("double", force=["double"]) == {"source": 0, "double": 1, "total": 0}  # not damage by itself
     (folder / "stray.txt").write_text("x")
-    with pytest.raises(MissingInputError, match=r"changed on disk after it was made \(a file in it was edited, truncated, added or deleted"):
-        toy.run("double", force=["double"])
+    for listing in (None, "[1, 2]", '{"a": 3}'):  # lost, or damaged itself (it is in no hash)
+        if listing is not None:
+            (folder / FILES).write_text(listing)
+        with pytest.raises(MissingInputError, match=r"changed on disk after it was made \(a file in it was edited"):
+            toy.run("double", force=["double"])
 
 
 def test_a_run_checks_each_input_artifact_once_and_not_those_it_made(toy, monkeypatch):
