@@ -27,11 +27,12 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
+from hoi_pipeline.data.schema import SHAPE_SPLITS
 from hoi_pipeline.engine.errors import MissingInputError, PipelineError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
-SPLIT_NAMES = {0: "train", 1: "val", 2: "test", 3: "extra"}
+SPLIT_NAMES = {i: name for name, i in SHAPE_SPLITS.items()}
 BLOCK = 128  # shapes decoded per block in this process; their metrics then run on the workers
 
 

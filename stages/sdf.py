@@ -209,17 +209,16 @@ def shape_row(splits, sample: int, split: str | None, stage: str) -> int:
     ``splits``: the table's (S,) split ids. A PipelineError names what exists otherwise."""
     import numpy as np
 
-    from hoi_pipeline.data.schema import EXTRA_SPLIT, SPLIT_IDS
+    from hoi_pipeline.data.schema import SHAPE_SPLITS
 
     splits = np.asarray(splits)
     if split is None:
         if not 0 <= sample < len(splits):
             raise PipelineError(f"{stage}: no sample {sample} ({len(splits)} shapes)")
         return sample
-    ids = {**SPLIT_IDS, "extra": EXTRA_SPLIT}
-    if split not in ids:
-        raise PipelineError(f"{stage}: unknown split '{split}'; valid: {', '.join(ids)}")
-    rows = np.flatnonzero(splits == ids[split])
+    if split not in SHAPE_SPLITS:
+        raise PipelineError(f"{stage}: unknown split '{split}'; valid: {', '.join(SHAPE_SPLITS)}")
+    rows = np.flatnonzero(splits == SHAPE_SPLITS[split])
     if not 0 <= sample < len(rows):
         raise PipelineError(f"{stage}: no sample {sample} in split {split} ({len(rows)} shapes)")
     return int(rows[sample])

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 SPLITS = ("train", "val", "test")
 SPLIT_IDS = {name: i for i, name in enumerate(SPLITS)}
 EXTRA_SPLIT = 3  # shapes from an extra corpus: training material for the shape prior only
+SHAPE_SPLITS = {**SPLIT_IDS, "extra": EXTRA_SPLIT}  # the split ids of the shapes table, by name
 
 
 @dataclass(frozen=True)
