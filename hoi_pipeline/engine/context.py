@@ -109,8 +109,9 @@ class StageContext:
         return arr
 
     def write_history(self, history: dict, group: str = "history") -> None:
-        """A training history's 1-D series as float64 arrays ``<group>/<name>`` (one chunk each),
-        for `hoi inspect` and the stage's curves; entries that are not 1-D series are left out."""
+        """A training history's series as float64 arrays ``<group>/<name>`` (one chunk each), so
+        that `hoi inspect` lists them; scalar entries are left out (a history holds lists of
+        numbers and scalars only)."""
         import numpy as np
 
         for name, values in history.items():

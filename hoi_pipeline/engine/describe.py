@@ -80,6 +80,8 @@ def describe_zarr(path: Path, sample: int | None = None) -> list[str]:
     walk(root, "")
     if sample is not None and group_rows and sample >= max(group_rows):
         # a row no group has: an error, not a screen of "(no sample ...)" lines
+        most = max(group_rows)
+        rows = f"rows 0 to {most - 1}" if most else "no rows"
         raise PipelineError(f"--sample {sample}: no such row; the artifact's per-sample arrays have "
-                            f"{max(group_rows)} rows at most (rows 0 to {max(group_rows) - 1})")
+                            f"{most} rows at most ({rows})")
     return lines
