@@ -127,7 +127,6 @@ def status(
         runner = _runner(pipeline, cache, profile, set_, split)
         damaged = 0
         for st in runner.plan():  # no stage checks: they may import torch, and status stays light
-
             key = st.key[:12] if st.key else "-" * 12
             status, reason = st.status, st.reason
             if verify and status == "fresh":
@@ -223,16 +222,33 @@ def export(
         hook = getattr(spec.module, "export", None)
         if hook is None:
             raise PipelineError(f"stage '{stage}' exports nothing")
+        formats = getattr(spec.module, "FORMATS", None)  # without it the hook alone checks the format
+        if formats is not None and fmt not in formats:
+            raise PipelineError(f"unknown export format '{fmt}' for {stage} (it exports {', '.join(formats)})")
+        # the real folder: a symlinked DEST gets the export where it points, and '.' has a name
+        dest = Path(os.path.realpath(dest))
         if dest.exists() and not dest.is_dir():
             raise PipelineError(f"{dest}: exists and is not a folder; name a folder to write into")
-        st, folder = runner.artifact(stage)
-        if folder is None:
-            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
-                                f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
+        cache_root = Path(os.path.realpath(runner.pipeline.cache_root))
+        if dest == cache_root or cache_root in dest.parents or dest in cache_root.parents:
+            raise PipelineError(f"{dest}: holds the cache ({cache_root}) or lies inside it; export to a folder "
+                                "outside the cache")
         # Weights files are named by stage, so every training stage exports into one folder
         # (models/); other exports own their folder, and an earlier export's files left beside
         # the new ones would read as part of it.
         merge = fmt == WEIGHTS_FORMAT
+        if not merge and dest.is_dir() and any(dest.iterdir()):
+            if not overwrite:
+                raise PipelineError(f"{dest}: not empty; name a new or empty folder, or pass --overwrite to "
+                                    "replace its content with this export")
+            cwd = Path(os.path.realpath(os.getcwd()))
+            if dest == cwd or dest in cwd.parents:
+                raise PipelineError(f"{dest}: --overwrite would replace the folder you are working in; name "
+                                    "another folder")
+        st, folder = runner.artifact(stage)
+        if folder is None:
+            raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
+                                f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
         try:
             dest.parent.mkdir(parents=True, exist_ok=True)
         except (FileExistsError, NotADirectoryError):
@@ -246,10 +262,6 @@ def export(
                 except OSError as e:  # a file the hook writes: its path under dest, not a traceback
                     where = f" ({str(e.filename).replace(str(staging), str(dest))})" if e.filename else ""
                     raise PipelineError(f"export to {dest} failed: {e.strerror or e}{where}") from None
-                # checked after the hook, so that a format the stage does not offer is named first
-                if not merge and not overwrite and dest.is_dir() and any(dest.iterdir()):
-                    raise PipelineError(f"{dest}: not empty; name a new or empty folder, or pass --overwrite to "
-                                        "replace its content with this export")
                 publish_folder(staging, dest, merge)
         except OSError as e:  # the folder beside dest, or the renames into it
             raise PipelineError(f"export to {dest} failed: {e.strerror or e} ({e.filename})") from None

@@ -49,6 +49,7 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 2  # 2: the body's own faces (human/faces) and ICP for bodies of another topology
+FORMATS = ("report",)  # `hoi export`
 BLOCK = 64  # frames whose items are built at once
 
 
@@ -475,8 +476,8 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
 
     from hoi_pipeline.engine.files import atomic_path
 
-    if fmt != "report":
-        raise ConfigError(f"unknown export format {fmt!r} for score (use 'report')")
+    if fmt not in FORMATS:
+        raise ConfigError(f"unknown export format {fmt!r} for score (use {', '.join(FORMATS)})")
     folder, dest = Path(folder), Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     files = [folder / "report.md", folder / "results.json", *sorted((folder / "figures").glob("*.png"))]

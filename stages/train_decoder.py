@@ -34,11 +34,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 3  # 2: fused attention, no dropout on attention probabilities; 3: category, cell head
 CHECKPOINT = "model.pt"
+FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 
 
 @dataclass(frozen=True)

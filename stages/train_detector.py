@@ -19,12 +19,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
 MODEL = "Detector"
 CHECKPOINT = "model.pt"
+FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 
 
 @dataclass(frozen=True)

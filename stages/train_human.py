@@ -25,12 +25,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
 MODEL = "HumanRegressor"
 CHECKPOINT = "model.pt"
+FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 CROP_SOURCES = ("box", "mask")
 
 

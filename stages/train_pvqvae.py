@@ -23,12 +23,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
 MODEL = "PVQVAE"
 CHECKPOINT = "pvqvae.pt"
+FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 RESUME = "resume.pt"
 TRAIN_SPLITS = (0, 3)
 VAL_SPLIT = 1

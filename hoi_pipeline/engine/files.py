@@ -26,10 +26,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 @contextlib.contextmanager
 def staging_folder(dest: str | Path) -> Iterator[Path]:
-    """An empty dot-named folder beside ``dest`` (the same filesystem, so its entries rename
-    into ``dest``) for an export to write into; removed when the block ends, with whatever of
-    it :func:`publish_folder` did not move. A killed export leaves only this folder, never a
-    half-written ``dest``."""
+    """An empty dot-named folder beside ``dest`` (a real path: beside it is the same filesystem,
+    so its entries rename into ``dest``) for an export to write into; removed when the block
+    ends, with whatever of it :func:`publish_folder` did not move. An export killed while it
+    writes leaves only this folder, never a half-written ``dest``."""
     dest = Path(dest)
     staging = dest.with_name(f".{dest.name}.export-{uuid.uuid4().hex[:8]}")
     staging.mkdir()
@@ -40,32 +40,32 @@ def staging_folder(dest: str | Path) -> Iterator[Path]:
 
 
 def publish_folder(staging: Path, dest: Path, merge: bool) -> None:
-    """Move what an export wrote into ``staging`` to ``dest``.
+    """Move what an export wrote into ``staging`` to ``dest`` (a real path, not a symlink).
 
-    ``merge=False``: ``dest`` becomes exactly the staging folder's content (an existing ``dest``
-    is swapped out whole, so no file of an earlier export stays beside the new ones).
+    ``merge=False``: ``dest`` ends up holding exactly the staging folder's content: a missing
+    ``dest`` is the staging folder renamed; an existing one has its entries moved aside first
+    (then deleted), so no file of an earlier export stays beside the new ones. ``dest`` itself
+    is never renamed: it may be the working folder or a mount point.
     ``merge=True``: each top-level entry replaces the entry of the same name in ``dest``, and
     the rest of ``dest`` is kept (weights files, named by stage, share one folder).
+    Entries move in the order the export wrote them, so that a record written after its data
+    (a weights file's .json after its .pt) never lands beside an older copy of that data.
     """
     staging, dest = Path(staging), Path(dest)
-    if not merge:
-        _swap_in(staging, dest)
+    if not merge and not dest.exists():
+        os.rename(staging, dest)
         return
     dest.mkdir(parents=True, exist_ok=True)
-    for entry in sorted(staging.iterdir()):
-        _swap_in(entry, dest / entry.name)
-
-
-def _swap_in(new: Path, target: Path) -> None:
-    """Rename ``new`` onto ``target``; a folder (or a file where a folder is wanted) at
-    ``target`` is first moved aside and then deleted."""
-    if target.is_dir() or (new.is_dir() and target.exists()):
-        old = target.with_name(f".{target.name}.old-{uuid.uuid4().hex[:8]}")
-        os.rename(target, old)
-        os.rename(new, target)
-        if old.is_dir():
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            old.unlink(missing_ok=True)
-    else:
-        os.replace(new, target)
+    aside = dest.with_name(f".{dest.name}.old-{uuid.uuid4().hex[:8]}")
+    aside.mkdir()
+    try:
+        if not merge:
+            for entry in dest.iterdir():
+                os.rename(entry, aside / entry.name)
+        for entry in sorted(staging.iterdir(), key=lambda e: (e.lstat().st_mtime_ns, e.name)):
+            target = dest / entry.name
+            if target.is_symlink() or target.exists():
+                os.rename(target, aside / entry.name)  # a link goes as a link, never what it points to
+            os.rename(entry, target)
+    finally:
+        shutil.rmtree(aside)

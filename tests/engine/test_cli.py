@@ -239,3 +239,38 @@ def test_light_commands_import_no_heavy_modules(toy):
                              text=True, env=dict(os.environ, HOI_TEST_COUNTER_DIR=str(toy.counters), PYTHONPATH=REPO))
         assert out.returncode == 0, out.stderr
         assert out.stdout.strip() == "[]", (args, out.stdout)
+
+
+def test_an_export_never_lands_in_or_around_the_cache_or_replaces_the_working_folder(toy, monkeypatch):
+    toy.run()
+    for dest in (toy.cache, toy.cache / "total", toy.root):  # the cache, inside it, a folder holding it
+        _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "txt", "--overwrite"),
+                        "holds the cache", "or lies inside it")
+    work = toy.root / "work"
+    (work / "notes.txt").parent.mkdir()
+    (work / "notes.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    _one_line_error(invoke(toy, "export", "total", ".", "--format", "txt", "--overwrite"),
+                    f"{work}: --overwrite would replace the folder you are working in")
+    (work / "notes.txt").unlink()
+    assert invoke(toy, "export", "total", ".", "--format", "txt").exit_code == 0  # '.' has a name once resolved
+    assert _tree(work) == ["total.txt"] and Path(os.getcwd()) == work  # the folder itself was not renamed
+
+
+def test_an_export_to_a_symlinked_folder_lands_where_it_points_and_keeps_the_link(toy):
+    toy.run()
+    real, link = toy.root / "scratch" / "out", toy.root / "out"
+    real.mkdir(parents=True)
+    link.symlink_to(real, target_is_directory=True)
+    assert invoke(toy, "export", "total", str(link), "--format", "txt").exit_code == 0
+    assert link.is_symlink() and _tree(real) == ["total.txt"]
+    assert sorted(p.name for p in toy.root.iterdir() if p.name.startswith(".")) == []
+
+
+def test_a_format_the_stage_does_not_offer_is_named_before_the_folder_is_looked_at(toy):
+    toy.run()
+    dest = toy.root / "out"
+    (dest / "old.txt").parent.mkdir()
+    (dest / "old.txt").write_text("x")
+    _one_line_error(invoke(toy, "export", "total", str(dest), "--format", "pdf"),
+                    "unknown export format 'pdf' for total (it exports txt, csv)")

@@ -1,5 +1,7 @@
 """hoi_pipeline/engine/files.py: a file or an export folder appears whole under its name, or not at all."""
 
+from pathlib import Path
+
 import pytest
 
 from hoi_pipeline.engine.files import atomic_path, publish_folder, staging_folder
@@ -59,3 +61,36 @@ def test_publishing_a_staged_export_replaces_the_folder_or_merges_its_entries(tm
         publish_folder(staging, dest, merge=False)  # the folder becomes the export
     assert _tree(dest) == {"report.md": "r"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["models"]  # no staging or set-aside folder left
+
+
+def test_a_merge_moves_entries_in_the_order_they_were_written_and_replaces_links_not_their_targets(tmp_path, monkeypatch):
+    import os
+    import time
+
+    dest, elsewhere = tmp_path / "models", tmp_path / "elsewhere"
+    dest.mkdir()
+    elsewhere.mkdir()
+    (elsewhere / "keep.pt").write_text("not mine")
+    (dest / "train_a.pt").symlink_to(elsewhere / "keep.pt")
+    moved = []
+    real_rename = os.rename
+    monkeypatch.setattr(os, "rename", lambda a, b: moved.append(Path(b)) or real_rename(a, b))
+    with staging_folder(dest) as staging:
+        (staging / "train_a.pt").write_text("new a")
+        time.sleep(0.01)
+        (staging / "train_a.json").write_text("its record")  # written after: must land after
+        publish_folder(staging, dest, merge=True)
+    landed = [p.name for p in moved if p.parent == dest]  # into models/, not aside
+    assert landed.index("train_a.pt") < landed.index("train_a.json")
+    assert (elsewhere / "keep.pt").read_text() == "not mine"  # the link went, not what it pointed to
+    assert not (dest / "train_a.pt").is_symlink() and (dest / "train_a.pt").read_text() == "new a"
+
+
+def test_replacing_a_folder_keeps_the_folder_itself(tmp_path):
+    dest = tmp_path / "out"
+    dest.mkdir()
+    (dest / "stale.txt").write_text("old")
+    inode = dest.stat().st_ino
+    for staging in _staged(dest, {"report.md": "r"}):
+        publish_folder(staging, dest, merge=False)
+    assert dest.stat().st_ino == inode and _tree(dest) == {"report.md": "r"}  # the working folder could be it

@@ -9,6 +9,7 @@ from hoi_pipeline.engine.params import param
 from tests.engine.toy_stages import _count
 
 VERSION = 1
+FORMATS = ("txt", "csv")  # `hoi export total DEST --format F`
 
 
 @dataclass(frozen=True)
