@@ -12,6 +12,7 @@ from typing import Any, Callable, Iterator, Sequence
 Chunk = tuple[int, Sequence[Any]]
 
 SCHEDULERS = ("sync", "threads", "processes")
+IN_FLIGHT_PER_THREAD = 4  # chunks submitted ahead per worker thread: enough to keep each one busy
 
 
 def run_chunk(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
@@ -69,10 +70,30 @@ class Executor:
         from dask.distributed import as_completed
 
         client = self._client_for_run()
-        futures = {client.submit(run_chunk, fn, list(items), pure=False): index for index, items in chunks}
+        # A bounded window of chunks in flight, each future dropped once its result is taken:
+        # the cluster holds a result as long as a future refers to it, so submitting every
+        # chunk up front and keeping the futures held every frame of a 20,000-frame dataset in
+        # the workers' memory (6 GB each, measured) and every chunk's inputs on the scheduler.
+        window = IN_FLIGHT_PER_THREAD * max(1, sum(client.nthreads().values()))
+        todo = iter(chunks)
+        futures: dict = {}
+        running = as_completed()
+
+        def submit_next() -> None:
+            chunk = next(todo, None)
+            if chunk is not None:
+                future = client.submit(run_chunk, fn, list(chunk[1]), pure=False)
+                futures[future] = chunk[0]
+                running.add(future)
+
+        for _ in range(window):
+            submit_next()
         try:
-            for future in as_completed(futures):
-                yield futures[future], future.result()
+            for future in running:
+                index, results = futures.pop(future), future.result()
+                future.release()  # now, not when the last reference goes: the cluster frees the result
+                submit_next()
+                yield index, results
         finally:
             client.cancel(list(futures))
 

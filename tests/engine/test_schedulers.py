@@ -40,3 +40,25 @@ def test_unknown_scheduler_is_a_config_error(toy):
 
     with pytest.raises(ConfigError, match="unknown scheduler 'gpu'"):
         toy.runner(scheduler="gpu")
+
+
+def _square(x):
+    return x * x
+
+
+def test_a_cluster_holds_a_bounded_window_of_chunks_and_frees_each_result_once_taken():
+    from hoi_pipeline.engine.executor import IN_FLIGHT_PER_THREAD, Executor
+
+    executor = Executor("threads", workers=2)
+    chunks = [(i, [i, i + 100]) for i in range(40)]
+    seen, held = {}, []
+    try:
+        for index, results in executor.run(_square, chunks):
+            seen[index] = results
+            held.append(len(executor._client.futures))  # the futures (results) the client still refers to
+    finally:
+        executor.close()
+    assert seen == {i: [i * i, (i + 100) ** 2] for i in range(40)}
+    # the window (4 per thread, 2 threads) plus results whose release is still on its way
+    # through the client's event loop: bounded, never all 40 chunks as when every future was kept
+    assert max(held) <= 2 * IN_FLIGHT_PER_THREAD * 2 < len(chunks)
