@@ -21,7 +21,7 @@ from .checkpoints import WEIGHTS_FORMAT
 from .engine.config import load_pipeline, resolve_params
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
-from .engine.files import publish_folder, staging_folder
+from .engine.files import make_folder, publish_folder, staging_folder
 from .engine.runner import Runner
 from .engine.store import LOCKS
 
@@ -249,12 +249,7 @@ def export(
         if folder is None:
             raise PipelineError(f"stage '{stage}' has no artifact for this config ({st.status}: {st.reason}); "
                                 f"run `{_run_hint(stage, profile, split, set_, pipeline, cache)}`")
-        try:
-            dest.parent.mkdir(parents=True, exist_ok=True)
-        except (FileExistsError, NotADirectoryError):
-            raise PipelineError(f"{dest}: a folder above it is a file, not a folder") from None
-        except OSError as e:
-            raise PipelineError(f"{dest}: cannot make the output folder ({e.strerror or e})") from None
+        make_folder(dest.parent, dest)
         try:
             with staging_folder(dest) as staging:  # a killed export leaves dest as it was
                 try:

@@ -180,17 +180,13 @@ def save_png(path: Path, image: np.ndarray) -> None:
     import cv2
 
     from hoi_pipeline.engine.errors import PipelineError
+    from hoi_pipeline.engine.files import make_folder
 
     path = Path(path)
     if path.is_dir():
         raise PipelineError(f"{path}: is a folder; name the picture's file (e.g. {path / 'picture.png'})")
     if not cv2.haveImageWriter(str(path)):
         raise PipelineError(f"{path}: no image format for the suffix '{path.suffix}'; name a .png file")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise PipelineError(f"{path}: {path.parent} or a folder above it is a file, not a folder") from None
-    except OSError as e:
-        raise PipelineError(f"{path}: cannot make its folder {path.parent} ({e.strerror or e})") from None
+    make_folder(path.parent, path)
     if not cv2.imwrite(str(path), image[..., ::-1]):
         raise PipelineError(f"{path}: could not write the picture (is {path.parent} writable?)")

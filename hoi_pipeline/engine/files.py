@@ -7,6 +7,19 @@ import uuid
 from pathlib import Path
 from typing import Iterator
 
+from .errors import PipelineError
+
+
+def make_folder(folder: Path, for_path: Path) -> None:
+    """``mkdir -p folder`` for writing ``for_path``; a file in the way, or a folder that cannot be
+    made, is a PipelineError naming ``for_path`` (the CLI reports it in one line)."""
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise PipelineError(f"{for_path}: {folder} or a folder above it is a file, not a folder") from None
+    except OSError as e:
+        raise PipelineError(f"{for_path}: cannot make its folder {folder} ({e.strerror or e})") from None
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:

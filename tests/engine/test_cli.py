@@ -169,7 +169,7 @@ def test_export_to_a_path_that_cannot_take_it_is_a_one_line_error(toy):
     blocker.write_text("")
     _one_line_error(invoke(toy, "export", "total", str(blocker), "--format", "txt"), "exists and is not a folder")
     _one_line_error(invoke(toy, "export", "total", str(blocker / "sub"), "--format", "txt"),
-                    f"{blocker / 'sub'}: a folder above it is a file, not a folder")
+                    f"{blocker / 'sub'}: {blocker} or a folder above it is a file, not a folder")
     out = invoke(toy, "export", "total", str(toy.root / "fresh" / "folder"), "--format", "csv")
     assert out.exit_code == 0 and (toy.root / "fresh" / "folder" / "total.csv").read_text().strip() == "110.0"
 
