@@ -299,8 +299,10 @@ def resolve_params(
     """Params instance per stage after applying every layer of overrides; validates all of them."""
     layers: list[tuple[str, dict]] = [(f"{pipeline.path}: stage params", {n: s.defaults for n, s in pipeline.stages.items()})]
     if profile:
-        layers += [(f"{pipeline.path}: profile '{name}'" + (f" (extended by '{profile}')" if name != profile else ""), body)
-                   for name, body in _profile_chain(pipeline, profile)]
+        chain = _profile_chain(pipeline, profile)
+        extended_by = [child for child, _ in chain[1:]] + [None]  # each layer's direct child
+        layers += [(f"{pipeline.path}: profile '{name}'" + (f" (extended by '{child}')" if child else ""), body)
+                   for (name, body), child in zip(chain, extended_by)]
     overrides: dict[str, dict] = {}
     for expr in sets:
         stage, key, value = parse_set(expr, pipeline)

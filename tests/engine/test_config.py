@@ -87,8 +87,8 @@ def test_profile_naming_unknown_stage(toy):
 
 
 def test_a_bad_key_in_an_extended_profile_names_that_profile_and_the_file(toy):
-    toy.yaml.write_text(toy.yaml.read_text() + "  base: {source: {m: 1}}\n  odd: {extends: base}\n")
-    with pytest.raises(ConfigError, match=rf"^{toy.yaml}: profile 'base' \(extended by 'odd'\): unknown parameter 'source\.m'"):
+    toy.yaml.write_text(toy.yaml.read_text() + "  base: {source: {m: 1}}\n  mid: {extends: base}\n  odd: {extends: mid}\n")
+    with pytest.raises(ConfigError, match=rf"^{toy.yaml}: profile 'base' \(extended by 'mid'\): unknown parameter 'source\.m'"):
         resolve_params(load_pipeline(toy.yaml), profile="odd")
 
 
