@@ -152,13 +152,15 @@ profiles:
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
-    # 20,000 more frames of other shapes and people (50-66 min to generate), for the detector, the
-    # category head and the body regressor: more data, not more steps (docs/detection.md, docs/human.md)
+    # 20,000 more frames of other shapes and people (50-66 min to generate on AVX2-only hosts, the
+    # rig's 19 min on an AVX-512 one), for the detector, the category head and the body regressor:
+    # more data, not more steps (docs/detection.md, docs/human.md)
     detector_frames: {n_train: 20000, shapes_per_category: 136}
     # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate)
     placement_frames: {n_train: 5000, shapes_per_category: 34}
     # 33 epochs of 782 steps: 25,806 steps. 2 free threads, bf16 autocast (amp) on a CPU with AMX:
-    # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; without bf16 units amp trains
+    # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; with AVX-512 BF16 the 33 epochs
+    # took 39.8 min (thirtieth session, rig cameras: the step costs the same); without bf16 units amp trains
     # float32 (channels-last): 0.228 s/step, 98.7 min measured on an AVX2-only CPU (other AVX2-only
     # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
     train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
