@@ -61,6 +61,9 @@ class Params:
                       "bf16 in hardware (GPUs, CPUs with AMX / AVX-512 BF16); float32 elsewhere, where bf16 "
                       "is emulated and slower. The precision used is in the summary")
     eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
+    ema: float = param(0.0, omit_default=True, help="decay of an exponential moving average of the weights "
+                       "(ramped up over the first 2,000 steps), validated and kept instead of the live "
+                       "weights; 0 = off")
     w_heatmap: float = 1.0
     w_category: float = 1.0
     w_center: float = param(10.0, help="disentangled corner loss, projected-centre group (per metre)")
@@ -84,6 +87,8 @@ def check(p: Params) -> None:
         raise ConfigError("train_detector.widths/blocks: need 4 stage widths and 4 block counts >= 1")
     if not 0.0 <= p.erase <= 1.0:
         raise ConfigError(f"train_detector.erase: {p.erase} is not a probability in [0, 1]")
+    if not 0.0 <= p.ema < 1.0:
+        raise ConfigError(f"train_detector.ema: {p.ema} is not a decay in [0, 1)")
     if p.epochs < 1 or p.batch_size < 2:
         raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
 
@@ -156,7 +161,7 @@ def run(ctx, p: Params) -> dict:
     cfg = detection_training.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
         colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
-        amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every,
+        amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every, ema=p.ema,
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)

@@ -311,7 +311,7 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         loss.backward()
         opt.step()
         if ema is not None:
-            _ema_update(ema, model, cfg.ema)
+            checkpoints.ema_update(ema, model, cfg.ema)
         history["step"].append(step)
         history["loss"].append(float(loss.detach()))
         for k, v in parts.items():
@@ -338,17 +338,6 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         best = (float("nan"), cfg.steps, copy.deepcopy(kept.state_dict()))
     return TrainResult(best_state=best[2], best_step=best[1], best_val=best[0], history=history,
                        seconds=elapsed + time.perf_counter() - start)
-
-
-def _ema_update(ema, model, decay: float) -> None:
-    """w_ema <- decay w_ema + (1 - decay) w for parameters; buffers (BatchNorm statistics) copied."""
-    import torch
-
-    with torch.no_grad():
-        for e, p in zip(ema.parameters(), model.parameters()):
-            e.lerp_(p, 1.0 - decay)
-        for e, b in zip(ema.buffers(), model.buffers()):
-            e.copy_(b)
 
 
 def evaluate_regressor(model, data: CropSet, cfg: TrainConfig, device: str = "cpu", body=None,

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from hoi_pipeline import checkpoints
 from hoi_pipeline.body import fitting as F
 from hoi_pipeline.body import regressor_training as RT
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, intrinsics_matrix, look_at, project_points
@@ -424,7 +425,7 @@ def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
     # the update itself: w_ema <- d w_ema + (1 - d) w
     a, b = HumanRegressor(input_size=32, width=8, hidden=32), HumanRegressor(input_size=32, width=8, hidden=32)
     before = [p.detach().clone() for p in a.parameters()]
-    RT._ema_update(a, b, decay)
+    checkpoints.ema_update(a, b, decay)
     for e0, e1, w in zip(before, a.parameters(), b.parameters()):
         torch.testing.assert_close(e1, decay * e0 + (1 - decay) * w)
 

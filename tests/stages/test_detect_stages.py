@@ -231,9 +231,13 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
         tiny.run("train_detector", sets=[f"train_detector.weights={bad}"])
 
 
-def test_an_erase_probability_outside_0_1_is_refused_before_training(tiny):
-    with pytest.raises(PipelineError, match=r"train_detector.erase: 1.5 is not a probability"):
-        tiny.run("train_detector", sets=["train_detector.erase=1.5"])
+@pytest.mark.parametrize("setting, message", [
+    ("train_detector.erase=1.5", r"train_detector.erase: 1.5 is not a probability"),
+    ("train_detector.ema=1.0", r"train_detector.ema: 1.0 is not a decay in \[0, 1\)"),
+])
+def test_an_augmentation_or_average_out_of_range_is_refused_before_training(tiny, setting, message):
+    with pytest.raises(PipelineError, match=message):
+        tiny.run("train_detector", sets=[setting])
 
 
 @pytest.mark.parametrize("native", [False, True])
