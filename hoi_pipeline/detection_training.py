@@ -266,8 +266,8 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
         train_set, val_set: the splits; without a val set the last state is kept.
         cfg: optimisation settings; generator: torch.Generator (CPU) for order and augmentation.
         state_path: where the loop saves its state after every epoch (model, its moving average,
-            optimiser, generator, best state, history); a state found there is resumed from, which continues the run
-            exactly as if it had not been stopped. The caller keys the path by everything that
+            optimiser, generator, best state, history); a state found there is resumed from, which
+            continues the run exactly as if it had not been stopped. The caller keys the path by everything that
             shapes the run (the stage passes a file in its partial folder, named by its key).
 
     With ``cfg.ema`` = d > 0 an exponential moving average of the weights follows the live ones
@@ -359,7 +359,8 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
         if state_path is not None:
             checkpoints.save_train_state(state_path, {
                 "epoch": epoch + 1, "step": step, "seconds": elapsed + time.perf_counter() - t0,
-                "model": model.state_dict(), "ema": None if ema is None else ema.state_dict(), "optimizer": opt.state_dict(), "generator": generator.get_state(),
+                "model": model.state_dict(), "ema": None if ema is None else ema.state_dict(),
+                "optimizer": opt.state_dict(), "generator": generator.get_state(),
                 "best_state": best_state, "best": best, "history": history})
         msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s)"
         if "val" in record:
