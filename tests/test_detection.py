@@ -533,7 +533,8 @@ def test_the_weights_moving_average_is_what_training_keeps_and_resumes(tmp_path)
             torch.testing.assert_close(near_start[k], start[k], rtol=1e-5, atol=1e-6)
     cfg = dataclasses.replace(base, epochs=5, eval_every=2, ema=0.9)
     straight, straight_hist = run(cfg, log=lambda m: None)
-    assert any(not torch.equal(straight[k], plain[k]) for k in plain)
+    live, _ = run(dataclasses.replace(cfg, ema=0.0), log=lambda m: None)  # the same run, no average
+    assert any(not torch.equal(straight[k], live[k]) for k in live)
     path = tmp_path / "train_state.pt"
     kill_at(lambda log: run(cfg, log=log, state_path=path), "epoch 3/", path)
     resumed, hist = T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),
