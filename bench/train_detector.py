@@ -13,9 +13,7 @@ baseline that shows what the layout buys. amp is
 fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs;
 the stage trains in float32 elsewhere (checkpoints.native_bf16), and this bench forces bf16 to show why.
 The float32 channels-last step is also timed with the other head layout than the checkpoint's:
-four 3x3 head convs or one shared by the four heads (``Detector(shared_head=...)``). The bf16 and
-float32 steps are timed at the coarse size as well (``--coarse-scale``, the stage's coarse_scale: its
-coarse_epochs train there), so that the ratio tells what progressive resizing saves.
+four 3x3 head convs or one shared by the four heads (``Detector(shared_head=...)``).
 
 Run: python bench/train_detector.py [--checkpoint models/train_detector.pt] [--threads 2]
 The last stdout line is the summary as JSON.
@@ -57,33 +55,27 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--coarse-scale", type=float, default=0.8)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     ckpt = checkpoints.load_checkpoint(args.checkpoint, "Detector")
-    size = tuple(ckpt["config"]["input_size"])
-    coarse = detection_training.coarse_size(size, args.coarse_scale, ckpt["config"]["out_stride"])
-    frames = random_frames(args.steps * BATCH, size)
-    coarse_frames = random_frames(args.steps * BATCH, coarse)
+    frames = random_frames(args.steps * BATCH, tuple(ckpt["config"]["input_size"]))
 
     shared = bool(ckpt["config"].get("shared_head", False))
-    settings = {  # name: (amp, channels_last, model config, frames)
-        "fp32_nchw": (False, False, ckpt["config"], frames),
-        "fp32": (False, True, ckpt["config"], frames),
-        "amp": (True, True, ckpt["config"], frames),
-        "fp32_other_head": (False, True, {**ckpt["config"], "shared_head": not shared}, frames),
-        "fp32_coarse": (False, True, ckpt["config"], coarse_frames),
-        "amp_coarse": (True, True, ckpt["config"], coarse_frames),
+    settings = {  # name: (amp, channels_last, model config)
+        "fp32_nchw": (False, False, ckpt["config"]),
+        "fp32": (False, True, ckpt["config"]),
+        "amp": (True, True, ckpt["config"]),
+        "fp32_other_head": (False, True, {**ckpt["config"], "shared_head": not shared}),
     }
     best = {name: float("inf") for name in settings}
     for r in range(args.repeats + 1):  # round 0 is the warm-up
-        for name, (amp, channels_last, config, data) in settings.items():  # interleaved: a slow spell hits all
+        for name, (amp, channels_last, config) in settings.items():  # interleaved: a slow spell hits all
             cfg = detection_training.TrainConfig(epochs=1, zoom=0.2, amp=amp, channels_last=channels_last)
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(0)
                 model = Detector(**config)
             t0 = time.perf_counter()
-            detection_training.train(model, data, None, cfg, torch.Generator().manual_seed(r), log=lambda m: None)
+            detection_training.train(model, frames, None, cfg, torch.Generator().manual_seed(r), log=lambda m: None)
             if r:
                 best[name] = min(best[name], (time.perf_counter() - t0) / args.steps)
 
@@ -100,9 +92,6 @@ def main() -> None:
         "seconds_per_step_fp32_own_heads": round(own_heads, 4),
         "seconds_per_step_fp32_shared_head": round(shared_head, 4),
         "speedup_shared_head": round(own_heads / shared_head, 2),
-        "coarse_size": list(coarse), "seconds_per_step_fp32_coarse": round(best["fp32_coarse"], 4),
-        "seconds_per_step_amp_coarse": round(best["amp_coarse"], 4),
-        "coarse_cost_fp32": round(best["fp32_coarse"] / fp32, 3), "coarse_cost_amp": round(best["amp_coarse"] / amp, 3),
         "epoch_seconds_small_fp32": round(fp32 * steps_per_epoch, 1),
         "epoch_seconds_small_amp": round(amp * steps_per_epoch, 1),
         "checkpoint": str(args.checkpoint),
@@ -110,9 +99,7 @@ def main() -> None:
     print(f"training step, batch {BATCH}, {args.threads} threads: float32 NCHW {nchw:.3f} s, channels-last "
           f"{fp32:.3f} s ({nchw / fp32:.2f}x), bf16 autocast {amp:.3f} s ({fp32 / amp:.2f}x of channels-last); "
           f"float32 channels-last with four 3x3 head convs {own_heads:.3f} s, one shared {shared_head:.3f} s "
-          f"({own_heads / shared_head:.2f}x); at {coarse[0]}x{coarse[1]} float32 {best['fp32_coarse']:.3f} s "
-          f"({best['fp32_coarse'] / fp32:.2f} of the full size), bf16 {best['amp_coarse']:.3f} s "
-          f"({best['amp_coarse'] / amp:.2f})")
+          f"({own_heads / shared_head:.2f}x)")
     print(json.dumps(result))
 
 

@@ -96,12 +96,6 @@ class TrainConfig:
     weights: LossWeights = LossWeights()
 
 
-def coarse_size(size: tuple[int, int], scale: float, stride: int) -> tuple[int, int]:
-    """(w, h) of ``size`` times ``scale``, each side rounded to a multiple of ``stride`` (the coarse
-    epochs' size, TrainConfig.coarse_size; the small profile's 160 x 120 at 0.8: 128 x 96)."""
-    return tuple(int(round(s * scale / stride)) * stride for s in size)
-
-
 def _batch_tensors(data: DetectionSet, idx: np.ndarray, device: str) -> dict:
     import torch
 

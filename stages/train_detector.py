@@ -100,15 +100,16 @@ def check(p: Params) -> None:
         raise ConfigError(f"train_detector.coarse_epochs: {p.coarse_epochs} is not between 0 and epochs ({p.epochs})")
     if p.coarse_epochs and not 0.0 < p.coarse_scale <= 1.0:
         raise ConfigError(f"train_detector.coarse_scale: {p.coarse_scale} is not in (0, 1]")
-    if p.coarse_epochs and min(_coarse_size(p)) < p.out_stride:
+    if p.coarse_epochs and min(coarse_size(p)) < p.out_stride:
         raise ConfigError(f"train_detector.coarse_scale: {p.coarse_scale} leaves {p.input_width}x{p.input_height} "
                           f"no output cell (below out_stride {p.out_stride})")
 
 
-def _coarse_size(p: Params) -> tuple[int, int]:
-    from hoi_pipeline.detection_training import coarse_size
-
-    return coarse_size((p.input_width, p.input_height), p.coarse_scale, p.out_stride)
+def coarse_size(p: Params) -> tuple[int, int]:
+    """(w, h) of the coarse epochs' frames: the input size times coarse_scale, each side rounded
+    to a multiple of out_stride (the small profile's 160 x 120 at 0.8: 128 x 96)."""
+    return tuple(int(round(s * p.coarse_scale / p.out_stride)) * p.out_stride
+                 for s in (p.input_width, p.input_height))
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -180,7 +181,7 @@ def run(ctx, p: Params) -> dict:
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
         colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
         amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every, ema=p.ema,
-        coarse_epochs=p.coarse_epochs, coarse_size=_coarse_size(p),
+        coarse_epochs=p.coarse_epochs, coarse_size=coarse_size(p),
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)

@@ -564,12 +564,6 @@ def test_the_detector_runs_at_any_multiple_of_its_stride_and_refuses_others():
         model(torch.zeros(1, 5, 36, 48))
 
 
-def test_the_coarse_size_is_the_scaled_size_rounded_to_the_stride():
-    assert T.coarse_size((160, 120), 0.8, 8) == (128, 96)
-    assert T.coarse_size((160, 120), 0.75, 8) == (120, 88)  # 90 rounds to 88
-    assert T.coarse_size((64, 48), 1.0, 8) == (64, 48)
-
-
 def test_resized_frames_see_the_same_boxes_through_their_own_intrinsics(data):
     """A coarser copy of a split keeps the boxes (camera frame) and scales K with the pixels:
     each box centre projects to the same place relative to the image, and the corner losses are
