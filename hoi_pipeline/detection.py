@@ -419,11 +419,10 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
     """The training loss of a batch.
 
     Args:
-        out: the Detector's output maps; their grid is the input's size / stride, so the batch
-            may be at another size than the model's input_size (K_net at that size).
+        out: the Detector's output maps.
         batch: K_net (B, 3, 3); {who}_centre (B, 3), {who}_dims (B, 3), {who}_R (B, 3, 3) for
             who in WHO; category (B,) long.
-        model: the Detector (its priors and stride).
+        model: the Detector (its priors, stride and grid).
         radius: the regression and category terms are trained on the (2 radius + 1)^2 cells
             around the GT cell (:func:`neighbour_cells`).
 
@@ -441,8 +440,7 @@ def detection_loss(out: dict, batch: dict, model, weights: LossWeights = LossWei
 
     from hoi_pipeline.geometry.camera import backproject
 
-    stride = model.out_stride
-    grid = (out["heatmap"].shape[3], out["heatmap"].shape[2])  # (w, h): the input's size / stride
+    stride, grid = model.out_stride, model.grid_size
     K = batch["K_net"]
     b = K.shape[0]
     table = torch.as_tensor(symmetry_permutation_table(), device=K.device)

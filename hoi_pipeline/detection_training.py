@@ -6,7 +6,7 @@
   (:func:`zoom_batch`, so the 3D boxes stay), colour jitter and optional cutout
   (:func:`random_erase`).
 - :func:`train`: AdamW, warm-up + cosine, the losses of hoi_pipeline.detection, optionally an
-  exponential moving average of the weights and a coarser input size for the first epochs; the state with the best validation score
+  exponential moving average of the weights; the state with the best validation score
   (:func:`hoi_pipeline.detection.val_score`) is kept, and the loop can save its state after every
   epoch and resume from it exactly.
 
@@ -57,11 +57,6 @@ class DetectionSet:
         imgs, K_net = resize_images(images, K, size)
         return cls(imgs, K_net, {k: np.asarray(v, np.float64) for k, v in boxes.items()}, np.asarray(category).astype(np.int64))
 
-    def resized(self, size: tuple[int, int]) -> "DetectionSet":
-        """The same frames at another network size (w, h), K_net with them (boxes stay)."""
-        images, K_net = resize_images(self.images, self.K_net, size)
-        return DetectionSet(images, K_net, self.boxes, self.category)
-
     def gt(self) -> dict:
         return {**self.boxes, "category": self.category}
 
@@ -91,8 +86,6 @@ class TrainConfig:
     radius: int = 1
     ema: float = 0.0  # decay of the weights' moving average that is validated and kept (0 = off)
     ema_ramp: int = 2000  # steps over which the decay ramps up from 0 (early weights fade fast; 0 = none)
-    coarse_epochs: int = 0  # the first epochs train on the frames resized to coarse_size (progressive resizing)
-    coarse_size: tuple[int, int] | None = None  # (w, h), multiples of the model's out_stride
     weights: LossWeights = LossWeights()
 
 
@@ -281,10 +274,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     (w_ema <- d_t w_ema + (1 - d_t) w after every step, d_t = :func:`_ema_decay`; BatchNorm
     statistics averaged alike), and it, not the live model, is validated and kept.
 
-    With ``cfg.coarse_epochs`` = e > 0 the first e epochs train on the frames resized to
-    ``cfg.coarse_size`` (K_net with them: the same cameras, fewer pixels), the rest at the full size;
-    validation always runs at the model's input size.
-
     Returns:
         (best state dict on the CPU, history {"epochs": [...], "best_epoch", "best_val",
         "seconds", "steps"}).
@@ -299,9 +288,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     if channels_last:
         model.to(memory_format=torch.channels_last)
     n = len(train_set)
-    # progressive resizing: the first epochs at a coarser size cost about its share of the pixels
-    # (bench/train_detector.py); the last ones, at the full size, adapt to it
-    coarse_set = train_set.resized(cfg.coarse_size) if cfg.coarse_epochs > 0 else None
     steps_per_epoch = max(1, math.ceil(n / cfg.batch_size))
     total_steps = cfg.epochs * steps_per_epoch
     warmup = max(1, int(cfg.warmup_frac * total_steps))
@@ -331,7 +317,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     t0 = time.perf_counter()
     for epoch in range(start, cfg.epochs):
         model.train()
-        epoch_set = coarse_set if epoch < cfg.coarse_epochs else train_set
         order = torch.randperm(n, generator=generator).numpy()
         sums: dict[str, float] = {}
         te = time.perf_counter()
@@ -339,7 +324,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             idx = order[s:s + cfg.batch_size]
             if len(idx) < 2:  # BatchNorm needs two samples
                 continue
-            batch = _batch_tensors(epoch_set, idx, device)
+            batch = _batch_tensors(train_set, idx, device)
             if cfg.flip:
                 batch = flip_batch(batch, (torch.rand(len(idx), generator=generator) < 0.5).to(device))
             batch = _random_zoom(batch, cfg.zoom, generator)

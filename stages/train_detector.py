@@ -64,11 +64,6 @@ class Params:
     ema: float = param(0.0, omit_default=True, help="decay of an exponential moving average of the weights "
                        "(ramped up over the first 2,000 steps), validated and kept instead of the live "
                        "weights; 0 = off")
-    coarse_epochs: int = param(0, omit_default=True, help="the first epochs train on the frames resized by "
-                               "coarse_scale (progressive resizing: fewer pixels per step; the rest at the "
-                               "input size); 0 = off")
-    coarse_scale: float = param(0.8, omit_default=True, help="size of the coarse epochs' frames relative to "
-                                "the input size (each side rounded to a multiple of out_stride)")
     w_heatmap: float = 1.0
     w_category: float = 1.0
     w_center: float = param(10.0, help="disentangled corner loss, projected-centre group (per metre)")
@@ -96,20 +91,6 @@ def check(p: Params) -> None:
         raise ConfigError(f"train_detector.ema: {p.ema} is not a decay in [0, 1)")
     if p.epochs < 1 or p.batch_size < 2:
         raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
-    if not 0 <= p.coarse_epochs <= p.epochs:
-        raise ConfigError(f"train_detector.coarse_epochs: {p.coarse_epochs} is not between 0 and epochs ({p.epochs})")
-    if p.coarse_epochs and not 0.0 < p.coarse_scale <= 1.0:
-        raise ConfigError(f"train_detector.coarse_scale: {p.coarse_scale} is not in (0, 1]")
-    if p.coarse_epochs and min(coarse_size(p)) < p.out_stride:
-        raise ConfigError(f"train_detector.coarse_scale: {p.coarse_scale} leaves {p.input_width}x{p.input_height} "
-                          f"no output cell (below out_stride {p.out_stride})")
-
-
-def coarse_size(p: Params) -> tuple[int, int]:
-    """(w, h) of the coarse epochs' frames: the input size times coarse_scale, each side rounded
-    to a multiple of out_stride (the small profile's 160 x 120 at 0.8: 128 x 96)."""
-    return tuple(int(round(s * p.coarse_scale / p.out_stride)) * p.out_stride
-                 for s in (p.input_width, p.input_height))
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
@@ -181,15 +162,13 @@ def run(ctx, p: Params) -> dict:
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
         colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
         amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every, ema=p.ema,
-        coarse_epochs=p.coarse_epochs, coarse_size=coarse_size(p),
         weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)
     if p.amp and not cfg.amp:
         ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
     ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
-            f"{'bf16 autocast' if cfg.amp else 'float32'}"
-            + (f", the first {cfg.coarse_epochs} epochs at {cfg.coarse_size[0]}x{cfg.coarse_size[1]}" if cfg.coarse_epochs else ""))
+            f"{'bf16 autocast' if cfg.amp else 'float32'}")
     state, history = detection_training.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
                                      state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     checkpoints.save_checkpoint(

@@ -67,12 +67,12 @@ def perfect_output(model, batch) -> dict:
     with torch.no_grad():
         out = {k: v.clone() for k, v in model(x).items()}
     b = x.shape[0]
-    gh, gw = out["heatmap"].shape[2:]  # the batch's own grid (it may be coarser than the model's)
+    gw, gh = model.grid_size
     cat = batch["category"]
     ys, xs = torch.meshgrid(torch.arange(gh), torch.arange(gw), indexing="ij")
     for who in D.WHO:
         t = D.box_targets(batch[f"{who}_centre"], batch[f"{who}_dims"], batch[f"{who}_R"], batch["K_net"],
-                          (gw, gh), model.out_stride)
+                          model.grid_size, model.out_stride)
         md = model.human_mean_dims.expand(b, 3) if who == "human" else model.object_mean_dims[cat]
         raw = D.encode_regression(t, md, model.log_depth_mean)
         c = t["cell"].float() + t["offset"]  # centre in continuous cells
@@ -550,63 +550,6 @@ def test_the_moving_average_decay_ramps_up_from_zero():
     assert T._ema_decay(cfg, 100) == pytest.approx(0.999 * (1 - math.exp(-1)))
     assert T._ema_decay(cfg, 10_000) == pytest.approx(0.999)
     assert T._ema_decay(dataclasses.replace(cfg, ema_ramp=0), 0) == 0.999
-
-
-def test_the_detector_runs_at_any_multiple_of_its_stride_and_refuses_others():
-    data = toy_set(2, seed=5)
-    model = toy_model(data).eval()
-    coarse = data.resized((48, 32))
-    x = D.network_input(torch.from_numpy(coarse.images), torch.from_numpy(coarse.K_net).float())
-    with torch.no_grad():
-        out = model(x)
-    assert out["heatmap"].shape == (2, 2, 32 // model.out_stride, 48 // model.out_stride)
-    with pytest.raises(ValueError, match="multiples of 8"):
-        model(torch.zeros(1, 5, 36, 48))
-
-
-def test_resized_frames_see_the_same_boxes_through_their_own_intrinsics(data):
-    """A coarser copy of a split keeps the boxes (camera frame) and scales K with the pixels:
-    each box centre projects to the same place relative to the image, and the corner losses are
-    still zero at the ground truth on the coarser grid."""
-    coarse = data.resized((48, 32))
-    assert coarse.images.shape == (len(data), 32, 48, 3) and coarse.boxes is data.boxes
-    full_uv = np.einsum("nij,nj->ni", data.K_net, data.boxes["object_center"])
-    coarse_uv = np.einsum("nij,nj->ni", coarse.K_net, data.boxes["object_center"])
-    full_uv, coarse_uv = full_uv[:, :2] / full_uv[:, 2:], coarse_uv[:, :2] / coarse_uv[:, 2:]
-    np.testing.assert_allclose((coarse_uv + 0.5) / [48, 32], (full_uv + 0.5) / [W, H], atol=1e-9)
-    model = toy_model(data)
-    batch = T._batch_tensors(coarse, np.arange(len(coarse)), "cpu")
-    _, parts = D.detection_loss(perfect_output(model, batch), batch, model)
-    for name, value in parts.items():
-        if not name.endswith("heatmap"):
-            assert value < 1e-4, (name, value)
-
-
-def test_coarse_first_epochs_train_at_the_coarse_size_then_at_the_full_one(tmp_path):
-    """cfg.coarse_epochs trains the first epochs on the resized frames (a different run from the
-    full-size one; each phase lowers the loss), validates at the model's size, and resumes across
-    the switch to the same bytes."""
-    torch.set_num_threads(1)
-    train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
-    base = T.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
-    cfg = dataclasses.replace(base, coarse_epochs=5, coarse_size=(48, 32))
-
-    def run(c, **kw):
-        return T.train(toy_model(train_set), train_set, val_set, c, torch.Generator().manual_seed(0), **kw)
-
-    straight, hist = run(cfg, log=lambda m: None)
-    full, full_hist = run(base, log=lambda m: None)
-    losses = [e["loss"] for e in hist["epochs"]]
-    # each phase learns (the heatmap term's scale changes with the grid, so not across the switch)
-    assert losses[4] < 0.8 * losses[0] and losses[-1] < 0.9 * losses[5], losses
-    assert losses != [e["loss"] for e in full_hist["epochs"]]
-    assert "val" in hist["epochs"][3] and hist["epochs"][3]["val"]["object"]["iou_mean"] >= 0.0
-    path = tmp_path / "train_state.pt"
-    kill_at(lambda log: run(cfg, log=log, state_path=path), "epoch 4/", path)
-    resumed, resumed_hist = run(cfg, log=lambda m: None, state_path=path)
-    assert [e["loss"] for e in resumed_hist["epochs"]] == losses
-    for k in straight:
-        assert torch.equal(resumed[k], straight[k]), k
 
 
 def test_channels_last_forward_matches_the_default_layout():

@@ -142,10 +142,7 @@ class Detector(nn.Module):
     """Human and object 3D boxes from an image and its intrinsics (shapes: module docstring).
 
     Args:
-        input_size: (W, H) network input in pixels, multiples of ``out_stride``: the size that
-            images are resized to for prediction. ``forward`` takes any multiple of ``out_stride``
-            (the network is convolutional but for the global context vector), which lets training
-            run its first epochs at a coarser size (detection_training.TrainConfig.coarse_epochs).
+        input_size: (W, H) network input in pixels, multiples of ``out_stride``.
         stem: channels of the stem.
         stem_stride: 2 or 4, the stem's stride (4 for high input resolutions).
         widths: channels of the four stages (strides 4, 8, 16, 32).
@@ -220,9 +217,8 @@ class Detector(nn.Module):
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """x (B, 5, H, W) -> {'heatmap', 'human', 'object', 'category'} maps (module docstring)."""
-        if x.dim() != 4 or x.shape[1] != IN_CHANNELS or x.shape[2] % self.out_stride or x.shape[3] % self.out_stride:
-            raise ValueError(f"detector input must be (B, {IN_CHANNELS}, H, W) with H and W multiples of "
-                             f"{self.out_stride} (predictions run at {self.input_size[1]} x {self.input_size[0]}), "
+        if x.shape[1] != IN_CHANNELS or (x.shape[3], x.shape[2]) != self.input_size:
+            raise ValueError(f"detector input must be (B, {IN_CHANNELS}, {self.input_size[1]}, {self.input_size[0]}), "
                              f"got {tuple(x.shape)}")
         feats = self.backbone(x)[self._first:]
         top = self.lateral[0](feats[0])

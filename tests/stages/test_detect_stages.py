@@ -234,13 +234,10 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
 @pytest.mark.parametrize("setting, message", [
     ("train_detector.erase=1.5", r"train_detector.erase: 1.5 is not a probability"),
     ("train_detector.ema=1.0", r"train_detector.ema: 1.0 is not a decay in \[0, 1\)"),
-    ("train_detector.coarse_epochs=99", r"train_detector.coarse_epochs: 99 is not between 0 and epochs"),
-    ("train_detector.coarse_epochs=1 train_detector.coarse_scale=1.5", r"coarse_scale: 1.5 is not in \(0, 1\]"),
-    ("train_detector.coarse_epochs=1 train_detector.coarse_scale=0.01", r"coarse_scale: 0.01 leaves .* no output cell"),
 ])
 def test_an_augmentation_or_average_out_of_range_is_refused_before_training(tiny, setting, message):
     with pytest.raises(PipelineError, match=message):
-        tiny.run("train_detector", sets=setting.split())
+        tiny.run("train_detector", sets=[setting])
 
 
 @pytest.mark.parametrize("native", [False, True])
