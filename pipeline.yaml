@@ -189,8 +189,9 @@ profiles:
   # 3.0 m from the capture centre; the dataset stage's cameras=rig), with the detector trained 55
   # epochs instead of 33. The floor then tells the scene's scale: object box IoU 0.503 against the
   # small profile's 0.350 (issue #5's 0.5 target), in 62-74 min of training on an AVX-512 BF16 CPU
-  # (docs/detection.md, thirty-first and thirty-second sessions). Its cameras depart from the
-  # dataset's orbit viewpoints (elevation 0-35 degrees, 2-4.5 m), so it is not the default.
+  # (docs/detection.md, thirty-first and thirty-second sessions). One camera height and pitch is a
+  # narrow part of the viewpoints the dataset stage was specified with (elevations 0-35 degrees,
+  # 2-4.5 m: the orbit cameras), so it is not the default.
   rig:
     extends: small
     dataset: {cameras: rig}

@@ -112,3 +112,21 @@ def test_yaml_merge_keys_still_work_and_an_unhashable_key_is_named(toy):
     toy.yaml.write_text(text + "  odd: {? [1, 2] : 3}\n")
     with pytest.raises(ConfigError, match="is not valid YAML at line .*: a key must be a name, not list"):
         load_pipeline(toy.yaml)
+
+
+def test_every_shipped_profile_resolves_and_the_rig_is_the_small_profile_on_the_rig():
+    """Each profile of the real pipeline.yaml gives valid params for every stage; the rig
+    profile differs from small in exactly the params of the runs docs/detection.md measured
+    with --set (so its artifacts are theirs)."""
+    from dataclasses import asdict
+
+    from tests.conftest import REPO
+
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    resolved = {name: resolve_params(pipe, profile=name) for name in pipe.profiles}
+    assert {"tiny", "demo", "small", "rig", "paper"} <= set(resolved)
+    small, rig = resolved["small"], resolved["rig"]
+    changed = {(stage, key): value for stage in small for key, value in asdict(rig[stage]).items()
+               if asdict(small[stage])[key] != value}
+    assert changed == {("dataset", "cameras"): "rig", ("detector_frames", "cameras"): "rig",
+                       ("placement_frames", "cameras"): "rig", ("train_detector", "epochs"): 55}
