@@ -186,18 +186,19 @@ profiles:
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
   # The small profile seen from a fixed camera rig, as BEHAVE's Kinects stand (each camera 1.5 m high,
-  # 3.0 m from the capture centre; the dataset stage's cameras=rig), with the detector trained 55
-  # epochs instead of 33. The floor then tells the scene's scale: object box IoU 0.503 against the
-  # small profile's 0.350 (issue #5's 0.5 target), in 62-74 min of training on an AVX-512 BF16 CPU
-  # (docs/detection.md, thirty-first and thirty-second sessions). One camera height and pitch is a
-  # narrow part of the viewpoints the dataset stage was specified with (elevations 0-35 degrees,
-  # 2-4.5 m: the orbit cameras), so it is not the default.
+  # 3.0 m from the capture centre; the dataset stage's cameras=rig), the detector trained 44 epochs
+  # without the zoom augmentation: with one camera in every frame the zoom only hides what the floor
+  # tells of the scale. Object box IoU 0.533 against the small profile's 0.350, human 0.779, object
+  # centre 5.6 cm, in 54 min of training on an AVX-512 BF16 CPU: issue #5's targets (docs/detection.md,
+  # thirty-third session). One camera height and pitch is a narrow part of the viewpoints the dataset
+  # stage was specified with (elevations 0-35 degrees, 2-4.5 m: the orbit cameras), and a detector
+  # trained so reads boxes for that rig, so it is not the default.
   rig:
     extends: small
     dataset: {cameras: rig}
     detector_frames: {cameras: rig}
     placement_frames: {cameras: rig}
-    train_detector: {epochs: 55}
+    train_detector: {epochs: 44, zoom: 0.0}
   # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes. The project's
   # additions to the method (the decoder's category embedding, cell head, token noise and box
   # corners; the PVQ-VAE's loss and optimiser) stay as in the small profile (docs/ARCHITECTURE.md,

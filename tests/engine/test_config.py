@@ -129,4 +129,5 @@ def test_every_shipped_profile_resolves_and_the_rig_is_the_small_profile_on_the_
     changed = {(stage, key): value for stage in small for key, value in asdict(rig[stage]).items()
                if asdict(small[stage])[key] != value}
     assert changed == {("dataset", "cameras"): "rig", ("detector_frames", "cameras"): "rig",
-                       ("placement_frames", "cameras"): "rig", ("train_detector", "epochs"): 55}
+                       ("placement_frames", "cameras"): "rig", ("train_detector", "epochs"): 44,
+                       ("train_detector", "zoom"): 0.0}
