@@ -135,7 +135,7 @@ profiles:
   # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
   # K alone: predicted boxes, and the body cropped around detect's human box.
   demo:
-    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3}
+    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
     train_category: {weights: models/train_category.pt}
@@ -146,24 +146,29 @@ profiles:
     train_placement: {weights: models/train_placement.pt}
     decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
-  # Trains everything from scratch on a 2-core CPU.
+  # Trains everything from scratch on a 2-core CPU. The frames are seen from a fixed camera rig, as
+  # BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at 0.8 m,
+  # full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints (elevation
+  # 0-35 degrees, 2-4.5 m), whose fixed height and pitch let the detector read the scale from the
+  # floor (object box IoU 0.533 against 0.350 with the orbit cameras; docs/detection.md). The
+  # `orbit` profile below is this one seen from the orbit cameras.
   small:
-    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34}  # 34 + 8 + 8 per category: 1,000 shapes
+    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34, cameras: rig}  # 34 + 8 + 8 per category: 1,000 shapes
     sdf: {resolution: 32}
     train_pvqvae: {steps: 3000}
     train_decoder: {steps: 3000, batch_size: 16}
     # 20,000 more frames of other shapes and people (50-66 min to generate on AVX2-only hosts, the
     # rig's 19 min on an AVX-512 one), for the detector, the category head and the body regressor:
     # more data, not more steps (docs/detection.md, docs/human.md)
-    detector_frames: {n_train: 20000, shapes_per_category: 136}
+    detector_frames: {n_train: 20000, shapes_per_category: 136, cameras: rig}
     # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate)
-    placement_frames: {n_train: 5000, shapes_per_category: 34}
-    # 33 epochs of 782 steps: 25,806 steps. 2 free threads, bf16 autocast (amp) on a CPU with AMX:
-    # 0.11-0.14 s/step measured (with 5,000 frames), so about 55 min; with AVX-512 BF16 the 33 epochs
-    # took 39.8 min (thirtieth session, rig cameras: the step costs the same); without bf16 units amp trains
-    # float32 (channels-last): 0.228 s/step, 98.7 min measured on an AVX2-only CPU (other AVX2-only
-    # hosts ran the step at 0.35-0.36 s); zoom against over-fitting (docs/detection.md)
-    train_detector: {epochs: 33, extra_frames: true, eval_every: 1, zoom: 0.2, amp: true, threads: 2}
+    placement_frames: {n_train: 5000, shapes_per_category: 34, cameras: rig}
+    # 44 epochs of 782 steps: 34,408 steps. 2 free threads, bf16 autocast (amp) on a CPU with AVX-512
+    # BF16 or AMX: 0.075-0.094 s/step, 53.6 min measured on a slow spell of such a host (thirty-third
+    # session); without bf16 units amp trains float32 (channels-last), about 2.4x slower (0.228 s/step
+    # on an AVX2-only CPU). No zoom augmentation: with one camera in every frame random focal lengths
+    # only hide the scale the fixed camera gives (the orbit profile keeps it; docs/detection.md)
+    train_detector: {epochs: 44, extra_frames: true, eval_every: 1, zoom: 0.0, amp: true, threads: 2}
     # the category read again from a full-resolution crop of detect's object box and fused with the
     # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 24 epochs, and
     # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.860 there;
@@ -185,20 +190,17 @@ profiles:
     # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
-  # The small profile seen from a fixed camera rig, as BEHAVE's Kinects stand (each camera 1.5 m high,
-  # 3.0 m from the capture centre; the dataset stage's cameras=rig), the detector trained 44 epochs
-  # without the zoom augmentation: with one camera in every frame the zoom only hides what the floor
-  # tells of the scale. Object box IoU 0.533 against the small profile's 0.350, human 0.779, object
-  # centre 5.6 cm, in 54 min of training on an AVX-512 BF16 CPU: issue #5's targets (docs/detection.md,
-  # thirty-third session). One camera height and pitch is a narrow part of the viewpoints the dataset
-  # stage was specified with (elevations 0-35 degrees, 2-4.5 m: the orbit cameras), and a detector
-  # trained so reads boxes for that rig, so it is not the default.
-  rig:
+  # The small profile seen from the orbit cameras (the dataset stage's default: full azimuth, elevation
+  # 0-35 degrees, 2-4.5 m), the detector trained 33 epochs with the zoom augmentation against
+  # over-fitting: the small profile until the thirty-fourth session. Varied viewpoints hide the
+  # scale: object box IoU 0.350, human 0.612, object centre 12.4 cm (docs/detection.md). Its
+  # trained weights are not shipped.
+  orbit:
     extends: small
-    dataset: {cameras: rig}
-    detector_frames: {cameras: rig}
-    placement_frames: {cameras: rig}
-    train_detector: {epochs: 44, zoom: 0.0}
+    dataset: {cameras: orbit}
+    detector_frames: {cameras: orbit}
+    placement_frames: {cameras: orbit}
+    train_detector: {epochs: 33, zoom: 0.2}
   # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes. The project's
   # additions to the method (the decoder's category embedding, cell head, token noise and box
   # corners; the PVQ-VAE's loss and optimiser) stay as in the small profile (docs/ARCHITECTURE.md,

@@ -114,20 +114,22 @@ def test_yaml_merge_keys_still_work_and_an_unhashable_key_is_named(toy):
         load_pipeline(toy.yaml)
 
 
-def test_every_shipped_profile_resolves_and_the_rig_is_the_small_profile_on_the_rig():
-    """Each profile of the real pipeline.yaml gives valid params for every stage; the rig
-    profile differs from small in exactly the params of the runs docs/detection.md measured
-    with --set (so its artifacts are theirs)."""
+def test_every_shipped_profile_resolves_and_orbit_is_the_small_profile_on_the_orbit_cameras():
+    """Each profile of the real pipeline.yaml gives valid params for every stage; the orbit
+    profile differs from small in exactly the params of the orbit runs docs/detection.md measured
+    (so its artifacts are theirs); the demo sees its frames from the cameras of the small profile,
+    whose weights it runs."""
     from dataclasses import asdict
 
     from tests.conftest import REPO
 
     pipe = load_pipeline(REPO / "pipeline.yaml")
     resolved = {name: resolve_params(pipe, profile=name) for name in pipe.profiles}
-    assert {"tiny", "demo", "small", "rig", "paper"} <= set(resolved)
-    small, rig = resolved["small"], resolved["rig"]
-    changed = {(stage, key): value for stage in small for key, value in asdict(rig[stage]).items()
+    assert {"tiny", "demo", "small", "orbit", "paper"} <= set(resolved)
+    small, orbit = resolved["small"], resolved["orbit"]
+    changed = {(stage, key): value for stage in small for key, value in asdict(orbit[stage]).items()
                if asdict(small[stage])[key] != value}
-    assert changed == {("dataset", "cameras"): "rig", ("detector_frames", "cameras"): "rig",
-                       ("placement_frames", "cameras"): "rig", ("train_detector", "epochs"): 44,
-                       ("train_detector", "zoom"): 0.0}
+    assert changed == {("dataset", "cameras"): "orbit", ("detector_frames", "cameras"): "orbit",
+                       ("placement_frames", "cameras"): "orbit", ("train_detector", "epochs"): 33,
+                       ("train_detector", "zoom"): 0.2}
+    assert resolved["demo"]["dataset"].cameras == small["dataset"].cameras == "rig"
