@@ -161,22 +161,24 @@ profiles:
     # rig's 19 min on an AVX-512 one), for the detector, the category head and the body regressor:
     # more data, not more steps (docs/detection.md, docs/human.md)
     detector_frames: {n_train: 20000, shapes_per_category: 136, cameras: rig}
-    # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate)
+    # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate on AVX2-only
+    # hosts; the rig's 469 s on an AVX-512 one)
     placement_frames: {n_train: 5000, shapes_per_category: 34, cameras: rig}
     # 44 epochs of 782 steps: 34,408 steps. 2 free threads, bf16 autocast (amp) on a CPU with AVX-512
-    # BF16 or AMX: 0.075-0.094 s/step, 53.6 min measured on a slow spell of such a host (thirty-third
-    # session); without bf16 units amp trains float32 (channels-last), about 2.4x slower (0.228 s/step
+    # BF16 or AMX: 0.081-0.102 s/step over whole runs, 53.6 min measured for these 44 epochs on a slow
+    # spell of such a host (thirty-third session); without bf16 units amp trains float32 (channels-last), about 2.4x slower (0.228 s/step
     # on an AVX2-only CPU). No zoom augmentation: with one camera in every frame random focal lengths
     # only hide the scale the fixed camera gives (the orbit profile keeps it; docs/detection.md)
     train_detector: {epochs: 44, extra_frames: true, eval_every: 1, zoom: 0.0, amp: true, threads: 2}
     # the category read again from a full-resolution crop of detect's object box and fused with the
     # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 24 epochs, and
-    # the weight 0.7 chosen on the val split (category accuracy 0.682 -> 0.860 there;
+    # the weight 0.7 chosen on the val split of the orbit cameras (category accuracy 0.682 -> 0.860 there;
     # bench/category.py, docs/detection.md)
     train_category: {extra_frames: true, epochs: 24, threads: 2}
     detect: {category_fusion: 0.7}
     # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
-    # AVX2-only host, the same with 5,000 frames and with 25,000 (docs/human.md)
+    # AVX2-only host, the same with 5,000 frames and with 25,000; 0.087-0.098 s/step, 33.4 min, on the
+    # rig's frames on an AVX-512 host (docs/human.md)
     train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
     # the body's heading fused with detect's human box (val: median error 5.2 against 8.5 degrees,
     # weakly correlated), each weighted by how far its flip test's two headings disagree; the
@@ -187,7 +189,8 @@ profiles:
     # boxes: the object follows half the gap between the body and detect's human box) chosen on the
     # val split too (docs/reconstruction.md); with predicted boxes the learned placement then moves the
     # anchored centre to where the object sits relative to the body (train_placement, trained on the
-    # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm)
+    # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm on the
+    # orbit cameras, 9.87 -> 6.10 cm on the rig)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
   # The small profile seen from the orbit cameras (the dataset stage's default: full azimuth, elevation
