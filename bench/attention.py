@@ -1,6 +1,6 @@
 """Benchmark: causal self-attention forward + backward on the CPU, written out (softmax of masked
 scores, with and without dropout on the probabilities) against torch's fused
-scaled_dot_product_attention as models/transformer.py uses it, in one run.
+scaled_dot_product_attention as reconstruction/transformer.py uses it, in one run.
 
 Sizes of the small profile's transformer step: batch 16, 4 heads, 512 cells (k = 8), head dim 32.
 Also checks that the fused output equals the written-out one (no dropout). Prints one JSON line.

@@ -10,7 +10,7 @@ in the full-resolution images, and reports the category accuracy of the detector
 alone, of the head on crops of the GT boxes (what a perfect box would let it read), and of the
 fusion for each weight of ``--weights``, overall and per category, with the seconds the head takes;
 and for each weight the object boxes' mean 3D IoU and median dims error with detect's dims taken
-anew under the fused distribution (detection.expected_dims of ``object/dims_per_class``).
+anew under the fused distribution (boxes3d.expected_dims of ``object/dims_per_class``).
 
 Run: python bench/category.py --profile small [--split val] [--weights 0,0.25,0.5,0.7,1]
      [--set train_detector.weights=models/train_detector.pt ...]
@@ -34,8 +34,9 @@ def main() -> None:
 
     import zarr
 
-    from hoi_pipeline import checkpoints, detection
-    from hoi_pipeline.category_refinement import fuse
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection import boxes3d
+    from hoi_pipeline.detection.category_refinement import fuse
     from hoi_pipeline.data.categories import CATEGORY_NAMES
     from stages.detect import crop_head_log_probs
 
@@ -63,18 +64,18 @@ def main() -> None:
         return round(float((np.asarray(scores).argmax(1) == truth).mean()), 4)
 
     fused = {f"{w:g}": fuse(detector, on_detect, w) for w in weights}
-    pred = {f"{who}_{k}": np.asarray(det[f"{who}/{k}"][:n]) for who in detection.WHO for k in ("center", "dims", "R")}
-    gt = {f"{who}_{k}": np.asarray(g[f"{who}_box_{k}"][:n]) for who in detection.WHO for k in ("center", "dims", "R")}
+    pred = {f"{who}_{k}": np.asarray(det[f"{who}/{k}"][:n]) for who in boxes3d.WHO for k in ("center", "dims", "R")}
+    gt = {f"{who}_{k}": np.asarray(g[f"{who}_box_{k}"][:n]) for who in boxes3d.WHO for k in ("center", "dims", "R")}
     gt["category"] = truth
     per_class = np.asarray(det["object/dims_per_class"][:n], np.float64)
 
     def box_metrics(scores, dims):
-        got = detection.evaluate({**pred, "object_dims": dims, "category": scores.argmax(1)}, gt)[0]["object"]
+        got = boxes3d.evaluate({**pred, "object_dims": dims, "category": scores.argmax(1)}, gt)[0]["object"]
         return {"iou_mean": round(got["iou_mean"], 4), "dims_err_pct_median": round(got["dims_err_pct_median"], 2)}
 
     def sized_by(scores):
         """detect's object boxes sized by a fused distribution, as detect sizes them."""
-        return box_metrics(scores, detection.expected_dims(per_class, scores).astype(np.float32))
+        return box_metrics(scores, boxes3d.expected_dims(per_class, scores).astype(np.float32))
 
     per_category = {}
     for c in np.unique(truth):

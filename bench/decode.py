@@ -1,6 +1,6 @@
 """Benchmark: KV-cache decoding against full re-forward decoding, same model and inputs, one run.
 
-A CPU-sized code transformer (hoi_pipeline.models.transformer.SMALL_TRANSFORMER: d_model 128,
+A CPU-sized code transformer (hoi_pipeline.reconstruction.transformer.SMALL_TRANSFORMER: d_model 128,
 4 heads, 2 layers, 256 codes) over k = 8 (512 cells), a batch of 8 objects, random weights and
 random per-cell conditions (speed and equality do not depend on training). Both loops decode
 greedily with the same generation order; it reports seconds each, the speed ratio (aim >= 10x)
@@ -22,9 +22,9 @@ import time
 
 import torch
 
-from hoi_pipeline import conditioning as C
-from hoi_pipeline.decoding import decode, sample_orders
-from hoi_pipeline.models.transformer import SMALL_TRANSFORMER, CodeTransformer, TransformerConfig
+from hoi_pipeline.reconstruction import conditioning as C
+from hoi_pipeline.reconstruction.decoding import decode, sample_orders
+from hoi_pipeline.reconstruction.transformer import SMALL_TRANSFORMER, CodeTransformer, TransformerConfig
 
 
 def bench_cache(cells: int, objects: int, order_kind: str, seed: int = 0) -> dict:

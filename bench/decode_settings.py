@@ -44,8 +44,10 @@ def main() -> None:
     import torch
     import zarr
 
-    from hoi_pipeline import checkpoints, scoring, shape_prior
-    from hoi_pipeline.detection import resize_images
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.evaluation import behave_protocol
+    from hoi_pipeline.shape_prior import sdf_prior
+    from hoi_pipeline.detection.boxes3d import resize_images
     from stages.decode import boxes_and_joints, decode_batch
     from stages.mesh import mesh_one
     from stages.score import GTSurface
@@ -79,8 +81,8 @@ def main() -> None:
         v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
         Ro, to = np.asarray(g["object_R"][i], np.float64), np.asarray(g["object_t"][i], np.float64)
         gts.append(GTSurface(v @ Ro.T + to, np.asarray(shapes["faces"][foff[si]:foff[si + 1]], np.int64),
-                             [0, i], args.samples_per_mesh, scoring.FSCORE_THRESHOLD_M))
-    box = [gts[i].distance(scoring.box_mesh(cond["centre"][i], cond["dims"][i], cond["R"][i]))["chamfer_cm"]
+                             [0, i], args.samples_per_mesh, behave_protocol.FSCORE_THRESHOLD_M))
+    box = [gts[i].distance(behave_protocol.box_mesh(cond["centre"][i], cond["dims"][i], cond["R"][i]))["chamfer_cm"]
            for i in range(n)]
     print(f"{n} {args.split} frames, GT boxes; box baseline {np.mean(box):.2f} cm")
 
@@ -104,8 +106,8 @@ def main() -> None:
                 mesh = None
                 ranking = range(int(samples))  # most likely first
                 if select == "consensus":
-                    grids = shape_prior.clip_to_box(out["sdf"][j].astype(np.float32), item["dims"][j], padding, tau)
-                    ranking = shape_prior.consensus_ranking(grids, 0.0, fill_weight)
+                    grids = sdf_prior.clip_to_box(out["sdf"][j].astype(np.float32), item["dims"][j], padding, tau)
+                    ranking = sdf_prior.consensus_ranking(grids, 0.0, fill_weight)
                 for s in ranking:  # the first sample with a surface, as mesh selects
                     m = mesh_one({"sdf": out["sdf"][j, s], "centre": item["centre"][j], "dims": item["dims"][j],
                                   "R": item["R"][j], "label": f"frame {i}"}, padding, 0.0, True, tau)

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hoi_pipeline import detection
+from hoi_pipeline.detection import boxes3d
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics
-from hoi_pipeline.models.detector import Detector
+from hoi_pipeline.detection.network import Detector
 
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 32
@@ -68,9 +68,9 @@ def main() -> None:
 
     def once() -> tuple[float, float]:
         t0 = time.perf_counter()
-        small, K_net = detection.resize_images(images, K, model.input_size)
+        small, K_net = boxes3d.resize_images(images, K, model.input_size)
         t1 = time.perf_counter()
-        detection.predict(model, small, K_net, batch_size=BATCH, flip_test=flip_test)
+        boxes3d.predict(model, small, K_net, batch_size=BATCH, flip_test=flip_test)
         return time.perf_counter() - t0, time.perf_counter() - t1
 
     def timed(threads: int) -> list[tuple[float, float]]:

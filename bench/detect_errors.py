@@ -36,8 +36,8 @@ import numpy as np
 
 from _profile import artifact_folders, first_n, profile_parser
 
-from hoi_pipeline.body.anny_body import MAIN_BONES
-from hoi_pipeline.detection import WHO
+from hoi_pipeline.human.anny_body import MAIN_BONES
+from hoi_pipeline.detection.boxes3d import WHO
 
 # Pairs of joints (MAIN_BONES heads) joined by one rigid bone chain: the spine to the head, the
 # legs, the arms. The forearm twist bone lowerarm02 lies on the rigid forearm, so elbow-wrist is

@@ -36,7 +36,7 @@ _GROUPS: dict = {}
 
 
 def _budget(i: int) -> dict | None:
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
     from hoi_pipeline.geometry.boxes import box_in_axis_order
     from hoi_pipeline.geometry.procrustes import apply_similarity
     from stages.score import GTSurface, _frame_items
@@ -48,7 +48,7 @@ def _budget(i: int) -> dict | None:
     if item["pred"] is None:
         return None
     g = data[split]
-    sim = scoring.body_alignment(item["pred_body"], item["gt_body"])
+    sim = behave_protocol.body_alignment(item["pred_body"], item["gt_body"])
     c, d, R = item["box"]
     vertices, faces = item["pred"]
     unit = (vertices - c) @ R / d

@@ -45,7 +45,7 @@ def main() -> None:
     weights = [float(w) for w in args.weights.split(",") if w]
     sigma_sets = [tuple(float(x) for x in part.split(",")) for part in args.sigmas.split(";") if part]
 
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.human import fitting
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from hoi_pipeline.geometry.rotation import geodesic_angle
     from stages.decode import anchor_to_body

@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hoi_pipeline.body import fitting
-from hoi_pipeline.body.anny_body import get_body
+from hoi_pipeline.human import fitting
+from hoi_pipeline.human.anny_body import get_body
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics
-from hoi_pipeline.models.human_regressor import HumanRegressor
+from hoi_pipeline.human.regressor import HumanRegressor
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -3,7 +3,7 @@
 Brings the profile's dataset, train_human and detect up to date through the Runner (``--profile
 small`` reuses what `hoi run --profile small` made; the default, demo, installs the shipped
 weights), then regresses the bodies as the human stage does (perspective crop, flip test,
-alignment into the camera; hoi_pipeline/body/fitting.py) and scores them with the human stage's
+alignment into the camera; hoi_pipeline/human/fitting.py) and scores them with the human stage's
 metric (Chamfer after similarity Procrustes, PA-MPJPE), for:
 
 - crops: around the GT human box's projection (the stage's default) and around detect's human box
@@ -36,9 +36,9 @@ def main() -> None:
     import zarr
 
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.body import fitting
-    from hoi_pipeline.body.anny_body import get_body
-    from hoi_pipeline.models.human_regressor import HumanRegressor
+    from hoi_pipeline.human import fitting
+    from hoi_pipeline.human.anny_body import get_body
+    from hoi_pipeline.human.regressor import HumanRegressor
     from stages.human import make_crops
 
     torch.set_num_threads(1)

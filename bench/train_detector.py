@@ -4,11 +4,11 @@ The model is built from a checkpoint's config (architecture and priors; the ship
 detector by default) with fresh weights. The frames are random images at the checkpoint's input
 size (160 x 120 for the small profile) with BEHAVE k1 intrinsics and plausible boxes (a person 3 m in front of
 the camera, an object beside them): a training step's cost does not depend on what the pixels
-show. Each setting runs `detection_training.train` for one epoch of ``--steps`` batches of 32 (flip, zoom,
+show. Each setting runs `detector_training.train` for one epoch of ``--steps`` batches of 32 (flip, zoom,
 colour jitter, forward, the losses, backward, AdamW: the real loop), after a warm-up round; best
 of ``--repeats`` rounds, the settings interleaved within each round, so that other load on a shared
 machine, or a slow spell of a virtual one, counts as little as possible and alike for all. Float32
-trains channels-last on the CPU (detection_training.TrainConfig.channels_last); the NCHW run is the
+trains channels-last on the CPU (detector_training.TrainConfig.channels_last); the NCHW run is the
 baseline that shows what the layout buys. amp is
 fast only on CPUs with bf16 units (AMX / AVX-512 BF16: the `cpu_bf16` field) and on GPUs;
 the stage trains in float32 elsewhere (checkpoints.native_bf16), and this bench forces bf16 to show why.
@@ -27,16 +27,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hoi_pipeline import checkpoints, detection_training
+from hoi_pipeline import checkpoints
+from hoi_pipeline.detection import detector_training
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics
-from hoi_pipeline.models.detector import Detector
+from hoi_pipeline.detection.network import Detector
 
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 32
 SMALL_TRAIN_FRAMES = 5000  # the small profile's training split, for the per-epoch estimate
 
 
-def random_frames(n: int, size: tuple[int, int], seed: int = 0) -> detection_training.DetectionSet:
+def random_frames(n: int, size: tuple[int, int], seed: int = 0) -> detector_training.DetectionSet:
     rng = np.random.default_rng(seed)
     upright = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     human = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(0.0, 0.3, n), rng.uniform(2.5, 3.5, n)], 1)
@@ -46,7 +47,7 @@ def random_frames(n: int, size: tuple[int, int], seed: int = 0) -> detection_tra
              "object_R": np.repeat(upright[None], n, 0)}
     images = rng.integers(0, 256, (n, size[1], size[0], 3), dtype=np.uint8)
     K = np.repeat(behave_k1_intrinsics(*size)[None], n, 0)
-    return detection_training.DetectionSet(images, K, boxes, rng.integers(0, 20, n))
+    return detector_training.DetectionSet(images, K, boxes, rng.integers(0, 20, n))
 
 
 def main() -> None:
@@ -70,12 +71,12 @@ def main() -> None:
     best = {name: float("inf") for name in settings}
     for r in range(args.repeats + 1):  # round 0 is the warm-up
         for name, (amp, channels_last, config) in settings.items():  # interleaved: a slow spell hits all
-            cfg = detection_training.TrainConfig(epochs=1, zoom=0.2, amp=amp, channels_last=channels_last)
+            cfg = detector_training.TrainConfig(epochs=1, zoom=0.2, amp=amp, channels_last=channels_last)
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(0)
                 model = Detector(**config)
             t0 = time.perf_counter()
-            detection_training.train(model, frames, None, cfg, torch.Generator().manual_seed(r), log=lambda m: None)
+            detector_training.train(model, frames, None, cfg, torch.Generator().manual_seed(r), log=lambda m: None)
             if r:
                 best[name] = min(best[name], (time.perf_counter() - t0) / args.steps)
 

@@ -304,7 +304,7 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     import numpy as np
     import zarr
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.data.categories import CATEGORY_NAMES
     from hoi_pipeline.data.schema import SPLITS
     from hoi_pipeline.geometry.boxes import box_corners
@@ -320,14 +320,14 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
         raise ConfigError(f"--sample {sample}: split '{split}' has {n} frames")
     image = np.asarray(g["image"][sample])
     K = np.asarray(g["K"][sample], np.float64)
-    pic = viz.overlay_mask(image, np.asarray(g["human_mask"][sample]), viz.BLUE, 0.35)
-    pic = viz.overlay_mask(pic, np.asarray(g["object_mask"][sample]), viz.RED, 0.35)
+    pic = drawing.overlay_mask(image, np.asarray(g["human_mask"][sample]), drawing.BLUE, 0.35)
+    pic = drawing.overlay_mask(pic, np.asarray(g["object_mask"][sample]), drawing.RED, 0.35)
     boxes = []
-    for who, colour in (("human", viz.BLUE), ("object", viz.RED)):
+    for who, colour in (("human", drawing.BLUE), ("object", drawing.RED)):
         corners = box_corners(*(np.asarray(g[f"{who}_box_{k}"][sample], np.float64) for k in ("center", "dims", "R")))
-        pic = viz.draw_box(pic, corners, K, colour)
+        pic = drawing.draw_box(pic, corners, K, colour)
         boxes.append((corners, colour))
-    points = [(np.asarray(g["human_vertices"][sample], np.float64)[::20], viz.BLUE)]
+    points = [(np.asarray(g["human_vertices"][sample], np.float64)[::20], drawing.BLUE)]
     title = f"{CATEGORY_NAMES[int(g['category'][sample])]}  vis {float(g['visibility'][sample]):.2f}"
-    top = viz.top_view(boxes, points, size=image.shape[0])
-    viz.save_png(png, viz.side_by_side([viz.label(pic, title), top]))
+    top = drawing.top_view(boxes, points, size=image.shape[0])
+    drawing.save_png(png, drawing.side_by_side([drawing.label(pic, title), top]))

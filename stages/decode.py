@@ -16,18 +16,18 @@ Per frame of ``split``: the object box and the body joints the transformer is co
   ``placement=learned`` train_placement's MLPs then move the anchored centre (anchored with the
   shift they were trained on) by an offset they read from detect's boxes and the body's joints in
   the body's frame, scale detect's box dims and turn its rotation as they read from the same
-  (hoi_pipeline/placement.py; a model trained with dims_members=0 or rotation_members=0 keeps
+  (hoi_pipeline/placement/placement_mlp.py; a model trained with dims_members=0 or rotation_members=0 keeps
   detect's dims or rotation);
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
-(hoi_pipeline/conditioning.py), then decoding (hoi_pipeline/decoding.py): one token per step
+(hoi_pipeline/reconstruction/conditioning.py), then decoding (hoi_pipeline/reconstruction/decoding.py): one token per step
 with a KV cache, all objects x samples of a batch together, greedy or top-k sampling
 (``samples=S`` hypotheses per object; for a random generation order each sample draws its own
 order; ``cell_weight`` > 0 mixes in the cell head's condition-only distribution per step;
-``empty_bias`` > 0 lowers the logit of the empty cell's code, shape_prior.empty_code). The S
+``empty_bias`` > 0 lowers the logit of the empty cell's code, sdf_prior.empty_code). The S
 hypotheses are sorted by their log-probability under the model, most likely first. The codes go
 through the PVQ-VAE decoder to an SDF grid in the box's normalised frame
-(shape_prior.codes_to_sdf), which `mesh` places in the camera frame through the same box.
+(sdf_prior.codes_to_sdf), which `mesh` places in the camera frame through the same box.
 
 box_mode is a parameter of this stage only: mesh and score read it from this artifact, so
 ``--set decode.box_mode=predicted`` changes the keys of decode, mesh and score and both modes
@@ -133,13 +133,14 @@ def _models(digest: str, tf_ckpt: dict, pv_ckpt: dict, device: str, threads: int
     if digest not in _MODELS:
         import torch
 
-        from hoi_pipeline import shape_prior, training_decoder
+        from hoi_pipeline.shape_prior import sdf_prior
+        from hoi_pipeline.reconstruction import decoder_training
 
         if threads > 0:
             torch.set_num_threads(threads)
         _MODELS.clear()
-        pvqvae = shape_prior.load_model(pv_ckpt, device)
-        _MODELS[digest] = (training_decoder.load_model(tf_ckpt, device), pvqvae, shape_prior.empty_code(pvqvae, device))
+        pvqvae = sdf_prior.load_model(pv_ckpt, device)
+        _MODELS[digest] = (decoder_training.load_model(tf_ckpt, device), pvqvae, sdf_prior.empty_code(pvqvae, device))
     return _MODELS[digest]
 
 
@@ -153,7 +154,10 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     import numpy as np
     import torch
 
-    from hoi_pipeline import checkpoints, decoding, shape_prior, training_decoder
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.reconstruction import decoding
+    from hoi_pipeline.shape_prior import sdf_prior
+    from hoi_pipeline.reconstruction import decoder_training
 
     device = checkpoints.pick_device(settings["device"])
     model, pvqvae, empty = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
@@ -163,7 +167,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     with torch.no_grad():
         images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
         f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
-        cond = training_decoder.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
+        cond = decoder_training.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
                                           f(item["dims"]), f(item["joints"]), item["category"])
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         bias = None
@@ -179,7 +183,7 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     orders = np.take_along_axis(out.order.cpu().numpy(), rank[..., None], 1)
     log_prob = np.take_along_axis(log_prob, rank, 1)
     grids = codes.reshape(B * S, k, k, k)
-    sdf = shape_prior.codes_to_sdf(pvqvae, grids, settings["resolution"] or None, device=device, batch=8)
+    sdf = sdf_prior.codes_to_sdf(pvqvae, grids, settings["resolution"] or None, device=device, batch=8)
     res = sdf.shape[-1]
     return {"codes": codes.reshape(B, S, k, k, k).astype(np.int16), "log_prob": log_prob.astype(np.float64),
             "order": orders.astype(np.int16), "sdf": sdf.reshape(B, S, res, res, res).astype(np.float16)}
@@ -282,7 +286,7 @@ def learned_placement(ckpt: dict, detect, human) -> dict:
     model does not have)}."""
     import numpy as np
 
-    from hoi_pipeline import placement
+    from hoi_pipeline.placement import placement_mlp
     from stages.train_placement import placement_inputs
 
     cfg = ckpt["config"]
@@ -291,11 +295,11 @@ def learned_placement(ckpt: dict, detect, human) -> dict:
         raise MissingInputError(f"decode: the placement model reads {cfg['joints']} joints and {cfg['categories']} "
                                 f"categories, human and detect give {got[0]} and {got[1]}")
     d = placement_inputs(detect, human, cfg["anchor_shift"])
-    out = dict(zip(("offset", "log_dims", "turn"), np.split(placement.predict(placement.load_model(ckpt), d["X"]), 3, 1)))
-    local = placement.to_frame(d["centre"], d["origin"], d["F"]) + out["offset"]
-    return {"centre": placement.from_frame(local, d["origin"], d["F"]), "anchor_scale": d["anchor_scale"],
+    out = dict(zip(("offset", "log_dims", "turn"), np.split(placement_mlp.predict(placement_mlp.load_model(ckpt), d["X"]), 3, 1)))
+    local = placement_mlp.to_frame(d["centre"], d["origin"], d["F"]) + out["offset"]
+    return {"centre": placement_mlp.from_frame(local, d["origin"], d["F"]), "anchor_scale": d["anchor_scale"],
             "dims": np.asarray(detect["object/dims"][:], np.float64) * np.exp(out["log_dims"]),
-            "R": placement.turn_boxes(detect["object/R"][:], out["turn"], d["F"]), **out}
+            "R": placement_mlp.turn_boxes(detect["object/R"][:], out["turn"], d["F"]), **out}
 
 
 def params_unused(p: Params) -> tuple[str, ...]:
@@ -327,7 +331,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.detection import resize_images
+    from hoi_pipeline.detection.boxes3d import resize_images
 
     check(p)
     tf_path = ctx.input_dir("train_decoder") / "model.pt"
@@ -377,13 +381,13 @@ def run(ctx, p: Params) -> dict:
         out.attrs.update({"anchor": "human", "placement": "learned",
                           "anchor_shift": placement_ckpt["config"]["anchor_shift"]})
         ctx.array("box/placement_offset", (n, 3), "float32",
-                  attrs={"units": "m", "frame": "body (hoi_pipeline/placement.py)",
+                  attrs={"units": "m", "frame": "body (hoi_pipeline/placement/placement_mlp.py)",
                          "doc": "the learned placement's move of the anchored centre"})[:] = cond_in["placement_offset"]
         ctx.array("box/placement_log_dims", (n, 3), "float32",
                   attrs={"units": "1", "frame": "box", "doc": "the learned placement's log factors on detect's "
                          "box dims"})[:] = cond_in["placement_log_dims"]
         ctx.array("box/placement_turn", (n, 3), "float32",
-                  attrs={"units": "rad", "frame": "body (hoi_pipeline/placement.py)", "doc": "the learned "
+                  attrs={"units": "rad", "frame": "body (hoi_pipeline/placement/placement_mlp.py)", "doc": "the learned "
                          "placement's axis-angle turn of detect's box"})[:] = cond_in["placement_turn"]
     elif p.box_mode == "predicted" and p.anchor == "human" and p.anchor_shift > 0:
         out.attrs["anchor_shift"] = p.anchor_shift
@@ -457,7 +461,8 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     import numpy as np
     import zarr
 
-    from hoi_pipeline import shape_prior, viz
+    from hoi_pipeline.shape_prior import sdf_prior
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.geometry.boxes import box_corners
     from hoi_pipeline.geometry.meshing import NoSurfaceError
     from stages.encode import code_grid_image, render_mesh
@@ -473,17 +478,17 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     image = np.asarray(ds["image"][sample])
     K = np.asarray(ds["K"][sample], np.float64)
     box = [np.asarray(g[f"box/{f}"][sample], np.float64) for f in ("center", "dims", "R")]
-    pic = viz.label(viz.draw_box(image, box_corners(*box), K, viz.BLUE, 2), f"{g.attrs['box_mode']} box")
+    pic = drawing.label(drawing.draw_box(image, box_corners(*box), K, drawing.BLUE, 2), f"{g.attrs['box_mode']} box")
     side = 192
-    panels = [viz.side_by_side([pic], height=side), code_grid_image(np.asarray(g["codes"][sample, 0]),
+    panels = [drawing.side_by_side([pic], height=side), code_grid_image(np.asarray(g["codes"][sample, 0]),
                                                                     int(g.attrs["n_codes"]))]
     radius = float(np.linalg.norm(box[1])) / 2 * 1.1
     for s in range(S):
         try:
-            v, f = shape_prior.grid_to_mesh(np.asarray(g["sdf"][sample, s], np.float32), box[1],
+            v, f = sdf_prior.grid_to_mesh(np.asarray(g["sdf"][sample, s], np.float32), box[1],
                                             float(g.attrs["padding"]))
             img = render_mesh(v, f, (0.25, 0.4, 0.9), radius, size=side)
         except NoSurfaceError:
             img = np.full((side, side, 3), 255, np.uint8)
-        panels.append(viz.label(img, f"sample {s}: log p {float(g['log_prob'][sample, s]):.0f}"))
-    viz.save_png(Path(png), viz.side_by_side(panels, height=side))
+        panels.append(drawing.label(img, f"sample {s}: log p {float(g['log_prob'][sample, s]):.0f}"))
+    drawing.save_png(Path(png), drawing.side_by_side(panels, height=side))

@@ -3,10 +3,10 @@
 Runs the trained Detector (train_detector's model.pt) on the images of ``split`` (synthetic or
 BEHAVE-read: any image size, the detector resizes and reads the intrinsics), with ``flip_test``
 (the default) also on their mirror images, the two predictions merged
-(detection.average_with_mirror). With ``category_fusion`` > 0 it then reads the object's category
+(boxes3d.average_with_mirror). With ``category_fusion`` > 0 it then reads the object's category
 again from a full-resolution crop of each object box with train_category's head, fuses the
-two distributions (hoi_pipeline/category_refinement.py), and takes the object box's dims anew
-as their expectation under the fused distribution (detection.expected_dims of the detector's
+two distributions (hoi_pipeline/detection/category_refinement.py), and takes the object box's dims anew
+as their expectation under the fused distribution (boxes3d.expected_dims of the detector's
 per-category dims; the centre and rotation stay the detector's). Last it scores the boxes
 against that split's GT boxes.
 
@@ -60,12 +60,13 @@ class Params:
 
 def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, flip_test: bool, item) -> dict:
     """One batch of network-size images (uint8 (B, h, w, 3), K_net (B, 3, 3)) -> predictions."""
-    from hoi_pipeline import checkpoints, detection
-    from hoi_pipeline.models.detector import Detector
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection import boxes3d
+    from hoi_pipeline.detection.network import Detector
 
     images, K_net = item
     model = checkpoints.worker_module(digest, ckpt, Detector, device, threads)
-    return detection.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device),
+    return boxes3d.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device),
                              flip_test=flip_test)
 
 
@@ -80,8 +81,8 @@ def crop_head_log_probs(ckpt: dict, group, centre, dims, R, chunk: int = 256):
     import numpy as np
 
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.models.category_head import CategoryHead, log_probs
-    from hoi_pipeline.object_crops import crop_images, crop_squares
+    from hoi_pipeline.detection.category_head import CategoryHead, log_probs
+    from hoi_pipeline.detection.object_crops import crop_images, crop_squares
 
     model = checkpoints.build(ckpt, CategoryHead).eval()
     n = len(centre)
@@ -110,7 +111,8 @@ def run(ctx, p: Params) -> dict:
 
     import numpy as np
 
-    from hoi_pipeline import checkpoints, detection
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection import boxes3d
 
     check(p)
     ckpt_path = ctx.input_dir("train_detector") / "model.pt"
@@ -126,22 +128,22 @@ def run(ctx, p: Params) -> dict:
     items = []
     for s in range(0, n, p.batch_size):
         e = min(n, s + p.batch_size)
-        items.append(detection.resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size))
+        items.append(boxes3d.resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size))
 
     arrays = {}
 
     def arr(name, shape, dtype, **attrs):
         arrays[name] = ctx.array(name, (n,) + shape, dtype, chunks=(max(1, min(n, 1024)),) + shape, attrs=attrs)
 
-    for who in detection.WHO:
+    for who in boxes3d.WHO:
         arr(f"{who}/center", (3,), "float32", units="m", frame="camera", doc=f"{who} box centre")
         arr(f"{who}/dims", (3,), "float32", units="m", frame="box", doc=f"{who} box side lengths")
         arr(f"{who}/R", (3, 3), "float32", units="1", frame="box->camera", doc=f"{who} box rotation")
         arr(f"{who}/score", (), "float32", units="1", frame="-", doc="heatmap probability around the peak")
-    arr("object/dims_per_class", (detection.N_CATEGORIES, 3), "float32", units="m", frame="box",
+    arr("object/dims_per_class", (boxes3d.N_CATEGORIES, 3), "float32", units="m", frame="box",
         doc="object box side lengths as each category")
     arr("category", (), "int16", units="1", frame="-", doc="predicted object category id")
-    arr("category_scores", (detection.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
+    arr("category_scores", (boxes3d.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
     if p.flip_test:
         arr("human/flip_spread_deg", (), "float32", units="deg", frame="-",
             doc="angle between the human headings of the image and of its mirror image")
@@ -150,7 +152,7 @@ def run(ctx, p: Params) -> dict:
         for k, res in enumerate(results):
             s = (start + k) * p.batch_size
             e = s + len(res["category"])
-            for who in detection.WHO:
+            for who in boxes3d.WHO:
                 for f in ("center", "dims", "R", "score"):
                     arrays[f"{who}/{f}"][s:e] = res[f"{who}_{f}"]
             arrays["object/dims_per_class"][s:e] = res["object_dims_per_class"]
@@ -164,13 +166,13 @@ def run(ctx, p: Params) -> dict:
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"detect {p.split}")
     seconds = time.perf_counter() - t0
 
-    pred = {f"{who}_{f}": np.asarray(arrays[f"{who}/{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
+    pred = {f"{who}_{f}": np.asarray(arrays[f"{who}/{f}"][:]) for who in boxes3d.WHO for f in ("center", "dims", "R")}
     if p.category_fusion > 0:
-        from hoi_pipeline.category_refinement import fuse
+        from hoi_pipeline.detection.category_refinement import fuse
 
         head = checkpoints.load_checkpoint(ctx.input_dir("train_category") / "model.pt", "CategoryHead")
         own = np.asarray(arrays["category_scores"][:])
-        arr("category_scores_detector", (detection.N_CATEGORIES,), "float32", units="1", frame="-",
+        arr("category_scores_detector", (boxes3d.N_CATEGORIES,), "float32", units="1", frame="-",
             doc="the detector's softmax over categories, before the fusion with the crop head")
         arrays["category_scores_detector"][:] = own
         fused = fuse(own, crop_head_log_probs(head, g, pred["object_center"], pred["object_dims"], pred["object_R"]),
@@ -178,12 +180,12 @@ def run(ctx, p: Params) -> dict:
         arrays["category_scores"][:] = fused
         arrays["category"][:] = fused.argmax(1).astype(np.int16)
         # the crops above were cut around the detector's own dims; only the box's size follows the fusion
-        arrays["object/dims"][:] = detection.expected_dims(np.asarray(arrays["object/dims_per_class"][:], np.float64), fused)
+        arrays["object/dims"][:] = boxes3d.expected_dims(np.asarray(arrays["object/dims_per_class"][:], np.float64), fused)
         pred["object_dims"] = np.asarray(arrays["object/dims"][:])
     pred["category"] = np.asarray(arrays["category"][:])
-    gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in detection.WHO for f in ("center", "dims", "R")}
+    gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in boxes3d.WHO for f in ("center", "dims", "R")}
     gt["category"] = np.asarray(g["category"][:])
-    summary, per_frame = detection.evaluate(pred, gt)
+    summary, per_frame = boxes3d.evaluate(pred, gt)
     for name, values in per_frame.items():
         who, metric = name.split("_", 1)
         units = {"iou": "1", "center_err_cm": "cm", "rot_err_deg": "deg"}[metric]
@@ -213,7 +215,7 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     import numpy as np
     import zarr
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.data.categories import CATEGORY_NAMES
     from hoi_pipeline.geometry.boxes import box_corners
 
@@ -226,17 +228,17 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     image = np.asarray(g["image"][sample])
     K = np.asarray(g["K"][sample], np.float64)
     pic, boxes = image, []
-    gt_colour = {"human": viz.GREEN, "object": viz.YELLOW}
-    pred_colour = {"human": viz.BLUE, "object": viz.RED}
+    gt_colour = {"human": drawing.GREEN, "object": drawing.YELLOW}
+    pred_colour = {"human": drawing.BLUE, "object": drawing.RED}
     for who in ("human", "object"):
         gt = box_corners(*(np.asarray(g[f"{who}_box_{k}"][sample], np.float64) for k in ("center", "dims", "R")))
         pr = box_corners(*(np.asarray(out[f"{who}/{k}"][sample], np.float64) for k in ("center", "dims", "R")))
-        pic = viz.draw_box(pic, gt, K, gt_colour[who])
-        pic = viz.draw_box(pic, pr, K, pred_colour[who], thickness=2)
+        pic = drawing.draw_box(pic, gt, K, gt_colour[who])
+        pic = drawing.draw_box(pic, pr, K, pred_colour[who], thickness=2)
         boxes += [(gt, gt_colour[who]), (pr, pred_colour[who])]
     cat_p, cat_g = int(out["category"][sample]), int(g["category"][sample])
     title = f"{CATEGORY_NAMES[cat_p]}" + ("" if cat_p == cat_g else f" (GT {CATEGORY_NAMES[cat_g]})")
     if "object/iou" in out:
         title += f"  IoU obj {float(out['object/iou'][sample]):.2f} hum {float(out['human/iou'][sample]):.2f}"
-    top = viz.top_view(boxes, size=image.shape[0])
-    viz.save_png(png, viz.side_by_side([viz.label(pic, title), top]))
+    top = drawing.top_view(boxes, size=image.shape[0])
+    drawing.save_png(png, drawing.side_by_side([drawing.label(pic, title), top]))

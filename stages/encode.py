@@ -1,7 +1,7 @@
 """Stage `encode`: every shape's k^3 codebook indices, and how well they reconstruct it.
 
 Encodes each shape's SDF grid with the trained PVQ-VAE, decodes the codes again and measures
-the reconstruction (hoi_pipeline/shape_prior.py): IoU of the occupancies sdf <= 0 on the grid,
+the reconstruction (hoi_pipeline/shape_prior/sdf_prior.py): IoU of the occupancies sdf <= 0 on the grid,
 and the two-way Chamfer distance at real scale, in cm, between the marching-cubes mesh of the
 decoded grid (placed back with the shape's centre and scale) and the true mesh, each direction
 the mean exact distance of chamfer_samples area-uniform samples to the other surface.
@@ -51,7 +51,7 @@ def metrics_one(item: dict, samples: int, seed: int) -> dict:
     import numpy as np
 
     from hoi_pipeline.geometry.sdf import Normalisation
-    from hoi_pipeline.shape_prior import reconstruction_metrics
+    from hoi_pipeline.shape_prior.sdf_prior import reconstruction_metrics
 
     rng = np.random.default_rng([seed, item["index"]])
     norm = Normalisation(np.asarray(item["centre"], np.float64), float(item["scale"]))
@@ -64,10 +64,11 @@ def metrics_one(item: dict, samples: int, seed: int) -> dict:
 
 def load_pvqvae(folder: Path, device: str = "cpu"):
     """(model, checkpoint) of a train_pvqvae artifact folder."""
-    from hoi_pipeline import checkpoints, shape_prior
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.shape_prior import sdf_prior
 
     ckpt = checkpoints.load_checkpoint(Path(folder) / "pvqvae.pt", "PVQVAE")
-    return shape_prior.load_model(ckpt, device), ckpt
+    return sdf_prior.load_model(ckpt, device), ckpt
 
 
 
@@ -75,7 +76,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline import checkpoints, shape_prior
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.shape_prior import sdf_prior
 
     if p.threads:
         torch.set_num_threads(p.threads)
@@ -118,8 +120,8 @@ def run(ctx, p: Params) -> dict:
     for b0 in range(0, len(rows), BLOCK):
         block = rows[b0:b0 + BLOCK]
         gt = np.stack([np.asarray(sdf[i], np.float32) for i in block])
-        c = shape_prior.encode_sdf(model, gt, device, p.batch)
-        rec = shape_prior.codes_to_sdf(model, c, device=device, batch=p.batch)
+        c = sdf_prior.encode_sdf(model, gt, device, p.batch)
+        rec = sdf_prior.codes_to_sdf(model, c, device=device, batch=p.batch)
         codes.oindex[block] = c
         items = [{"index": int(i), "shape_id": str(ids[i]), "rec": rec[j].astype(np.float16), "gt": gt[j],
                   "vertices": verts[voff[i]:voff[i + 1]], "faces": faces[foff[i]:foff[i + 1]],
@@ -165,7 +167,7 @@ def _nanmean(a):
 def _stats(codes, iou, ch, ok, sel, n_codes: int) -> dict:
     import numpy as np
 
-    from hoi_pipeline.shape_prior import codebook_stats
+    from hoi_pipeline.shape_prior.sdf_prior import codebook_stats
 
     good = sel & ok
     st = codebook_stats(codes[good], n_codes) if good.any() else \
@@ -255,9 +257,9 @@ def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split
     import numpy as np
     import zarr
 
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
     from hoi_pipeline.engine.store import ArtifactStore
-    from hoi_pipeline.viz import save_png, side_by_side
+    from hoi_pipeline.viz.drawing import save_png, side_by_side
     from stages.sdf import shape_row
 
     folder = Path(folder)
@@ -279,9 +281,9 @@ def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split
     gf = np.asarray(s["mesh/faces"][foff[row]:foff[row + 1]])
     radius = float(np.linalg.norm(gv, axis=1).max()) * 1.05
     gt_img = _label(render_mesh(gv, gf, (0.55, 0.62, 0.75), radius), f"GT {s['shape_id'][row]}")
-    rec = shape_prior.codes_to_sdf(model, codes[None])[0]
+    rec = sdf_prior.codes_to_sdf(model, codes[None])[0]
     try:
-        rv, rf = shape_prior.grid_to_mesh(rec, [scale] * 3, padding)
+        rv, rf = sdf_prior.grid_to_mesh(rec, [scale] * 3, padding)
         rec_img = render_mesh(rv, rf, (0.85, 0.6, 0.4), radius)
     except ValueError:
         rec_img = np.full_like(gt_img, 255)

@@ -1,6 +1,6 @@
 """Stage `human`: regress the body in every image of one split and align it into the real camera.
 
-Per image (hoi_pipeline/body/fitting.py): the person crop (a perspective crop around the human
+Per image (hoi_pipeline/human/fitting.py): the person crop (a perspective crop around the human
 3D box's projection, or the person mask's bounding box, as the regressor was trained; with
 ``crop_source=detect`` around detect's human box, so the body comes from the image alone), the
 HumanRegressor (train_human's model.pt) -> Anny parameters in the crop camera and a weak-
@@ -90,9 +90,9 @@ class Params:
 def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align: dict, flip_test: bool, item) -> dict:
     """One batch: (crops uint8 (B, S, S, 3), list of B fitting.Crop) -> numpy results."""
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.body import fitting
-    from hoi_pipeline.body.anny_body import get_body
-    from hoi_pipeline.models.human_regressor import HumanRegressor
+    from hoi_pipeline.human import fitting
+    from hoi_pipeline.human.anny_body import get_body
+    from hoi_pipeline.human.regressor import HumanRegressor
 
     crops_u8, crops = item
     dev = checkpoints.pick_device(device)
@@ -115,7 +115,7 @@ def make_crops(g, start: int, end: int, source: str, size: int, margin: float, d
     split) instead of the dataset's, so nothing but the image and K is read from the dataset."""
     import numpy as np
 
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.human import fitting
 
     parts = ("center", "dims", "R")
     box = [] if source == "detect" else [f"human_box_{k}" for k in parts]
@@ -161,7 +161,7 @@ def _detect_boxes(ctx, split: str, n: int):
 
 def check(p: Params) -> None:
     """Param values a run would refuse, before any stage runs (Runner._check_params)."""
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.human import fitting
     from hoi_pipeline.data.schema import SPLITS
 
     if p.split not in SPLITS:
@@ -193,7 +193,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.body import fitting
+    from hoi_pipeline.human import fitting
 
     check(p)
     ckpt_path = ctx.input_dir("train_human") / "model.pt"
@@ -335,7 +335,7 @@ class _Scorer:
     def add(self, s: int, e: int, res: dict) -> None:
         import numpy as np
 
-        from hoi_pipeline.body import fitting
+        from hoi_pipeline.human import fitting
         from hoi_pipeline.geometry.rotation import geodesic_angle
 
         g = self.g
@@ -417,7 +417,7 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     import numpy as np
     import zarr
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.geometry.camera import project_points
 
     out = zarr.open_group(str(folder / "data.zarr"), mode="r")
@@ -433,15 +433,15 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < image.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < image.shape[0])
     mask = np.zeros(image.shape[:2], bool)
     mask[uv[inside, 1], uv[inside, 0]] = True
-    pic = viz.overlay_mask(image, mask, viz.BLUE, 0.6)
+    pic = drawing.overlay_mask(image, mask, drawing.BLUE, 0.6)
     for u, v in np.asarray(out["keypoints2d"][sample], np.float64):
         if np.isfinite(u) and np.isfinite(v):
-            cv2.circle(pic, (int(round(u)), int(round(v))), 2, viz.YELLOW, -1, cv2.LINE_AA)
-    bodies = [(V, viz.BLUE)]
+            cv2.circle(pic, (int(round(u)), int(round(v))), 2, drawing.YELLOW, -1, cv2.LINE_AA)
+    bodies = [(V, drawing.BLUE)]
     if "human_vertices" in g and g["human_vertices"].shape[1] > 0:
-        bodies.insert(0, (np.asarray(g["human_vertices"][sample], np.float64), viz.GREEN))
+        bodies.insert(0, (np.asarray(g["human_vertices"][sample], np.float64), drawing.GREEN))
     side = _side_view(bodies, size=image.shape[0])
     title = f"residual {float(out['residual_px'][sample]):.2f} px"
     if "metrics/pa_mpjpe_cm" in out:
         title += f"  PA-MPJPE {float(out['metrics/pa_mpjpe_cm'][sample]):.1f} cm"
-    viz.save_png(png, viz.side_by_side([viz.label(pic, title), viz.label(side, "side: pred blue, GT green")]))
+    drawing.save_png(png, drawing.side_by_side([drawing.label(pic, title), drawing.label(side, "side: pred blue, GT green")]))

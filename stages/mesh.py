@@ -2,7 +2,7 @@
 
 For each frame and sample of decode's artifact, the SDF grid (normalised units, the cube of
 side max(box dims) x padding around the box centre, axis-aligned in the box frame) is meshed at
-``level`` (shape_prior.grid_to_mesh: metres in the box frame) and placed with the box decode
+``level`` (sdf_prior.grid_to_mesh: metres in the box frame) and placed with the box decode
 used: ``v_cam = R @ v_box + centre``. With ``clip_to_box`` (default) each grid is first
 intersected with its box, max(sdf, box SDF): the object lies inside its box by definition, and
 in the cube of side max(dims) x padding a thin object's box leaves most of the cube outside,
@@ -10,7 +10,7 @@ where a decoded grid may still put matter. A sample whose grid never crosses the
 surface: it is recorded as failed (``ok`` False, the reason in ``error``), never a crash.
 ``selected`` names, per frame, the sample score scores (-1: none has a surface): with
 ``select=consensus`` (default) the sample with a surface that agrees most with the others
-(mean occupancy IoU of the clipped grids, shape_prior.consensus_ranking: the minimum-Bayes-risk
+(mean occupancy IoU of the clipped grids, sdf_prior.consensus_ranking: the minimum-Bayes-risk
 choice; ``fill_weight`` > 0 adds that weight x log(1 + occupied voxels), leaning to the fuller
 of agreeing samples), with ``select=likely`` the most likely one with a surface.
 
@@ -77,7 +77,7 @@ def check(p: Params) -> None:
 
 def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True, tau: float = 0.1) -> dict:
     """Marching cubes of one normalised grid placed through a box (runs on a worker); with
-    ``clip_to_box`` the grid is first intersected with the box (shape_prior.clip_to_box; ``tau``
+    ``clip_to_box`` the grid is first intersected with the box (sdf_prior.clip_to_box; ``tau``
     the grid's truncation).
 
     item: sdf (R, R, R) float, centre (3,), dims (3,), R (3, 3), label (str, for messages).
@@ -87,15 +87,15 @@ def mesh_one(item: dict, padding: float, level: float, clip_to_box: bool = True,
     """
     import numpy as np
 
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
     from hoi_pipeline.geometry.meshing import NoSurfaceError
 
     empty = {"vertices": np.zeros((0, 3), np.float32), "faces": np.zeros((0, 3), np.int32), "ok": False}
     sdf = np.asarray(item["sdf"], np.float32)
     if clip_to_box:
-        sdf = shape_prior.clip_to_box(sdf, item["dims"], padding, tau)
+        sdf = sdf_prior.clip_to_box(sdf, item["dims"], padding, tau)
     try:
-        v, f = shape_prior.grid_to_mesh(sdf, item["dims"], padding, level)
+        v, f = sdf_prior.grid_to_mesh(sdf, item["dims"], padding, level)
     except NoSurfaceError as e:
         return {**empty, "error": f"{item['label']}: no surface at level {level}: {e}"}
     if len(f) == 0:
@@ -151,7 +151,7 @@ def run(ctx, p: Params) -> dict:
 
     from hoi_pipeline.data.categories import CATEGORY_NAMES
 
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
 
     check(p)
     d = ctx.input("decode")
@@ -181,8 +181,8 @@ def run(ctx, p: Params) -> dict:
         if p.select == "consensus":
             grids = np.stack([items[i * S + s]["sdf"] for s in range(S)]).astype(np.float32)
             if p.clip_to_box:
-                grids = shape_prior.clip_to_box(grids, dims[i], padding, tau)
-            ranking = shape_prior.consensus_ranking(grids, p.level, p.fill_weight)
+                grids = sdf_prior.clip_to_box(grids, dims[i], padding, tau)
+            ranking = sdf_prior.consensus_ranking(grids, p.level, p.fill_weight)
         usable = [int(s) for s in ranking if ok[i, s]]
         selected[i] = usable[0] if usable else -1
 
@@ -333,7 +333,7 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     import numpy as np
     import zarr
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.data.render import OBJECT, Light, Material, SceneMesh, render
 
     folder = Path(folder)
@@ -358,4 +358,4 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     pic = image.copy()
     pic[hit] = (0.35 * image[hit] + 0.65 * r.image[hit]).astype(np.uint8)
     title = f"{g.attrs['box_mode']} box, sample {sel}" if sel >= 0 else "no surface"
-    viz.save_png(Path(png), viz.label(pic, title))
+    drawing.save_png(Path(png), drawing.label(pic, title))

@@ -1,11 +1,11 @@
 """Stage `score`: the BEHAVE evaluation protocol on the reconstructions, tables and figures.
 
-Per frame (hoi_pipeline/scoring.py; ../shared/REFERENCE.md B):
+Per frame (hoi_pipeline/evaluation/behave_protocol.py; ../shared/REFERENCE.md B):
 
 - alignment: one similarity Procrustes from the reconstructed body to the GT body (same Anny
   topology, vertex to vertex), applied to the reconstructed object. Against a BEHAVE-read
   dataset's SMPL bodies, which share no vertices with the Anny reconstruction, the similarity
-  comes from ICP between area-uniform samples of the two surfaces (scoring.ALIGNMENTS; the summary's
+  comes from ICP between area-uniform samples of the two surfaces (behave_protocol.ALIGNMENTS; the summary's
   ``body_alignment`` and the report name the one used). With box_mode=gt the
   "reconstructed" body decode used is the GT body, whose Procrustes onto itself is the
   identity: no alignment. With box_mode=predicted it is human's aligned body.
@@ -85,7 +85,7 @@ def _identity():
 
 
 class GTSurface:
-    """Distances of reconstructions to one GT mesh by the protocol of scoring.mesh_distance (same
+    """Distances of reconstructions to one GT mesh by the protocol of behave_protocol.mesh_distance (same
     numbers, bit for bit: tested), sharing the GT samples and their KD-tree between the methods
     of a frame instead of rebuilding them for every Chamfer and F-score.
 
@@ -121,7 +121,7 @@ class GTSurface:
 
 def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
     """Every number of one frame (runs on a worker; the item carries its meshes by value)."""
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
     from hoi_pipeline.geometry.sdf import MeshError
 
     stream = [seed, item["index"]]  # every mesh pair starts from it: one set of GT samples per frame
@@ -133,7 +133,7 @@ def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
     pred_body, gt_body = item["pred_body"], item["gt_body"]
     # the human stage's body against the GT body, after their Procrustes (or ICP)
     try:
-        t_h = scoring.body_alignment(pred_body, gt_body, item["pred_body_faces"], item["gt_body_faces"])
+        t_h = behave_protocol.body_alignment(pred_body, gt_body, item["pred_body_faces"], item["gt_body_faces"])
         d = GTSurface(gt_body, item["gt_body_faces"], stream, samples, threshold).distance(
             (pred_body, item["pred_body_faces"]), t_h)
         out["human_chamfer_cm"], out["human_fscore"] = d["chamfer_cm"], d["fscore"]
@@ -163,7 +163,7 @@ def score_one(item: dict, samples: int, threshold: float, seed: int) -> dict:
         out["object_oracle_chamfer_cm"] = best
     else:
         errors.append(f"object: {item['pred_error']}")
-    d = dist("box", scoring.box_mesh(*item["box"]))
+    d = dist("box", behave_protocol.box_mesh(*item["box"]))
     out["box_chamfer_cm"], out["box_fscore"] = d["chamfer_cm"], d["fscore"]
     if item["mean"] is not None:
         d = dist("category mean", item["mean"])
@@ -227,7 +227,7 @@ def summarise_all(rows: list[dict], S: int, threshold: float) -> dict:
     """The summary of a list of per-frame rows (the keys of the module docstring)."""
     import numpy as np
 
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
     fkey = f"fscore_{round(threshold * 100)}cm"
 
@@ -235,37 +235,37 @@ def summarise_all(rows: list[dict], S: int, threshold: float) -> dict:
         rs = [{"category": r["category"], "visibility": r["visibility"],
                "chamfer_cm": None if not np.isfinite(r[f"{prefix}_chamfer_cm"]) else r[f"{prefix}_chamfer_cm"]}
               for r in rows]
-        s = scoring.summarise(rs)
-        for name, cond in (("vis_ge_30_stats", lambda v: v >= scoring.VISIBILITY_SPLIT),
-                           ("vis_lt_30_stats", lambda v: v < scoring.VISIBILITY_SPLIT)):
-            s[name] = scoring.mean_std([r["chamfer_cm"] for r in rs
+        s = behave_protocol.summarise(rs)
+        for name, cond in (("vis_ge_30_stats", lambda v: v >= behave_protocol.VISIBILITY_SPLIT),
+                           ("vis_lt_30_stats", lambda v: v < behave_protocol.VISIBILITY_SPLIT)):
+            s[name] = behave_protocol.mean_std([r["chamfer_cm"] for r in rs
                                         if r["chamfer_cm"] is not None and cond(r["visibility"])])
-        f = scoring.mean_std([r[f"{prefix}_fscore"] for r in rows])
+        f = behave_protocol.mean_std([r[f"{prefix}_fscore"] for r in rows])
         return {"chamfer_cm": s, fkey: f["mean"]}
 
     obj = method("object")
     if S > 1:
-        obj["oracle_chamfer_cm"] = scoring.mean_std([r["object_oracle_chamfer_cm"] for r in rows])
+        obj["oracle_chamfer_cm"] = behave_protocol.mean_std([r["object_oracle_chamfer_cm"] for r in rows])
     return {"object": obj, "human": method("human"),
             "baselines": {"box": method("box"), "category_mean": method("category_mean")}}
 
 
 def report(summary: dict, threshold: float) -> str:
     """report.md: Table 1 and Table 2 layouts, F-scores, per-category table."""
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
     fkey = f"fscore_{round(threshold * 100)}cm"
     mode = summary["box_mode"]
     pretty = {"gt": "GT", "predicted": "Predicted"}[mode]
     methods = {"ours (shape prior)": summary["object"], "category mean shape": summary["baselines"]["category_mean"],
                "3D box": summary["baselines"]["box"]}
-    md = scoring.report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
+    md = behave_protocol.report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
                                  {k: v["chamfer_cm"] for k, v in methods.items()}, summary["human"]["chamfer_cm"])
     lines = ["", "## Table 1 layout", "", "| Methods | Object Chamfer ↓ (cm) | F-score @ "
              f"{threshold * 100:.0f} cm ↑ |", "|---|---|---|"]
     for name, s in methods.items():
         f = s.get(fkey)
-        lines.append(f"| {name} | {scoring.format_mean_std(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
+        lines.append(f"| {name} | {behave_protocol.format_mean_std(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
     lines += ["", "## Table 2 layout", "", "| B-Box Mode | Visibility | " + " | ".join(methods) + " |",
               "|---|---|" + "---|" * len(methods)]
     frames = summary.get("frames_by_visibility", {})
@@ -277,18 +277,18 @@ def report(summary: dict, threshold: float) -> str:
             stats = s["chamfer_cm"] if key is None else s["chamfer_cm"][key]
             # a method that failed on some of the bin's frames averages fewer: say over how many
             scored = f" (n = {stats['n']})" if n_bin is not None and 0 < stats["n"] < n_bin else ""
-            cells.append(scoring.format_mean_std(stats) + scored)
+            cells.append(behave_protocol.format_mean_std(stats) + scored)
         count = "" if n_bin is None else f" ({n_bin} frames)"
         lines.append(f"| {pretty} | {label}{count} | " + " | ".join(cells) + " |")
     other = "predicted" if mode == "gt" else "gt"
     lines += ["", f"The other box mode: `hoi run score --set decode.box_mode={other}` (cached beside this one)."]
     if "oracle_chamfer_cm" in summary["object"]:
         lines += ["", f"Best of {summary['samples']} samples (oracle): "
-                      f"{scoring.format_mean_std(summary['object']['oracle_chamfer_cm'])} cm."]
+                      f"{behave_protocol.format_mean_std(summary['object']['oracle_chamfer_cm'])} cm."]
     h = summary["human"]["chamfer_cm"]
-    alignment = scoring.ALIGNMENTS[summary.get("body_alignment", "vertex")]
+    alignment = behave_protocol.ALIGNMENTS[summary.get("body_alignment", "vertex")]
     lines += ["", "Human Chamfer (human's aligned body vs GT body, after the alignment): "
-                  f"{scoring.format_mean_std(h)} cm.",
+                  f"{behave_protocol.format_mean_std(h)} cm.",
               "", f"Body alignment: {alignment}."]
     if summary.get("failed_frames"):
         lines += ["", f"Failed frames: {summary['failed_frames']} (see results.json `errors`)."]
@@ -329,14 +329,14 @@ def run(ctx, p: Params) -> dict:
     gt_category = np.asarray(g["category"][:])
     rows = [{"frame": i, "category": CATEGORY_NAMES[int(gt_category[i])], "visibility": float(visibility[i]),
              **r} for i, r in enumerate(results)]
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
     summary = {"split": p.split, "box_mode": box_mode, "n": int(n), "samples": int(S),
-               "body_alignment": scoring.alignment_kind(human["vertices"][:1], g["human_vertices"][:1]),
+               "body_alignment": behave_protocol.alignment_kind(human["vertices"][:1], g["human_vertices"][:1]),
                **summarise_all(rows, S, p.fscore_threshold)}
     errors = [r["error"] for r in rows if r["error"]]
     summary["failed_frames"] = int(sum(not np.isfinite(r["object_chamfer_cm"]) for r in rows))
-    visible = visibility >= scoring.VISIBILITY_SPLIT
+    visible = visibility >= behave_protocol.VISIBILITY_SPLIT
     summary["frames_by_visibility"] = {"all": int(n), "vis_ge_30": int(visible.sum()), "vis_lt_30": int((~visible).sum())}
     summary["seconds"] = round(seconds, 3)
 
@@ -417,10 +417,10 @@ def figure(item: dict, image, K, size: int, path: Path, row: dict) -> None:
     """A Fig.-4-like picture of one frame (see the module docstring)."""
     import numpy as np
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
     from hoi_pipeline.data.render import OBJECT, Light, Material, SceneMesh, render
     from hoi_pipeline.geometry.procrustes import apply_similarity
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
     pic = image.copy()
     if item["pred"] is not None:
@@ -433,7 +433,7 @@ def figure(item: dict, image, K, size: int, path: Path, row: dict) -> None:
     pred = item["pred"]
     if pred is not None and item["box_mode"] != "gt":
         try:
-            transform = scoring.body_alignment(item["pred_body"], item["gt_body"], item["pred_body_faces"],
+            transform = behave_protocol.body_alignment(item["pred_body"], item["gt_body"], item["pred_body_faces"],
                                                item["gt_body_faces"])
             pred = (apply_similarity(pred[0], transform), pred[1])
         except ValueError:
@@ -441,11 +441,11 @@ def figure(item: dict, image, K, size: int, path: Path, row: dict) -> None:
     views = _views(pred, (item["gt_vertices"], item["gt_faces"]), size, item["up"])
     ch = row["object_chamfer_cm"]
     title = f"{row['category']} vis {row['visibility']:.2f} " + (f"CD {ch:.1f} cm" if np.isfinite(ch) else "failed")
-    left = viz.label(viz.side_by_side([pic], height=size), title)
+    left = drawing.label(drawing.side_by_side([pic], height=size), title)
     names = ("camera", "side", "top")
-    panels = [left] + [viz.label(v, f"{nm}: pred blue, GT red" if j == 0 else nm)
+    panels = [left] + [drawing.label(v, f"{nm}: pred blue, GT red" if j == 0 else nm)
                        for j, (v, nm) in enumerate(zip(views, names))]
-    viz.save_png(path, viz.side_by_side(panels, height=size))
+    drawing.save_png(path, drawing.side_by_side(panels, height=size))
 
 
 def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str | None = None) -> None:

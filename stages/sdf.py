@@ -1,7 +1,7 @@
 """Stage `sdf`: the truncated SDF grid of every shape of the corpus (dataset shapes + extra corpus).
 
 Each shape is normalised into the unit cube of its axis-aligned bounding box (centre = AABB
-centre, scale = largest AABB side; hoi_pipeline/shape_prior.py), and its signed distance is
+centre, scale = largest AABB side; hoi_pipeline/shape_prior/sdf_prior.py), and its signed distance is
 taken at the R^3 voxel centres of the cube of side ``padding`` around it: libigl's exact
 distance with fast-winding-number signs (right on open meshes too), negative inside, clamped to
 +-tau. A shape whose mesh is empty or degenerate gets ``ok = False``, the reason in ``error`` and
@@ -63,7 +63,7 @@ def compute_one(item: dict, resolution: int, padding: float, tau: float) -> dict
     import numpy as np
 
     from hoi_pipeline.geometry.sdf import MeshError
-    from hoi_pipeline.shape_prior import mesh_to_sdf_grid
+    from hoi_pipeline.shape_prior.sdf_prior import mesh_to_sdf_grid
 
     try:
         s = mesh_to_sdf_grid(item["vertices"], item["faces"], resolution, padding, tau)
@@ -227,21 +227,21 @@ def shape_row(splits, sample: int, split: str | None, stage: str) -> int:
 def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split: str | None = None) -> None:
     """The central x-y, x-z and y-z slices of shape ``sample``'s grid (a row of the shapes table,
     or with ``split`` the sample-th shape of that split), blue inside, red outside, the surface
-    in black (viz.sdf_slices)."""
+    in black (drawing.sdf_slices)."""
     import numpy as np
     import zarr
 
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
 
     g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
     row = shape_row(g["split"][:], sample, split, "sdf")
     if not bool(g["ok"][row]):
         raise PipelineError(f"sdf: sample {row} has no grid ({g['error'][row]})")
     tau = float(g["sdf"].attrs["tau"])
-    picture = viz.sdf_slices(np.asarray(g["sdf"][row], np.float32), tau)
+    picture = drawing.sdf_slices(np.asarray(g["sdf"][row], np.float32), tau)
     dims = np.asarray(g["box_dims"][row])
     surface = "" if bool(g["has_surface"][row]) else ", no surface (thinner than a voxel)"
     text = (f"{g['shape_id'][row]}: box {dims[0]:.2f} x {dims[1]:.2f} x {dims[2]:.2f} m, "
             f"{g['sdf'].shape[1]}^3, tau {tau:g}{surface}")
-    viz.save_png(Path(png_path), np.concatenate([viz.label(np.full((18, picture.shape[1], 3), 255, np.uint8), text),
+    drawing.save_png(Path(png_path), np.concatenate([drawing.label(np.full((18, picture.shape[1], 3), 255, np.uint8), text),
                                                  picture], axis=0))

@@ -1,5 +1,5 @@
 """Stage `train_category`: train the category head that reads each object again from a
-full-resolution crop of its box (hoi_pipeline/category_refinement.py, models/category_head.py).
+full-resolution crop of its box (hoi_pipeline/detection/category_refinement.py, detection/category_head.py).
 
 Reads the dataset's train split (images, K, GT object boxes, categories) and its val split (with
 ``extra_frames`` also the train split of ``detector_frames``: frames of other shapes and people
@@ -78,7 +78,7 @@ def load_crop_set(splits, chunk: int = 256):
     """
     import numpy as np
 
-    from hoi_pipeline.category_refinement import CropSet
+    from hoi_pipeline.detection.category_refinement import CropSet
 
     for name, group, split in splits:
         if split not in group or "image" not in group[split]:
@@ -105,13 +105,13 @@ def load_crop_set(splits, chunk: int = 256):
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.models.category_head import CategoryHead
+    from hoi_pipeline.detection.category_head import CategoryHead
 
     check(p)
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL, lambda cfg: CategoryHead(**cfg))
-        from hoi_pipeline.detection import N_CATEGORIES
+        from hoi_pipeline.detection.boxes3d import N_CATEGORIES
 
         if ckpt["config"].get("n_categories") != N_CATEGORIES:  # detect fuses its scores with the detector's
             raise MissingInputError(f"{p.weights}: CategoryHead for {ckpt['config'].get('n_categories')} categories; "
@@ -120,8 +120,8 @@ def run(ctx, p: Params) -> dict:
                 "val_accuracy": ckpt["history"].get("best_val"), "config": ckpt["config"]}
     import torch
 
-    from hoi_pipeline import category_refinement
-    from hoi_pipeline.detection import N_CATEGORIES
+    from hoi_pipeline.detection import category_refinement
+    from hoi_pipeline.detection.boxes3d import N_CATEGORIES
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
@@ -161,11 +161,12 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     crops of the GT boxes) per epoch."""
     from pathlib import Path
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     epochs = checkpoints.training_history(folder, CHECKPOINT)["epochs"]
     x = checkpoints.record_series(epochs, "epoch")
-    viz.save_charts(Path(png), [
+    drawing.save_charts(Path(png), [
         ("training loss", "epoch", [("loss", x, checkpoints.record_series(epochs, "loss"))]),
         ("val accuracy", "epoch", [("accuracy", x, checkpoints.record_series(epochs, "val_accuracy"))]),
     ])

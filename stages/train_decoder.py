@@ -3,10 +3,10 @@
 Teacher forcing on GROUND TRUTH: each training frame of the dataset gives its image (resized to
 the CNN's input size, K scaled with it), its GT object box, its GT body joints, and the PVQ-VAE
 codes of its shape (encode's ``codes`` row ``shape_index``). The transformer
-(hoi_pipeline/models/transformer.py) sees, per step, the previous token's embedding, the
+(hoi_pipeline/reconstruction/transformer.py) sees, per step, the previous token's embedding, the
 positional encodings of the current cell and of the cell it predicts next, and that next cell's
 image features and human-pose encoding; cross-entropy over the codebook
-(hoi_pipeline/training_decoder.py). Generation order: ``order`` = random (AutoSDF's; the
+(hoi_pipeline/reconstruction/decoder_training.py). Generation order: ``order`` = random (AutoSDF's; the
 default) or raster; ``box_corners`` adds the box's 8 corners to the joints whose distances
 each cell encodes (default on). Both defaults are measured choices: docs/reconstruction.md.
 ``category`` adds a learned embedding of the object's category to every cell's condition
@@ -86,7 +86,7 @@ class Params:
 
 
 def check(p: Params) -> None:
-    from hoi_pipeline.conditioning import ORDERS
+    from hoi_pipeline.reconstruction.conditioning import ORDERS
 
     if p.order not in ORDERS:
         raise ConfigError(f"train_decoder.order: '{p.order}' is not one of {', '.join(ORDERS)}")
@@ -110,8 +110,8 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
     """
     import numpy as np
 
-    from hoi_pipeline.detection import resize_images
-    from hoi_pipeline.training_decoder import DecoderData
+    from hoi_pipeline.detection.boxes3d import resize_images
+    from hoi_pipeline.reconstruction.decoder_training import DecoderData
 
     if split not in data or "image" not in data[split]:
         return None, 0
@@ -142,7 +142,7 @@ def body_joint_count(data) -> int:
     stage writes for every dataset and the synthetic dataset stores as its GT. A BEHAVE-read
     dataset has no GT joints (SMPL fits), so J does not come from the dataset; GT joints of
     another count are an error rather than a model the human stage could not feed."""
-    from hoi_pipeline.body.anny_body import MAIN_BONES
+    from hoi_pipeline.human.anny_body import MAIN_BONES
 
     for split in ("train", "val", "test"):
         key = f"{split}/human_joints"
@@ -164,7 +164,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline import checkpoints, training_decoder as lib
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.reconstruction import decoder_training as lib
     from hoi_pipeline.data.categories import CATEGORIES
 
     check(p)
@@ -243,10 +244,11 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     validation cross-entropy and the validation accuracy per evaluation."""
     from pathlib import Path
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     h = checkpoints.training_history(folder, CHECKPOINT)
-    viz.save_charts(Path(png), [
+    drawing.save_charts(Path(png), [
         ("training loss", "step", [("loss", h["step"], h["loss"])]),
         ("cross-entropy", "step", [("train", h["eval_step"], h["train_ce"]), ("val", h["eval_step"], h["val_ce"])]),
         ("val accuracy", "step", [("accuracy", h["eval_step"], h["val_accuracy"])]),

@@ -3,7 +3,7 @@
 Reads the dataset's train and val splits (images, K, human and object boxes, category), with
 ``extra_frames`` also the train split of ``detector_frames`` (more frames from another generator
 seed, for the detector only), fits the per-class mean dims and the depth prior on train, trains
-hoi_pipeline.models.detector's Detector from scratch (hoi_pipeline/detection.py: losses; hoi_pipeline/detection_training.py: the loop) and keeps the state that scores
+hoi_pipeline.detection.network's Detector from scratch (hoi_pipeline/detection/boxes3d.py: losses; hoi_pipeline/detection/detector_training.py: the loop) and keeps the state that scores
 best on val (object + human mean 3D IoU). With ``weights`` set it installs those shipped weights
 instead of training.
 
@@ -46,7 +46,7 @@ class Params:
     head_width: int = param(64, help="channels of the neck and heads")
     shared_head: bool = param(False, omit_default=True, help="one 3x3 conv shared by the four heads (each keeps "
                               "its 1x1 output conv): 1.1-1.4x faster training steps, 0.013 less object IoU "
-                              "on the small profile (docs/detection.md)")
+                              "on the small profile (docs/boxes3d.md)")
     epochs: int = 30
     batch_size: int = 32
     lr: float = 2e-3
@@ -102,8 +102,8 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
     """A dataset split as a DetectionSet at the network input size (images resized in chunks)."""
     import numpy as np
 
-    from hoi_pipeline.detection import WHO, resize_images
-    from hoi_pipeline.detection_training import DetectionSet
+    from hoi_pipeline.detection.boxes3d import WHO, resize_images
+    from hoi_pipeline.detection.detector_training import DetectionSet
 
     if split not in group:
         raise MissingInputError(f"dataset has no split '{split}'")
@@ -121,7 +121,7 @@ def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk:
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.models.detector import Detector
+    from hoi_pipeline.detection.network import Detector
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
@@ -131,7 +131,8 @@ def run(ctx, p: Params) -> dict:
     check(p)
     import torch
 
-    from hoi_pipeline import detection, detection_training
+    from hoi_pipeline.detection import boxes3d
+    from hoi_pipeline.detection import detector_training
     from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
 
     if p.threads > 0:
@@ -147,7 +148,7 @@ def run(ctx, p: Params) -> dict:
         raise MissingInputError("train_detector: the dataset has fewer than 2 training frames; train on a "
                                 "profile with training data, or set train_detector.weights to shipped weights")
     f_net = train_set.K_net[:, 1, 1]
-    priors = detection.fit_priors(
+    priors = boxes3d.fit_priors(
         train_set.boxes["human_dims"], train_set.boxes["object_dims"], train_set.category,
         virtual_from_metric_depth(train_set.boxes["human_center"][:, 2], f_net),
         virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
@@ -158,18 +159,18 @@ def run(ctx, p: Params) -> dict:
     with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
         torch.manual_seed(p.seed)
         model = Detector(**config)
-    cfg = detection_training.TrainConfig(
+    cfg = detector_training.TrainConfig(
         epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
         colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
         amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every, ema=p.ema,
-        weights=detection.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
+        weights=boxes3d.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
                                       depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
     generator = torch.Generator().manual_seed(p.seed)
     if p.amp and not cfg.amp:
         ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
     ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
             f"{'bf16 autocast' if cfg.amp else 'float32'}")
-    state, history = detection_training.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
+    state, history = detector_training.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
                                      state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,
@@ -188,13 +189,14 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     3D IoU and median centre error (cm) of the human and object boxes at each evaluated epoch."""
     from pathlib import Path
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     epochs = checkpoints.training_history(folder, CHECKPOINT)["epochs"]
     x = checkpoints.record_series(epochs, "epoch")
     val = {(who, k): checkpoints.record_series(epochs, "val", who, k)
            for who in ("human", "object") for k in ("iou_mean", "center_err_cm_median")}
-    viz.save_charts(Path(png), [
+    drawing.save_charts(Path(png), [
         ("training loss", "epoch", [("loss", x, checkpoints.record_series(epochs, "loss"))]),
         ("val 3D IoU (mean)", "epoch", [(who, x, val[who, "iou_mean"]) for who in ("human", "object")]),
         ("val centre error cm (median)", "epoch", [(who, x, val[who, "center_err_cm_median"])

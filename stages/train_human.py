@@ -4,8 +4,8 @@ With ``extra_frames`` it also trains on the train split of ``detector_frames`` (
 people and shapes from another generator seed); validation stays on the dataset's val split.
 
 From each training frame's person crop (a perspective crop around the human 3D box's projection
-or the person mask's bounding box; hoi_pipeline/body/fitting.py; training: hoi_pipeline/body/regressor_training.py) the HumanRegressor
-(hoi_pipeline/models/human_regressor.py) learns the Anny root rotation in the crop camera's
+or the person mask's bounding box; hoi_pipeline/human/fitting.py; training: hoi_pipeline/human/regressor_training.py) the HumanRegressor
+(hoi_pipeline/human/regressor.py) learns the Anny root rotation in the crop camera's
 frame, the local-ref rotations of the main bones (6D), the six phenotypes and the crop's
 weak-perspective camera (s, tx, ty). Targets come from the GT: root R_crop^T R_cw R_root_world,
 the bones and phenotypes as stored, and the weak camera fitted to the GT body's projection in
@@ -100,7 +100,7 @@ def load_crop_set(group, split: str, p: Params, limit: int = -1, chunk: int = 12
     """A dataset split as a regressor_training.CropSet (pre-crops built chunk by chunk to bound memory)."""
     import numpy as np
 
-    from hoi_pipeline.body import regressor_training
+    from hoi_pipeline.human import regressor_training
 
     if split not in group:
         raise MissingInputError(f"train_human: the dataset has no split '{split}'")
@@ -122,7 +122,7 @@ def load_crop_set(group, split: str, p: Params, limit: int = -1, chunk: int = 12
 
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.models.human_regressor import HumanRegressor
+    from hoi_pipeline.human.regressor import HumanRegressor
 
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
@@ -133,8 +133,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline.body import regressor_training
-    from hoi_pipeline.body.anny_body import get_body
+    from hoi_pipeline.human import regressor_training
+    from hoi_pipeline.human.anny_body import get_body
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
@@ -188,10 +188,11 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
 
     import numpy as np
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     h = checkpoints.training_history(folder, CHECKPOINT)
-    viz.save_charts(Path(png), [
+    drawing.save_charts(Path(png), [
         ("training loss", "step", [("loss", np.arange(1, len(h["loss"]) + 1), h["loss"])]),
         ("val MPJPE cm", "step", [("val", h["val_step"], h["val"])]),
     ])

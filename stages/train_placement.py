@@ -4,8 +4,8 @@ Reads detect's boxes and human's aligned bodies on frames that neither network t
 (pipeline.yaml maps its inputs to placement_frames, placement_detect and placement_human: the
 detect and human modules with the profile's params, run on those frames' train split), and the GT
 of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
-``anchor_shift``), then fits hoi_pipeline.placement's MLPs to what score's Procrustes needs of the
-box (placement.targets): the body-frame offset that moves that centre to where the GT object sits
+``anchor_shift``), then fits hoi_pipeline.placement.placement_mlp's MLPs to what score's Procrustes needs of the
+box (placement_mlp.targets): the body-frame offset that moves that centre to where the GT object sits
 relative to the reconstructed body, and (``dims_members``, ``rotation_members`` > 0) the log
 factors on detect's box dims and the body-frame turn of its rotation. A seeded ``val_fraction`` of
 the frames is held out; ``members`` MLPs (centre), ``dims_members`` (dims) and
@@ -14,14 +14,14 @@ keeping its epoch with the lowest mean val error, and each ensemble averages its
 members also train on every frame's mirror image across the body's sagittal plane (a person
 carrying a suitcase in the left hand, mirrored, carries it in the right), and the model averages
 its output with the mirrored output for the mirror image, so it treats both sides of the body
-alike (placement.build_model). decode applies the model with ``decode.placement=learned``. With
+alike (placement_mlp.build_model). decode applies the model with ``decode.placement=learned``. With
 ``weights`` set it installs those shipped weights instead of training.
 
 Artifact:
 
     model.pt   checkpoint (hoi_pipeline/checkpoints.py): model "PlacementMLP", config = n_features,
                hidden, dropout, members, dims_members, rotation_members, mirror, anchor_shift,
-               the number of joints and categories (placement.build_placement rebuilds it);
+               the number of joints and categories (placement_mlp.build_placement rebuilds it);
                history = per part ("centre", "dims", "rotation") per member its validations
                (loss, val error x 100: cm; log factor; rad) and best epoch, and the ensemble's val
                error; data = the artifacts it was trained from
@@ -90,11 +90,11 @@ def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> 
 
     Returns:
         {"centre" (N, 3), "anchor_scale" (N,), "origin" (N, 3), "F" (N, 3, 3) float64,
-        "X" (N, D) float32, and with gt "Y" (N, placement.OUTPUTS) float32}.
+        "X" (N, D) float32, and with gt "Y" (N, placement_mlp.OUTPUTS) float32}.
     """
     import numpy as np
 
-    from hoi_pipeline import placement
+    from hoi_pipeline.placement import placement_mlp
     from stages.decode import anchor_to_body
 
     n = detect["object/center"].shape[0]
@@ -104,13 +104,13 @@ def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> 
         verts = np.asarray(human["vertices"][s:e], np.float64)
         hR = np.asarray(detect["human/R"][s:e], np.float64)
         centre, scale = anchor_to_body(detect["object/center"][s:e], detect["human/center"][s:e], hR, verts, shift)
-        origin, F = placement.body_frames(verts, hR, human["root_R"][s:e])
+        origin, F = placement_mlp.body_frames(verts, hR, human["root_R"][s:e])
         got = {"centre": centre, "anchor_scale": scale, "origin": origin, "F": F,
-               "X": placement.features(centre, detect["object/dims"][s:e], detect["object/R"][s:e],
+               "X": placement_mlp.features(centre, detect["object/dims"][s:e], detect["object/R"][s:e],
                                        detect["category_scores"][s:e], human["joints"][s:e],
                                        detect["human/dims"][s:e], origin, F)}
         if gt is not None:
-            got["Y"] = placement.targets(centre, detect["object/R"][s:e], detect["object/dims"][s:e], origin, F, verts,
+            got["Y"] = placement_mlp.targets(centre, detect["object/R"][s:e], detect["object/dims"][s:e], origin, F, verts,
                                          gt["human_vertices"][s:e], gt["object_box_center"][s:e],
                                          gt["object_box_R"][s:e], gt["object_box_dims"][s:e])
         for k, v in got.items():
@@ -124,7 +124,7 @@ def run(ctx, p: Params) -> dict:
     check(p)
     dest = ctx.output_path(CHECKPOINT)
     if p.weights:
-        from hoi_pipeline.placement import build_placement
+        from hoi_pipeline.placement.placement_mlp import build_placement
 
         ckpt = checkpoints.install_weights(p.weights, dest, MODEL, build_placement)
         return {"installed": p.weights, "val_cm": ckpt["history"].get("centre", {}).get("best_val"), "config": ckpt["config"]}
@@ -133,7 +133,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline import placement
+    from hoi_pipeline.placement import placement_mlp
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
@@ -152,11 +152,11 @@ def run(ctx, p: Params) -> dict:
         raise MissingInputError(f"train_placement: {n} frames on split '{split}' leave fewer than 2 to train on")
     order = np.random.default_rng(p.seed).permutation(n)
     val, tr = order[:n_val], order[n_val:]
-    cfg = placement.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
+    cfg = placement_mlp.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
                                 lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
     joints, categories = int(human["joints"].shape[1]), int(detect["category_scores"].shape[1])
     try:
-        mirror = placement.body_feature_mirror(categories, joints) if p.mirror else None
+        mirror = placement_mlp.body_feature_mirror(categories, joints) if p.mirror else None
     except ValueError as e:
         raise MissingInputError(f"train_placement: human's joints cannot be mirrored: {e}") from None
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
@@ -166,12 +166,12 @@ def run(ctx, p: Params) -> dict:
               "dims_members": p.dims_members, "rotation_members": p.rotation_members, "mirror": p.mirror,
               "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
     state, history = {}, {}
-    for k, part in enumerate(placement.PARTS):
+    for k, part in enumerate(placement_mlp.PARTS):
         members = config[part.members_key]
         if not members:
             continue
         ctx.log(f"{part.name}: {members} members")
-        got, history[part.name] = placement.train(X[tr], Y[tr, part.cols], X[val], Y[val, part.cols],
+        got, history[part.name] = placement_mlp.train(X[tr], Y[tr, part.cols], X[val], Y[val, part.cols],
                                                   dataclasses.replace(cfg, members=members), p.seed + k, log=ctx.log,
                                                   mirror=mirror, output_mirror=part.mirror,  # each part seeded apart
                                                   state_path=ctx.scratch_path(f"train_state_{part.name}.pt"))
@@ -203,10 +203,11 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
 
     import numpy as np
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     h = checkpoints.training_history(folder, CHECKPOINT)
-    # the val errors are x 100 (placement.train): cm, about %, and centiradians, shown in degrees
+    # the val errors are x 100 (placement_mlp.train): cm, about %, and centiradians, shown in degrees
     heads = (("centre", "cm", 1.0), ("dims", "%", 1.0), ("rotation", "deg", np.degrees(1.0) / 100))
     charts = []
     for head, unit, to_unit in heads:
@@ -216,7 +217,7 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
                    np.asarray(checkpoints.record_series(m["epochs"], "val")) * to_unit)
                   for i, m in enumerate(h[head]["members"])]
         charts.append((f"{head} val {unit} (uncorrected {h[head]['val_uncorrected'] * to_unit:.3g})", "epoch", series))
-    viz.save_charts(Path(png), charts)
+    drawing.save_charts(Path(png), charts)
 
 def export(folder, fmt: str, dest, params: Params) -> int:
     """`hoi export train_placement DIR --format weights`: DIR/train_placement.pt and its lineage."""

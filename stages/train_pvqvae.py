@@ -1,8 +1,8 @@
 """Stage `train_pvqvae`: train the patch-wise VQ-VAE shape prior on the SDF grids.
 
 Trains on the shapes of splits train and extra (3), validates on val, keeps the weights of the
-best validation IoU (hoi_pipeline/shape_prior.py: train_pvqvae; the model is
-hoi_pipeline/models/pvqvae.py). With ``weights`` set it installs those shipped weights
+best validation IoU (hoi_pipeline/shape_prior/sdf_prior.py: train_pvqvae; the model is
+hoi_pipeline/shape_prior/pvqvae.py). With ``weights`` set it installs those shipped weights
 instead (checked against the grids' resolution and tau). On the GPU when one is present.
 
 A killed run resumes: the full training state is saved every ``save_every`` steps to
@@ -75,7 +75,7 @@ class Params:
 
 
 def model_config(p: Params, resolution: int, tau: float):
-    from hoi_pipeline.models.pvqvae import PVQVAEConfig
+    from hoi_pipeline.shape_prior.pvqvae import PVQVAEConfig
 
     cfg = PVQVAEConfig(resolution=resolution, cells=p.cells, n_codes=p.n_codes, code_dim=p.code_dim,
                        encoder=p.encoder, enc_width=p.enc_width, dec_channels=p.dec_channels,
@@ -89,7 +89,7 @@ def model_config(p: Params, resolution: int, tau: float):
 
 
 def train_config(p: Params, model_cfg):
-    from hoi_pipeline.shape_prior import TrainConfig
+    from hoi_pipeline.shape_prior.sdf_prior import TrainConfig
 
     return TrainConfig(model=model_cfg, steps=p.steps, batch_size=p.batch_size, points_per_shape=p.points_per_shape,
                        surface_fraction=p.surface_fraction, lr=p.lr, lr_final=p.lr_final, warmup=p.warmup,
@@ -119,7 +119,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
     import torch
 
-    from hoi_pipeline import checkpoints, shape_prior
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.shape_prior import sdf_prior
 
     check(p)
     if p.threads:
@@ -128,10 +129,10 @@ def run(ctx, p: Params) -> dict:
     resolution, padding, tau = grid_meta(g)
     path = ctx.output_path(CHECKPOINT)
     if p.weights:
-        from hoi_pipeline.models.pvqvae import PVQVAEConfig
+        from hoi_pipeline.shape_prior.pvqvae import PVQVAEConfig
 
         ckpt = checkpoints.install_weights(p.weights, path, MODEL,
-                                           lambda cfg: shape_prior.build_model(PVQVAEConfig(**cfg)))
+                                           lambda cfg: sdf_prior.build_model(PVQVAEConfig(**cfg)))
         cfg = ckpt["config"]
         if cfg.get("resolution") != resolution or abs(cfg.get("tau", -1) - tau) > 1e-9:
             raise MissingInputError(f"{p.weights}: PVQVAE for R={cfg.get('resolution')}, tau={cfg.get('tau')}; "
@@ -161,7 +162,7 @@ def run(ctx, p: Params) -> dict:
     resume_path = ctx.scratch_path(RESUME)  # kept if the run is killed, deleted at commit
     resume = checkpoints.load_train_state(resume_path)
     t0 = time.perf_counter()
-    ckpt, hist = shape_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log, resume=resume,
+    ckpt, hist = sdf_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log, resume=resume,
                                          save=lambda state: checkpoints.save_train_state(resume_path, state),
                                          save_every=p.save_every)
     seconds = time.perf_counter() - t0
@@ -190,10 +191,11 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     evaluation."""
     from pathlib import Path
 
-    from hoi_pipeline import checkpoints, viz
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.viz import drawing
 
     h = checkpoints.training_history(folder, CHECKPOINT)
-    viz.save_charts(Path(png), [
+    drawing.save_charts(Path(png), [
         ("training loss", "step", [(k, h["step"], h[k]) for k in ("loss", "recon", "vq")]),
         ("val IoU", "step", [("iou", h["eval_step"], h["val_iou"])]),
         ("val codes used", "step", [("used", h["eval_step"], h["val_used"])]),

@@ -2,14 +2,14 @@
 
 compose() takes an object mesh in its canonical frame (docs/CONVENTIONS.md: Z up, front towards
 -Y, centred on its AABB centre, metres), the interaction kind of its category
-(hoi_pipeline/body/poses.py: KINDS) and a numpy Generator, and returns an Interaction: Anny
+(hoi_pipeline/human/poses.py: KINDS) and a numpy Generator, and returns an Interaction: Anny
 body parameters, the body's posed vertices, and the object's world pose
 (v_world = R @ v_canonical + t, R a rotation about Z). World frame: Z up, floor at z = 0; the
 body faces -Y with its pelvis near x = y = 0; the object rests on the floor unless carried.
 
 How: a pose prior for the kind's style (poses.py) is posed once, the object is placed relative
 to the body (or the body on the object, for sitting), the feet are planted on the floor and the
-contact limbs are moved onto the object by closed-form IK (hoi_pipeline/body/ik.py); a final
+contact limbs are moved onto the object by closed-form IK (hoi_pipeline/human/ik.py); a final
 forward pass gives the mesh, on which contact and interpenetration are measured. A composition
 whose contact is farther than CONTACT_THRESHOLD, or whose body sinks deeper than
 PENETRATION_THRESHOLD into the object (or below the floor), raises CompositionRejected.
@@ -33,9 +33,9 @@ from typing import Callable
 
 import numpy as np
 
-from hoi_pipeline.body import ik
-from hoi_pipeline.body.anny_body import AnnyBody, BodyParams, get_body
-from hoi_pipeline.body.poses import STYLES, lean_forward, sample_phenotypes, sample_pose
+from hoi_pipeline.human import ik
+from hoi_pipeline.human.anny_body import AnnyBody, BodyParams, get_body
+from hoi_pipeline.human.poses import STYLES, lean_forward, sample_phenotypes, sample_pose
 
 CONTACT_THRESHOLD = 0.03
 """Metres: the farthest a required contact part (hand, buttocks, back, feet) may be from the
@@ -73,7 +73,7 @@ class CompositionRejected(Exception):
 class Interaction:
     """One composed interaction, world frame, metres.
 
-    body: BodyParams of one body (numpy, batch of one) for hoi_pipeline.body.anny_body.
+    body: BodyParams of one body (numpy, batch of one) for hoi_pipeline.human.anny_body.
     vertices: (13718, 3) float32 posed body vertices.
     object_rotation (3, 3), object_translation (3,): v_world = R @ v_canonical + t.
     contact: the largest, over the required contact parts, of each part's distance to the

@@ -208,7 +208,7 @@ def generate_frame(spec: FrameSpec) -> dict:
     Returns the schema's fields (hoi_pipeline/data/schema.py) plus ``attempts`` (compositions
     tried). Raises FrameFailed if no composition passes the contact and penetration tests.
     """
-    from hoi_pipeline.body.anny_body import get_body, world_to_camera
+    from hoi_pipeline.human.anny_body import get_body, world_to_camera
     from hoi_pipeline.geometry.boxes import box_from_points
     from hoi_pipeline.geometry.camera import project_points
 
@@ -280,13 +280,13 @@ def generate_frame(spec: FrameSpec) -> dict:
 
 def frame_sizes(size: tuple[int, int]) -> dict[str, int]:
     """Symbol sizes of the schema for synthetic frames of image size (W, H)."""
-    from hoi_pipeline.body.anny_body import MAIN_BONES
+    from hoi_pipeline.human.anny_body import MAIN_BONES
 
     return {"W": size[0], "H": size[1], "V": 13718, "J": len(MAIN_BONES)}
 
 
 def body_faces() -> np.ndarray:
     """(F, 3) int32 faces of the Anny body mesh (the topology of human_vertices)."""
-    from hoi_pipeline.body.anny_body import get_body
+    from hoi_pipeline.human.anny_body import get_body
 
     return get_body().faces.cpu().numpy().astype(np.int32)

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def body():
-    from hoi_pipeline.body.anny_body import get_body
+    from hoi_pipeline.human.anny_body import get_body
 
     os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / "cache" / "anny"))
     return get_body()

@@ -37,6 +37,6 @@ def export(folder, fmt: str, dest, params: Params) -> int:
 
 def inspect_png(folder, sample: int, png, params: Params, split=None) -> None:
     """`hoi inspect total --png FILE`: a grey square."""
-    from hoi_pipeline import viz
+    from hoi_pipeline.viz import drawing
 
-    viz.save_png(png, np.full((8, 8, 3), 128, np.uint8))
+    drawing.save_png(png, np.full((8, 8, 3), 128, np.uint8))

@@ -114,7 +114,7 @@ def test_shipped_weights_are_installed_instead_of_training(tiny, detected, tmp_p
 
 
 def test_detect_fuses_the_crop_heads_categories_with_the_detectors(tiny, detected):
-    from hoi_pipeline.category_refinement import fuse
+    from hoi_pipeline.detection.category_refinement import fuse
     from stages.detect import crop_head_log_probs
 
     manifest, g = detected
@@ -133,7 +133,7 @@ def test_detect_fuses_the_crop_heads_categories_with_the_detectors(tiny, detecte
 
 
 def test_fused_detect_sizes_the_object_box_by_the_fused_categories(tiny, detected):
-    from hoi_pipeline.detection import expected_dims
+    from hoi_pipeline.detection.boxes3d import expected_dims
 
     _, g = detected
     per_class = np.asarray(g["object/dims_per_class"][:], np.float64)

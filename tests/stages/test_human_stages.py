@@ -131,7 +131,7 @@ def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
 
 
 def test_the_dataset_builds_the_human_box_heading_from_the_body(tiny):
-    from hoi_pipeline.body.fitting import camera_frame_root, heading_difference
+    from hoi_pipeline.human.fitting import camera_frame_root, heading_difference
 
     tiny.run("dataset")
     _, data = tiny.artifact("dataset")
@@ -148,7 +148,7 @@ def _turned(tiny, humans, sets):
 
 
 def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
-    from hoi_pipeline.body.fitting import heading_difference
+    from hoi_pipeline.human.fitting import heading_difference
 
     manifest, g, det, plain = _turned(tiny, humans, ["human.box_heading_weight=1.0"])
     box_R = det["human/R"][:].astype(np.float64)
@@ -169,7 +169,7 @@ def test_box_heading_weight_outside_zero_to_one_is_refused(tiny, humans):
 
 
 def test_spread_fusion_weights_each_frame_by_the_two_flip_spreads(tiny, humans):
-    from hoi_pipeline.body.fitting import heading_difference, spread_weights
+    from hoi_pipeline.human.fitting import heading_difference, spread_weights
 
     sets = ["human.heading_fusion=spread"]
     manifest, g, det, plain = _turned(tiny, humans, sets)

@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from hoi_pipeline import checkpoints, placement
+from hoi_pipeline import checkpoints
+from hoi_pipeline.placement import placement_mlp
 from hoi_pipeline.engine.errors import ConfigError
 from hoi_pipeline.engine.params import as_dict
 from stages.train_placement import placement_inputs
@@ -67,7 +68,7 @@ def test_decode_learned_moves_scales_and_turns_detects_box_as_the_model_says(tin
     _, hum = tiny.artifact("human")
     ckpt = checkpoints.load_checkpoint(folder / "model.pt")
     inputs = placement_inputs(det, hum, ckpt["config"]["anchor_shift"])
-    out = placement.predict(placement.load_model(ckpt), inputs["X"])
+    out = placement_mlp.predict(placement_mlp.load_model(ckpt), inputs["X"])
     offset, log_dims, turn = out[:, :3], out[:, 3:6], out[:, 6:]
     np.testing.assert_allclose(d["box/placement_offset"][:], offset, atol=1e-6)
     np.testing.assert_allclose(d["box/placement_log_dims"][:], log_dims, atol=1e-6)
@@ -75,7 +76,7 @@ def test_decode_learned_moves_scales_and_turns_detects_box_as_the_model_says(tin
     want = inputs["centre"] + np.einsum("nij,nj->ni", inputs["F"], offset)
     np.testing.assert_allclose(d["box/center"][:], want, atol=1e-5)
     np.testing.assert_allclose(d["box/dims"][:], det["object/dims"][:] * np.exp(log_dims), rtol=1e-5)
-    np.testing.assert_allclose(d["box/R"][:], placement.turn_boxes(det["object/R"][:], turn, inputs["F"]), atol=1e-5)
+    np.testing.assert_allclose(d["box/R"][:], placement_mlp.turn_boxes(det["object/R"][:], turn, inputs["F"]), atol=1e-5)
     assert d.attrs["placement"] == "learned" and d.attrs["anchor_shift"] == 0.5
     assert min(np.abs(offset).max(), np.abs(log_dims).max(), np.abs(turn).max()) > 0
 

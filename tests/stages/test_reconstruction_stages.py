@@ -82,7 +82,7 @@ def test_shipped_decoder_weights_are_installed_instead_of_training(tiny, scored,
 
 
 def test_decode_gt_mode_decodes_in_the_gt_boxes_with_the_gt_joints(tiny, scored):
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
     from stages.encode import load_pvqvae
 
     manifest, d = tiny.artifact("decode")
@@ -100,7 +100,7 @@ def test_decode_gt_mode_decodes_in_the_gt_boxes_with_the_gt_joints(tiny, scored)
     np.testing.assert_array_equal(d["joints"][:], data["test/human_joints"][:])
     np.testing.assert_array_equal(d["category"][:], data["test/category"][:])
     # the SDF is the PVQ-VAE decoding of the codes
-    sdf = shape_prior.codes_to_sdf(model, codes[:, 0])
+    sdf = sdf_prior.codes_to_sdf(model, codes[:, 0])
     np.testing.assert_allclose(d["sdf"][:, 0].astype(np.float32), sdf, atol=2e-3)
     assert (np.asarray(d["log_prob"][:]) <= 0).all()
     s = manifest["summary"]
@@ -221,14 +221,14 @@ def test_decode_anchor_none_keeps_detect_boxes_and_a_bad_anchor_is_refused(tiny,
 
 
 def test_decode_empty_bias_rules_out_the_empty_cell_code(tiny, scored):
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
 
     sets = ["decode.empty_bias=10000.0"]
     tiny.run("decode", sets=sets)
     _, d = tiny.artifact("decode", sets=sets)
     _, plain = tiny.artifact("decode")
     _, pv_folder = tiny.runner().artifact("train_pvqvae")
-    empty = shape_prior.empty_code(shape_prior.load_model(checkpoints.load_checkpoint(pv_folder / "pvqvae.pt", "PVQVAE")))
+    empty = sdf_prior.empty_code(sdf_prior.load_model(checkpoints.load_checkpoint(pv_folder / "pvqvae.pt", "PVQVAE")))
     assert d.attrs["empty_bias"] == 10000.0
     assert (np.asarray(plain["codes"][:]) == empty).any() and not (np.asarray(d["codes"][:]) == empty).any()
 
@@ -241,7 +241,7 @@ def test_top_k_decoding_is_seeded(tiny, scored):
     tf = checkpoints.load_checkpoint(_folder(tiny, "train_decoder") / "model.pt", "HOICodeModel")
     pv = checkpoints.load_checkpoint(_folder(tiny, "train_pvqvae") / "pvqvae.pt", "PVQVAE")
     _, data = tiny.artifact("dataset")
-    from hoi_pipeline.detection import resize_images
+    from hoi_pipeline.detection.boxes3d import resize_images
 
     images, K = resize_images(np.asarray(data["test/image"][:3]), np.asarray(data["test/K"][:3]), (64, 48))
     item = {"start": 0, "images": images, "K": K, "centre": data["test/object_box_center"][:3],
@@ -332,7 +332,7 @@ def test_mesh_copies_decode_boxes_with_their_units_and_frames(tiny, scored):
 
 
 def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
 
     four = ["decode.strategy=topk", "decode.top_k=8", "decode.samples=4"]
     tiny.run("mesh", sets=four)
@@ -347,12 +347,12 @@ def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
     tau, padding = float(d["sdf"].attrs["tau"]), float(m.attrs["padding"])
     for i in range(ok.shape[0]):
         dims = np.asarray(d["box/dims"][i], np.float64)
-        grids = np.stack([shape_prior.clip_to_box(np.asarray(d["sdf"][i, s], np.float32), dims, padding, tau)
+        grids = np.stack([sdf_prior.clip_to_box(np.asarray(d["sdf"][i, s], np.float32), dims, padding, tau)
                           for s in range(4)])
-        want = [int(s) for s in shape_prior.consensus_ranking(grids) if ok[i, s]]
+        want = [int(s) for s in sdf_prior.consensus_ranking(grids) if ok[i, s]]
         assert int(m["selected"][i]) == (want[0] if want else -1)
         assert int(likely["selected"][i]) == (int(np.flatnonzero(ok[i])[0]) if ok[i].any() else -1)
-        want_full = [int(s) for s in shape_prior.consensus_ranking(grids, 0.0, 1e6) if ok[i, s]]
+        want_full = [int(s) for s in sdf_prior.consensus_ranking(grids, 0.0, 1e6) if ok[i, s]]
         assert int(full["selected"][i]) == (want_full[0] if want_full else -1)
         if want_full:
             occupied = (grids < 0).reshape(4, -1).sum(1)
@@ -387,7 +387,7 @@ def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):
 def test_the_gt_shape_grid_placed_through_the_gt_box_is_the_gt_object(tiny, scored):
     """Checks the chain of conventions: SDF grid in the AABB unit cube, box = canonical AABB in
     the camera frame, placement v_cam = R v_box + centre."""
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
     from stages.mesh import mesh_one
 
     _, data = tiny.artifact("dataset")
@@ -403,7 +403,7 @@ def test_the_gt_shape_grid_placed_through_the_gt_box_is_the_gt_object(tiny, scor
         r = mesh_one({"sdf": sdf["sdf"][si], "centre": g["object_box_center"][i], "dims": g["object_box_dims"][i],
                       "R": g["object_box_R"][i], "label": str(i)}, pad, 0.0)
         if r["ok"]:
-            dists.append(scoring.mesh_distance((r["vertices"].astype(np.float64), r["faces"]), gt,
+            dists.append(behave_protocol.mesh_distance((r["vertices"].astype(np.float64), r["faces"]), gt,
                                                np.random.default_rng(0), n=3000)["chamfer_cm"])
     # R = 16 loses thin parts (chair legs), but the median shape is a few cm off at most
     assert len(dists) >= 4 and np.median(dists) < 5.0
@@ -498,7 +498,7 @@ def test_score_report_export_copies_tables_results_and_figures(tiny, scored, tmp
 def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
     """Frame 0 recomputed by hand: GT object from the shapes table, box mesh from decode's box,
     identity alignment (box_mode=gt), 2,000 samples from the stage's seed stream."""
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
     _, g = scored
     _, data = tiny.artifact("dataset")
@@ -509,8 +509,8 @@ def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
     v = np.asarray(shapes["vertices"][voff[si]:voff[si + 1]], np.float64)
     gt = (v @ np.asarray(t["object_R"][0], np.float64).T + np.asarray(t["object_t"][0], np.float64),
           np.asarray(shapes["faces"][foff[si]:foff[si + 1]]))
-    box = scoring.box_mesh(*(np.asarray(d[f"box/{k}"][0], np.float64) for k in ("center", "dims", "R")))
-    expected = scoring.mesh_distance(box, gt, np.random.default_rng([0, 0]), None, 2000)
+    box = behave_protocol.box_mesh(*(np.asarray(d[f"box/{k}"][0], np.float64) for k in ("center", "dims", "R")))
+    expected = behave_protocol.mesh_distance(box, gt, np.random.default_rng([0, 0]), None, 2000)
     assert float(g["box/chamfer_cm"][0]) == pytest.approx(expected["chamfer_cm"], rel=1e-5)
     assert float(g["box/fscore"][0]) == pytest.approx(expected["fscore"], rel=1e-5)
 
@@ -536,9 +536,9 @@ def test_score_one_aligns_the_object_with_the_body_procrustes_only_in_predicted_
     r = score_one(item, 5000, 0.05, 0)
     noise = score_one({**item, "pred": (gt_obj, obj.faces), "box_mode": "gt"}, 5000, 0.05, 0)["object_chamfer_cm"]
     assert r["object_chamfer_cm"] == pytest.approx(noise, abs=0.05)  # the body alignment undid the offset
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
 
-    body_noise = scoring.mesh_distance((gt_body, body.faces), (gt_body, body.faces), np.random.default_rng([0, 0]),
+    body_noise = behave_protocol.mesh_distance((gt_body, body.faces), (gt_body, body.faces), np.random.default_rng([0, 0]),
                                        None, 5000)["chamfer_cm"]
     assert r["human_chamfer_cm"] == pytest.approx(body_noise, abs=1e-3) and r["object_fscore"] > 0.99
     assert r["box_chamfer_cm"] > 10.0  # the box given in the GT frame is moved by the alignment too
@@ -571,7 +571,7 @@ def test_a_split_mismatch_is_refused_before_anything_runs_wrong(tiny, scored):
 def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance():
     import trimesh
 
-    from hoi_pipeline import scoring
+    from hoi_pipeline.evaluation import behave_protocol
     from hoi_pipeline.geometry.procrustes import Similarity
     from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
     from stages.score import GTSurface
@@ -584,7 +584,7 @@ def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance
                             (trimesh.creation.icosphere(1, radius=0.25), t)):
         pred = (np.asarray(pred.vertices) + [0.0, 0.1, 2.0], np.asarray(pred.faces))
         ours = surface.distance(pred, transform)
-        ref = scoring.mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
+        ref = behave_protocol.mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
         assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
         assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
 

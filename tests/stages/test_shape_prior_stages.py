@@ -132,7 +132,7 @@ def test_sdf_grids_errors_and_mesh_copy(project):
     attrs = dict(g["sdf"].attrs)
     tau, padding = attrs["tau"], attrs["padding"]
     # The sphere (row 1): within half a voxel (+ float16) of the closed form, radius 0.5 normalised.
-    from hoi_pipeline.shape_prior import normalised_grid
+    from hoi_pipeline.shape_prior.sdf_prior import normalised_grid
 
     pts = normalised_grid(r, padding).points()
     analytic = np.clip(np.linalg.norm(pts, axis=-1) - 0.5, -tau, tau)
@@ -173,7 +173,7 @@ def test_sdf_picture_shows_the_slices_of_the_chosen_shape(project, tmp_path):
 def test_a_grid_with_non_finite_values_is_a_failed_shape_not_an_ok_one(monkeypatch):
     import trimesh
 
-    import hoi_pipeline.shape_prior as shape_prior
+    import hoi_pipeline.shape_prior.sdf_prior as shape_prior
     from stages.sdf import compute_one
 
     real = shape_prior.mesh_to_sdf_grid
@@ -191,14 +191,15 @@ def test_a_grid_with_non_finite_values_is_a_failed_shape_not_an_ok_one(monkeypat
 
 
 def test_train_pvqvae_checkpoint_and_history(project):
-    from hoi_pipeline import checkpoints, shape_prior
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.shape_prior import sdf_prior
 
     ckpt = checkpoints.load_checkpoint(project.folder("train_pvqvae") / "pvqvae.pt", "PVQVAE")
     tiny = _tiny_profile()["train_pvqvae"]
     assert ckpt["config"]["resolution"] == 16 and ckpt["config"]["n_codes"] == tiny["n_codes"]
     assert ckpt["data"]["train_shapes"] == 9  # train + extra, the degenerate one left out
     assert ckpt["data"]["val_shapes"] == 2
-    shape_prior.load_model(ckpt)
+    sdf_prior.load_model(ckpt)
     h = project.group("train_pvqvae")
     loss = np.asarray(h["history/recon"][:])
     assert loss[-1] < loss[0]
@@ -248,14 +249,14 @@ def test_encode_codes_metrics_and_summary(project):
 
 def test_codes_decode_back_to_the_measured_reconstruction(project):
     """codes_to_sdf on the stored codes reproduces the IoU that encode recorded."""
-    from hoi_pipeline import shape_prior
+    from hoi_pipeline.shape_prior import sdf_prior
     from stages.encode import load_pvqvae
 
     model, _ = load_pvqvae(project.folder("train_pvqvae"))
     codes = np.asarray(project.group("encode")["codes"][1:2])
-    rec = shape_prior.codes_to_sdf(model, codes)
+    rec = sdf_prior.codes_to_sdf(model, codes)
     gt = np.asarray(project.group("sdf")["sdf"][1], np.float32)
-    assert shape_prior.occupancy_iou(rec[0], gt) == pytest.approx(float(project.group("encode")["iou"][1]), abs=1e-6)
+    assert sdf_prior.occupancy_iou(rec[0], gt) == pytest.approx(float(project.group("encode")["iou"][1]), abs=1e-6)
 
 
 def test_rerun_is_fresh_and_unhashed_params_do_not_rerun(project):

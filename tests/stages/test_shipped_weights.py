@@ -40,7 +40,7 @@ def test_shipped_weights_with_nan_are_refused(tiny, tmp_path):
 
 def test_a_category_head_for_another_number_of_categories_is_refused(tiny, tmp_path):
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.models.category_head import CategoryHead
+    from hoi_pipeline.detection.category_head import CategoryHead
 
     ckpt = torch.load(MODELS / "train_category.pt", map_location="cpu", weights_only=False)
     config = {**ckpt["config"], "n_categories": 5}

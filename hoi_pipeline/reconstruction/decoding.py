@@ -1,0 +1,142 @@
+"""Autoregressive decoding of shape codes: greedy and top-k sampling, batched over objects.
+
+One loop, two ways of getting the next step's logits:
+
+- ``use_cache=True`` (what the pipeline uses): :meth:`CodeTransformer.step` feeds one token per
+  step and keeps per-layer keys/values in a :class:`KVCache`: M steps of one token each.
+- ``use_cache=False`` (the reference, for the test and bench/decode.py only): step t re-runs
+  the full causal forward over the t + 1 inputs and keeps the last row: M full passes, the
+  way AutoSDF samples.
+
+Both share the token choice, the random draws and the generation order, so with the same
+``torch.Generator`` they give the same tokens (exactly, barring float ties).
+
+Shapes: B objects, S samples per object, M = k^3 cells, N codes, Dc condition size.
+``codes`` come back in CELL order (``codes[b, s].reshape(k, k, k)`` is the grid of
+docs/CONVENTIONS.md); ``order[b, s]`` is the generation order each sample used.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import torch
+
+from hoi_pipeline.reconstruction.conditioning import generation_order, to_cell_order
+
+Strategy = Literal["greedy", "topk"]
+
+
+class Decoded(NamedTuple):
+    """Result of :func:`decode`.
+
+    codes: (B, S, M) int64 codebook indices, cell order.
+    log_prob: (B, S) float64, sum over steps of log p(chosen token) under the model at
+        temperature 1 (for ranking the S hypotheses).
+    order: (B, S, M) int64 generation order of each sample.
+    """
+
+    codes: torch.Tensor
+    log_prob: torch.Tensor
+    order: torch.Tensor
+
+
+def sample_orders(kind: str, k: int, objects: int, samples: int = 1,
+                  generator: torch.Generator | None = None, device=None) -> torch.Tensor:
+    """Generation orders for S samples of B objects, (B, S, k^3) int64: one independent
+    permutation per sample for 'random' (so greedy hypotheses differ too), 0..M-1 for 'raster'."""
+    order = generation_order(kind, k, objects * samples, generator, device)
+    return order.reshape(objects, samples, k ** 3)
+
+
+def choose(logits: torch.Tensor, strategy: Strategy = "greedy", top_k: int = 30, temperature: float = 1.0,
+           generator: torch.Generator | None = None) -> torch.Tensor:
+    """Next tokens from logits (B, N) -> (B,) int64.
+
+    greedy: argmax. topk: keep the ``top_k`` largest logits, divide by ``temperature``, draw
+    one from their softmax with ``generator`` (``top_k = 1`` is greedy).
+    """
+    if strategy == "greedy":
+        return logits.argmax(-1)
+    if strategy == "topk":
+        if temperature <= 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        values, index = torch.topk(logits, min(int(top_k), logits.shape[-1]), dim=-1)
+        probs = torch.softmax(values / temperature, dim=-1)
+        pick = torch.multinomial(probs, 1, generator=generator)
+        return index.gather(-1, pick)[:, 0]
+    raise ValueError(f"unknown decoding strategy {strategy!r}; expected 'greedy' or 'topk'")
+
+
+def _transformer(model):
+    return getattr(model, "transformer", model)
+
+
+@torch.no_grad()
+def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy = "greedy", top_k: int = 30,
+           temperature: float = 1.0, samples: int = 1, generator: torch.Generator | None = None,
+           use_cache: bool = True, cell_weight: float = 0.0, code_bias: torch.Tensor | None = None) -> Decoded:
+    """Decode S code grids per object.
+
+    Args:
+        model: a :class:`~hoi_pipeline.reconstruction.transformer.CodeTransformer` (or a module with one
+            as ``.transformer``); it is run in eval mode (its mode is restored afterwards).
+        cond: (B, M, Dc) per-cell conditions (:meth:`CodeTransformer.encode_condition`).
+        order: (B, M) one order per object, shared by its samples, or (B, S, M) one per sample
+            (:func:`sample_orders`).
+        strategy, top_k, temperature, generator: see :func:`choose`.
+        samples: S hypotheses per object (all rows of the batch decode together).
+        use_cache: KV cache (True) or full re-forward at every step (False, reference only).
+        cell_weight: w >= 0; with w > 0 (models with a cell head) each step's logits become
+            ``logits + w * log_softmax(cell head logits of that cell)``, a product of the
+            autoregressive distribution and the cell's own condition-only one, so that decoding
+            cannot drift away from what the cell's evidence says. ``log_prob`` is then that of
+            the combined distribution.
+        code_bias: (N,) or None, added to every step's logits (e.g. a negative value at the
+            empty cell's code to correct free-running decoding's excess of empty cells);
+            ``log_prob`` is then that of the biased distribution.
+
+    Returns:
+        :class:`Decoded`.
+    """
+    tf = _transformer(model)
+    B, M = cond.shape[0], cond.shape[1]
+    S = int(samples)
+    if order.dim() == 2 and order.shape == (B, M):
+        order = order[:, None].expand(B, S, M)
+    if order.shape != (B, S, M):
+        raise ValueError(f"order is {tuple(order.shape)}; expected ({B}, {M}) or ({B}, {S}, {M})")
+    flat_order = order.reshape(B * S, M).to(cond.device)
+    flat_cond = cond.repeat_interleave(S, 0)
+    BS = B * S
+    if cell_weight < 0:
+        raise ValueError(f"cell_weight must be >= 0, got {cell_weight}")
+    cell_prior = None
+    if cell_weight > 0:  # (BS, M, N) cell order, computed once
+        cell_prior = cell_weight * torch.log_softmax(tf.cell_logits(flat_cond), -1)
+
+    was_training = tf.training
+    tf.eval()
+    try:
+        tokens = torch.zeros(BS, M, dtype=torch.long, device=cond.device)
+        log_prob = torch.zeros(BS, dtype=torch.float64, device=cond.device)
+        cache = tf.new_cache(BS) if use_cache else None
+        prev = None
+        for t in range(M):
+            if use_cache:
+                logits = tf.step(prev, flat_order, flat_cond, cache)
+            else:
+                # Row t depends on tokens[:, :t] only; tokens[:, t] is still the zero placeholder.
+                logits = tf(tokens[:, :t + 1], flat_order, flat_cond)[:, -1]
+            if cell_prior is not None:
+                cell = flat_order[:, t]
+                logits = logits + cell_prior[torch.arange(BS, device=cond.device), cell]
+            if code_bias is not None:
+                logits = logits + code_bias
+            prev = choose(logits, strategy, top_k, temperature, generator)
+            tokens[:, t] = prev
+            log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]
+    finally:
+        tf.train(was_training)
+    codes = to_cell_order(tokens, flat_order)
+    return Decoded(codes.reshape(B, S, M), log_prob.reshape(B, S), flat_order.reshape(B, S, M))

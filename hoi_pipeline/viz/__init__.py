@@ -1,0 +1,1 @@
+"""Pictures for `hoi inspect --png`: overlays, projected boxes, top views, SDF slices and training curves."""
