@@ -6,19 +6,20 @@ Camera k1 only (BEHAVE's test protocol). Paths are relative to the BEHAVE root; 
 ==========================  =====================================================================
 schema field                read from
 ==========================  =====================================================================
-image                       ``<seq>/<frame>/k1.color.jpg``, resized to ``size`` (area filter)
+image                       ``<seq>/<frame>/k1.color.{jpg,png}``, resized to ``size`` (area filter)
 depth                       ``k1.depth.png`` (uint16 mm, pixel-aligned with colour) -> m, nearest
 human_mask                  ``k1.person_mask.{jpg,png}`` > 127 (after an area resize)
-object_mask                 ``k1.obj_rend_mask.{jpg,png}`` > 127
+object_mask                 ``k1.obj_rend_mask.{jpg,png}`` > 127, else ``k1.obj_mask.{jpg,png}``
 object_mask_full            ``k1.obj_rend_full.{jpg,png}`` > 127 if present, else the fitted
                             template ray cast alone (embree) through K; either one OR object_mask
 visibility                  |object_mask| / |object_mask_full| at ``size`` (0 if the full is empty)
-K                           ``calibs/intrinsics/1/calibration.json`` colour fx, fy, cx, cy, scaled
-                            from its native size to ``size``
-R_cw, t_cw                  inverse of ``calibs/<Date0X>/config/1/config.json`` (k1 -> BEHAVE
-                            world); identity when the file is absent (BEHAVE's world is k1)
+K                           ``<intrinsic>/1/calibration.json`` colour fx, fy, cx, cy, scaled
+                            from its native size (2048 x 1536 unless it says otherwise) to ``size``
+R_cw, t_cw                  inverse of ``<config>/1/config.json`` (k1 -> BEHAVE world); identity
+                            when the file is absent (BEHAVE's world is k1)
 category                    object name = third ``_`` field of ``<seq>``, via categories.category_id
-object_R, object_t          ``<obj>/fit01/<obj>_fit.pkl`` (``angle``, ``trans``) on the template
+object_R, object_t          ``<fit>/fit01/<fit>_fit.pkl`` (``angle``, ``trans``; ``<fit>`` under
+                            behave-dataset's converted name first, see FIT_NAMES) on the template
                             ``objects/<obj>/<obj>_f1000.ply`` (see TEMPLATE_FILES), re-centred
 object_box_*                box_from_points of the fitted template vertices with object_R
 human_vertices              ``person/fit02/person_fit.ply`` vertices (SMPL-H mesh, V = 6890)
@@ -27,6 +28,12 @@ human_keypoints2d           ``k1.color.json`` OpenPose BODY_25 ``body_joints`` -
                             absent when the file is absent. These are DETECTIONS, not ground
                             truth; their scores come as the extra key ``human_keypoints2d_score``
 ==========================  =====================================================================
+
+Calibration folders (:func:`calibration_folders`). A sequence's ``info.json`` names its
+``config`` and ``intrinsic`` folders relative to the sequence folder, as behave-dataset's
+SeqInfo reads them; a path that does not exist on this machine (the capture machine's absolute
+paths) is re-rooted at the part from its last ``calibs`` component on, under ``<root>/calibs``;
+without info.json, or where neither exists, ``calibs/<Date0X>/config`` and ``calibs/intrinsics``.
 
 Never provided (:data:`ALWAYS_ABSENT`): the Anny fields (BEHAVE fits SMPL-H), human_joints and
 human_keypoints3d (``person_fit.pkl`` holds SMPL-H parameters, and no SMPL-H model files are
@@ -76,8 +83,10 @@ CAMERA = 1
 """The Kinect whose frames are read (BEHAVE tests on k1)."""
 
 # Files of a frame folder that read_frame cannot do without; the masks are .jpg or .png (_find).
-_COLOR, _DEPTH = f"k{CAMERA}.color.jpg", f"k{CAMERA}.depth.png"
-_PERSON_MASK, _OBJECT_MASK = f"k{CAMERA}.person_mask", f"k{CAMERA}.obj_rend_mask"
+# Stems of the frame files; images and masks are .jpg or .png (_find), the depth map a .png.
+_COLOR, _DEPTH = f"k{CAMERA}.color", f"k{CAMERA}.depth.png"
+_PERSON_MASK = f"k{CAMERA}.person_mask"
+_OBJECT_MASKS = (f"k{CAMERA}.obj_rend_mask", f"k{CAMERA}.obj_mask")  # the first that exists
 
 VAL_EVERY = 10
 """Every VAL_EVERY-th train sequence (sorted) goes to val."""
@@ -100,6 +109,12 @@ TEMPLATE_FILES = {
     "monitor": "monitor_closed_f1000.ply",
 }
 """Simplified template under ``objects/<obj>/`` that BEHAVE's object fits were made with."""
+
+FIT_NAMES = {"chairblack": "chair", "chairwood": "chair", "basketball": "sports ball", "yogaball": "sports ball"}
+"""Folder and file name of an object's fit where it is not the object's own: behave-dataset
+stores these fits under its converted (detectron) names, ``chair/fit01/chair_fit.pkl`` and
+``sports ball/fit01/sports ball_fit.pkl`` (seq_utils.get_obj_name(convert=True)), and looks
+there first (frame_data.objfit_param_file)."""
 
 SMPL_VERTEX_COUNT = 6890
 # Pelvis landmarks on the SMPL / SMPL-H body mesh: the left and right anterior and posterior
@@ -137,8 +152,12 @@ class FrameRef(NamedTuple):
         return Path(root) / "sequences" / self.sequence / self.frame
 
     def object_fit(self, root) -> Path:
-        """BEHAVE's fit of the object to this frame."""
-        return self.folder(root) / self.object_name / "fit01" / f"{self.object_name}_fit.pkl"
+        """BEHAVE's fit of the object to this frame: under the converted name (FIT_NAMES) if
+        that file exists, else under the object's own name (the converted path when neither
+        exists, so that a missing fit is named where behave-dataset looks first)."""
+        names = dict.fromkeys((FIT_NAMES.get(self.object_name, self.object_name), self.object_name))
+        paths = [self.folder(root) / name / "fit01" / f"{name}_fit.pkl" for name in names]
+        return next((path for path in paths if path.is_file()), paths[0])
 
     def body_fit(self, root) -> Path:
         """BEHAVE's SMPL-H body mesh fitted to this frame."""
@@ -250,9 +269,9 @@ def missing_frame_files(root, refs: Sequence[FrameRef]) -> list[Path]:
     missing = []
     for ref in refs:
         folder = ref.folder(root)
-        needed = [folder / _COLOR, folder / _DEPTH]
-        needed += [_find(folder, stem, required=False) or folder / f"{stem}.jpg"
-                   for stem in (_PERSON_MASK, _OBJECT_MASK)]
+        needed = [folder / _DEPTH]
+        needed += [_find(folder, stems, required=False) or folder / f"{stems[0]}.jpg"
+                   for stems in ((_COLOR,), (_PERSON_MASK,), _OBJECT_MASKS)]
         needed += [ref.object_fit(root), ref.body_fit(root)]
         missing += [path for path in needed if not (path.is_file() and path.stat().st_size > 0)]
     return missing
@@ -300,16 +319,16 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
     """
     root = Path(root)
     folder = ref.folder(root)
-    camera = read_camera(root, ref.date, size)
+    camera = read_camera(root, ref, size)
     obj, obj_vertices, faces = _object_fields(root, ref, camera)
     masks = _object_masks(folder, obj_vertices, faces, camera.K, size, camera.native_size)
     if visibility_threshold is not None and masks["visibility"] < visibility_threshold:
         return None
-    image, native_size = _read_color(folder / _COLOR, size, camera.native_size)
+    image, native_size = _read_color(_find(folder, (_COLOR,)), size, camera.native_size)
     frame = {
         "image": image,
         "depth": _read_depth(folder / _DEPTH, size, camera.native_size),
-        "human_mask": _read_mask(_find(folder, _PERSON_MASK), size, camera.native_size),
+        "human_mask": _read_mask(_find(folder, (_PERSON_MASK,)), size, camera.native_size),
         **masks,
         "K": camera.K,
         "R_cw": camera.R_cw,
@@ -349,7 +368,7 @@ def read_frame_for_store(item: tuple) -> dict:
 def frame_visibility(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) -> float:
     """The frame's visibility as :func:`read_frame` computes it, reading only what it needs."""
     root = Path(root)
-    camera = read_camera(root, ref.date, size)
+    camera = read_camera(root, ref, size)
     _, obj_vertices, faces = _object_fields(root, ref, camera)
     return _object_masks(ref.folder(root), obj_vertices, faces, camera.K, size, camera.native_size)["visibility"]
 
@@ -370,15 +389,43 @@ def _schema_dtypes(frame: dict) -> dict:
 # Camera
 
 
-def read_camera(root, date: str, size: tuple[int, int] = DEFAULT_SIZE) -> Camera:
-    """Camera k1 of a capture date, intrinsics scaled to ``size`` (W, H)."""
-    K_native, native_size = read_intrinsics(root)
-    R_cw, t_cw = read_world_to_camera(root, date)
+def read_camera(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) -> Camera:
+    """Camera k1 of a frame's sequence, intrinsics scaled to ``size`` (W, H)."""
+    config, intrinsic = calibration_folders(root, ref.sequence)
+    K_native, native_size = read_intrinsics(intrinsic)
+    R_cw, t_cw = read_world_to_camera(config)
     return Camera(resize_intrinsics(K_native, native_size, size), R_cw, t_cw, native_size)
 
 
-def read_intrinsics(root) -> tuple[np.ndarray, tuple[int, int]]:
-    """k1 colour intrinsics from ``calibs/intrinsics/1/calibration.json``.
+def calibration_folders(root, sequence: str) -> tuple[Path, Path]:
+    """(config folder, intrinsics folder) of a sequence (module docstring: Calibration folders).
+
+    Raises:
+        BehaveFormatError: the sequence's info.json is not a JSON object.
+    """
+    root = Path(root)
+    date = sequence.split("_", 1)[0]
+    defaults = {"config": root / "calibs" / date / "config", "intrinsic": root / "calibs" / "intrinsics"}
+    info_file = root / "sequences" / sequence / "info.json"
+    info = _read_json(info_file) if info_file.is_file() else {}
+    if not isinstance(info, dict):
+        raise BehaveFormatError(f"{info_file}: expected a JSON object (behave-dataset's sequence info)")
+    folders = []
+    for key, default in defaults.items():
+        candidates = []
+        if isinstance(info.get(key), str) and info[key]:
+            named = root / "sequences" / sequence / info[key]  # an absolute path stays itself
+            candidates.append(named)
+            parts = Path(info[key]).parts
+            if "calibs" in parts:
+                last = len(parts) - 1 - parts[::-1].index("calibs")
+                candidates.append(root.joinpath(*parts[last:]))
+        folders.append(next((c for c in candidates if c.is_dir()), default))
+    return folders[0], folders[1]
+
+
+def read_intrinsics(folder) -> tuple[np.ndarray, tuple[int, int]]:
+    """k1 colour intrinsics from ``<folder>/1/calibration.json`` (``calibs/intrinsics``).
 
     Reads ``{"color": {"fx", "fy", "cx", "cy"[, "width", "height"]}}`` (BEHAVE's file has
     more keys: distortion under "opencv", the depth camera, colour-depth extrinsics; they are
@@ -387,7 +434,7 @@ def read_intrinsics(root) -> tuple[np.ndarray, tuple[int, int]]:
     Returns:
         K (3, 3) float64 pixels at the native size, and that size (W, H).
     """
-    path = Path(root) / "calibs" / "intrinsics" / str(CAMERA) / "calibration.json"
+    path = Path(folder) / str(CAMERA) / "calibration.json"
     calibration = _read_json(path)
     try:
         color = calibration["color"]
@@ -398,13 +445,13 @@ def read_intrinsics(root) -> tuple[np.ndarray, tuple[int, int]]:
     return _finite(path, "'color' fx, fy, cx, cy", K), native_size
 
 
-def read_world_to_camera(root, date: str) -> tuple[np.ndarray, np.ndarray]:
+def read_world_to_camera(folder) -> tuple[np.ndarray, np.ndarray]:
     """BEHAVE world -> k1 camera, (R_cw (3, 3), t_cw (3,) metres), float64.
 
-    ``calibs/<date>/config/1/config.json`` holds k1 -> world ({"rotation": 9 row-major,
+    ``<folder>/1/config.json`` (``calibs/<Date0X>/config``) holds k1 -> world ({"rotation": 9 row-major,
     "translation": 3}); its inverse is returned. Absent file: identity (world = k1).
     """
-    path = Path(root) / "calibs" / date / "config" / str(CAMERA) / "config.json"
+    path = Path(folder) / str(CAMERA) / "config.json"
     if not path.is_file():
         return np.eye(3), np.zeros(3)
     config = _read_json(path)
@@ -477,8 +524,8 @@ def _object_masks(folder: Path, vertices: np.ndarray, faces: np.ndarray, K: np.n
     of the unoccluded silhouette by definition (and a ray cast differs from BEHAVE's renderer
     along the outline), so that visibility stays <= 1.
     """
-    visible = _read_mask(_find(folder, _OBJECT_MASK), size, native_size)
-    full_file = _find(folder, f"k{CAMERA}.obj_rend_full", required=False)
+    visible = _read_mask(_find(folder, _OBJECT_MASKS), size, native_size)
+    full_file = _find(folder, (f"k{CAMERA}.obj_rend_full",), required=False)
     full = _read_mask(full_file, size, native_size) if full_file else render_silhouette(vertices, faces, K, size)
     full |= visible
     n_full = int(full.sum())
@@ -571,15 +618,15 @@ def _read_keypoints(path: Path, native_size: tuple[int, int], size: tuple[int, i
 # Files
 
 
-def _find(folder: Path, stem: str, required: bool = True) -> Path | None:
-    """``folder/stem.jpg`` or ``folder/stem.png`` (BEHAVE ships either); None if neither
-    exists and not required."""
-    candidates = [folder / f"{stem}.{ext}" for ext in ("jpg", "png")]
+def _find(folder: Path, stems: Sequence[str], required: bool = True) -> Path | None:
+    """The first of ``folder/<stem>.jpg``, ``folder/<stem>.png`` (BEHAVE ships either) over the
+    stems in order; None if none exists and not required."""
+    candidates = [folder / f"{stem}.{ext}" for stem in stems for ext in ("jpg", "png")]
     for path in candidates:
         if path.is_file():
             return path
     if required:
-        raise BehaveFormatError(f"{candidates[0]}: missing (nor {candidates[1].name})")
+        raise BehaveFormatError(f"{candidates[0]}: missing (nor {', '.join(c.name for c in candidates[1:])})")
     return None
 
 

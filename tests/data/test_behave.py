@@ -1,8 +1,11 @@
 """Tests of the BEHAVE reader on a tiny fixture written in BEHAVE's exact layout.
 
 Two sequences: Date01 (train; k1 config not the identity, shipped full object mask, jpg
-masks, no OpenPose file, two frames) and Date03 (test; identity config, full mask left to the
-ray cast, png masks, OpenPose keypoints, one frame). Expected values are computed here from the
+images and masks, no OpenPose file, two frames, an info.json with the capture machine's absolute
+calibration paths) and Date03 (test; identity config, full mask left to the ray cast, png
+images and masks, the object mask as k1.obj_mask (no k1.obj_rend_mask), OpenPose keypoints, the
+chair's fit under behave-dataset's converted name chair/fit01/chair_fit.pkl, an info.json with
+relative calibration paths, one frame). Expected values are computed here from the
 written numbers with independent code (scipy rotations, explicit formulas, a 2D convex hull).
 """
 
@@ -104,14 +107,14 @@ def write_frame(frame_dir, seq, rng, truth, world_to_cam) -> None:
     """One frame folder with k1 files, fits, and the truth it encodes into ``truth``."""
     ext = "jpg" if seq == SEQ_TRAIN else "png"
     spec = OBJECTS[seq]
-    obj = seq.split("_")[2]
-    (frame_dir / obj / "fit01").mkdir(parents=True)
+    fit = behave.FIT_NAMES.get(seq.split("_")[2], seq.split("_")[2])
+    (frame_dir / fit / "fit01").mkdir(parents=True)
     (frame_dir / "person" / "fit02").mkdir(parents=True)
 
     bgr = np.zeros((H, W, 3), np.uint8)
     bgr[:, : W // 2] = (0, 0, 255)  # red in the left half
     bgr[:, W // 2 :] = (255, 128, 0)
-    write_jpg_or_png(frame_dir / "k1.color.jpg", bgr)
+    write_jpg_or_png(frame_dir / f"k1.color.{ext}", bgr)
     depth_mm = rng.integers(400, 4000, (H, W)).astype(np.uint16)
     depth_mm[:5, :7] = 0  # no measurement
     assert cv2.imwrite(str(frame_dir / "k1.depth.png"), depth_mm)
@@ -121,7 +124,7 @@ def write_frame(frame_dir, seq, rng, truth, world_to_cam) -> None:
     write_jpg_or_png(frame_dir / f"k1.person_mask.{ext}", mask_image(person))
 
     R_fit = Rotation.from_rotvec(spec["angle"]).as_matrix()
-    with open(frame_dir / obj / "fit01" / f"{obj}_fit.pkl", "wb") as f:
+    with open(frame_dir / fit / "fit01" / f"{fit}_fit.pkl", "wb") as f:
         pickle.dump({"angle": np.array(spec["angle"]), "trans": np.array(spec["trans"])}, f)
     template = template_mesh(spec).vertices
     world = (template - template.mean(0)) @ R_fit.T + np.array(spec["trans"])
@@ -142,7 +145,8 @@ def write_frame(frame_dir, seq, rng, truth, world_to_cam) -> None:
         keypoints = np.stack([np.arange(25) * 2.0, np.arange(25) * 1.5, np.arange(25) / 24.0], -1)
         (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": keypoints.ravel().tolist()}))
         truth["body25"] = keypoints
-    write_jpg_or_png(frame_dir / f"k1.obj_rend_mask.{ext}", mask_image(visible))
+    mask_stem = "k1.obj_rend_mask" if seq == SEQ_TRAIN else "k1.obj_mask"
+    write_jpg_or_png(frame_dir / f"{mask_stem}.{ext}", mask_image(visible))
     truth["object_mask"] = visible
 
     body = body_vertices(rng)
@@ -191,7 +195,15 @@ def write_fixture(root):
             frame_dir.mkdir(parents=True)
             truth[(seq, name)] = {"world_to_cam": world_to_cam}
             write_frame(frame_dir, seq, rng, truth[(seq, name)], world_to_cam)
-    (root / "sequences" / SEQ_TRAIN / "info.json").write_text("{}")  # a file, not a frame
+    # behave-dataset's sequence info (a file, not a frame): paths relative to the sequence
+    # folder, or the capture machine's absolute ones, which the reader re-roots at calibs/
+    capture = "/BS/capture/kindata/calibs"
+    (root / "sequences" / SEQ_TRAIN / "info.json").write_text(json.dumps(
+        {"config": f"{capture}/Date01/config", "intrinsic": f"{capture}/intrinsics", "cat": "boxlarge",
+         "gender": "male", "empty": None, "kinects": [0, 1, 2, 3], "beta": None}))
+    (root / "sequences" / SEQ_TEST / "info.json").write_text(json.dumps(
+        {"config": "../../calibs/Date03/config", "intrinsic": "../../calibs/intrinsics", "cat": "chairwood",
+         "gender": "female", "empty": None, "kinects": [0, 1, 2, 3], "beta": None}))
     return truth
 
 
@@ -462,11 +474,46 @@ def test_missing_frame_file_is_named(local_frame, relative):
 def test_missing_and_empty_frame_files_are_listed_in_frame_order(local_frame):
     root, ref = local_frame
     other = ref_of(SEQ_TEST, "t0010.000")
-    mask = other.folder(root) / "k1.obj_rend_mask.png"
-    mask.unlink()  # neither .png nor .jpg: named by its .jpg
+    mask = other.folder(root) / "k1.obj_mask.png"
+    mask.unlink()  # no object mask under either name, .png nor .jpg: named by the first, its .jpg
     (ref.folder(root) / "k1.depth.png").write_bytes(b"")
     assert behave.missing_frame_files(root, [ref, other]) == [
         ref.folder(root) / "k1.depth.png", other.folder(root) / "k1.obj_rend_mask.jpg"]
+
+
+def test_fits_are_read_under_the_converted_name_first_then_the_object_name(local_frame):
+    root, _ = local_frame
+    chair = ref_of(SEQ_TEST, "t0010.000")
+    converted = chair.folder(root) / "chair" / "fit01" / "chair_fit.pkl"
+    assert chair.object_fit(root) == converted
+    raw = chair.folder(root) / "chairwood" / "fit01" / "chairwood_fit.pkl"
+    raw.parent.mkdir(parents=True)
+    raw.write_bytes(b"garbage")  # both present: the converted one is read, as behave-dataset does
+    assert behave.read_frame(root, chair, size=(W, H))["object_t"] is not None
+    converted.rename(converted.with_name("moved.pkl"))
+    assert chair.object_fit(root) == raw
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{raw}: not a readable pickle")):
+        behave.read_frame(root, chair, size=(W, H))
+    raw.unlink()  # neither: named where behave-dataset looks first
+    assert behave.missing_frame_files(root, [chair]) == [converted]
+
+
+def test_calibration_folders_follow_the_sequence_info(local_frame):
+    root, ref = local_frame
+    config, intrinsic = behave.calibration_folders(root, SEQ_TRAIN)  # absolute capture paths, re-rooted
+    assert (config, intrinsic) == (root / "calibs" / "Date01" / "config", root / "calibs" / "intrinsics")
+    before = behave.read_frame(root, ref, size=(W, H))
+    elsewhere = root / "calibration" / "Date01"
+    shutil.move(root / "calibs" / "Date01" / "config", elsewhere)
+    info = root / "sequences" / SEQ_TRAIN / "info.json"
+    info.write_text(json.dumps({**json.loads(info.read_text()), "config": "../../calibration/Date01"}))
+    assert behave.calibration_folders(root, SEQ_TRAIN)[0] == root / "sequences" / SEQ_TRAIN / "../../calibration/Date01"
+    after = behave.read_frame(root, ref, size=(W, H))
+    np.testing.assert_array_equal(after["R_cw"], before["R_cw"])
+    np.testing.assert_array_equal(after["t_cw"], before["t_cw"])
+    info.write_text("[1, 2]")
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{info}: expected a JSON object")):
+        behave.read_frame(root, ref, size=(W, H))
 
 
 def test_missing_calibration_and_template_are_named(local_frame):
