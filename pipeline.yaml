@@ -131,88 +131,90 @@ profiles:
     human: {align_steps: 30, chamfer_samples: 1000}
     placement_frames: {n_train: 8, shapes_per_category: 1, image_width: 128, image_height: 96}
     train_placement: {epochs: 20, eval_every: 10, members: 2, dims_members: 1, rotation_members: 1}
-  # What `make demo` runs: the synthetic test split (shapes never trained on) and the weights that
-  # `hoi run --profile small` trained, shipped under models/ by `make weights`. From the image and
-  # K alone: predicted boxes, and the body cropped around detect's human box.
-  demo:
-    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
-    train_pvqvae: {weights: models/train_pvqvae.pt}
-    train_detector: {weights: models/train_detector.pt}
-    train_category: {weights: models/train_category.pt}
+  # The method as shipped: how detect, human, decode and mesh use the trained models. small, demo
+  # and paper extend it, so the profile that trains the shipped weights and the one that runs them
+  # reconstruct alike.
+  method:
+    # the category read again from a full-resolution crop of detect's object box (train_category)
+    # and fused with the detector's; the weight 0.7 chosen on the val split of the orbit cameras
+    # (category accuracy 0.682 -> 0.860; bench/category.py, docs/detection.md)
     detect: {category_fusion: 0.7}
-    train_human: {weights: models/train_human.pt}
-    human: {crop_source: detect, heading_fusion: spread}
-    train_decoder: {weights: models/train_decoder.pt}
-    train_placement: {weights: models/train_placement.pt}
-    decode: {box_mode: predicted, strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
-    mesh: {fill_weight: 0.5}
-  # Trains everything from scratch on a 2-core CPU. The frames are seen from a fixed camera rig, as
-  # BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at 0.8 m,
-  # full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints (elevation
-  # 0-35 degrees, 2-4.5 m), whose fixed height and pitch let the detector read the scale from the
-  # floor (object box IoU 0.533 against 0.350 with the orbit cameras; docs/detection.md). The
-  # `orbit` profile below is this one seen from the orbit cameras.
-  small:
-    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34, cameras: rig}  # 34 + 8 + 8 per category: 1,000 shapes
-    sdf: {resolution: 32}
-    train_pvqvae: {steps: 3000}
-    train_decoder: {steps: 3000, batch_size: 16}
-    # 20,000 more frames of other shapes and people (50-66 min to generate on AVX2-only hosts, the
-    # rig's 19 min on an AVX-512 one), for the detector, the category head and the body regressor:
-    # more data, not more steps (docs/detection.md, docs/human.md)
-    detector_frames: {n_train: 20000, shapes_per_category: 136, cameras: rig}
-    # 5,000 frames of 680 other shapes for the learned placement (about 20 min to generate on AVX2-only
-    # hosts; the rig's 469 s on an AVX-512 one)
-    placement_frames: {n_train: 5000, shapes_per_category: 34, cameras: rig}
-    # 44 epochs of 782 steps: 34,408 steps. 2 free threads, bf16 autocast (amp) on a CPU with AVX-512
-    # BF16 or AMX: 0.081-0.102 s/step over whole runs, 53.6 min measured for these 44 epochs on a slow
-    # spell of such a host (thirty-third session); without bf16 units amp trains float32 (channels-last), about 2.4x slower (0.228 s/step
-    # on an AVX2-only CPU). No zoom augmentation: with one camera in every frame random focal lengths
-    # only hide the scale the fixed camera gives (the orbit profile keeps it; docs/detection.md)
-    train_detector: {epochs: 44, extra_frames: true, eval_every: 1, zoom: 0.0, amp: true, threads: 2}
-    # the category read again from a full-resolution crop of detect's object box and fused with the
-    # detector's; the head trained on the 25,000 frames of dataset + detector_frames, 24 epochs, and
-    # the weight 0.7 chosen on the val split of the orbit cameras (category accuracy 0.682 -> 0.860 there;
-    # bench/category.py, docs/detection.md)
-    train_category: {extra_frames: true, epochs: 24, threads: 2}
-    detect: {category_fusion: 0.7}
-    # 2 free threads: 0.12-0.14 s/step (0.186 on one), 20,000 steps in 50 min; 0.24 s/step on a slower
-    # AVX2-only host, the same with 5,000 frames and with 25,000; 0.087-0.098 s/step, 33.4 min, on the
-    # rig's frames on an AVX-512 host (docs/human.md)
-    train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
     # the body's heading fused with detect's human box (val: median error 5.2 against 8.5 degrees,
     # weakly correlated), each weighted by how far its flip test's two headings disagree; the
     # sigmas chosen on the val split (docs/human.md)
     human: {heading_fusion: spread}
-    # empty_bias and fill_weight chosen on the val split for this CPU transformer, which leaves too
-    # many cells empty; mesh keeps the consensus sample, leaning to the fuller; anchor_shift (predicted
-    # boxes: the object follows half the gap between the body and detect's human box) chosen on the
-    # val split too (docs/reconstruction.md); with predicted boxes the learned placement then moves the
-    # anchored centre to where the object sits relative to the body (train_placement, trained on the
+    # top-k sampling, 8 shapes per object; empty_bias and fill_weight chosen on the val split for
+    # the small profile's CPU transformer, which leaves too many cells empty; mesh keeps the
+    # consensus sample, leaning to the fuller; anchor_shift (predicted boxes: the object follows
+    # half the gap between the body and detect's human box) chosen on the val split too
+    # (docs/reconstruction.md); with predicted boxes the learned placement then moves the anchored
+    # centre to where the object sits relative to the body (train_placement, trained on the
     # held-out placement_frames: val centre error after the body's alignment 13.5 -> 8.5 cm on the
     # orbit cameras, 9.87 -> 6.10 cm on the rig)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
-  # The small profile seen from the orbit cameras (the dataset stage's default: full azimuth, elevation
-  # 0-35 degrees, 2-4.5 m), the detector trained 33 epochs with the zoom augmentation against
-  # over-fitting: the small profile until the thirty-fourth session. Varied viewpoints hide the
-  # scale: object box IoU 0.350, human 0.612, object centre 12.4 cm (docs/detection.md). Its
-  # trained weights are not shipped.
+  # What `make demo` runs: the method on the synthetic test split (shapes never trained on) with the
+  # weights that `hoi run --profile small` trained, shipped under models/ by `make weights`. From
+  # the image and K alone: predicted boxes, and the body cropped around detect's human box.
+  demo:
+    extends: method
+    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
+    train_pvqvae: {weights: models/train_pvqvae.pt}
+    train_detector: {weights: models/train_detector.pt}
+    train_category: {weights: models/train_category.pt}
+    train_human: {weights: models/train_human.pt}
+    human: {crop_source: detect}
+    train_decoder: {weights: models/train_decoder.pt}
+    train_placement: {weights: models/train_placement.pt}
+    decode: {box_mode: predicted}
+  # The method trained from scratch on a 2-core CPU. The frames are seen from a fixed camera rig,
+  # as BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at
+  # 0.8 m, full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints
+  # (elevation 0-35 degrees, 2-4.5 m), whose fixed height and pitch let the detector read the scale
+  # from the floor (object box IoU 0.533 against 0.350 with the orbit cameras; docs/detection.md).
+  # The `orbit` profile below is this one seen from the orbit cameras.
+  small:
+    extends: method
+    dataset: {n_train: 5000, n_val: 500, n_test: 1000, shapes_per_category: 34, cameras: rig}  # 34 + 8 + 8 per category: 1,000 shapes
+    sdf: {resolution: 32}
+    train_pvqvae: {steps: 3000}
+    train_decoder: {steps: 3000, batch_size: 16}
+    # 20,000 more frames of other shapes and people, for the detector, the category head and the
+    # body regressor: more data, not more steps (docs/detection.md, docs/human.md)
+    detector_frames: {n_train: 20000, shapes_per_category: 136, cameras: rig}
+    # 5,000 frames of 680 other shapes for the learned placement
+    placement_frames: {n_train: 5000, shapes_per_category: 34, cameras: rig}
+    # 44 epochs of 782 steps: 34,408 steps, under bf16 autocast (amp) on a CPU with AVX-512 BF16
+    # or AMX (float32, channels-last, without them). No zoom augmentation: with one camera in
+    # every frame random focal lengths only hide the scale the fixed camera gives (the orbit
+    # profile keeps it; docs/detection.md)
+    train_detector: {epochs: 44, extra_frames: true, eval_every: 1, zoom: 0.0, amp: true, threads: 2}
+    # the category head that detect fuses in, trained on the 25,000 frames of dataset +
+    # detector_frames for 24 epochs (docs/detection.md)
+    train_category: {extra_frames: true, epochs: 24, threads: 2}
+    # 20,000 steps on the 25,000 frames of dataset + detector_frames (docs/human.md)
+    train_human: {steps: 20000, eval_every: 500, extra_frames: true, threads: 2}
+  # The small profile seen from the orbit cameras (the dataset stage's default: full azimuth,
+  # elevation 0-35 degrees, 2-4.5 m), the detector trained 33 epochs with the zoom augmentation
+  # against over-fitting. Varied viewpoints hide the scale: object box IoU 0.350, human 0.612,
+  # object centre 12.4 cm (docs/detection.md). Its trained weights are not shipped.
   orbit:
     extends: small
     dataset: {cameras: orbit}
     detector_frames: {cameras: orbit}
     placement_frames: {cameras: orbit}
     train_detector: {epochs: 33, zoom: 0.2}
-  # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes. The project's
-  # additions to the method (the decoder's category embedding, cell head, token noise and box
-  # corners; the PVQ-VAE's loss and optimiser) stay as in the small profile (docs/ARCHITECTURE.md,
-  # "Method departures").
+  # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes, and the method's
+  # choices (its empty_bias, fill_weight and anchor_shift were chosen on the small profile's val
+  # split, not for this transformer). The project's additions to the method (the decoder's
+  # category embedding, cell head, token noise and box corners; the PVQ-VAE's loss and optimiser)
+  # stay as in the small profile (docs/ARCHITECTURE.md, "Method departures").
   paper:
+    extends: method
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}
     train_detector: {input_width: 320, input_height: 240, stem_stride: 4, widths: [32, 64, 128, 256], head_width: 96, epochs: 80}
     sdf: {resolution: 64}
     train_pvqvae: {n_codes: 512, code_dim: 256, encoder: conv, enc_width: 64, dec_channels: 128, dec_upsample: 2, mlp_hidden: 128, steps: 40000, batch_size: 32, points_per_shape: 16384, eval_every: 2000, val_max: 256, save_every: 1000}
     train_decoder: {order: random, d_model: 768, n_heads: 12, n_layers: 12, d_ff: 256, dropout: 0.1, token_dim: 256, image_channels: 256, pose_dim: 128, cnn_widths: [64, 128, 256, 512], cnn_blocks: 2, input_width: 320, input_height: 240, steps: 100000, batch_size: 32, lr: 1.0e-4, warmup: 2000, eval_every: 5000, val_max: 1000}
-    decode: {batch: 32, strategy: topk, top_k: 30, samples: 8}
+    decode: {batch: 32}
     score: {figures: 12}

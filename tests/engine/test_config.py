@@ -133,3 +133,29 @@ def test_every_shipped_profile_resolves_and_orbit_is_the_small_profile_on_the_or
                        ("placement_frames", "cameras"): "orbit", ("train_detector", "epochs"): 33,
                        ("train_detector", "zoom"): 0.2}
     assert resolved["demo"]["dataset"].cameras == small["dataset"].cameras == "rig"
+
+
+def test_small_demo_and_paper_extend_the_method_and_share_its_choices():
+    """The method profile holds how detect, human, decode and mesh use the trained models: the
+    profile that trains the shipped weights (small), the one that runs them (demo) and the paper
+    settings extend it, and resolve its values (demo adds only its protocol: predicted boxes and
+    the body cropped around detect's human box)."""
+    from dataclasses import asdict
+
+    from tests.conftest import REPO
+
+    pipe = load_pipeline(REPO / "pipeline.yaml")
+    assert all(pipe.profiles[name]["extends"] == "method" for name in ("small", "demo", "paper"))
+    method = resolve_params(pipe, profile="method")
+    assert asdict(method["decode"]) | {"strategy": "topk", "top_k": 30, "samples": 8, "empty_bias": 2.0,
+                                       "anchor_shift": 0.5, "placement": "learned"} == asdict(method["decode"])
+    assert (method["mesh"].fill_weight, method["detect"].category_fusion, method["human"].heading_fusion) == \
+        (0.5, 0.7, "spread")
+    stages = ("detect", "human", "decode", "mesh", "placement_detect", "placement_human")
+    for name in ("small", "demo", "orbit", "paper"):
+        resolved = resolve_params(pipe, profile=name)
+        for stage, body in pipe.profiles["method"].items():
+            assert {k: getattr(resolved[stage], k) for k in body} == body, (name, stage)
+    small, demo = resolve_params(pipe, profile="small"), resolve_params(pipe, profile="demo")
+    differ = {(s, k) for s in stages for k, v in asdict(demo[s]).items() if asdict(small[s])[k] != v}
+    assert differ == {("human", "crop_source"), ("decode", "box_mode"), ("placement_human", "crop_source")}
