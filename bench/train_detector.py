@@ -20,6 +20,7 @@ The last stdout line is the summary as JSON.
 """
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -31,6 +32,7 @@ from hoi_pipeline import checkpoints
 from hoi_pipeline.detection import detector_training
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics
 from hoi_pipeline.detection.network import Detector
+from stages import train_detector
 
 REPO = Path(__file__).resolve().parents[1]
 BATCH = 32
@@ -68,10 +70,11 @@ def main() -> None:
         "amp": (True, True, ckpt["config"]),
         "fp32_other_head": (False, True, {**ckpt["config"], "shared_head": not shared}),
     }
+    base = train_detector.train_config(train_detector.Params(epochs=1, zoom=0.2), "cpu")  # the stage's config
     best = {name: float("inf") for name in settings}
     for r in range(args.repeats + 1):  # round 0 is the warm-up
         for name, (amp, channels_last, config) in settings.items():  # interleaved: a slow spell hits all
-            cfg = detector_training.TrainConfig(epochs=1, zoom=0.2, amp=amp, channels_last=channels_last)
+            cfg = dataclasses.replace(base, amp=amp, channels_last=channels_last)
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(0)
                 model = Detector(**config)

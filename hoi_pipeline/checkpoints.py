@@ -71,23 +71,6 @@ def native_bf16(device: str) -> bool:
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
-def ema_update(ema, model, decay: float, average_buffers: bool = False) -> None:
-    """One step of a weights' exponential moving average: w_ema <- decay w_ema + (1 - decay) w for
-    the parameters of ``ema`` and ``model`` (modules of one architecture). Buffers: floating-point
-    ones (BatchNorm statistics) averaged the same way with ``average_buffers``, else copied from
-    ``model``; integer ones (BatchNorm's batch counts) always copied."""
-    import torch
-
-    with torch.no_grad():
-        for e, p in zip(ema.parameters(), model.parameters()):
-            e.lerp_(p, 1.0 - decay)
-        for e, b in zip(ema.buffers(), model.buffers()):
-            if average_buffers and e.is_floating_point():
-                e.lerp_(b, 1.0 - decay)
-            else:
-                e.copy_(b)
-
-
 def save_checkpoint(path: Path, *, model: str, config: dict, state: dict, history: dict, data: dict) -> None:
     """Write a checkpoint (state tensors moved to the CPU, so it loads anywhere)."""
     import torch

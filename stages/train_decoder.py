@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import device_param, threads_param, training_device, weights_export, weights_param
 
 VERSION = 3  # 2: fused attention, no dropout on attention probabilities; 3: category, cell head
 CHECKPOINT = "model.pt"
@@ -45,14 +46,16 @@ FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
-    weights: str = param("", path=True, help="shipped HOICodeModel checkpoint to install instead of training")
-    order: str = param("random", help="generation order: random (AutoSDF; default) | raster")
-    d_model: int = 128
-    n_heads: int = 4
-    n_layers: int = 2
-    d_ff: int = 256
-    dropout: float = 0.1
+    seed: int = param(0, help="seed of every random draw: initial weights, batches, orders, token noise")
+    weights: str = weights_param("HOICodeModel")
+    order: str = param("random", help="generation order: random (AutoSDF's) | raster. Raster reached the lower "
+                       "teacher-forced CE but its greedy decoding collapsed to empty grids (mini set, "
+                       "docs/reconstruction.md)")
+    d_model: int = param(128, help="transformer width")
+    n_heads: int = param(4, help="attention heads (divides d_model)")
+    n_layers: int = param(2, help="transformer layers")
+    d_ff: int = param(256, help="feed-forward width")
+    dropout: float = param(0.1, help="dropout in the transformer layers")
     token_dim: int = param(64, help="size of the previous-token embedding")
     pe_freqs: int = param(4, help="Fourier frequencies of the cells' positional encoding")
     image_channels: int = param(32, help="C: per-cell image features (CNN output channels)")
@@ -60,28 +63,33 @@ class Params:
     pose_dim: int = param(32, help="linear layer output on the distance features")
     pose_scale: float = param(1.0, help="metres mapped to 1 before the distance features")
     cnn_widths: tuple[int, ...] = param((32, 64, 128), help="ImageEncoder stage widths (stride 2^len)")
-    cnn_blocks: int = 1
+    cnn_blocks: int = param(1, help="residual blocks per ImageEncoder stage")
     feature_samples: int = param(3, help="n: n x n bilinear samples per projected cell rectangle")
-    box_corners: bool = param(True, help="the box's 8 corners join the body joints as distance targets per cell")
-    category: bool = param(True, help="condition every cell on the object category (GT in training, detect's at inference)")
+    box_corners: bool = param(True, help="the box's 8 corners join the body joints as distance targets per cell: "
+                              "without them two boxes of the same largest side give every cell the same "
+                              "condition (docs/reconstruction.md)")
+    category: bool = param(True, help="condition every cell on the object category (GT in training, detect's at "
+                           "inference); against the exposure bias of free-running decoding (docs/reconstruction.md)")
     category_dim: int = param(16, help="size of the category embedding")
-    cell_head: bool = param(True, help="auxiliary per-cell classifier of the code from the cell's condition alone")
+    cell_head: bool = param(True, help="auxiliary per-cell classifier of the code from the cell's condition alone; "
+                            "with category and token_noise: GT-box Chamfer 10.7 -> 6.78 cm on the small profile "
+                            "(docs/reconstruction.md)")
     cell_loss_weight: float = param(0.5, help="weight of the cell head's cross-entropy in the training loss")
     token_noise: float = param(0.1, help="share of input tokens replaced by random codes in training (exposure bias)")
     input_width: int = param(160, help="CNN input width (images resized, K scaled)")
     input_height: int = param(120, help="CNN input height")
-    steps: int = 3000
-    batch_size: int = 16
-    lr: float = 3e-4
+    steps: int = param(3000, help="optimisation steps")
+    batch_size: int = param(16, help="frames per step")
+    lr: float = param(3e-4, help="AdamW learning rate after the warm-up")
     lr_final: float = param(0.05, help="final learning rate / lr (cosine)")
-    warmup: int = 100
-    weight_decay: float = 0.01
+    warmup: int = param(100, help="steps of linear learning-rate warm-up")
+    weight_decay: float = param(0.01, help="AdamW weight decay (not on biases and norms)")
     grad_clip: float = param(1.0, help="gradient-norm clip (0 = off)")
-    eval_every: int = param(250, help="steps between validations (the best is kept)")
+    eval_every: int = param(250, help="steps between validations on val (the best cross-entropy is kept)")
     val_max: int = param(256, help="validate on at most this many val frames")
     free_run_max: int = param(64, help="greedy-decode at most this many val frames with the best weights (0 = skip)")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    device: str = device_param()
+    threads: int = threads_param()
     log_every: int = param(100, hashed=False, help="steps between progress lines")
 
 
@@ -100,6 +108,33 @@ def check(p: Params) -> None:
         raise ConfigError(f"train_decoder.token_noise: {p.token_noise} is not in [0, 1)")
     if p.input_width < 8 or p.input_height < 8 or not p.cnn_widths:
         raise ConfigError("train_decoder: input size must be >= 8 px and cnn_widths non-empty")
+
+
+def model_config(p: Params, n_codes: int, cells: int, n_joints: int, padding: float) -> dict:
+    """The HOICodeModel's checkpoint config (decoder_training.model_config) from ``p``, for a
+    PVQ-VAE of ``n_codes`` entries and ``cells`` per axis with grids ``padding`` x the box, and
+    ``n_joints`` body joints."""
+    from hoi_pipeline.data.categories import CATEGORIES
+    from hoi_pipeline.reconstruction import decoder_training
+
+    return decoder_training.model_config(
+        n_codes, cells, n_joints, padding, d_model=p.d_model, n_heads=p.n_heads, n_layers=p.n_layers, d_ff=p.d_ff,
+        dropout=p.dropout, token_dim=p.token_dim, pe_freqs=p.pe_freqs, image_channels=p.image_channels,
+        pose_freqs=p.pose_freqs, pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
+        feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=(p.input_width, p.input_height),
+        box_corners=p.box_corners, n_categories=len(CATEGORIES) if p.category else 0, category_dim=p.category_dim,
+        cell_head=p.cell_head)
+
+
+def train_config(p: Params):
+    """decoder_training.DecoderTrainConfig from ``p``."""
+    from hoi_pipeline.reconstruction.decoder_training import DecoderTrainConfig
+
+    return DecoderTrainConfig(steps=p.steps, batch_size=p.batch_size, order=p.order, lr=p.lr,
+                              lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
+                              grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
+                              log_every=p.log_every, token_noise=p.token_noise,
+                              cell_loss_weight=p.cell_loss_weight, seed=p.seed)
 
 
 def load_split(data, codes, split: str, size: tuple[int, int]):
@@ -162,15 +197,11 @@ def run(ctx, p: Params) -> dict:
     import time
 
     import numpy as np
-    import torch
 
     from hoi_pipeline import checkpoints
     from hoi_pipeline.reconstruction import decoder_training as lib
-    from hoi_pipeline.data.categories import CATEGORIES
 
     check(p)
-    if p.threads:
-        torch.set_num_threads(p.threads)
     pv = checkpoints.load_checkpoint(ctx.input_dir("train_pvqvae") / "pvqvae.pt", "PVQVAE")
     n_codes, cells = int(pv["config"]["n_codes"]), int(pv["config"]["cells"])
     padding = float(pv["data"]["padding"])
@@ -200,19 +231,9 @@ def run(ctx, p: Params) -> dict:
                                 "(dataset.n_train = 0, or no shape of theirs has an SDF grid)")
     if val is None:
         val = train.subset(np.arange(0))
-    mcfg = lib.model_config(n_codes, cells, n_joints, padding, d_model=p.d_model, n_heads=p.n_heads,
-                            n_layers=p.n_layers, d_ff=p.d_ff, dropout=p.dropout, token_dim=p.token_dim,
-                            pe_freqs=p.pe_freqs, image_channels=p.image_channels, pose_freqs=p.pose_freqs,
-                            pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
-                            feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=size,
-                            box_corners=p.box_corners, n_categories=len(CATEGORIES) if p.category else 0,
-                            category_dim=p.category_dim, cell_head=p.cell_head)
-    tcfg = lib.DecoderTrainConfig(steps=p.steps, batch_size=p.batch_size, order=p.order, lr=p.lr,
-                                  lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
-                                  grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
-                                  log_every=p.log_every, token_noise=p.token_noise,
-                                  cell_loss_weight=p.cell_loss_weight, seed=p.seed)
-    device = checkpoints.training_device(p.device)
+    mcfg = model_config(p, n_codes, cells, n_joints, padding)
+    tcfg = train_config(p)
+    device = training_device(p)
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
     t0 = time.perf_counter()
@@ -255,8 +276,4 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     ])
 
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_decoder DIR --format weights`: DIR/train_decoder.pt and its lineage DIR/train_decoder.json."""
-    from hoi_pipeline import checkpoints
-
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

@@ -22,6 +22,16 @@ from dataclasses import dataclass
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import (
+    device_param,
+    extra_frames_inputs,
+    extra_frames_param,
+    seeded_module,
+    threads_param,
+    training_device,
+    weights_export,
+    weights_param,
+)
 
 VERSION = 1
 MODEL = "Detector"
@@ -31,48 +41,46 @@ FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
-    weights: str = param("", path=True, help="shipped Detector checkpoint to install instead of training")
+    seed: int = param(0, help="seed of the initial weights, the batch order and the augmentation")
+    weights: str = weights_param(MODEL)
     n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
-    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
-                               "(frames of other shapes and people, made for the detector alone)")
-    input_width: int = param(160, help="network input width in pixels (a multiple of out_stride)")
+    extra_frames: bool = extra_frames_param("frames of other shapes and people, made for the detector alone; "
+                                            "the small profile's: twice the frames gave val object IoU "
+                                            "0.292 -> 0.306, docs/detection.md")
+    input_width: int = param(160, help="network input width in pixels (a multiple of out_stride); 320 x 240 "
+                             "was no better per epoch at 4x the cost (val, docs/detection.md)")
     input_height: int = param(120, help="network input height in pixels (a multiple of out_stride)")
     stem: int = param(16, help="channels of the stem")
-    stem_stride: int = param(2, help="stride of the stem: 2, or 4 for high input resolutions")
+    stem_stride: int = param(2, help="stride of the stem: 2, or 4 for high input resolutions (the paper profile)")
     widths: tuple[int, ...] = param((24, 48, 96, 160), help="channels of the 4 backbone stages (strides 4-32)")
     blocks: tuple[int, ...] = param((1, 1, 1, 1), help="basic blocks per backbone stage")
     out_stride: int = param(8, help="stride of the heatmap and regression grid (2 or 4 x stem_stride)")
     head_width: int = param(64, help="channels of the neck and heads")
-    shared_head: bool = param(False, omit_default=True, help="one 3x3 conv shared by the four heads (each keeps "
-                              "its 1x1 output conv): 1.1-1.4x faster training steps, 0.013 less object IoU "
-                              "on the small profile (docs/boxes3d.md)")
-    epochs: int = 30
-    batch_size: int = 32
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
+    epochs: int = param(30, help="passes over the training frames (the small profile: 44, docs/detection.md)")
+    batch_size: int = param(32, help="frames per step (>= 2: BatchNorm)")
+    lr: float = param(2e-3, help="AdamW peak learning rate (warm-up over 3 % of the steps, cosine to 2 %); "
+                      "5e-3 was worse on val (docs/detection.md)")
+    weight_decay: float = param(1e-4, help="AdamW weight decay")
     flip: bool = param(True, help="random left-right mirroring (image, K and boxes)")
-    colour_jitter: float = 0.2
+    colour_jitter: float = param(0.2, help="brightness, contrast and per-channel gain jitter (+- this share)")
     zoom: float = param(0.0, omit_default=True, help="random zoom by exp(U(-a, a)) about a point near the "
-                        "image centre, K zoomed with it (0 = off)")
-    erase: float = param(0.0, omit_default=True, help="probability per image of a cutout rectangle of noise "
-                         "(2-20 % of the image; 0 = off)")
+                        "image centre, K zoomed with it (0 = off). The orbit profile's 0.2 against over-fitting "
+                        "(val object IoU 0.223 -> 0.261); off with the rig, whose fixed camera gives the scale "
+                        "that random focal lengths hide (docs/detection.md)")
     amp: bool = param(False, omit_default=True, help="bfloat16 autocast, channels-last, where the device does "
                       "bf16 in hardware (GPUs, CPUs with AMX / AVX-512 BF16); float32 elsewhere, where bf16 "
-                      "is emulated and slower. The precision used is in the summary")
-    eval_every: int = param(1, help="epochs between validation passes (the best one is kept)")
-    ema: float = param(0.0, omit_default=True, help="decay of an exponential moving average of the weights "
-                       "(ramped up over the first 2,000 steps), validated and kept instead of the live "
-                       "weights; 0 = off")
-    w_heatmap: float = 1.0
-    w_category: float = 1.0
+                      "is emulated and slower (0.14x on an AVX2-only CPU, bench/train_detector.py). The "
+                      "precision used is in the summary")
+    eval_every: int = param(1, help="epochs between validation passes on val (the best one is kept)")
+    w_heatmap: float = param(1.0, help="weight of the centre heatmap's focal loss")
+    w_category: float = param(1.0, help="weight of the category cross-entropy")
     w_center: float = param(10.0, help="disentangled corner loss, projected-centre group (per metre)")
     w_depth: float = param(10.0, help="disentangled corner loss, depth group")
     w_dims: float = param(10.0, help="disentangled corner loss, dims group")
     w_rotation: float = param(10.0, help="Chamfer corner loss, rotation group")
     w_joint: float = param(10.0, help="joint corner loss (all predicted), modulo symmetry")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    device: str = device_param()
+    threads: int = threads_param()
 
 
 def check(p: Params) -> None:
@@ -85,17 +93,40 @@ def check(p: Params) -> None:
                           f"is not a multiple of out_stride {p.out_stride}")
     if len(p.widths) != 4 or len(p.blocks) != 4 or min(p.blocks) < 1:
         raise ConfigError("train_detector.widths/blocks: need 4 stage widths and 4 block counts >= 1")
-    if not 0.0 <= p.erase <= 1.0:
-        raise ConfigError(f"train_detector.erase: {p.erase} is not a probability in [0, 1]")
-    if not 0.0 <= p.ema < 1.0:
-        raise ConfigError(f"train_detector.ema: {p.ema} is not a decay in [0, 1)")
     if p.epochs < 1 or p.batch_size < 2:
         raise ConfigError("train_detector: epochs must be >= 1 and batch_size >= 2")
 
 
-def inputs_used(p: Params) -> tuple[str, ...]:
-    """detector_frames is read only to train with extra_frames, not to install shipped weights."""
-    return ("dataset", "detector_frames") if p.extra_frames and not p.weights else ("dataset",)
+inputs_used = extra_frames_inputs
+
+
+def detector_config(p: Params, train_set) -> dict:
+    """The Detector's kwargs: the architecture from ``p`` and the priors (per-class mean dims,
+    virtual-depth prior) fitted on ``train_set`` (a DetectionSet)."""
+    from hoi_pipeline.detection import boxes3d
+    from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
+
+    f_net = train_set.K_net[:, 1, 1]
+    priors = boxes3d.fit_priors(
+        train_set.boxes["human_dims"], train_set.boxes["object_dims"], train_set.category,
+        virtual_from_metric_depth(train_set.boxes["human_center"][:, 2], f_net),
+        virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
+    return {"input_size": [p.input_width, p.input_height], "stem": p.stem, "stem_stride": p.stem_stride,
+            "widths": list(p.widths), "blocks": list(p.blocks), "out_stride": p.out_stride,
+            "head_width": p.head_width, **priors}
+
+
+def train_config(p: Params, device: str):
+    """detector_training.TrainConfig from ``p``; bf16 autocast only where ``device`` has bf16 units."""
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection import boxes3d, detector_training
+
+    return detector_training.TrainConfig(
+        epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
+        colour_jitter=p.colour_jitter, zoom=p.zoom, amp=p.amp and checkpoints.native_bf16(device),
+        eval_every=p.eval_every,
+        weights=boxes3d.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
+                                    depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
 
 
 def load_split(group, split: str, size: tuple[int, int], limit: int = -1, chunk: int = 256):
@@ -131,13 +162,9 @@ def run(ctx, p: Params) -> dict:
     check(p)
     import torch
 
-    from hoi_pipeline.detection import boxes3d
     from hoi_pipeline.detection import detector_training
-    from hoi_pipeline.geometry.boxes import virtual_from_metric_depth
 
-    if p.threads > 0:
-        torch.set_num_threads(p.threads)
-    device = checkpoints.training_device(p.device)
+    device = training_device(p)
     size = (p.input_width, p.input_height)
     data = ctx.input("dataset")
     train_set = load_split(data, "train", size, p.n_train)
@@ -147,31 +174,16 @@ def run(ctx, p: Params) -> dict:
     if len(train_set) < 2:
         raise MissingInputError("train_detector: the dataset has fewer than 2 training frames; train on a "
                                 "profile with training data, or set train_detector.weights to shipped weights")
-    f_net = train_set.K_net[:, 1, 1]
-    priors = boxes3d.fit_priors(
-        train_set.boxes["human_dims"], train_set.boxes["object_dims"], train_set.category,
-        virtual_from_metric_depth(train_set.boxes["human_center"][:, 2], f_net),
-        virtual_from_metric_depth(train_set.boxes["object_center"][:, 2], f_net))
-    config = {"input_size": [p.input_width, p.input_height], "stem": p.stem, "stem_stride": p.stem_stride,
-              "widths": list(p.widths),
-              "blocks": list(p.blocks), "out_stride": p.out_stride, "head_width": p.head_width,
-              "shared_head": p.shared_head, **priors}
-    with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
-        torch.manual_seed(p.seed)
-        model = Detector(**config)
-    cfg = detector_training.TrainConfig(
-        epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay, flip=p.flip,
-        colour_jitter=p.colour_jitter, zoom=p.zoom, erase=p.erase,
-        amp=p.amp and checkpoints.native_bf16(device), eval_every=p.eval_every, ema=p.ema,
-        weights=boxes3d.LossWeights(heatmap=p.w_heatmap, category=p.w_category, center=p.w_center,
-                                      depth=p.w_depth, dims=p.w_dims, rotation=p.w_rotation, joint=p.w_joint))
+    config = detector_config(p, train_set)
+    model = seeded_module(Detector, config, p.seed)
+    cfg = train_config(p, device)
     generator = torch.Generator().manual_seed(p.seed)
     if p.amp and not cfg.amp:
         ctx.log(f"amp: {device} has no bf16 units (emulated bf16 trains several times slower), so float32")
     ctx.log(f"training on {len(train_set)} frames ({len(val_set)} val) at {size[0]}x{size[1]} on {device}, "
             f"{'bf16 autocast' if cfg.amp else 'float32'}")
     state, history = detector_training.train(model, train_set, val_set, cfg, generator, device=device, log=ctx.log,
-                                     state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
+                                             state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     checkpoints.save_checkpoint(
         dest, model=MODEL, config=config, state=state, history=history,
         data={"dataset": ctx.input_dir("dataset").name, "train_frames": len(train_set), "val_frames": len(val_set),
@@ -204,8 +216,4 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     ])
 
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_detector DIR --format weights`: DIR/train_detector.pt and its lineage DIR/train_detector.json."""
-    from hoi_pipeline import checkpoints
-
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

@@ -28,6 +28,16 @@ from dataclasses import dataclass
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import (
+    device_param,
+    extra_frames_inputs,
+    extra_frames_param,
+    seeded_module,
+    threads_param,
+    training_device,
+    weights_export,
+    weights_param,
+)
 
 VERSION = 1
 MODEL = "HumanRegressor"
@@ -38,43 +48,43 @@ CROP_SOURCES = ("box", "mask")
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
-    weights: str = param("", path=True, help="shipped HumanRegressor checkpoint to install instead of training")
+    seed: int = param(0, help="seed of the initial weights, the batches and the augmentation")
+    weights: str = weights_param(MODEL)
     n_train: int = param(-1, help="train on at most this many training frames (-1 = all)")
-    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
-                               "(frames of other people and shapes from another generator seed)")
+    extra_frames: bool = extra_frames_param("frames of other people and shapes from another generator seed; "
+                                            "the small profile's: PA-MPJPE 4.70 -> 4.62 cm, docs/human.md")
     val_frames: int = param(200, help="validate on at most this many val frames")
     input_size: int = param(96, help="crop side in pixels (a multiple of 8 x stem_stride)")
-    crop_margin: float = param(1.2, help="crop side = margin x the larger side of the person's extent")
+    crop_margin: float = param(1.2, help="crop side = margin x the larger side of the person's extent; the human "
+                               "stage reuses it (averaging margins 1.1-1.3 at test time did not help, docs/human.md)")
     crop_source: str = param("box", help="box (human 3D box projected) | mask (person mask bounding box)")
     crop_headroom: float = param(1.3, help="pre-crops are this much wider, for crop jitter")
     width: int = param(32, help="channels of the first backbone stage (the last has 8x)")
     blocks: tuple[int, ...] = param((1, 1, 1, 1), help="basic blocks per backbone stage")
-    stem_stride: int = param(4, help="2 or 4")
+    stem_stride: int = param(4, help="stride of the stem: 2 or 4")
     hidden: int = param(512, help="width of the MLP head")
-    steps: int = 2000
-    batch_size: int = 32
-    lr: float = 1e-3
-    lr_end: float = 1e-5
-    weight_decay: float = 1e-4
-    jitter_scale: float = 0.1
-    jitter_shift: float = 0.1
-    colour_jitter: float = 0.2
-    flip: bool = param(True, help="mirror half the crops left-right (pose with left and right swapped)")
-    w_root: float = 1.0
-    w_bones: float = 1.0
-    w_phenotypes: float = 1.0
-    w_cam: float = 1.0
+    steps: int = param(2000, help="optimisation steps (the small profile: 20,000, docs/human.md)")
+    batch_size: int = param(32, help="crops per step (>= 2: BatchNorm)")
+    lr: float = param(1e-3, help="AdamW learning rate at the start (cosine decay to lr_end)")
+    lr_end: float = param(1e-5, help="AdamW learning rate at the last step")
+    weight_decay: float = param(1e-4, help="AdamW weight decay")
+    jitter_scale: float = param(0.1, help="crop half-extent x U(1 - j, 1 + j)")
+    jitter_shift: float = param(0.1, help="crop centre moved by U(-j, j) x the half-extent per axis")
+    colour_jitter: float = param(0.2, help="per-channel gain U(1 - c, 1 + c) and brightness shift U(-c/2, c/2)")
+    flip: bool = param(True, help="mirror half the crops left-right (pose with left and right swapped); "
+                       "PA-MPJPE 8.32 -> 7.90 cm on the test split of a 400-frame run (docs/human.md)")
+    w_root: float = param(1.0, help="weight of the root rotation loss")
+    w_bones: float = param(1.0, help="weight of the bone rotations loss")
+    w_phenotypes: float = param(1.0, help="weight of the phenotypes loss")
+    w_cam: float = param(1.0, help="weight of the weak-perspective camera loss")
     w_joints: float = param(1.0, help="root-relative 3D joints, keypoints, vertices through Anny (L1, metres)")
     w_joints2d: float = param(1.0, help="their weak-perspective 2D positions (L1, normalised crop units)")
     body_batch: int = param(8, help="samples per step posed through Anny for the joint losses (0 = off)")
-    vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints in the weak-camera fit and joint losses")
-    eval_every: int = param(250, help="steps between validation passes (the best one is kept)")
-    ema: float = param(0.0, omit_default=True,
-                       help="decay of a moving average of the weights, which is validated and kept (0 = off)")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(1, hashed=False, help="torch CPU threads (0 = torch's default). On the shared 2-core "
-                         "machine 2 threads made a step 13x slower than 1")
+    vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints in the weak-camera fit and "
+                               "joint losses (PA-MPJPE 9.07 -> 8.32 cm with them, docs/human.md)")
+    eval_every: int = param(250, help="steps between validation passes on val (the best one is kept)")
+    device: str = device_param()
+    threads: int = threads_param(1, "On the shared 2-core machine 2 threads made a step 13x slower than 1")
 
 
 def check(p: Params) -> None:
@@ -86,9 +96,19 @@ def check(p: Params) -> None:
         raise ConfigError("train_human: steps >= 1, batch_size >= 2, crop_margin > 0 and crop_headroom >= 1 needed")
 
 
-def inputs_used(p: Params) -> tuple[str, ...]:
-    """detector_frames is read only to train with extra_frames, not to install shipped weights."""
-    return ("dataset", "detector_frames") if p.extra_frames and not p.weights else ("dataset",)
+inputs_used = extra_frames_inputs
+
+
+def train_config(p: Params):
+    """regressor_training.TrainConfig from ``p`` (about 10 progress lines per run)."""
+    from hoi_pipeline.human import regressor_training
+
+    return regressor_training.TrainConfig(
+        steps=p.steps, batch_size=p.batch_size, lr=p.lr, lr_end=p.lr_end, weight_decay=p.weight_decay,
+        jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, flip=p.flip, w_root=p.w_root,
+        w_bones=p.w_bones, w_phenotypes=p.w_phenotypes, w_cam=p.w_cam, w_joints=p.w_joints,
+        w_joints2d=p.w_joints2d, body_batch=p.body_batch, vertex_stride=p.vertex_stride, eval_every=p.eval_every,
+        log_every=max(1, min(100, p.steps // 10)))
 
 
 FIELDS = ("image", "K", "R_cw", "t_cw", "human_mask", "human_box_center", "human_box_dims", "human_box_R",
@@ -136,9 +156,7 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline.human import regressor_training
     from hoi_pipeline.human.anny_body import get_body
 
-    if p.threads > 0:
-        torch.set_num_threads(p.threads)
-    device = checkpoints.training_device(p.device)
+    device = training_device(p)
     data = ctx.input("dataset")
     train = load_crop_set(data, "train", p, p.n_train)
     if p.extra_frames:
@@ -150,17 +168,10 @@ def run(ctx, p: Params) -> dict:
     val = load_crop_set(data, "val", p, p.val_frames)
     config = {"input_size": p.input_size, "width": p.width, "blocks": list(p.blocks), "hidden": p.hidden,
               "stem_stride": p.stem_stride}
-    with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
-        torch.manual_seed(p.seed)
-        model = HumanRegressor(**config)
+    model = seeded_module(HumanRegressor, config, p.seed)
     mean = regressor_training.mean_targets(train)
     model.set_output_bias(mean["root_6d"], mean["bones_6d"], mean["phenotypes"], mean["cam"])
-    cfg = regressor_training.TrainConfig(
-        steps=p.steps, batch_size=p.batch_size, lr=p.lr, lr_end=p.lr_end, weight_decay=p.weight_decay,
-        jitter_scale=p.jitter_scale, jitter_shift=p.jitter_shift, colour=p.colour_jitter, flip=p.flip, w_root=p.w_root,
-        w_bones=p.w_bones, w_phenotypes=p.w_phenotypes, w_cam=p.w_cam, w_joints=p.w_joints,
-        w_joints2d=p.w_joints2d, body_batch=p.body_batch, vertex_stride=p.vertex_stride, eval_every=p.eval_every, ema=p.ema,
-        log_every=max(1, min(100, p.steps // 10)))
+    cfg = train_config(p)
     body = get_body(device) if p.body_batch > 0 or val is not None else None
     ctx.log(f"training on {len(train)} frames ({0 if val is None else len(val)} val) at {p.input_size} px on {device}")
     result = regressor_training.train_regressor(model, train, val, cfg, torch.Generator().manual_seed(p.seed), device=device,
@@ -198,8 +209,4 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     ])
 
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_human DIR --format weights`: DIR/train_human.pt and its lineage DIR/train_human.json."""
-    from hoi_pipeline import checkpoints
-
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import device_param, threads_param, training_device, weights_export, weights_param
 
 VERSION = 1
 MODEL = "PVQVAE"
@@ -38,43 +39,50 @@ VAL_SPLIT = 1
 
 @dataclass(frozen=True)
 class Params:
-    seed: int = 0
-    weights: str = param("", path=True, help="shipped PVQVAE checkpoint to install instead of training")
-    cells: int = param(8, help="k: cells per axis (k^3 codes per shape)")
-    n_codes: int = param(512, help="N: codebook entries")
+    seed: int = param(0, help="seed of every random draw: initial weights, batches, points, flips, k-means, restarts")
+    weights: str = weights_param(MODEL)
+    cells: int = param(8, help="k: cells per axis (k^3 codes per shape; AutoSDF's 8)")
+    n_codes: int = param(512, help="N: codebook entries; 512 against 256: test IoU 0.766 against 0.746 "
+                         "(ablation set, docs/shape_prior.md)")
     code_dim: int = param(64, help="D: codebook vector size")
-    encoder: str = param("mlp", help="patch encoder: mlp (cheap, small cells) | conv (AutoSDF-like CNN)")
+    encoder: str = param("mlp", help="patch encoder: mlp (cheap on a CPU, fine for small cells) | conv "
+                         "(AutoSDF-like CNN for 8^3-voxel cells, the paper profile's; 2.2 s of a 3.0 s step "
+                         "at 4^3 cells on a CPU, docs/shape_prior.md)")
     enc_width: int = param(256, help="encoder hidden width (mlp) or first conv channels (conv)")
     dec_channels: int = param(64, help="decoder channels over the latent grid")
     dec_blocks: int = param(2, help="residual conv blocks over the latent grid")
     dec_upsample: int = param(1, help="x2 upsamplings of the latent grid before the point MLP")
-    mlp_hidden: int = 64
-    mlp_layers: int = 2
-    fourier: int = param(2, help="in-cell Fourier frequencies of the point MLP")
-    beta: float = param(0.25, help="commitment loss weight")
-    steps: int = 3000
-    batch_size: int = 16
+    mlp_hidden: int = param(64, help="width of the point MLP")
+    mlp_layers: int = param(2, help="hidden layers of the point MLP")
+    fourier: int = param(2, help="in-cell Fourier frequencies of the point MLP (0 = none)")
+    beta: float = param(0.25, help="commitment loss weight (AutoSDF: 1.0)")
+    steps: int = param(3000, help="optimisation steps")
+    batch_size: int = param(16, help="shapes per step")
     points_per_shape: int = param(4096, help="query points per shape and step")
     surface_fraction: float = param(0.5, help="share of query points in the unsaturated band near the surface")
-    lr: float = 1e-3
+    lr: float = param(1e-3, help="Adam learning rate after the warm-up")
     lr_final: float = param(0.05, help="final learning rate / lr (cosine)")
-    warmup: int = 50
-    vq_weight: float = 1.0
-    sign_weight: float = param(0.5, help="weight of the occupancy cross-entropy beside L1")
-    sign_sharpness: float = 20.0
-    kmeans_init: bool = param(True, help="k-means initialisation of the codebook")
+    warmup: int = param(50, help="steps of linear learning-rate warm-up")
+    vq_weight: float = param(1.0, help="weight of the codebook + commitment loss beside the L1 reconstruction")
+    sign_weight: float = param(0.5, help="weight of the occupancy cross-entropy beside L1, which keeps walls "
+                               "thinner than a voxel: 0.5 against 0 and 0.1: test IoU 0.805 against 0.766 and "
+                               "0.775; 2.0 collapsed the codebook (ablation set, docs/shape_prior.md)")
+    sign_sharpness: float = param(20.0, help="logit of the occupancy cross-entropy: -sharpness x SDF / tau")
+    kmeans_init: bool = param(True, help="k-means initialisation of the codebook; without it and the restarts "
+                              "the codebook collapsed to 9 of 512 entries (docs/shape_prior.md)")
     restart_every: int = param(100, help="steps between dead-code restarts (0 = never)")
-    restart_until: float = param(0.75, help="no restarts after this fraction of the steps")
+    restart_until: float = param(0.75, help="no restarts after this fraction of the steps, so the codebook settles")
     flip_x: bool = param(True, help="mirror x (left/right) as augmentation")
-    eval_every: int = param(250, help="steps between validations (the best is kept)")
+    eval_every: int = param(250, help="steps between validations on val (the best IoU is kept)")
     val_max: int = param(64, help="validate on at most this many val shapes (spread over the categories)")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    device: str = device_param()
+    threads: int = threads_param()
     save_every: int = param(250, hashed=False, help="steps between resume states (0 = none)")
     log_every: int = param(100, hashed=False, help="steps between progress lines")
 
 
 def model_config(p: Params, resolution: int, tau: float):
+    """The PVQVAEConfig from ``p`` for grids of ``resolution`` voxels per axis truncated at ``tau``."""
     from hoi_pipeline.shape_prior.pvqvae import PVQVAEConfig
 
     cfg = PVQVAEConfig(resolution=resolution, cells=p.cells, n_codes=p.n_codes, code_dim=p.code_dim,
@@ -89,6 +97,7 @@ def model_config(p: Params, resolution: int, tau: float):
 
 
 def train_config(p: Params, model_cfg):
+    """sdf_prior.TrainConfig from ``p`` for the model ``model_cfg`` (a PVQVAEConfig)."""
     from hoi_pipeline.shape_prior.sdf_prior import TrainConfig
 
     return TrainConfig(model=model_cfg, steps=p.steps, batch_size=p.batch_size, points_per_shape=p.points_per_shape,
@@ -109,6 +118,7 @@ def check(p: Params) -> None:
 
 
 def grid_meta(sdf_group) -> tuple[int, float, float]:
+    """(resolution, padding, tau) of the sdf artifact's grids."""
     a = dict(sdf_group["sdf"].attrs)
     return int(a["resolution"]), float(a["padding"]), float(a["tau"])
 
@@ -123,8 +133,6 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline.shape_prior import sdf_prior
 
     check(p)
-    if p.threads:
-        torch.set_num_threads(p.threads)
     g = ctx.input("sdf")
     resolution, padding, tau = grid_meta(g)
     path = ctx.output_path(CHECKPOINT)
@@ -153,9 +161,8 @@ def run(ctx, p: Params) -> dict:
         val_rows = val_rows[np.unique(np.linspace(0, len(val_rows) - 1, p.val_max).round().astype(int))]
     grids_val = np.stack([np.asarray(sdf[i], np.float32) for i in val_rows]) if len(val_rows) else \
         np.zeros((0,) + (resolution,) * 3, np.float32)
-    mcfg = model_config(p, resolution, tau)
-    tcfg = train_config(p, mcfg)
-    device = checkpoints.training_device(p.device)
+    tcfg = train_config(p, model_config(p, resolution, tau))
+    device = training_device(p)
     ctx.log(f"training on {len(train_rows)} shapes, validating on {len(grids_val)}, R={resolution}, "
             f"k={p.cells}, N={p.n_codes}, D={p.code_dim}, {p.steps} steps, device {device}")
 
@@ -202,8 +209,4 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     ])
 
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_pvqvae DIR --format weights`: DIR/train_pvqvae.pt and its lineage DIR/train_pvqvae.json."""
-    from hoi_pipeline import checkpoints
-
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

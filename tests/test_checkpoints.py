@@ -157,16 +157,3 @@ def test_a_device_torch_cannot_use_is_refused_by_name(device, message, monkeypat
     assert checkpoints.pick_device("auto") == checkpoints.pick_device("cpu") == "cpu"
 
 
-@pytest.mark.parametrize("average_buffers", [False, True])
-def test_the_moving_average_step_averages_weights_and_averages_or_copies_batchnorm_statistics(average_buffers):
-    torch.manual_seed(0)
-    ema, live = nn.Sequential(nn.Conv2d(2, 3, 1), nn.BatchNorm2d(3)), nn.Sequential(nn.Conv2d(2, 3, 1), nn.BatchNorm2d(3))
-    with torch.no_grad():
-        live[1].running_mean.fill_(2.0)
-        live[1].num_batches_tracked.fill_(7)
-    w0, m0 = ema[0].weight.detach().clone(), ema[1].running_mean.clone()
-    checkpoints.ema_update(ema, live, 0.75, average_buffers=average_buffers)
-    torch.testing.assert_close(ema[0].weight, 0.75 * w0 + 0.25 * live[0].weight)
-    expected_mean = 0.75 * m0 + 0.25 * 2.0 if average_buffers else torch.full((3,), 2.0)
-    torch.testing.assert_close(ema[1].running_mean, expected_mean)
-    assert int(ema[1].num_batches_tracked) == 7  # counts are copied, never averaged

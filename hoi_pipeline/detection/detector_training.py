@@ -3,10 +3,9 @@
 - :class:`DetectionSet`: one split at the network input size, in memory.
 - Augmentation, all seeded by one torch.Generator: left-right flips (:func:`flip_batch`: the
   images, the intrinsics and the boxes mirrored together), zoom about a point with K following
-  (:func:`zoom_batch`, so the 3D boxes stay), colour jitter and optional cutout
-  (:func:`random_erase`).
-- :func:`train`: AdamW, warm-up + cosine, the losses of hoi_pipeline.detection.boxes3d, optionally an
-  exponential moving average of the weights; the state with the best validation score
+  (:func:`zoom_batch`, so the 3D boxes stay) and colour jitter.
+- :func:`train`: AdamW, warm-up + cosine, the losses of hoi_pipeline.detection.boxes3d; the state
+  with the best validation score
   (:func:`hoi_pipeline.detection.boxes3d.val_score`) is kept, and the loop can save its state after every
   epoch and resume from it exactly.
 
@@ -69,24 +68,23 @@ class DetectionSet:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings of :func:`train`."""
+    """Optimisation settings of :func:`train`. The fields without a default are the
+    train_detector stage's params (stages/train_detector.py: train_config builds this from them,
+    and its Params hold their defaults and reasons); the rest are the loop's own."""
 
-    epochs: int = 30
-    batch_size: int = 32
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
+    epochs: int
+    batch_size: int
+    lr: float
+    weight_decay: float
+    flip: bool
+    colour_jitter: float
+    zoom: float
+    amp: bool
+    eval_every: int
+    weights: LossWeights
     warmup_frac: float = 0.03
-    flip: bool = True
-    colour_jitter: float = 0.2
-    zoom: float = 0.0
-    erase: float = 0.0
-    amp: bool = False
     channels_last: bool = True  # NHWC on the CPU (always with amp); off only to measure against
-    eval_every: int = 1
     radius: int = 1
-    ema: float = 0.0  # decay of the weights' moving average that is validated and kept (0 = off)
-    ema_ramp: int = 2000  # steps over which the decay ramps up from 0 (early weights fade fast; 0 = none)
-    weights: LossWeights = LossWeights()
 
 
 def _batch_tensors(data: DetectionSet, idx: np.ndarray, device: str) -> dict:
@@ -174,37 +172,6 @@ def _random_zoom(batch: dict, amount: float, generator) -> dict:
     return zoom_batch(batch, scale, centre)
 
 
-def random_erase(x, probability: float, generator, area=(0.02, 0.2)):
-    """Cutout: with ``probability`` per image, fill one random rectangle of the RGB channels of x
-    (B, 5, h, w) with uniform noise in [-0.5, 0.5] (the normalised pixel range).
-
-    The rectangle covers a share U(area) of the image with aspect exp(U(-log 3, log 3)) and a
-    uniform centre, clipped to the image. The ray channels and the targets are untouched: the
-    camera and the boxes do not change, part of the scene is hidden, as by an occluder; the
-    network learns to read a box from what is left (BEHAVE's objects are often half hidden by the
-    person).
-    """
-    import torch
-
-    if probability <= 0:
-        return x
-    b, _, h, w = x.shape
-    on = torch.rand(b, generator=generator) < probability
-    share = area[0] + torch.rand(b, generator=generator) * (area[1] - area[0])
-    aspect = torch.exp((torch.rand(b, generator=generator) * 2 - 1) * math.log(3.0))
-    rh = (share * h * w / aspect).sqrt().clamp(max=h)
-    rw = (share * h * w * aspect).sqrt().clamp(max=w)
-    cy, cx = torch.rand(b, generator=generator) * h, torch.rand(b, generator=generator) * w
-    v = torch.arange(h, dtype=torch.float32)[None, :, None]
-    u = torch.arange(w, dtype=torch.float32)[None, None, :]
-    inside = ((v - cy[:, None, None]).abs() <= rh[:, None, None] / 2) & \
-             ((u - cx[:, None, None]).abs() <= rw[:, None, None] / 2) & on[:, None, None]  # (B, h, w)
-    noise = torch.rand(b, 3, h, w, generator=generator) - 0.5
-    inside = inside[:, None].to(x.device)
-    rgb = torch.where(inside, noise.to(x.device, x.dtype), x[:, :3])
-    return torch.cat([rgb, x[:, 3:]], 1)
-
-
 def _colour_jitter(x, amount: float, generator):
     """Brightness, contrast and per-channel gain jitter of the RGB channels of x (B, 5, h, w)."""
     import torch
@@ -249,14 +216,6 @@ def _cpu_state(model) -> dict:
     return {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
 
 
-def _ema_decay(cfg: TrainConfig, step: int) -> float:
-    """The moving average's decay after ``step`` optimiser steps: cfg.ema (1 - exp(-step / ramp)),
-    so that the random initial weights do not linger in it (the ramp of YOLOv5's ModelEMA)."""
-    if cfg.ema_ramp <= 0:
-        return cfg.ema
-    return cfg.ema * (1.0 - math.exp(-step / cfg.ema_ramp))
-
-
 def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: TrainConfig, generator,
           device: str = "cpu", log: Callable[[str], None] = print, state_path=None) -> tuple[dict, dict]:
     """Train the detector; keep the state with the best validation score.
@@ -265,21 +224,15 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
         model: a Detector (moved to ``device``).
         train_set, val_set: the splits; without a val set the last state is kept.
         cfg: optimisation settings; generator: torch.Generator (CPU) for order and augmentation.
-        state_path: where the loop saves its state after every epoch (model, its moving average,
-            optimiser, generator, best state, history); a state found there is resumed from, which
+        state_path: where the loop saves its state after every epoch (model, optimiser,
+            generator, best state, history); a state found there is resumed from, which
             continues the run exactly as if it had not been stopped. The caller keys the path by everything that
             shapes the run (the stage passes a file in its partial folder, named by its key).
-
-    With ``cfg.ema`` = d > 0 an exponential moving average of the weights follows the live ones
-    (w_ema <- d_t w_ema + (1 - d_t) w after every step, d_t = :func:`_ema_decay`; BatchNorm
-    statistics averaged alike), and it, not the live model, is validated and kept.
 
     Returns:
         (best state dict on the CPU, history {"epochs": [...], "best_epoch", "best_val",
         "seconds", "steps"}).
     """
-    import copy
-
     import torch
 
     model.to(device)
@@ -292,8 +245,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     total_steps = cfg.epochs * steps_per_epoch
     warmup = max(1, int(cfg.warmup_frac * total_steps))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    ema = copy.deepcopy(model).eval().requires_grad_(False) if cfg.ema > 0 else None
-    kept = model if ema is None else ema  # the model validated and returned
 
     def lr_at(step: int) -> float:
         if step < warmup:
@@ -307,8 +258,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
     resumed = checkpoints.load_train_state(state_path)
     if resumed is not None:
         model.load_state_dict(resumed["model"])
-        if ema is not None:
-            ema.load_state_dict(resumed["ema"])
         opt.load_state_dict(resumed["optimizer"])
         generator.set_state(resumed["generator"])
         start, step, elapsed = resumed["epoch"], resumed["step"], resumed["seconds"]
@@ -329,7 +278,6 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                 batch = flip_batch(batch, (torch.rand(len(idx), generator=generator) < 0.5).to(device))
             batch = _random_zoom(batch, cfg.zoom, generator)
             x = _colour_jitter(network_input(batch["images"], batch["K_net"]), cfg.colour_jitter, generator)
-            x = random_erase(x, cfg.erase, generator)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             loss, parts = detection_loss(forward(model, x, cfg.amp, channels_last), batch, model, cfg.weights, cfg.radius)
@@ -338,29 +286,26 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
             opt.step()
             step += 1
-            if ema is not None:
-                checkpoints.ema_update(ema, model, _ema_decay(cfg, step), average_buffers=True)
             for k, v in {"loss": float(loss.detach()), **parts}.items():
                 sums[k] = sums.get(k, 0.0) + v * len(idx)
         record = {"epoch": epoch + 1, "seconds": round(time.perf_counter() - te, 2),
                   **{k: v / n for k, v in sums.items()}}
         last = epoch + 1 == cfg.epochs
         if val_set is not None and len(val_set) and ((epoch + 1) % max(1, cfg.eval_every) == 0 or last):
-            summary, _ = evaluate(predict(kept, val_set.images, val_set.K_net, device=device), val_set.gt())
+            summary, _ = evaluate(predict(model, val_set.images, val_set.K_net, device=device), val_set.gt())
             record["val"] = {w: {k: summary[w][k] for k in ("iou_mean", "center_err_cm_median", "rot_err_deg_median")}
                              for w in WHO}
             record["val"]["category_accuracy"] = summary["category_accuracy"]
             score = val_score(summary)
             record["val_score"] = score
             if score > best:
-                best, best_state = score, _cpu_state(kept)
+                best, best_state = score, _cpu_state(model)
                 history["best_epoch"], history["best_val"] = epoch + 1, record["val"]
         history["epochs"].append(record)
         if state_path is not None:
             checkpoints.save_train_state(state_path, {
                 "epoch": epoch + 1, "step": step, "seconds": elapsed + time.perf_counter() - t0,
-                "model": model.state_dict(), "ema": None if ema is None else ema.state_dict(),
-                "optimizer": opt.state_dict(), "generator": generator.get_state(),
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": generator.get_state(),
                 "best_state": best_state, "best": best, "history": history})
         msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s)"
         if "val" in record:
@@ -369,7 +314,7 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                     f" centre obj {v['object']['center_err_cm_median']:.1f} cm cat {v['category_accuracy']:.2f}")
         log(msg)
     if best_state is None:
-        best_state = _cpu_state(kept)
+        best_state = _cpu_state(model)
         history["best_epoch"] = cfg.epochs
     history["seconds"] = round(elapsed + time.perf_counter() - t0, 1)
     return best_state, history

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -98,28 +98,28 @@ def concat_crop_sets(sets: list) -> CropSet:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training schedule, augmentation and loss weights (train_human's params)."""
+    """Training schedule, augmentation and loss weights: train_human's params, which hold their
+    defaults and reasons (stages/train_human.py: train_config builds this from them)."""
 
-    steps: int = 1000
-    batch_size: int = 32
-    lr: float = 1e-3
-    lr_end: float = 1e-5
-    weight_decay: float = 1e-4
-    jitter_scale: float = 0.1  # crop half-extent x U(1 - j, 1 + j)
-    jitter_shift: float = 0.1  # crop centre moved by U(-j, j) x half-extent per axis
-    colour: float = 0.2  # per-channel gain U(1 - c, 1 + c), brightness shift U(-c/2, c/2)
-    flip: bool = True  # mirror half the crops left-right (image, pose with L/R swapped, camera)
-    w_root: float = 1.0
-    w_bones: float = 1.0
-    w_phenotypes: float = 1.0
-    w_cam: float = 1.0
-    w_joints: float = 1.0  # root-relative 3D target points through Anny (metres, L1)
-    w_joints2d: float = 1.0  # their weak-perspective 2D positions (normalised crop coords, L1)
-    vertex_stride: int = 20  # of the target points (build_crop_set's)
-    body_batch: int = 8  # samples per step posed through Anny for the joint losses; 0 = off
-    eval_every: int = 200
+    steps: int
+    batch_size: int
+    lr: float
+    lr_end: float
+    weight_decay: float
+    jitter_scale: float  # crop half-extent x U(1 - j, 1 + j)
+    jitter_shift: float  # crop centre moved by U(-j, j) x half-extent per axis
+    colour: float  # per-channel gain U(1 - c, 1 + c), brightness shift U(-c/2, c/2)
+    flip: bool  # mirror half the crops left-right (image, pose with L/R swapped, camera)
+    w_root: float
+    w_bones: float
+    w_phenotypes: float
+    w_cam: float
+    w_joints: float  # root-relative 3D target points through Anny (metres, L1)
+    w_joints2d: float  # their weak-perspective 2D positions (normalised crop coords, L1)
+    vertex_stride: int  # of the target points (build_crop_set's)
+    body_batch: int  # samples per step posed through Anny for the joint losses; 0 = off
+    eval_every: int
     log_every: int = 50
-    ema: float = 0.0  # decay of an exponential moving average of the weights, validated and kept (0 = off)
 
 
 def sample_batch(data: CropSet, index: np.ndarray, size: int, jitter: bool, cfg: TrainConfig,
@@ -262,11 +262,6 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
     error in cm (MPJPE through Anny when ``body`` is given, else the parameter loss), lower is
     better. Without val the last state is kept.
 
-    With ``cfg.ema`` = d > 0 the weights' exponential moving average (w_ema <- d w_ema + (1 - d) w
-    after every step; BatchNorm statistics copied from the live model) is what is validated and
-    kept. It smooths the last steps' noise; on the small profile with d = 0.999 it trailed the
-    plain weights at every validation (docs/human.md), so it is off by default.
-
     With ``state_path`` the loop saves its state there every cfg.eval_every steps (models,
     optimiser, generator, best state, history), and resumes from a state found there, exactly as
     if it had not been stopped; the caller keys the path by the run's settings.
@@ -277,18 +272,14 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
 
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    ema = copy.deepcopy(model) if cfg.ema > 0 else None
-    kept = model if ema is None else ema  # the model validated and returned
     size = model.input_size
     history: dict[str, list] = {"step": [], "loss": [], "val_step": [], "val": []}
-    best = (math.inf, -1, copy.deepcopy(kept.state_dict()))
+    best = (math.inf, -1, copy.deepcopy(model.state_dict()))
     running: dict[str, float] = {}
     first, elapsed = 0, 0.0
     resumed = checkpoints.load_train_state(state_path)
     if resumed is not None:
         model.load_state_dict(resumed["model"])
-        if ema is not None:
-            ema.load_state_dict(resumed["ema"])
         opt.load_state_dict(resumed["optimizer"])
         generator.set_state(resumed["generator"])
         first, elapsed, history, running = resumed["step"], resumed["seconds"], resumed["history"], resumed["running"]
@@ -310,8 +301,6 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         opt.zero_grad()
         loss.backward()
         opt.step()
-        if ema is not None:
-            checkpoints.ema_update(ema, model, cfg.ema)
         history["step"].append(step)
         history["loss"].append(float(loss.detach()))
         for k, v in parts.items():
@@ -322,20 +311,20 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
                 f"{(elapsed + time.perf_counter() - start) / (step + 1):.3f} s/step")
             running = {}
         if val is not None and len(val) and ((step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps):
-            score = evaluate_regressor(kept, val, cfg, device, body)
+            score = evaluate_regressor(model, val, cfg, device, body)
             history["val_step"].append(step + 1)
             history["val"].append(score)
             log(f"val @ {step + 1}: {score:.3f}" + (" (best)" if score < best[0] else ""))
             if score < best[0]:
-                best = (score, step + 1, copy.deepcopy(kept.state_dict()))
+                best = (score, step + 1, copy.deepcopy(model.state_dict()))
         if state_path is not None and (step + 1) % cfg.eval_every == 0:
             checkpoints.save_train_state(state_path, {
                 "step": step + 1, "seconds": elapsed + time.perf_counter() - start, "model": model.state_dict(),
-                "ema": None if ema is None else ema.state_dict(), "optimizer": opt.state_dict(),
+                "optimizer": opt.state_dict(),
                 "generator": generator.get_state(), "history": history, "running": running,
                 "best_val": best[0], "best_step": best[1], "best_state": best[2]})
     if val is None or not len(val):
-        best = (float("nan"), cfg.steps, copy.deepcopy(kept.state_dict()))
+        best = (float("nan"), cfg.steps, copy.deepcopy(model.state_dict()))
     return TrainResult(best_state=best[2], best_step=best[1], best_val=best[0], history=history,
                        seconds=elapsed + time.perf_counter() - start)
 
@@ -358,7 +347,9 @@ def evaluate_regressor(model, data: CropSet, cfg: TrainConfig, device: str = "cp
             if body is None:
                 tgt_t = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in tgt.items()
                          if k != "point_index"}
-                total += float(regressor_loss(pred, tgt_t, TrainConfig(body_batch=0))[0]) * len(index)
+                # the unweighted parameter loss (every weight 1), whatever the training's weights
+                unweighted = replace(cfg, body_batch=0, w_root=1.0, w_bones=1.0, w_phenotypes=1.0, w_cam=1.0)
+                total += float(regressor_loss(pred, tgt_t, unweighted)[0]) * len(index)
             else:
                 zero = torch.zeros(len(index), 3, device=pred["root_R"].device)
                 p = pose_in_frame(body, pred["root_R"], zero, pred["bones_R"], pred["phenotypes"])

@@ -73,22 +73,25 @@ class DecoderTrainConfig:
     cell_loss_weight: weight of the auxiliary per-cell loss (models with a cell head; the
         transformer's cross-entropy has weight 1).
     seed: every random draw derives from it.
+
+    No defaults: the train_decoder stage's params are the one source of these values and their
+    reasons (stages/train_decoder.py: train_config builds this from them).
     """
 
-    steps: int = 2000
-    batch_size: int = 16
-    order: str = "random"
-    lr: float = 3e-4
-    lr_final: float = 0.05
-    warmup: int = 100
-    weight_decay: float = 0.01
-    grad_clip: float = 1.0
-    eval_every: int = 250
-    val_max: int = 256
-    log_every: int = 50
-    token_noise: float = 0.0
-    cell_loss_weight: float = 0.5
-    seed: int = 0
+    steps: int
+    batch_size: int
+    order: str
+    lr: float
+    lr_final: float
+    warmup: int
+    weight_decay: float
+    grad_clip: float
+    eval_every: int
+    val_max: int
+    log_every: int
+    token_noise: float
+    cell_loss_weight: float
+    seed: int
 
 
 def noisy_token_loss(model, codes, order, cond, rate: float, generator):

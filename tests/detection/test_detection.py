@@ -1,7 +1,6 @@
 """hoi_pipeline.detection.boxes3d: input, targets, decoding, symmetry, losses, flips, metrics, training."""
 
 import dataclasses
-import math
 
 import cv2
 import numpy as np
@@ -17,6 +16,7 @@ from hoi_pipeline.geometry.boxes import box_corners, rotation_error_deg, virtual
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, pixel_rays, project_points
 from hoi_pipeline.detection.network import Detector
 from tests.interrupt import kill_at
+from stages import train_detector
 
 W, H = 64, 48
 UPRIGHT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # box z up in an OpenCV camera
@@ -466,10 +466,15 @@ def test_flip_test_prediction_is_mirror_equivariant(data):
     assert empty["object_R"].shape == (0, 3, 3)
 
 
+def train_config(**kw) -> T.TrainConfig:
+    """The stage's training config (its Params' defaults) with ``kw`` replaced."""
+    return dataclasses.replace(train_detector.train_config(train_detector.Params(), "cpu"), **kw)
+
+
 def test_a_tiny_training_run_lowers_the_loss_and_is_seeded():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
-    cfg = T.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
+    cfg = train_config(epochs=8, batch_size=8, lr=5e-3, eval_every=4)
     runs = []
     for _ in range(2):
         model = toy_model(train_set)
@@ -492,7 +497,7 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
     the augmentation)."""
     torch.set_num_threads(1)
     train_set, val_set = toy_set(16, seed=3), toy_set(8, seed=4)
-    cfg = T.TrainConfig(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
+    cfg = train_config(epochs=5, batch_size=8, lr=5e-3, eval_every=2, zoom=0.2)
     straight, straight_hist = T.train(toy_model(train_set), train_set, val_set, cfg,
                                       torch.Generator().manual_seed(0), log=lambda m: None)
     path = tmp_path / "train_state.pt"
@@ -512,46 +517,6 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
         T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator(), log=lambda m: None, state_path=path)
 
 
-def test_the_weights_moving_average_is_what_training_keeps_and_resumes(tmp_path):
-    """With cfg.ema the moving average, not the live model, is validated and returned: a decay
-    near 0 gives the plain run's weights, a decay near 1 the initial ones; a killed run resumes
-    to the same bytes (the average is in the state file)."""
-    torch.set_num_threads(1)
-    train_set, val_set = toy_set(16, seed=3), toy_set(8, seed=4)
-    base = T.TrainConfig(epochs=3, batch_size=8, lr=5e-3, eval_every=3, zoom=0.2)
-    start = toy_model(train_set).state_dict()
-
-    def run(cfg, **kw):
-        return T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0), **kw)
-
-    plain, _ = run(base, log=lambda m: None)
-    near_live, _ = run(dataclasses.replace(base, ema=1e-12, ema_ramp=0), log=lambda m: None)
-    near_start, _ = run(dataclasses.replace(base, ema=1.0 - 1e-12, ema_ramp=0), log=lambda m: None)
-    for k, v in plain.items():
-        if v.is_floating_point():
-            torch.testing.assert_close(near_live[k], v, rtol=1e-5, atol=1e-6)
-            torch.testing.assert_close(near_start[k], start[k], rtol=1e-5, atol=1e-6)
-    cfg = dataclasses.replace(base, epochs=5, eval_every=2, ema=0.9)
-    straight, straight_hist = run(cfg, log=lambda m: None)
-    live, _ = run(dataclasses.replace(cfg, ema=0.0), log=lambda m: None)  # the same run, no average
-    assert any(not torch.equal(straight[k], live[k]) for k in live)
-    path = tmp_path / "train_state.pt"
-    kill_at(lambda log: run(cfg, log=log, state_path=path), "epoch 3/", path)
-    resumed, hist = T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(99),
-                            log=lambda m: None, state_path=path)
-    assert hist["best_val"] == straight_hist["best_val"]
-    for k in straight:
-        assert torch.equal(resumed[k], straight[k]), k
-
-
-def test_the_moving_average_decay_ramps_up_from_zero():
-    cfg = T.TrainConfig(ema=0.999, ema_ramp=100)
-    assert T._ema_decay(cfg, 0) == 0.0
-    assert T._ema_decay(cfg, 100) == pytest.approx(0.999 * (1 - math.exp(-1)))
-    assert T._ema_decay(cfg, 10_000) == pytest.approx(0.999)
-    assert T._ema_decay(dataclasses.replace(cfg, ema_ramp=0), 0) == 0.999
-
-
 def test_channels_last_forward_matches_the_default_layout():
     """Training runs NHWC on the CPU (faster); it is the same network to float32 rounding."""
     torch.set_num_threads(1)
@@ -568,7 +533,7 @@ def test_channels_last_forward_matches_the_default_layout():
 def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)
-    cfg = T.TrainConfig(epochs=8, batch_size=8, lr=5e-3, eval_every=4, amp=True)
+    cfg = train_config(epochs=8, batch_size=8, lr=5e-3, eval_every=4, amp=True)
     runs = [T.train(toy_model(train_set), train_set, val_set, cfg, torch.Generator().manual_seed(0),
                     log=lambda m: None) for _ in range(2)]
     losses = [e["loss"] for e in runs[0][1]["epochs"]]

@@ -1,15 +1,17 @@
 """human/fitting.py (alignment, weak <-> full perspective, crops, Anny frames, metrics) and
 human/regressor_training.py (crop sets, batches, the training loop)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
-from hoi_pipeline import checkpoints
 from hoi_pipeline.human import fitting as F
 from hoi_pipeline.human import regressor_training as RT
 from hoi_pipeline.geometry.camera import behave_k1_intrinsics, intrinsics_matrix, look_at, project_points
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, geodesic_angle
+from stages import train_human
 from tests.interrupt import kill_at
 
 K320 = behave_k1_intrinsics(320, 240)
@@ -329,6 +331,11 @@ def _toy_crop_set(n: int, size: int, rng) -> RT.CropSet:
                      joints=points[:, :21].astype(np.float64), points=points)
 
 
+def _train_config(**kw) -> RT.TrainConfig:
+    """train_human's training config (its Params' defaults) with ``kw`` replaced."""
+    return dataclasses.replace(train_human.train_config(train_human.Params()), **kw)
+
+
 def test_a_tiny_training_run_lowers_the_loss(body):
     from hoi_pipeline.human.regressor import HumanRegressor
 
@@ -337,7 +344,7 @@ def test_a_tiny_training_run_lowers_the_loss(body):
     model = HumanRegressor(input_size=32, width=8, hidden=64)
     m = RT.mean_targets(data)
     model.set_output_bias(m["root_6d"], m["bones_6d"], m["phenotypes"], m["cam"])
-    cfg = RT.TrainConfig(steps=60, batch_size=8, lr=3e-3, body_batch=2, eval_every=30, log_every=1000,
+    cfg = _train_config(steps=60, batch_size=8, lr=3e-3, body_batch=2, eval_every=30, log_every=1000,
                         jitter_scale=0.0, jitter_shift=0.0, colour=0.0, flip=False)  # noise images: memorise
     result = RT.train_regressor(model, data, data, cfg, torch.Generator().manual_seed(0), body=body, log=lambda s: None)
     loss = np.array(result.history["loss"])
@@ -350,7 +357,7 @@ def test_training_is_seeded():
     from hoi_pipeline.human.regressor import HumanRegressor
 
     data = _toy_crop_set(6, 32, np.random.default_rng(8))
-    cfg = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000)
+    cfg = _train_config(steps=3, batch_size=4, body_batch=0, log_every=1000)
     losses = []
     for _ in range(2):
         torch.manual_seed(0)
@@ -361,12 +368,12 @@ def test_training_is_seeded():
 
 
 def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
-    """The state saved every eval_every steps (models, EMA, optimiser, generator, best, history)
+    """The state saved every eval_every steps (model, optimiser, generator, best, history)
     lets a run killed at step 4's validation restart after step 2 and end as one run straight through."""
     from hoi_pipeline.human.regressor import HumanRegressor
 
     data = _toy_crop_set(6, 32, np.random.default_rng(8))
-    cfg = RT.TrainConfig(steps=6, batch_size=4, body_batch=0, log_every=1000, eval_every=2, ema=0.9)
+    cfg = _train_config(steps=6, batch_size=4, body_batch=0, log_every=1000, eval_every=2)
 
     def run(log, generator_seed=3, state_path=None):
         torch.manual_seed(0)
@@ -386,57 +393,13 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
         assert torch.equal(resumed.best_state[k], v), k
 
 
-def test_ema_keeps_the_averaged_weights_and_the_live_batchnorm_statistics():
-    from hoi_pipeline.human.regressor import HumanRegressor
-
-    data = _toy_crop_set(6, 32, np.random.default_rng(8))
-    torch.manual_seed(0)
-    model = HumanRegressor(input_size=32, width=8, hidden=32)
-    start = {k: v.clone() for k, v in model.state_dict().items()}
-    decay = 0.9
-    cfg = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=decay)
-    r = RT.train_regressor(model, data, None, cfg, torch.Generator().manual_seed(3), log=lambda s: None)
-    live = model.state_dict()
-    params = {n for n, _ in model.named_parameters()}
-    moved = 0
-    for name in params:
-        # 3 updates from w0 towards w1, w2, w3: the EMA lies strictly between the start and the live weights
-        kept, w0, w3 = r.best_state[name], start[name], live[name]
-        assert not torch.allclose(kept, w3) or torch.allclose(w0, w3)
-        moved += int(not torch.allclose(w0, w3))
-    assert moved > 0
-    for name, buf in model.named_buffers():
-        assert torch.equal(r.best_state[name], buf)
-
-    # the limits: a decay near 0 keeps the live weights, a decay near 1 the initial ones
-    def trained(d):
-        torch.manual_seed(0)
-        m = HumanRegressor(input_size=32, width=8, hidden=32)
-        c = RT.TrainConfig(steps=3, batch_size=4, body_batch=0, log_every=1000, lr=1e-2, ema=d)
-        return m, RT.train_regressor(m, data, None, c, torch.Generator().manual_seed(3), log=lambda s: None)
-
-    m, r = trained(1e-12)
-    for name, p in m.named_parameters():
-        torch.testing.assert_close(r.best_state[name], p.detach())
-    m, r = trained(1.0 - 1e-12)
-    for name, _ in m.named_parameters():
-        torch.testing.assert_close(r.best_state[name], start[name])
-
-    # the update itself: w_ema <- d w_ema + (1 - d) w
-    a, b = HumanRegressor(input_size=32, width=8, hidden=32), HumanRegressor(input_size=32, width=8, hidden=32)
-    before = [p.detach().clone() for p in a.parameters()]
-    checkpoints.ema_update(a, b, decay)
-    for e0, e1, w in zip(before, a.parameters(), b.parameters()):
-        torch.testing.assert_close(e1, decay * e0 + (1 - decay) * w)
-
-
 def test_jittered_targets_follow_the_crop():
     """A jittered crop's targets are those of the same body seen in that crop: the weak camera
     puts the root's image point where the crop sees it (to the weak fit's accuracy)."""
     rng = np.random.default_rng(9)
     data = _toy_crop_set(4, 32, rng)
     data.points[:] = data.root_t[:, None].astype(np.float32) + rng.normal(0, 0.002, data.points.shape)  # a tiny body
-    cfg = RT.TrainConfig(jitter_scale=0.2, jitter_shift=0.2)
+    cfg = _train_config(jitter_scale=0.2, jitter_shift=0.2)
     _, tgt = RT.sample_batch(data, np.arange(4), 32, True, cfg, torch.Generator().manual_seed(0))
     for b in range(4):
         R = tgt["crop_R"][b]
@@ -489,7 +452,7 @@ def test_mirrored_samples_are_the_mirror_image_of_the_body(body):
                      bone_R=bones, phenotypes=ph, joints=J, points=F.target_points(J, KP, V, 20).astype(np.float32))
     mirror = F.mirror_maps(body)
     assert sorted(mirror.bones) == list(range(21)) and (mirror.bones[mirror.bones] == np.arange(21)).all()
-    cfg = RT.TrainConfig(jitter_scale=0.0, jitter_shift=0.0)
+    cfg = _train_config(jitter_scale=0.0, jitter_shift=0.0)
     plain, tgt0 = RT.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(0), None)
     for seed in range(20):  # find a draw that flips the first sample and not the second
         crops_u8, tgt = RT.sample_batch(data, np.arange(n), 32, True, cfg, torch.Generator().manual_seed(seed), mirror)

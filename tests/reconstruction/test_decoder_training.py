@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from hoi_pipeline.reconstruction import decoder_training as T
+from stages import train_decoder
 from tests.interrupt import kill_at
 
 K_CELLS, N_CODES, J = 4, 8, 3
@@ -31,6 +32,12 @@ def _data(n: int, seed: int) -> T.DecoderData:
     return T.DecoderData(images, K, centre, rotation, dims, joints, codes)
 
 
+def train_config(**kw) -> T.DecoderTrainConfig:
+    """The stage's training config from its Params with ``kw``, teacher forcing plain (no token
+    noise) and a progress line every 50 steps unless ``kw`` says otherwise."""
+    return train_decoder.train_config(train_decoder.Params(**{"token_noise": 0.0, "log_every": 50, **kw}))
+
+
 def _cfg():
     return T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.0,
                           token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
@@ -40,7 +47,7 @@ def _cfg():
 @pytest.fixture(scope="module")
 def trained():
     torch.set_num_threads(1)
-    cfg = T.DecoderTrainConfig(steps=60, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=20, log_every=10,
+    cfg = train_config(steps=60, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=20, log_every=10,
                                seed=3)
     lines = []
     ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lines.append, free_run_max=8)
@@ -84,7 +91,7 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
     model_cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.1,
                                token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
                                input_size=(32, 24))
-    cfg = T.DecoderTrainConfig(steps=30, batch_size=8, order="random", lr=3e-3, warmup=5, eval_every=10, log_every=5,
+    cfg = train_config(steps=30, batch_size=8, order="random", lr=3e-3, warmup=5, eval_every=10, log_every=5,
                                seed=3)
     train, val = _data(12, 0), _data(8, 1)
     straight, straight_hist = T.train_decoder(train, val, model_cfg, cfg, log=lambda s: None)
@@ -103,7 +110,7 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
 
 def test_random_order_trains_too_and_the_image_matters():
     torch.set_num_threads(1)
-    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, order="random", seed=0)
+    cfg = train_config(steps=40, batch_size=8, lr=3e-3, warmup=5, eval_every=40, order="random", seed=0)
     ckpt, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
     assert hist["val_ce"][-1] < hist["loss"][0]
     # red vs blue images decide the codes: the trained model's greedy codes follow the colour
@@ -118,12 +125,12 @@ def test_random_order_trains_too_and_the_image_matters():
 
 
 def test_codes_outside_the_codebook_and_bad_orders_are_refused():
-    cfg = T.DecoderTrainConfig(steps=1, batch_size=2)
+    cfg = train_config(steps=1, batch_size=2)
     bad = _data(4, 0)._replace(codes=np.full((4, K_CELLS ** 3), N_CODES))
     with pytest.raises(ValueError, match="outside"):
         T.train_decoder(bad, _data(2, 1), _cfg(), cfg, log=lambda s: None)
     with pytest.raises(ValueError, match="generation order"):
-        T.train_decoder(_data(4, 0), _data(2, 1), _cfg(), T.DecoderTrainConfig(steps=1, order="spiral"),
+        T.train_decoder(_data(4, 0), _data(2, 1), _cfg(), train_config(steps=1, order="spiral"),
                         log=lambda s: None)
 
 
@@ -140,7 +147,7 @@ def test_token_noise_loss_is_plain_teacher_forcing_at_rate_zero_and_trains():
     same = T.noisy_token_loss(model, codes, order, cond, 0.0, torch.Generator().manual_seed(2))
     noisy = T.noisy_token_loss(model, codes, order, cond, 0.5, torch.Generator().manual_seed(2))
     assert torch.allclose(plain, same) and not torch.allclose(plain, noisy)
-    cfg = T.DecoderTrainConfig(steps=40, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=40,
+    cfg = train_config(steps=40, batch_size=8, order="raster", lr=3e-3, warmup=5, eval_every=40,
                                token_noise=0.3, seed=0)
     _, hist = T.train_decoder(_data(24, 0), _data(8, 1), _cfg(), cfg, log=lambda s: None)
     assert hist["val_ce"][-1] < 0.6 * math.log(N_CODES)
@@ -220,7 +227,7 @@ def test_a_category_model_learns_codes_the_image_does_not_show():
     cfg = T.model_config(N_CODES, K_CELLS, J, 1.1, d_model=32, n_heads=2, n_layers=1, d_ff=64, dropout=0.0,
                          token_dim=8, pe_freqs=2, image_channels=8, pose_freqs=2, pose_dim=8, cnn_widths=(8,),
                          input_size=(32, 24), n_categories=2, category_dim=4, cell_head=True)
-    tcfg = T.DecoderTrainConfig(steps=120, batch_size=8, order="random", lr=1e-2, warmup=5, eval_every=40,
+    tcfg = train_config(steps=120, batch_size=8, order="random", lr=1e-2, warmup=5, eval_every=40,
                                 log_every=20, cell_loss_weight=1.0, token_noise=0.1, seed=0)
     val = grey(8, 1)
     ckpt, hist = T.train_decoder(grey(24, 0), val, cfg, tcfg, log=lambda line: None)

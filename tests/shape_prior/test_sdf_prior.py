@@ -9,6 +9,7 @@ from hoi_pipeline.shape_prior import sdf_prior as sp
 from hoi_pipeline.geometry.meshing import NoSurfaceError
 from hoi_pipeline.geometry.sdf import DegenerateMeshError, EmptyMeshError, MeshError
 from hoi_pipeline.shape_prior.pvqvae import PVQVAEConfig
+from stages import train_pvqvae
 
 TINY_MODEL = PVQVAEConfig(resolution=16, cells=8, n_codes=16, code_dim=8, enc_width=32, dec_channels=16,
                           dec_blocks=1, mlp_hidden=32, tau=0.2)
@@ -129,8 +130,9 @@ def primitive_grids(n: int, seed: int) -> np.ndarray:
 def test_tiny_training_lowers_the_loss_and_resumes_exactly():
     torch.set_num_threads(1)
     train, val = primitive_grids(12, 0), primitive_grids(4, 1)
-    cfg = sp.TrainConfig(model=TINY_MODEL, steps=60, batch_size=4, points_per_shape=512, lr=3e-3, warmup=5,
-                         restart_every=20, eval_every=30, log_every=10, seed=3)
+    params = train_pvqvae.Params(steps=60, batch_size=4, points_per_shape=512, lr=3e-3, warmup=5, sign_weight=0.0,
+                                 restart_every=20, eval_every=30, log_every=10, seed=3)
+    cfg = train_pvqvae.train_config(params, TINY_MODEL)
     saved = []
     ck, hist = sp.train_pvqvae(train, val, cfg, device="cpu", log=lambda m: None,
                                save=lambda st: saved.append(copy.deepcopy(st)), save_every=30)

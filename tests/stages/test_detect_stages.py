@@ -231,15 +231,6 @@ def test_a_file_that_is_not_a_checkpoint_is_refused(tiny, tmp_path):
         tiny.run("train_detector", sets=[f"train_detector.weights={bad}"])
 
 
-@pytest.mark.parametrize("setting, message", [
-    ("train_detector.erase=1.5", r"train_detector.erase: 1.5 is not a probability"),
-    ("train_detector.ema=1.0", r"train_detector.ema: 1.0 is not a decay in \[0, 1\)"),
-])
-def test_an_augmentation_or_average_out_of_range_is_refused_before_training(tiny, setting, message):
-    with pytest.raises(PipelineError, match=message):
-        tiny.run("train_detector", sets=[setting])
-
-
 @pytest.mark.parametrize("native", [False, True])
 def test_amp_trains_in_bf16_only_where_the_device_has_bf16_units(tiny, monkeypatch, native):
     """Emulated bf16 is slower than float32 (0.14x on an AVX2 CPU), so amp falls back there."""
