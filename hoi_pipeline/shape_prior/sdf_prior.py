@@ -269,27 +269,30 @@ class TrainConfig:
     eval_every, val_max: validate every so many steps (and at the end) on at most val_max
         validation shapes; the best validation IoU's weights are the result.
     seed: every random draw (init, batches, points, restarts) derives from it.
+
+    No defaults: the train_pvqvae stage's params are the one source of these values and their
+    reasons (stages/train_pvqvae.py: train_config builds this from them).
     """
 
-    model: Any = None  # PVQVAEConfig; None -> its defaults
-    steps: int = 2000
-    batch_size: int = 16
-    points_per_shape: int = 4096
-    surface_fraction: float = 0.5
-    lr: float = 1e-3
-    lr_final: float = 0.05
-    warmup: int = 50
-    vq_weight: float = 1.0
-    sign_weight: float = 0.0
-    sign_sharpness: float = 20.0
-    kmeans_init: bool = True
-    restart_every: int = 100
-    restart_until: float = 0.75
-    flip_x: bool = True
-    eval_every: int = 250
-    val_max: int = 64
-    log_every: int = 50
-    seed: int = 0
+    model: Any  # PVQVAEConfig, or its fields as a dict
+    steps: int
+    batch_size: int
+    points_per_shape: int
+    surface_fraction: float
+    lr: float
+    lr_final: float
+    warmup: int
+    vq_weight: float
+    sign_weight: float
+    sign_sharpness: float
+    kmeans_init: bool
+    restart_every: int
+    restart_until: float
+    flip_x: bool
+    eval_every: int
+    val_max: int
+    log_every: int
+    seed: int
 
 
 def build_model(cfg, seed: int = 0):
@@ -464,7 +467,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
 
     from hoi_pipeline.shape_prior.pvqvae import PVQVAEConfig
 
-    cfg_m = config.model or PVQVAEConfig()
+    cfg_m = config.model
     if isinstance(cfg_m, dict):
         cfg_m = PVQVAEConfig(**cfg_m)
     device = pick_device(device)
