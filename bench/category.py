@@ -36,9 +36,8 @@ def main() -> None:
 
     from hoi_pipeline import checkpoints
     from hoi_pipeline.detection import boxes3d
-    from hoi_pipeline.detection.category_refinement import fuse
+    from hoi_pipeline.detection.category_refinement import crop_head_log_probs, fuse
     from hoi_pipeline.data.categories import CATEGORY_NAMES
-    from stages.detect import crop_head_log_probs
 
     sets = [*args.sets, f"detect.split={args.split}", "detect.category_fusion=0"]
     folders = artifact_folders(args.profile, ["dataset", "detect", "train_category"], sets)

@@ -43,56 +43,30 @@ from pathlib import Path
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import device_param, threads_param, upstream_group
 
 VERSION = 3  # 2: human/flip_spread_deg; 3: object/dims_per_class, dims from the fused categories
 
 
 @dataclass(frozen=True)
 class Params:
-    split: str = "test"
-    flip_test: bool = param(True, help="average the predictions of the image and of its mirror image, mirrored back (2x cost)")
+    split: str = param("test", help="the dataset split whose images are detected (train | val | test)")
+    flip_test: bool = param(True, help="also detect in the mirror image and merge the two predictions "
+                            "(boxes3d.average_with_mirror; 2x cost): +0.015-0.02 object IoU for every detector "
+                            "measured (docs/detection.md), and human/flip_spread_deg for human.heading_fusion=spread")
     category_fusion: float = param(0.0, omit_default=True, help="weight a of train_category's crop head in the fused "
-                                   "categories, softmax(a log p_head + (1 - a) log p_detector); 0: the detector's alone")
+                                   "categories, softmax(a log p_head + (1 - a) log p_detector), which also size the "
+                                   "object box; 0: the detector's alone. Why: the detector reads a held object at its "
+                                   "network size, a few cells wide; the profiles' 0.7 was chosen on the val split of "
+                                   "the orbit cameras (category accuracy 0.682 -> 0.860; docs/detection.md)")
     batch_size: int = param(32, hashed=False, minimum=1, help="images per forward pass (and per task)")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
-
-
-def _detect_batch(digest: str, ckpt: dict, device: str, threads: int, flip_test: bool, item) -> dict:
-    """One batch of network-size images (uint8 (B, h, w, 3), K_net (B, 3, 3)) -> predictions."""
-    from hoi_pipeline import checkpoints
-    from hoi_pipeline.detection import boxes3d
-    from hoi_pipeline.detection.network import Detector
-
-    images, K_net = item
-    model = checkpoints.worker_module(digest, ckpt, Detector, device, threads)
-    return boxes3d.predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device),
-                             flip_test=flip_test)
+    device: str = device_param()
+    threads: int = threads_param()
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
     """train_category is read only when its head is fused in."""
     return ("dataset", "train_detector", "train_category") if p.category_fusion > 0 else ("dataset", "train_detector")
-
-
-def crop_head_log_probs(ckpt: dict, group, centre, dims, R, chunk: int = 256):
-    """train_category's head on crops of the boxes (centre, dims (N, 3) m, R (N, 3, 3), camera
-    frame) in the full-resolution images of a dataset split ``group``: (N, C) float32 log-probabilities."""
-    import numpy as np
-
-    from hoi_pipeline import checkpoints
-    from hoi_pipeline.detection.category_head import CategoryHead, log_probs
-    from hoi_pipeline.detection.object_crops import crop_images, crop_squares
-
-    model = checkpoints.build(ckpt, CategoryHead).eval()
-    n = len(centre)
-    out = np.empty((n, ckpt["config"]["n_categories"]), np.float32)
-    for s in range(0, n, chunk):
-        e = min(n, s + chunk)
-        squares = crop_squares(centre[s:e], dims[s:e], R[s:e], np.asarray(group["K"][s:e], np.float64),
-                               model.context)
-        out[s:e] = log_probs(model, crop_images(group["image"][s:e], squares, model.crop_size)).numpy()
-    return out
 
 
 def check(p: Params) -> None:
@@ -105,6 +79,39 @@ def check(p: Params) -> None:
         raise ConfigError(f"detect.category_fusion: {p.category_fusion} is not in [0, 1]")
 
 
+BOX_FIELDS = {"center": ((3,), "m", "camera", "box centre"), "dims": ((3,), "m", "box", "box side lengths"),
+              "R": ((3, 3), "1", "box->camera", "box rotation"),
+              "score": ((), "1", "-", "heatmap probability around the peak")}
+ERROR_UNITS = {"iou": "1", "center_err_cm": "cm", "rot_err_deg": "deg"}
+
+
+def _frame_array(ctx, n: int, name: str, shape: tuple, dtype: str, units: str = "1", frame: str = "-", doc: str = ""):
+    """One per-frame array of the artifact, (n,) + shape, chunks of 1,024 frames."""
+    return ctx.array(name, (n,) + shape, dtype, chunks=(max(1, min(n, 1024)),) + shape,
+                     attrs={"units": units, "frame": frame, "doc": doc})
+
+
+def _prediction_arrays(ctx, n: int, flip_test: bool) -> dict:
+    """The arrays the detector's predictions are written to, by name: boxes3d.predict's keys with
+    "/" for "_"."""
+    from hoi_pipeline.detection.boxes3d import N_CATEGORIES, WHO
+
+    arrays = {}
+    for who in WHO:
+        for f, (shape, units, frame, doc) in BOX_FIELDS.items():
+            arrays[f"{who}/{f}"] = _frame_array(ctx, n, f"{who}/{f}", shape, "float32", units, frame,
+                                                doc if f == "score" else f"{who} {doc}")
+    arrays["object/dims_per_class"] = _frame_array(ctx, n, "object/dims_per_class", (N_CATEGORIES, 3), "float32", "m",
+                                                   "box", "object box side lengths as each category")
+    arrays["category"] = _frame_array(ctx, n, "category", (), "int16", doc="predicted object category id")
+    arrays["category_scores"] = _frame_array(ctx, n, "category_scores", (N_CATEGORIES,), "float32",
+                                             doc="softmax over categories")
+    if flip_test:
+        arrays["human/flip_spread_deg"] = _frame_array(ctx, n, "human/flip_spread_deg", (), "float32", "deg", doc=(
+            "angle between the human headings of the image and of its mirror image"))
+    return arrays
+
+
 def run(ctx, p: Params) -> dict:
     import hashlib
     import time
@@ -112,7 +119,7 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline import checkpoints
-    from hoi_pipeline.detection import boxes3d
+    from hoi_pipeline.detection import boxes3d, category_refinement
 
     check(p)
     ckpt_path = ctx.input_dir("train_detector") / "model.pt"
@@ -124,63 +131,33 @@ def run(ctx, p: Params) -> dict:
     g = data[p.split]
     n = g["image"].shape[0]
     size = tuple(ckpt["config"]["input_size"])
-
-    items = []
-    for s in range(0, n, p.batch_size):
-        e = min(n, s + p.batch_size)
-        items.append(boxes3d.resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size))
-
-    arrays = {}
-
-    def arr(name, shape, dtype, **attrs):
-        arrays[name] = ctx.array(name, (n,) + shape, dtype, chunks=(max(1, min(n, 1024)),) + shape, attrs=attrs)
-
-    for who in boxes3d.WHO:
-        arr(f"{who}/center", (3,), "float32", units="m", frame="camera", doc=f"{who} box centre")
-        arr(f"{who}/dims", (3,), "float32", units="m", frame="box", doc=f"{who} box side lengths")
-        arr(f"{who}/R", (3, 3), "float32", units="1", frame="box->camera", doc=f"{who} box rotation")
-        arr(f"{who}/score", (), "float32", units="1", frame="-", doc="heatmap probability around the peak")
-    arr("object/dims_per_class", (boxes3d.N_CATEGORIES, 3), "float32", units="m", frame="box",
-        doc="object box side lengths as each category")
-    arr("category", (), "int16", units="1", frame="-", doc="predicted object category id")
-    arr("category_scores", (boxes3d.N_CATEGORIES,), "float32", units="1", frame="-", doc="softmax over categories")
-    if p.flip_test:
-        arr("human/flip_spread_deg", (), "float32", units="deg", frame="-",
-            doc="angle between the human headings of the image and of its mirror image")
+    items = [boxes3d.resize_images(np.asarray(g["image"][s:s + p.batch_size]), np.asarray(g["K"][s:s + p.batch_size]),
+                                   size) for s in range(0, n, p.batch_size)]
+    arrays = _prediction_arrays(ctx, n, p.flip_test)
 
     def write(start: int, results: list[dict]) -> None:
         for k, res in enumerate(results):
             s = (start + k) * p.batch_size
-            e = s + len(res["category"])
-            for who in boxes3d.WHO:
-                for f in ("center", "dims", "R", "score"):
-                    arrays[f"{who}/{f}"][s:e] = res[f"{who}_{f}"]
-            arrays["object/dims_per_class"][s:e] = res["object_dims_per_class"]
-            arrays["category"][s:e] = res["category"]
-            arrays["category_scores"][s:e] = res["category_scores"]
-            if p.flip_test:
-                arrays["human/flip_spread_deg"][s:e] = res["human_flip_spread_deg"]
+            for name, array in arrays.items():
+                array[s:s + len(res["category"])] = res[name.replace("/", "_")]
 
-    fn = functools.partial(_detect_batch, digest, ckpt, p.device, p.threads, p.flip_test)
+    fn = functools.partial(boxes3d.detect_batch, digest, ckpt, p.device, p.threads, p.flip_test)
     t0 = time.perf_counter()
     ctx.map(fn, items, chunk_size=1, write=write, desc=f"detect {p.split}")
     seconds = time.perf_counter() - t0
 
     pred = {f"{who}_{f}": np.asarray(arrays[f"{who}/{f}"][:]) for who in boxes3d.WHO for f in ("center", "dims", "R")}
     if p.category_fusion > 0:
-        from hoi_pipeline.detection.category_refinement import fuse
-
         head = checkpoints.load_checkpoint(ctx.input_dir("train_category") / "model.pt", "CategoryHead")
         own = np.asarray(arrays["category_scores"][:])
-        arr("category_scores_detector", (boxes3d.N_CATEGORIES,), "float32", units="1", frame="-",
-            doc="the detector's softmax over categories, before the fusion with the crop head")
-        arrays["category_scores_detector"][:] = own
-        fused = fuse(own, crop_head_log_probs(head, g, pred["object_center"], pred["object_dims"], pred["object_R"]),
-                     p.category_fusion)
-        arrays["category_scores"][:] = fused
-        arrays["category"][:] = fused.argmax(1).astype(np.int16)
-        # the crops above were cut around the detector's own dims; only the box's size follows the fusion
-        arrays["object/dims"][:] = boxes3d.expected_dims(np.asarray(arrays["object/dims_per_class"][:], np.float64), fused)
+        _frame_array(ctx, n, "category_scores_detector", (boxes3d.N_CATEGORIES,), "float32",
+                     doc="the detector's softmax over categories, before the fusion with the crop head")[:] = own
+        # the crops are cut around the detector's own dims; only the box's size follows the fusion
+        log_p = category_refinement.crop_head_log_probs(head, g, pred["object_center"], pred["object_dims"],
+                                                        pred["object_R"])
+        fused = category_refinement.refine(own, log_p, arrays["object/dims_per_class"][:], p.category_fusion)
+        arrays["category_scores"][:], arrays["category"][:] = fused["category_scores"], fused["category"]
+        arrays["object/dims"][:] = fused["dims"]
         pred["object_dims"] = np.asarray(arrays["object/dims"][:])
     pred["category"] = np.asarray(arrays["category"][:])
     gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in boxes3d.WHO for f in ("center", "dims", "R")}
@@ -188,25 +165,11 @@ def run(ctx, p: Params) -> dict:
     summary, per_frame = boxes3d.evaluate(pred, gt)
     for name, values in per_frame.items():
         who, metric = name.split("_", 1)
-        units = {"iou": "1", "center_err_cm": "cm", "rot_err_deg": "deg"}[metric]
-        arr(f"{who}/{metric}", (), "float32", units=units, frame="-", doc=f"{who} {metric} against GT")
-        arrays[f"{who}/{metric}"][:] = values
+        _frame_array(ctx, n, f"{who}/{metric}", (), "float32", ERROR_UNITS[metric],
+                     doc=f"{who} {metric} against GT")[:] = values
     ctx.output().attrs.update({"split": p.split, "input_size": list(size)})
     return {"split": p.split, **summary, "seconds": round(seconds, 2),
             "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
-
-
-def _dataset_group(folder: Path):
-    """The dataset artifact detect was run on, found through its manifest's inputs."""
-    import zarr
-
-    from hoi_pipeline.engine.store import upstream_dir
-
-    path = upstream_dir(folder, "dataset") / "data.zarr"
-    if not path.exists():
-        raise MissingInputError(f"detect inspect: the dataset artifact it ran on is gone ({path}); "
-                                "rerun `hoi run dataset` with the same settings")
-    return zarr.open_group(str(path), mode="r")
 
 
 def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:
@@ -224,7 +187,7 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     n = out["category"].shape[0]
     if not 0 <= sample < n:
         raise ConfigError(f"--sample {sample}: detect ran on split '{split}', which has {n} frames")
-    g = _dataset_group(folder)[split]
+    g = upstream_group(folder, "dataset")[split]
     image = np.asarray(g["image"][sample])
     K = np.asarray(g["K"][sample], np.float64)
     pic, boxes = image, []

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import (device_param, extra_frames_param, seeded_module, threads_param, training_device,
+                            weights_export, weights_param)
 
 VERSION = 1
 MODEL = "CategoryHead"
@@ -34,20 +36,21 @@ FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 @dataclass(frozen=True)
 class Params:
     seed: int = param(0, minimum=0, help="seeds the initialisation, the crops' jitter and the batch order")
-    weights: str = param("", path=True, help="shipped CategoryHead checkpoint to install instead of training")
-    extra_frames: bool = param(False, omit_default=True, help="also train on detector_frames' train split "
-                               "(frames of other shapes and people from another generator seed)")
+    weights: str = weights_param(MODEL)
+    extra_frames: bool = extra_frames_param("frames of other shapes and people from another generator seed; the "
+                                            "small profile's head trains on the 25,000 frames of both")
     width: int = param(24, minimum=1, help="channels of the first stage (then 2x, 4x, 4x)")
     # the head's three 2x2 max-pools leave a smaller crop no pixel
     crop_size: int = param(48, minimum=8, help="crop side in pixels")
-    context: float = param(1.6, help="crop side over the side of the box's projected bounding square")
-    dropout: float = 0.3
+    context: float = param(1.6, help="crop side over the side of the box's projected bounding square (the crop "
+                           "also shows what is around the object)")
+    dropout: float = param(0.3, help="dropout before the head's classifier")
     epochs: int = param(32, minimum=1, help="passes over the training frames, each with newly jittered crops")
     batch_size: int = param(128, minimum=2, help="crops per training step")
-    lr: float = 2e-3
+    lr: float = param(2e-3, help="the one-cycle schedule's peak learning rate (AdamW)")
     weight_decay: float = param(5e-4, minimum=0.0, help="AdamW's decoupled weight decay")
-    device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
-    threads: int = param(0, hashed=False, help="torch CPU threads (0 = torch's default)")
+    device: str = device_param()
+    threads: int = threads_param()
 
 
 def check(p: Params) -> None:
@@ -67,42 +70,6 @@ def inputs_used(p: Params) -> tuple[str, ...]:
     return ("dataset", "detector_frames") if p.extra_frames else ("dataset",)
 
 
-def load_crop_set(splits, chunk: int = 256):
-    """The full-resolution frames and GT object boxes of one or more dataset splits, in order, as
-    one category_refinement.CropSet.
-
-    Args:
-        splits: (name, zarr group of a dataset artifact, split) triples; name is what an error
-            calls the artifact. The images are copied chunk by chunk into one preallocated array,
-            so that joining 25,000 frames does not hold them twice.
-    """
-    import numpy as np
-
-    from hoi_pipeline.detection.category_refinement import CropSet
-
-    for name, group, split in splits:
-        if split not in group or "image" not in group[split]:
-            raise MissingInputError(f"train_category: {name} has no split '{split}' with images")
-    parts = [group[split] for _, group, split in splits]
-    shapes = {g["image"].shape[1:] for g in parts}
-    if len(shapes) > 1:
-        raise ConfigError(f"train_category: the training frames differ in image size (H, W, 3) {sorted(shapes)}; "
-                          "give detector_frames the dataset's image_width and image_height")
-    images = np.empty((sum(g["image"].shape[0] for g in parts), *shapes.pop()), np.uint8)
-    at = 0
-    for g in parts:
-        for s in range(0, g["image"].shape[0], chunk):
-            block = g["image"][s:s + chunk]
-            images[at:at + len(block)] = block
-            at += len(block)
-
-    def field(key, dtype):
-        return np.concatenate([np.asarray(g[key][:], dtype) for g in parts])
-
-    boxes = [field(f"object_box_{k}", np.float64) for k in ("center", "dims", "R")]
-    return CropSet(images, field("K", np.float64), *boxes, field("category", np.int64))
-
-
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.detection.category_head import CategoryHead
@@ -118,31 +85,26 @@ def run(ctx, p: Params) -> dict:
                                     f"the detector and the dataset have {N_CATEGORIES}")
         return {"installed": p.weights, "best_epoch": ckpt["history"].get("best_epoch"),
                 "val_accuracy": ckpt["history"].get("best_val"), "config": ckpt["config"]}
-    import torch
-
     from hoi_pipeline.detection import category_refinement
     from hoi_pipeline.detection.boxes3d import N_CATEGORIES
 
-    if p.threads > 0:
-        torch.set_num_threads(p.threads)
+    device = training_device(p)
     data = ctx.input("dataset")
     train_splits = [("the dataset", data, "train")]
     if p.extra_frames:
         train_splits.append(("detector_frames", ctx.input("detector_frames"), "train"))
-    train_set, val_set = load_crop_set(train_splits), load_crop_set([("the dataset", data, "val")])
+    train_set = category_refinement.load_crop_set(train_splits)
+    val_set = category_refinement.load_crop_set([("the dataset", data, "val")])
     if len(train_set.category) < 2:
         raise MissingInputError(f"train_category: the dataset has {len(train_set.category)} training frames, fewer "
                                 "than 2; train on a profile with training data, or set train_category.weights to "
                                 "shipped weights")
     config = {"width": p.width, "n_categories": N_CATEGORIES, "dropout": p.dropout, "crop_size": p.crop_size,
               "context": p.context}
-    with torch.random.fork_rng(devices=[]):  # seeded initialisation; the global RNG is left as it was
-        torch.manual_seed(p.seed)
-        model = CategoryHead(**config)
+    model = seeded_module(CategoryHead, config, p.seed)
     cfg = category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay)
     ctx.log(f"training on {len(train_set.category)} frames ({len(val_set.category)} val), "
             f"{p.crop_size} px crops, context {p.context}")
-    device = checkpoints.training_device(p.device)
     ctx.log(f"device {device}")
     state, history = category_refinement.train(model, train_set, val_set, cfg, p.seed, log=ctx.log,
                                                state_path=ctx.scratch_path("train_state.pt"), device=device)
@@ -172,8 +134,4 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
     ])
 
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_category DIR --format weights`: DIR/train_category.pt and its lineage."""
-    from hoi_pipeline import checkpoints
-
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

@@ -660,6 +660,20 @@ def predict(model, images: np.ndarray, K_net: np.ndarray, batch_size: int = 32, 
     return out
 
 
+def detect_batch(digest: str, ckpt: dict, device: str, threads: int, flip_test: bool, item) -> dict:
+    """One batch of images on a worker: the Detector of ``ckpt`` (built once per worker process
+    and kept while its tasks bring the same ``digest``: checkpoints.worker_module) on
+    ``item = (images (B, h, w, 3) uint8 at the network size, K_net (B, 3, 3))``, as
+    :func:`predict` gives it."""
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection.network import Detector
+
+    images, K_net = item
+    model = checkpoints.worker_module(digest, ckpt, Detector, device, threads)
+    return predict(model, images, K_net, batch_size=len(images), device=checkpoints.pick_device(device),
+                   flip_test=flip_test)
+
+
 # --- evaluation ---------------------------------------------------------------------------------
 
 def box_errors(pred: dict, gt: dict, who: str, symmetries: list[str]) -> dict:

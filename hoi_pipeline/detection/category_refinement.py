@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -54,6 +56,38 @@ class CropSet:
 
         squares = crop_squares(self.centre, self.dims, self.R, self.K, context, rng, cfg.jitter_shift, cfg.jitter_scale)
         return crop_images(self.images, squares, size)
+
+
+def load_crop_set(splits, chunk: int = 256) -> CropSet:
+    """The full-resolution frames and GT object boxes of one or more dataset splits, in order, as
+    one :class:`CropSet` (what train_category trains and validates on).
+
+    Args:
+        splits: (name, zarr group of a dataset artifact, split) triples; name is what an error
+            calls the artifact. The images are copied chunk by chunk into one preallocated array,
+            so that joining 25,000 frames does not hold them twice.
+    """
+    for name, group, split in splits:
+        if split not in group or "image" not in group[split]:
+            raise MissingInputError(f"train_category: {name} has no split '{split}' with images")
+    parts = [group[split] for _, group, split in splits]
+    shapes = {g["image"].shape[1:] for g in parts}
+    if len(shapes) > 1:
+        raise ConfigError(f"train_category: the training frames differ in image size (H, W, 3) {sorted(shapes)}; "
+                          "give detector_frames the dataset's image_width and image_height")
+    images = np.empty((sum(g["image"].shape[0] for g in parts), *shapes.pop()), np.uint8)
+    at = 0
+    for g in parts:
+        for s in range(0, g["image"].shape[0], chunk):
+            block = g["image"][s:s + chunk]
+            images[at:at + len(block)] = block
+            at += len(block)
+
+    def field(key, dtype):
+        return np.concatenate([np.asarray(g[key][:], dtype) for g in parts])
+
+    boxes = [field(f"object_box_{k}", np.float64) for k in ("center", "dims", "R")]
+    return CropSet(images, field("K", np.float64), *boxes, field("category", np.int64))
 
 
 def accuracy(model, crops, category) -> float:
@@ -165,3 +199,50 @@ def fuse(detector_scores, crop_log_probs, weight: float) -> np.ndarray:
     logits -= logits.max(1, keepdims=True)
     p = np.exp(logits)
     return (p / p.sum(1, keepdims=True)).astype(np.float32)
+
+
+def crop_head_log_probs(ckpt: dict, group, centre, dims, R, chunk: int = 256) -> np.ndarray:
+    """train_category's head on crops of the boxes in the full-resolution images of a dataset split.
+
+    Args:
+        ckpt: a CategoryHead checkpoint (checkpoints.load_checkpoint).
+        group: the split's data.zarr group (its "image" and "K" are read ``chunk`` frames at a time).
+        centre, dims: (N, 3) the boxes' centres and side lengths, camera frame, m.
+        R: (N, 3, 3) their rotations, box -> camera.
+
+    Returns:
+        (N, C) float32 log-probabilities over the categories.
+    """
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.detection.category_head import CategoryHead, log_probs
+    from hoi_pipeline.detection.object_crops import crop_images, crop_squares
+
+    model = checkpoints.build(ckpt, CategoryHead).eval()
+    n = len(centre)
+    out = np.empty((n, ckpt["config"]["n_categories"]), np.float32)
+    for s in range(0, n, chunk):
+        e = min(n, s + chunk)
+        squares = crop_squares(centre[s:e], dims[s:e], R[s:e], np.asarray(group["K"][s:e], np.float64),
+                               model.context)
+        out[s:e] = log_probs(model, crop_images(group["image"][s:e], squares, model.crop_size)).numpy()
+    return out
+
+
+def refine(detector_scores, crop_log_probs, dims_per_class, weight: float) -> dict:
+    """detect's category and object box dims with the crop head fused in (detect.category_fusion).
+
+    Args:
+        detector_scores: (N, C) the detector's softmax. crop_log_probs: (N, C) the head's
+            log-probabilities (:func:`crop_head_log_probs`). dims_per_class: (N, C, 3) the side
+            lengths (m) the detector gives the box as each category. weight: :func:`fuse`'s.
+
+    Returns:
+        {"category_scores" (N, C) float32: the fused distribution, "category" (N,) int16: its
+        argmax, "dims" (N, 3) float64: the box dims' expectation under it (boxes3d.expected_dims;
+        the box's centre and rotation stay the detector's)}.
+    """
+    from hoi_pipeline.detection.boxes3d import expected_dims
+
+    fused = fuse(detector_scores, crop_log_probs, weight)
+    return {"category_scores": fused, "category": fused.argmax(1).astype(np.int16),
+            "dims": expected_dims(np.asarray(dims_per_class, np.float64), fused)}

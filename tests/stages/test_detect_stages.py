@@ -114,8 +114,7 @@ def test_shipped_weights_are_installed_instead_of_training(tiny, detected, tmp_p
 
 
 def test_detect_fuses_the_crop_heads_categories_with_the_detectors(tiny, detected):
-    from hoi_pipeline.detection.category_refinement import fuse
-    from stages.detect import crop_head_log_probs
+    from hoi_pipeline.detection.category_refinement import crop_head_log_probs, fuse
 
     manifest, g = detected
     assert manifest["params"]["category_fusion"] == 0.5 and "train_category" in manifest["inputs"]
@@ -195,7 +194,7 @@ CATEGORY_EXTRA = ["train_category.extra_frames=true", *FRAMES]
 
 
 def test_extra_frames_join_the_category_heads_training_split(tiny):
-    from stages.train_category import load_crop_set
+    from hoi_pipeline.detection.category_refinement import load_crop_set
 
     tiny.run("train_category", sets=CATEGORY_EXTRA)
     manifest = _manifest(tiny, "train_category", sets=CATEGORY_EXTRA)
