@@ -10,7 +10,7 @@ weights and synthesises its 100 test frames), then reports, per frame of the spl
   z_object / z_human (the ratio is what the anchor uses);
 - the object-box centre error (cm) after the BEHAVE alignment - the similarity Procrustes of
   human's body onto the GT body, applied to the object as score applies it - for detect's centre
-  and for the anchored centre (stages.decode.anchor_to_body, with the profile's
+  and for the anchored centre (placement.anchor.anchor_to_body, with the profile's
   decode.anchor_shift, and with each of ``--shifts``), and for three references that bound what
   a better detector can give: the GT centre itself (what the body's own placement error
   does to a perfect object) and detect's ray at the body's depth times the GT object/human depth
@@ -50,7 +50,7 @@ def main() -> None:
 
     from hoi_pipeline.geometry.camera import project_points
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
-    from stages.decode import anchor_to_body
+    from hoi_pipeline.placement.anchor import anchor_to_body
 
     det, hum, g = split_artifacts(args.profile, args.split, args.sets)
     n = first_n(args.frames, g["image"].shape[0])
@@ -74,7 +74,7 @@ def main() -> None:
                      for x in shifts}}
     if args.learned:
         from hoi_pipeline import checkpoints
-        from stages.decode import learned_placement
+        from hoi_pipeline.placement.learned import learned_placement
 
         folder = artifact_folders(args.profile, ["train_placement"], args.sets)["train_placement"]
         ckpt = checkpoints.load_checkpoint(folder / "model.pt", "PlacementMLP")

@@ -4,8 +4,8 @@ Brings a profile's dataset, train_pvqvae and train_decoder up to date through th
 default, demo, installs the shipped weights and synthesises its 100 test frames in seconds;
 ``--profile small`` reuses what `hoi run --profile small` trained, and would train it if
 missing), then writes nothing more to the cache. For each setting
-(strategy, top_k, temperature, samples, cell_weight) it decodes the same N frames with the
-decode stage's own batch function, meshes them with the mesh stage's (clipped to the box; the
+(strategy, top_k, temperature, samples) it decodes the same N frames with the
+decode stage's own batch function (reconstruction.inference.decode_batch), meshes them with the mesh stage's (clipped to the box; the
 sample kept as mesh.select would keep it) and scores them against the GT object with the score
 stage's sampling (GT boxes: no body alignment), fewer surface samples than the stage (default
 3,000) so that a sweep is quick. It chooses settings; the numbers to report come from
@@ -15,8 +15,8 @@ are over the frames every setting scored (``common_frames``), the box baseline's
 (``box_baseline_cm_common``), so that a setting that fails on hard frames does not look better.
 
 Run: python bench/decode_settings.py --profile small --frames 300 \
-         --setting topk:30:1.0:1:0 --setting topk:30:1.0:3:0 ...
-     (strategy:top_k:temperature:samples:cell_weight[:likely|consensus[:fill_weight[:empty_bias]]]:
+         --setting topk:30:1.0:1 --setting topk:30:1.0:3 ...
+     (strategy:top_k:temperature:samples[:likely|consensus[:fill_weight[:empty_bias]]]:
       the sample kept is the most likely one with a surface, or the one agreeing most with the
       others (mean occupancy IoU, plus fill_weight x log(1 + occupied voxels): mesh.fill_weight);
       empty_bias as decode.empty_bias)
@@ -24,7 +24,6 @@ The last stdout line is the summary as JSON.
 """
 
 import functools
-import hashlib
 import json
 import time
 
@@ -37,42 +36,30 @@ def main() -> None:
     ap = profile_parser(__doc__, frames=100)
     ap.add_argument("--split", default="test", help="choose settings on val, report on test")
     ap.add_argument("--samples-per-mesh", type=int, default=3000)
-    ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples:cell_weight")
+    ap.add_argument("--setting", action="append", default=[], help="strategy:top_k:temperature:samples[:likely|consensus[:fill_weight[:empty_bias]]]")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
 
     import torch
     import zarr
 
-    from hoi_pipeline import checkpoints
     from hoi_pipeline.evaluation import behave_protocol
+    from hoi_pipeline.placement.object_boxes import boxes_and_joints
+    from hoi_pipeline.reconstruction.inference import decode_batch, decode_items, load_checkpoints
     from hoi_pipeline.shape_prior import sdf_prior
-    from hoi_pipeline.detection.boxes3d import resize_images
-    from stages.decode import boxes_and_joints, decode_batch
     from stages.mesh import mesh_one
     from stages.score import GTSurface
 
     torch.set_num_threads(args.threads)
     folders = artifact_folders(args.profile, ["dataset", "train_pvqvae", "train_decoder"], args.sets)
-    tf_path = folders["train_decoder"] / "model.pt"
-    pv_path = folders["train_pvqvae"] / "pvqvae.pt"
     data = zarr.open_group(str(folders["dataset"] / "data.zarr"), mode="r")
-    tf = checkpoints.load_checkpoint(tf_path, "HOICodeModel")
-    pv = checkpoints.load_checkpoint(pv_path, "PVQVAE")
-    digest = hashlib.sha256(tf_path.read_bytes() + pv_path.read_bytes()).hexdigest()
+    tf, pv, digest = load_checkpoints(folders["train_decoder"] / "model.pt", folders["train_pvqvae"] / "pvqvae.pt")
     padding, tau = float(pv["data"]["padding"]), float(pv["config"]["tau"])
 
     g = data[args.split]
     n = first_n(args.frames, g["image"].shape[0])
     cond = boxes_and_joints(data, args.split, "gt")
-    size = tuple(tf["config"]["input_size"])
-    items = []
-    for s in range(0, n, 8):
-        e = min(n, s + 8)
-        images, K = resize_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), size)
-        items.append({"start": s, "images": images, "K": K.astype(np.float32), "centre": cond["centre"][s:e],
-                      "R": cond["R"][s:e], "dims": cond["dims"][s:e], "joints": cond["joints"][s:e],
-                      "category": cond["category"][s:e].astype(np.int64)})
+    items = decode_items(g["image"], g["K"], cond, tuple(tf["config"]["input_size"]), 8, n)  # decode.batch's default
     shapes = data["shapes"]
     voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
     gts = []
@@ -87,15 +74,14 @@ def main() -> None:
     print(f"{n} {args.split} frames, GT boxes; box baseline {np.mean(box):.2f} cm")
 
     results, per_setting = [], []
-    for text in args.setting or ["topk:30:1.0:1:0", "topk:30:1.0:8:0:likely", "topk:30:1.0:8:0:consensus"]:
-        strategy, top_k, temperature, samples, cell_weight, *rest = text.split(":")
+    for text in args.setting or ["topk:30:1.0:1", "topk:30:1.0:8:likely", "topk:30:1.0:8:consensus"]:
+        strategy, top_k, temperature, samples, *rest = text.split(":")
         select = rest[0] if rest else "likely"
         fill_weight = float(rest[1]) if len(rest) > 1 else 0.0
         empty_bias = float(rest[2]) if len(rest) > 2 else 0.0
         settings = {"device": "cpu", "threads": args.threads, "seed": 0, "samples": int(samples),
                     "order": tf["data"].get("order", "random"), "strategy": strategy, "top_k": int(top_k),
-                    "temperature": float(temperature), "resolution": 0, "cell_weight": float(cell_weight),
-                    "empty_bias": empty_bias}
+                    "temperature": float(temperature), "resolution": 0, "empty_bias": empty_bias}
         run = functools.partial(decode_batch, digest, tf, pv, settings)
         t0 = time.perf_counter()
         chamfer = np.full(n, np.nan)  # a frame without a surface stays NaN

@@ -48,7 +48,7 @@ def main() -> None:
     from hoi_pipeline.human import fitting
     from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
     from hoi_pipeline.geometry.rotation import geodesic_angle
-    from stages.decode import anchor_to_body
+    from hoi_pipeline.placement.anchor import anchor_to_body
 
     sets = [*args.sets, "human.box_heading_weight=0", "human.heading_fusion="]
     det, hum, g = split_artifacts(args.profile, args.split, sets)

@@ -4,7 +4,7 @@ Reads detect's boxes and human's aligned bodies on frames that neither network t
 (pipeline.yaml maps its inputs to placement_frames, placement_detect and placement_human: the
 detect and human modules with the profile's params, run on those frames' train split), and the GT
 of those frames. Per frame it places detect's object centre as decode does (anchor_to_body with
-``anchor_shift``), then fits hoi_pipeline.placement.placement_mlp's MLPs to what score's Procrustes needs of the
+``anchor_shift``: hoi_pipeline/placement/learned.py), then fits hoi_pipeline.placement.placement_mlp's MLPs to what score's Procrustes needs of the
 box (placement_mlp.targets): the body-frame offset that moves that centre to where the GT object sits
 relative to the reconstructed body, and (``dims_members``, ``rotation_members`` > 0) the log
 factors on detect's box dims and the body-frame turn of its rotation. A seeded ``val_fraction`` of
@@ -29,12 +29,12 @@ Artifact:
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 from hoi_pipeline.checkpoints import WEIGHTS_FORMAT
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import threads_param, weights_export, weights_param
 
 VERSION = 3  # 2: an ensemble of members, each member seeded (dropout included); 3: mirror, dims, rotation
 MODEL = "PlacementMLP"
@@ -45,23 +45,33 @@ FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 @dataclass(frozen=True)
 class Params:
     seed: int = param(0, minimum=0, help="seeds the val frames and each member (part k from seed + k)")
-    weights: str = param("", path=True, help="shipped PlacementMLP checkpoint to install instead of training")
-    anchor_shift: float = param(0.5, help="the anchor_to_body shift of the centre the model corrects "
-                                "(decode applies the model's own)")
-    hidden: int = param(128, minimum=1, help="units of each of the MLP's two hidden layers")
-    dropout: float = 0.2
-    members: int = param(5, minimum=1, help="MLPs from different seeds whose offsets are averaged")
-    dims_members: int = param(2, minimum=0, help="MLPs for the log factors on detect's box dims (0: keep its dims)")
-    rotation_members: int = param(2, minimum=0, help="MLPs for the body-frame turn of detect's box (0: keep its rotation)")
+    weights: str = weights_param(MODEL)
+    anchor_shift: float = param(0.5, help="the anchor_to_body shift of the centre the model corrects, recorded in "
+                                "its checkpoint: decode.placement=learned anchors with it, not with decode.anchor_shift "
+                                "(which places boxes without a model), so that the model corrects the box it learned "
+                                "on. 0.5 as decode's profiles: correcting the unshifted centre (0) gave 8.96 against "
+                                "8.75 cm on the val split (docs/reconstruction.md)")
+    hidden: int = param(128, minimum=1, help="units of each of the MLP's two hidden layers (chosen on the val split: "
+                        "8.75 cm against 8.87 for 256 and 8.95 for 64)")
+    dropout: float = param(0.2, help="dropout after each hidden layer (val: 0.2 8.75 cm, 0.4 8.79)")
+    members: int = param(5, minimum=1, help="MLPs from different seeds whose offsets are averaged (val: five 8.50 cm, "
+                         "one 8.75)")
+    dims_members: int = param(2, minimum=0, help="MLPs for the log factors on detect's box dims (0: keep its dims; "
+                              "test Chamfer 12.07 -> 11.89 cm with them, docs/decisions.md)")
+    rotation_members: int = param(2, minimum=0, help="MLPs for the body-frame turn of detect's box (0: keep its "
+                                  "rotation; test Chamfer 11.89 -> 11.47 cm with them, docs/decisions.md)")
     mirror: bool = param(True, help="train on every frame's left-right mirror image too; the model averages its "
-                         "offset with the mirrored one of the mirror image")
-    epochs: int = param(150, minimum=1, help="passes over the frames (with mirror, twice as many of them)")
+                         "offset with the mirrored one of the mirror image, so it treats both sides of the body "
+                         "alike (test Chamfer 12.34 -> 12.07 cm, docs/decisions.md)")
+    epochs: int = param(150, minimum=1, help="passes over the frames (with mirror, twice as many of them); each "
+                        "member keeps its epoch of lowest val error")
     batch_size: int = param(64, minimum=1, help="frames per training step")
-    lr: float = 1e-3
-    weight_decay: float = param(1e-3, minimum=0.0, help="AdamW's decoupled weight decay")
-    val_fraction: float = param(0.1, help="share of the frames held out to choose the epoch")
+    lr: float = param(1e-3, help="AdamW's learning rate")
+    weight_decay: float = param(1e-3, minimum=0.0, help="AdamW's decoupled weight decay (val: 1e-3 and 1e-2 both "
+                                "8.75 cm)")
+    val_fraction: float = param(0.1, help="share of the frames held out to choose each member's epoch")
     eval_every: int = param(10, minimum=1, help="epochs between validations")
-    threads: int = param(1, hashed=False, help="torch CPU threads (a small MLP: 1 is fastest)")
+    threads: int = threads_param(1, "A small MLP: 1 is fastest")
 
 
 def check(p: Params) -> None:
@@ -81,43 +91,6 @@ def inputs_used(p: Params) -> tuple[str, ...]:
     return () if p.weights else ("dataset", "detect", "human")
 
 
-def placement_inputs(detect, human, shift: float, gt=None, chunk: int = 256) -> dict:
-    """Per frame of one split: the anchored object centre, its depth ratio, the body frame and
-    the placement features (and, given the split's GT group, the target offsets).
-
-    detect and human: their data.zarr groups on the same split. The bodies (13,718 vertices each)
-    are read a chunk at a time.
-
-    Returns:
-        {"centre" (N, 3), "anchor_scale" (N,), "origin" (N, 3), "F" (N, 3, 3) float64,
-        "X" (N, D) float32, and with gt "Y" (N, placement_mlp.OUTPUTS) float32}.
-    """
-    import numpy as np
-
-    from hoi_pipeline.placement import placement_mlp
-    from stages.decode import anchor_to_body
-
-    n = detect["object/center"].shape[0]
-    parts: dict[str, list] = {}
-    for s in range(0, n, chunk):
-        e = min(n, s + chunk)
-        verts = np.asarray(human["vertices"][s:e], np.float64)
-        hR = np.asarray(detect["human/R"][s:e], np.float64)
-        centre, scale = anchor_to_body(detect["object/center"][s:e], detect["human/center"][s:e], hR, verts, shift)
-        origin, F = placement_mlp.body_frames(verts, hR, human["root_R"][s:e])
-        got = {"centre": centre, "anchor_scale": scale, "origin": origin, "F": F,
-               "X": placement_mlp.features(centre, detect["object/dims"][s:e], detect["object/R"][s:e],
-                                       detect["category_scores"][s:e], human["joints"][s:e],
-                                       detect["human/dims"][s:e], origin, F)}
-        if gt is not None:
-            got["Y"] = placement_mlp.targets(centre, detect["object/R"][s:e], detect["object/dims"][s:e], origin, F, verts,
-                                         gt["human_vertices"][s:e], gt["object_box_center"][s:e],
-                                         gt["object_box_R"][s:e], gt["object_box_dims"][s:e])
-        for k, v in got.items():
-            parts.setdefault(k, []).append(v)
-    return {k: np.concatenate(v) for k, v in parts.items()}
-
-
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
 
@@ -134,6 +107,7 @@ def run(ctx, p: Params) -> dict:
     import torch
 
     from hoi_pipeline.placement import placement_mlp
+    from hoi_pipeline.placement.learned import placement_inputs
 
     if p.threads > 0:
         torch.set_num_threads(p.threads)
@@ -152,8 +126,6 @@ def run(ctx, p: Params) -> dict:
         raise MissingInputError(f"train_placement: {n} frames on split '{split}' leave fewer than 2 to train on")
     order = np.random.default_rng(p.seed).permutation(n)
     val, tr = order[:n_val], order[n_val:]
-    cfg = placement_mlp.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
-                                lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
     joints, categories = int(human["joints"].shape[1]), int(detect["category_scores"].shape[1])
     try:
         mirror = placement_mlp.body_feature_mirror(categories, joints) if p.mirror else None
@@ -161,35 +133,36 @@ def run(ctx, p: Params) -> dict:
         raise MissingInputError(f"train_placement: human's joints cannot be mirrored: {e}") from None
     ctx.log(f"training on {len(tr)} frames ({n_val} val), {d['X'].shape[1]} features"
             + (", and their mirror images" if p.mirror else ""))
-    X, Y = d["X"], d["Y"]
-    config = {"n_features": int(X.shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
+    config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
               "dims_members": p.dims_members, "rotation_members": p.rotation_members, "mirror": p.mirror,
               "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
-    state, history = {}, {}
-    for k, part in enumerate(placement_mlp.PARTS):
-        members = config[part.members_key]
-        if not members:
-            continue
-        ctx.log(f"{part.name}: {members} members")
-        got, history[part.name] = placement_mlp.train(X[tr], Y[tr, part.cols], X[val], Y[val, part.cols],
-                                                  dataclasses.replace(cfg, members=members), p.seed + k, log=ctx.log,
-                                                  mirror=mirror, output_mirror=part.mirror,  # each part seeded apart
-                                                  state_path=ctx.scratch_path(f"train_state_{part.name}.pt"))
-        state.update({f"parts.{part.name}.{key}": v for key, v in got.items()})
+    cfg = placement_mlp.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
+                                    lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
+    state, history = placement_mlp.train_parts(d["X"], d["Y"], tr, val, cfg, config, p.seed, log=ctx.log,
+                                               mirror=mirror,
+                                               state_path=lambda part: ctx.scratch_path(f"train_state_{part}.pt"))
     history["seconds"] = round(time.perf_counter() - t0, 2)
     checkpoints.save_checkpoint(dest, model=MODEL, config=config, state=state, history=history,
                                 data={"dataset": ctx.input_dir("dataset").name, "detect": ctx.input_dir("detect").name,
                                       "human": ctx.input_dir("human").name, "split": split,
                                       "train_frames": int(len(tr)), "val_frames": int(n_val)})
+    return {"train_frames": int(len(tr)), "val_frames": int(n_val), "members": p.members, **_val_errors(history)}
+
+
+def _val_errors(history: dict) -> dict:
+    """The summary's val errors of the centre (cm) and, where trained, the dims (x 100 |log factor
+    error|: about the dims' relative error, %) and the rotation (degrees), each beside that of
+    detect's uncorrected box; the centre members' best epochs; the training seconds."""
+    import numpy as np
+
     centre = history["centre"]
-    summary = {"train_frames": int(len(tr)), "val_frames": int(n_val), "members": p.members,
-               "best_epochs": [m["best_epoch"] for m in centre["members"]],
+    summary = {"best_epochs": [m["best_epoch"] for m in centre["members"]],
                "val_cm": round(centre["best_val"], 3), "val_cm_uncorrected": round(centre["val_uncorrected"], 3),
                "seconds": history["seconds"]}
-    if p.dims_members:  # x 100 |log factor error|: about the dims' relative error, %
+    if "dims" in history:
         summary.update(val_dims_log_pct=round(history["dims"]["best_val"], 3),
                        val_dims_log_pct_uncorrected=round(history["dims"]["val_uncorrected"], 3))
-    if p.rotation_members:  # x 100 |axis-angle error| (rad) -> degrees
+    if "rotation" in history:  # x 100 |axis-angle error| (rad) -> degrees
         summary.update({f"val_rotation_deg{tail}": round(float(np.degrees(history["rotation"][key] / 100)), 3)
                         for tail, key in (("", "best_val"), ("_uncorrected", "val_uncorrected"))})
     return summary
@@ -219,8 +192,5 @@ def inspect_png(folder, sample: int, png, params: Params, split: str | None = No
         charts.append((f"{head} val {unit} (uncorrected {h[head]['val_uncorrected'] * to_unit:.3g})", "epoch", series))
     drawing.save_charts(Path(png), charts)
 
-def export(folder, fmt: str, dest, params: Params) -> int:
-    """`hoi export train_placement DIR --format weights`: DIR/train_placement.pt and its lineage."""
-    from hoi_pipeline import checkpoints
 
-    return checkpoints.export_weights(folder, fmt, dest, CHECKPOINT)
+export = weights_export(CHECKPOINT)

@@ -5,7 +5,7 @@ Why. Score aligns the reconstructed body onto the GT body (similarity Procrustes
 object with it, so what counts is where the object sits *relative to the body*. detect reads the
 object's box from the image alone; the body's joints also say where a chair's seat, a held box or
 a pushed table must be relative to the pelvis, the hands and the feet. A few small MLPs read both
-and predict, averaged, the offset that moves the anchored centre (stages.decode.anchor_to_body) to
+and predict, averaged, the offset that moves the anchored centre (placement.anchor.anchor_to_body) to
 where the GT object sits relative to the reconstructed body: the GT centre mapped through the
 inverse of score's Procrustes. Two smaller ensembles predict the factors on the box's dims that
 give, after that alignment's scale, the GT box's dims, and the turn of the box (in the body
@@ -349,6 +349,40 @@ def train(X, Y, X_val, Y_val, cfg: TrainConfig, seed: int, log=print, mirror=Non
         history["best_val"] = float((model(xv) - yv).norm(dim=1).mean() * 100)
     log(f"placement: {cfg.members} members, val {history['best_val']:.2f} (uncorrected {history['val_uncorrected']:.2f})")
     return {k: v.clone() for k, v in model.state_dict().items()}, history
+
+
+def train_parts(X, Y, train_rows, val_rows, cfg: TrainConfig, config: dict, seed: int, log=print, mirror=None,
+                state_path=None) -> tuple[dict, dict]:
+    """Fit each part of :data:`PARTS` (centre, dims, rotation) with :func:`train`: part k from seed
+    ``seed + k``, with ``config[part.members_key]`` members (a part with 0 is left out and the box
+    keeps detect's dims or rotation).
+
+    Args:
+        X: (N, D) features; Y: (N, OUTPUTS) targets (:func:`targets`); train_rows, val_rows: the
+            indices of the training and the validation frames.
+        config: a train_placement checkpoint's config (its members counts are read).
+        mirror: :func:`body_feature_mirror`'s (index, sign), or None.
+        state_path: a function of a part's name giving the file its finished members are saved
+            to (:func:`train`'s ``state_path``), or None.
+
+    Returns:
+        (the state_dict of :func:`build_placement`'s model of ``config``, history: {part name:
+        :func:`train`'s history}).
+    """
+    import dataclasses
+
+    state, history = {}, {}
+    for k, part in enumerate(PARTS):
+        members = config[part.members_key]
+        if not members:
+            continue
+        log(f"{part.name}: {members} members")
+        got, history[part.name] = train(X[train_rows], Y[train_rows, part.cols], X[val_rows], Y[val_rows, part.cols],
+                                        dataclasses.replace(cfg, members=members), seed + k, log=log, mirror=mirror,
+                                        output_mirror=part.mirror,
+                                        state_path=state_path(part.name) if state_path else None)
+        state.update({f"parts.{part.name}.{key}": v for key, v in got.items()})
+    return state, history
 
 
 def build_placement(config: dict):

@@ -75,7 +75,7 @@ def _transformer(model):
 @torch.no_grad()
 def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy = "greedy", top_k: int = 30,
            temperature: float = 1.0, samples: int = 1, generator: torch.Generator | None = None,
-           use_cache: bool = True, cell_weight: float = 0.0, code_bias: torch.Tensor | None = None) -> Decoded:
+           use_cache: bool = True, code_bias: torch.Tensor | None = None) -> Decoded:
     """Decode S code grids per object.
 
     Args:
@@ -87,11 +87,6 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
         strategy, top_k, temperature, generator: see :func:`choose`.
         samples: S hypotheses per object (all rows of the batch decode together).
         use_cache: KV cache (True) or full re-forward at every step (False, reference only).
-        cell_weight: w >= 0; with w > 0 (models with a cell head) each step's logits become
-            ``logits + w * log_softmax(cell head logits of that cell)``, a product of the
-            autoregressive distribution and the cell's own condition-only one, so that decoding
-            cannot drift away from what the cell's evidence says. ``log_prob`` is then that of
-            the combined distribution.
         code_bias: (N,) or None, added to every step's logits (e.g. a negative value at the
             empty cell's code to correct free-running decoding's excess of empty cells);
             ``log_prob`` is then that of the biased distribution.
@@ -109,12 +104,6 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
     flat_order = order.reshape(B * S, M).to(cond.device)
     flat_cond = cond.repeat_interleave(S, 0)
     BS = B * S
-    if cell_weight < 0:
-        raise ValueError(f"cell_weight must be >= 0, got {cell_weight}")
-    cell_prior = None
-    if cell_weight > 0:  # (BS, M, N) cell order, computed once
-        cell_prior = cell_weight * torch.log_softmax(tf.cell_logits(flat_cond), -1)
-
     was_training = tf.training
     tf.eval()
     try:
@@ -128,9 +117,6 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
             else:
                 # Row t depends on tokens[:, :t] only; tokens[:, t] is still the zero placeholder.
                 logits = tf(tokens[:, :t + 1], flat_order, flat_cond)[:, -1]
-            if cell_prior is not None:
-                cell = flat_order[:, t]
-                logits = logits + cell_prior[torch.arange(BS, device=cond.device), cell]
             if code_bias is not None:
                 logits = logits + code_bias
             prev = choose(logits, strategy, top_k, temperature, generator)

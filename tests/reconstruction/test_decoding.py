@@ -1,7 +1,5 @@
 """Decoding: KV-cache loop == full re-forward loop (same tokens), greedy/top-k, S samples."""
 
-import dataclasses
-
 import pytest
 import torch
 
@@ -102,24 +100,18 @@ def test_top_k_draws_follow_the_softmax_of_the_kept_logits_over_the_temperature(
     assert (cold == 2).double().mean() > 0.999
 
 
-@pytest.mark.parametrize("cell_weight", [0.0, 0.7])
-def test_log_prob_is_the_sum_of_the_chosen_tokens_log_softmax(cell_weight):
-    """log_prob against an independent teacher-forced pass over the decoded tokens (greedy, raster),
-    with the cell head mixed in as decode documents: logits + w log_softmax(cell logits)."""
+def test_log_prob_is_the_sum_of_the_chosen_tokens_log_softmax():
+    """log_prob against an independent teacher-forced pass over the decoded tokens (greedy, raster)."""
     torch.manual_seed(0)
-    model = CodeTransformer(dataclasses.replace(CFG, cell_head=True))
+    model = CodeTransformer(CFG)
     model.eval()
     g = torch.Generator().manual_seed(5)
     cond = model.encode_condition(torch.randn(2, M, 6, generator=g), torch.randn(2, M, model.pose_in_dim, generator=g))
     order = C.generation_order("raster", K, 2, torch.Generator().manual_seed(6))
     with torch.no_grad():
-        out = decode(model, cond, order, cell_weight=cell_weight)
+        out = decode(model, cond, order)
         tokens = C.to_generation_order(out.codes[:, 0], order)
         logits = model(tokens, order, cond).double()
-        if cell_weight:
-            cell = model.cell_logits(cond).double()  # (B, M, N) in cell order
-            cell = torch.gather(cell, 1, order[..., None].expand(-1, -1, cell.shape[-1]))
-            logits = logits + cell_weight * torch.log_softmax(cell, -1)
     expected = torch.log_softmax(logits, -1).gather(-1, tokens[..., None])[..., 0].sum(-1)
     torch.testing.assert_close(out.log_prob[:, 0], expected, rtol=0, atol=1e-4)
 
@@ -134,29 +126,6 @@ def test_decode_takes_the_full_model_and_checks_order_shape(setup):
     assert torch.equal(out.codes[:, 0], out.codes[:, 1])  # greedy, shared order: identical samples
     with pytest.raises(ValueError, match="order"):
         decode(full, cond, order[:2])
-
-
-def test_cell_weight_mixes_in_the_cell_head_and_dominates_when_large():
-    torch.manual_seed(0)
-    model = CodeTransformer(CFG, cell_head=True)
-    g = torch.Generator().manual_seed(1)
-    cond = model.encode_condition(torch.randn(2, M, 6, generator=g), torch.randn(2, M, model.pose_in_dim, generator=g))
-    with torch.no_grad():
-        model.cell_head[-1].weight.mul_(50.0)  # a confident cell head
-    order = sample_orders("random", K, 2, 1, torch.Generator().manual_seed(2))
-    plain = decode(model, cond, order)
-    assert torch.equal(decode(model, cond, order, cell_weight=0.0).codes, plain.codes)
-    led = decode(model, cond, order, cell_weight=1e4)
-    with torch.no_grad():
-        assert torch.equal(led.codes[:, 0], model.cell_logits(cond).argmax(-1))
-    assert not torch.equal(led.codes, plain.codes)
-    cached, full = decode(model, cond, order, cell_weight=0.7), decode(model, cond, order, cell_weight=0.7,
-                                                                        use_cache=False)
-    assert torch.equal(cached.codes, full.codes)
-    with pytest.raises(ValueError, match="cell head"):
-        decode(CodeTransformer(CFG), cond[..., :CodeTransformer(CFG).cond_dim], order, cell_weight=0.5)
-    with pytest.raises(ValueError, match=">= 0"):
-        decode(model, cond, order, cell_weight=-1.0)
 
 
 def test_code_bias_shifts_the_logits_and_can_rule_a_code_out(setup):

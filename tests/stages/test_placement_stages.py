@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from hoi_pipeline import checkpoints
-from hoi_pipeline.placement import placement_mlp
 from hoi_pipeline.engine.errors import ConfigError
 from hoi_pipeline.engine.params import as_dict
-from stages.train_placement import placement_inputs
+from hoi_pipeline.placement import placement_mlp
+from hoi_pipeline.placement.learned import placement_inputs
 
 LEARNED = ["decode.box_mode=predicted", "decode.placement=learned"]
 

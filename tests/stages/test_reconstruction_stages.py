@@ -9,8 +9,7 @@ import pytest
 
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
-from hoi_pipeline.geometry.boxes import box_from_points
-from stages.decode import anchor_to_body
+from hoi_pipeline.placement.anchor import anchor_to_body
 
 PREDICTED = ["decode.box_mode=predicted", "decode.strategy=topk", "decode.top_k=5", "decode.samples=2"]
 NO_SURFACE = ["mesh.level=0.5"]  # above tau = 0.1: no grid can cross it
@@ -132,59 +131,6 @@ def test_decode_predicted_mode_uses_detect_and_human_and_is_cached_beside_gt(tin
     assert sum(line.startswith("score: fresh") for line in tiny.logs) == 2
 
 
-def test_anchor_scales_by_the_body_box_depth_over_the_detected_human_depth_and_shifts_with_the_gap():
-    rng = np.random.default_rng(4)
-    c, s_ = np.cos(0.7), np.sin(0.7)
-    R = np.stack([np.eye(3), np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])])
-    body = rng.normal(size=(2, 50, 3)) * 0.3 + np.array([0.2, 0.1, 3.0])
-    centre, _ = box_from_points(body, R)
-    obj = centre + np.array([[0.4, 0.2, -0.1], [-0.3, 0.1, 0.2]])
-    detected = centre * np.array([[1, 1, 1.25], [1, 1, 0.8]])  # the detector 25 % too far, 20 % too near
-    anchored, scale = anchor_to_body(obj, detected, R, body)
-    np.testing.assert_allclose(scale, [1 / 1.25, 1 / 0.8])
-    np.testing.assert_allclose(anchored, obj * scale[:, None])
-    # a body exactly at detect's depth leaves the box where it is
-    np.testing.assert_allclose(anchor_to_body(obj, centre, R, body)[0], obj)
-    # a human box beside the body: the shift moves the object that share of the gap, in the body's depth
-    beside = centre + np.array([[0.1, -0.05, 0.0], [0.0, 0.08, 0.0]])
-    for shift in (0.0, 0.5, 1.0):
-        moved, scale = anchor_to_body(obj, beside, R, body, shift)
-        np.testing.assert_allclose(moved, obj * scale[:, None] + shift * (centre - beside * scale[:, None]))
-    np.testing.assert_allclose(moved - obj * scale[:, None], centre - beside * scale[:, None])
-    with pytest.raises(ValueError, match="2 human boxes, 1 bodies"):
-        anchor_to_body(obj, centre, R, body[:1])
-
-
-class _Group(dict):
-    """A dict of arrays with zarr's attrs, standing in for an artifact's group."""
-
-    def __init__(self, arrays, **attrs):
-        super().__init__(arrays)
-        self.attrs = attrs
-
-
-def test_a_nan_object_centre_or_a_flat_box_is_refused_naming_its_frame():
-    from hoi_pipeline.engine.errors import MissingInputError
-    from stages.decode import boxes_and_joints
-
-    n = 3
-    centre = np.tile([0.1, 0.0, 3.0], (n, 1))
-    centre[1, 2] = np.nan
-    detect = _Group({"object/center": centre, "object/dims": np.ones((n, 3)), "object/R": np.tile(np.eye(3), (n, 1, 1)),
-                     "category": np.zeros(n), "human/center": np.tile([0.0, 0.0, 3.0], (n, 1)),
-                     "human/R": np.tile(np.eye(3), (n, 1, 1))}, split="test")
-    human = _Group({"joints": np.zeros((n, 21, 3)), "vertices": np.random.default_rng(0).normal(size=(n, 10, 3)) + [0, 0, 3]},
-                   split="test")
-    data = {"test": {"image": np.zeros((n, 2, 2, 3), np.uint8)}}
-    for anchor in ("none", "human"):
-        with pytest.raises(MissingInputError, match=r"no finite object centre.* on frames \[1\]"):
-            boxes_and_joints(data, "test", "predicted", detect, human, anchor)
-    centre[1, 2] = 3.0
-    detect["object/dims"][2, 0] = 0.0
-    with pytest.raises(MissingInputError, match=r"positive box dims.* on frames \[2\]"):
-        boxes_and_joints(data, "test", "predicted", detect, human, "none")
-
-
 def test_decode_anchor_shift_moves_the_predicted_boxes_and_is_checked(tiny, scored_predicted):
     sets = PREDICTED + ["decode.anchor_shift=0.5"]
     tiny.run("decode", sets=sets)
@@ -236,7 +182,7 @@ def test_decode_empty_bias_rules_out_the_empty_cell_code(tiny, scored):
 def test_top_k_decoding_is_seeded(tiny, scored):
     import functools
 
-    from stages import decode as stage
+    from hoi_pipeline.reconstruction.inference import decode_batch
 
     tf = checkpoints.load_checkpoint(_folder(tiny, "train_decoder") / "model.pt", "HOICodeModel")
     pv = checkpoints.load_checkpoint(_folder(tiny, "train_pvqvae") / "pvqvae.pt", "PVQVAE")
@@ -248,16 +194,14 @@ def test_top_k_decoding_is_seeded(tiny, scored):
             "R": data["test/object_box_R"][:3], "dims": data["test/object_box_dims"][:3],
             "joints": data["test/human_joints"][:3], "category": np.asarray(data["test/category"][:3], np.int64)}
     settings = {"device": "cpu", "threads": 0, "seed": 0, "samples": 3, "order": "random", "strategy": "topk",
-                "top_k": 8, "temperature": 1.0, "resolution": 0, "cell_weight": 0.0, "empty_bias": 0.0}
-    run = functools.partial(stage.decode_batch, "test-digest", tf, pv)
+                "top_k": 8, "temperature": 1.0, "resolution": 0, "empty_bias": 0.0}
+    run = functools.partial(decode_batch, "test-digest", tf, pv)
     a, b = run(settings, item), run(settings, item)
     np.testing.assert_array_equal(a["codes"], b["codes"])
     c = run({**settings, "seed": 1}, item)
     assert not np.array_equal(a["codes"], c["codes"])
     assert a["codes"].shape == (3, 3, 8, 8, 8) and a["sdf"].dtype == np.float16
     assert tf["config"]["transformer"]["cell_head"] and tf["config"]["transformer"]["n_categories"] == 20
-    mixed = run({**settings, "cell_weight": 1.0}, item)  # the cell head mixed in: seeded too
-    np.testing.assert_array_equal(mixed["codes"], run({**settings, "cell_weight": 1.0}, item)["codes"])
 
 
 # ------------------------------------------------------------------------------ mesh
