@@ -7,6 +7,7 @@ Heavy modules (torch, dask, zarr, trimesh) are imported only by the stages that 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shlex
@@ -22,6 +23,8 @@ from .engine.config import load_pipeline, resolve_params
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
 from .engine.files import make_folder, publish_folder, staging_folder
+from .engine.results import (configuration_results, format_comparison, format_results, parse_configurations,
+                             side_by_side, stage_results)
 from .engine.runner import Runner
 from .engine.store import LOCKS
 
@@ -157,6 +160,61 @@ def stages(pipeline: str = PipelineOpt) -> None:
         typer.echo(f"{'':<16} inputs: {', '.join(inputs) or '-'}   outputs: {', '.join(spec.outputs) or '-'}"
                    + ("   (optional: runs when named or read)" if spec.optional else "")
                    + (f"   (params of {spec.params_from})" if spec.params_from else ""))
+
+
+@app.command()
+def results(
+    stages: Optional[List[str]] = typer.Argument(None, help="Stages to show, with the stages they read (default: "
+                                                 "those `hoi run` brings up to date)."),
+    profile: Optional[str] = ProfileOpt,
+    split: Optional[str] = SplitOpt,
+    set_: Optional[List[str]] = SetOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print each stage's key, status, params and metrics as JSON."),
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Every stage's summary metrics for a configuration, with the artifact key, read from the
+    cache; nothing runs, and a stage without an artifact shows as missing."""
+    try:
+        runner = _runner(pipeline, cache, profile, set_, split)
+        for t in stages or ():
+            runner.pipeline.stage(t)
+        rows = stage_results(runner, stages or None)
+    except PipelineError as e:
+        _fail(e)
+    if as_json:
+        typer.echo(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
+    else:
+        typer.echo("\n".join(format_results(rows)))
+
+
+@app.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+def compare(
+    configs: Optional[List[str]] = typer.Argument(None, metavar="CONFIG...", help="Two or more configurations, "
+                                                  "each `--profile P [--set stage.param=value ...]` (a --set changes "
+                                                  "the --profile before it) or an artifact key (hex digits)."),
+    split: Optional[str] = SplitOpt,
+    as_json: bool = typer.Option(False, "--json", help="Print the params that differ and the metrics as JSON."),
+    pipeline: str = PipelineOpt,
+    cache: Optional[str] = CacheOpt,
+) -> None:
+    """Configurations side by side, read from the cache: the params that differ, and every
+    stage's key and metrics with their difference to the first configuration (nothing runs; a
+    stage without an artifact shows as missing)."""
+    try:
+        configurations = parse_configurations(configs or [])
+        if len(configurations) < 2:
+            raise PipelineError(f"compare needs two or more configurations, got {len(configurations)}: "
+                                "--profile P [--set stage.param=value ...] or an artifact key, each")
+        pipe = load_pipeline(pipeline, cache_root=cache)
+        comparison = side_by_side([c.label for c in configurations],
+                                  [configuration_results(pipe, c, split) for c in configurations], list(pipe.stages))
+    except PipelineError as e:
+        _fail(e)
+    if as_json:
+        typer.echo(json.dumps(dataclasses.asdict(comparison), indent=2))
+    else:
+        typer.echo("\n".join(format_comparison(comparison)))
 
 
 @app.command()
