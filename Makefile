@@ -10,7 +10,7 @@ export ANNY_CACHE_DIR ?= $(CURDIR)/cache/anny
 STAGES := dataset detector_frames placement_frames sdf train_pvqvae encode train_detector train_category detect train_human \
           human placement_detect placement_human train_placement train_decoder decode mesh score
 
-.PHONY: install demo weights test bench clean $(STAGES)
+.PHONY: install demo weights test test-fast bench clean $(STAGES)
 
 install: $(VENV)/.installed
 
@@ -36,6 +36,13 @@ weights: install
 test: install
 	$(BIN)/python -m pyflakes hoi_pipeline stages bench tests
 	$(BIN)/python -m pytest -q
+
+# The unit tests alone, for the edit-test loop: the `slow` ones (the stages run end to end on the
+# tiny profile, runs in worker processes and clusters, a browser) are left out; `make test` runs
+# them all, as CI does.
+test-fast: install
+	$(BIN)/python -m pyflakes hoi_pipeline stages bench tests
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # cache_verify last: it times the artifacts the others left in the cache and runs nothing itself.
 bench: install

@@ -11,6 +11,8 @@ from hoi_pipeline.data.schema import FRAME_FIELDS, SPLIT_IDS, SPLITS
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.geometry.boxes import points_in_box
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 
 @pytest.fixture(scope="module")
 def dataset(tiny):

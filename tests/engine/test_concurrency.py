@@ -6,12 +6,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.engine.toy_stages import count
 
 
 REPO = str(Path(__file__).resolve().parents[2])  # so subprocesses import the toy stages
 
 
+@pytest.mark.slow  # two runs in processes of their own
 def test_two_concurrent_runs_leave_one_valid_artifact(toy):
     env = dict(os.environ, HOI_TEST_COUNTER_DIR=str(toy.counters), PYTHONPATH=REPO)
     cmd = [sys.executable, "-m", "hoi_pipeline.cli", "run", "source", "--pipeline", str(toy.yaml),

@@ -23,6 +23,7 @@ def _run_with(toy: Toy, monkeypatch, scheduler):
     return _content_hashes(toy, sets)
 
 
+@pytest.mark.slow  # starts worker processes and a dask cluster
 def test_processes_and_tcp_cluster_match_sync(tmp_path, monkeypatch):
     from dask.distributed import LocalCluster
 

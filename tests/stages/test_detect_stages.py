@@ -8,6 +8,8 @@ import pytest
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 SUMMARY_KEYS = ("iou_mean", "iou_ge_025", "iou_ge_050", "center_err_cm_median", "rot_err_deg_median")
 
 

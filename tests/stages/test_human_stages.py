@@ -8,6 +8,8 @@ import pytest
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 SUMMARY_KEYS = ("mpjpe_cm", "pa_mpjpe_cm", "pve_cm", "chamfer_cm", "residual_px_median")
 
 

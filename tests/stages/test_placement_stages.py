@@ -12,6 +12,8 @@ from hoi_pipeline.engine.params import as_dict
 from hoi_pipeline.placement import placement_mlp
 from hoi_pipeline.placement.learned import placement_inputs
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 LEARNED = ["decode.box_mode=predicted", "decode.placement=learned"]
 
 

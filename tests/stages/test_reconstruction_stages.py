@@ -11,6 +11,8 @@ from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
 from hoi_pipeline.placement.anchor import anchor_to_body
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 PREDICTED = ["decode.box_mode=predicted", "decode.strategy=topk", "decode.top_k=5", "decode.samples=2"]
 NO_SURFACE = ["mesh.level=0.5"]  # above tau = 0.1: no grid can cross it
 

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 REPO = Path(__file__).resolve().parents[2]
 VERSION = 1
 # (kind, split): split 0 train, 1 val, 2 test, 3 extra corpus

@@ -9,6 +9,8 @@ import torch
 
 from hoi_pipeline.engine.errors import PipelineError
 
+pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
+
 MODELS = Path(__file__).resolve().parents[2] / "models"
 # a config entry of each model that changes its tensors' shapes
 RESHAPING = {"train_human": "width", "train_detector": "head_width", "train_category": "width",

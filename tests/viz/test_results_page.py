@@ -5,6 +5,7 @@ import io
 
 import cv2
 import numpy as np
+import pytest
 import trimesh
 
 from hoi_pipeline.viz.results_page import FrameRow, markdown_to_html, results_page
@@ -53,6 +54,7 @@ def _page(tmp_path):
     return page
 
 
+@pytest.mark.slow  # a browser starts
 @needs_chromium
 def test_the_page_opens_from_disk_and_draws_the_clicked_frame(tmp_path):
     page = _page(tmp_path)
