@@ -10,7 +10,7 @@ export ANNY_CACHE_DIR ?= $(CURDIR)/cache/anny
 STAGES := dataset detector_frames placement_frames sdf train_pvqvae encode train_detector train_category detect train_human \
           human placement_detect placement_human train_placement train_decoder decode mesh score
 
-.PHONY: install demo weights test test-fast bench clean $(STAGES)
+.PHONY: install demo weights test test-fast stage-docs bench clean $(STAGES)
 
 install: $(VENV)/.installed
 
@@ -43,6 +43,11 @@ test: install
 test-fast: install
 	$(BIN)/python -m pyflakes hoi_pipeline stages bench tests
 	$(BIN)/python -m pytest -q -m "not slow"
+
+# The parameter tables of docs/stages.md, from each stage's Params (tests/engine/test_stage_docs.py
+# fails while they are stale).
+stage-docs: install
+	$(HOI) stages --params --update docs/stages.md
 
 # cache_verify last: it times the artifacts the others left in the cache and runs nothing itself.
 bench: install

@@ -20,6 +20,7 @@ import typer
 
 from .checkpoints import WEIGHTS_FORMAT
 from .engine.config import load_pipeline, resolve_params
+from .engine.describe import params_markdown, with_params_section
 from .engine.errors import LockedError, PipelineError
 from .engine.executor import check_scheduler
 from .engine.files import make_folder, publish_folder, staging_folder
@@ -148,12 +149,34 @@ def status(
 
 
 @app.command()
-def stages(pipeline: str = PipelineOpt) -> None:
-    """List the stages: name, description, inputs, outputs."""
+def stages(
+    params: bool = typer.Option(False, "--params", help="Print every stage's parameters instead, as the markdown "
+                                "tables of docs/stages.md (name, type, default, key, help)."),
+    update: Optional[Path] = typer.Option(None, "--update", help="With --params: write the tables into this "
+                                          "markdown file, replacing the section they wrote there before."),
+    pipeline: str = PipelineOpt,
+) -> None:
+    """List the stages: name, description, inputs, outputs; or their parameters."""
+    section = None
     try:
         pipe = load_pipeline(pipeline)
+        if update is not None and not params:
+            raise PipelineError("--update FILE goes with --params")
+        if params:
+            section = params_markdown(pipe)
+        if update is not None:
+            try:
+                update.write_text(with_params_section(update.read_text(), section))
+            except OSError as e:
+                raise PipelineError(f"{update}: {e.strerror or e}") from None
     except PipelineError as e:
         _fail(e)
+    if update is not None:
+        typer.echo(f"wrote the parameter tables into {update}")
+        return
+    if section is not None:
+        typer.echo(section, nl=False)
+        return
     for spec in pipe.stages.values():
         typer.echo(f"{spec.name:<16} {spec.description}")
         inputs = [i if spec.source(i) == i else f"{i}={spec.source(i)}" for i in spec.inputs]
