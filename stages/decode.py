@@ -101,7 +101,7 @@ class Params:
                                 "train_placement.anchor_shift from its checkpoint instead: the shift its model was "
                                 "trained to correct")
     placement: str = param("anchor", omit_default=True,
-                           help="predicted boxes: anchor (detect's box where ``anchor`` and ``anchor_shift`` put "
+                           help="predicted boxes: anchor (detect's box where decode.anchor and decode.anchor_shift put "
                            "it) | learned (train_placement's MLPs move, scale and turn detect's box in the body's "
                            "frame, anchored with the shift they were trained on; object-box centre error on the "
                            "small val split 13.47 -> 8.50 cm mean, docs/reconstruction.md)")
