@@ -1,5 +1,5 @@
 """Benchmark: score's nearest-neighbour queries, scipy's default cKDTree against
-geometry.chamfer.nearest_tree, on the surface samples that score compares, in one run.
+geometry.surface_sampling.nearest_tree, on the surface samples that score compares, in one run.
 
 Brings the profile's dataset, mesh and human up to date through the Runner (the default, demo,
 installs the shipped weights and synthesises its 100 test frames; ``--set`` as in `hoi run`),
@@ -30,15 +30,15 @@ def main() -> None:
     import zarr
     from scipy.spatial import cKDTree
 
-    from hoi_pipeline.geometry.chamfer import nearest_tree, sample_surface
-    from stages.score import _frame_items
+    from hoi_pipeline.evaluation.frame_scores import frame_items
+    from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
 
     folders = artifact_folders(args.profile, ["dataset", "mesh", "human"], args.sets)
     data, mesh, human = (zarr.open_group(str(folders[s] / "data.zarr"), mode="r") for s in ("dataset", "mesh", "human"))
     n = first_n(args.frames, mesh["object/ok"].shape[0])
     pairs = []
     rng = np.random.default_rng(0)
-    for item in _frame_items(data, mesh, human, "test", range(n), False):
+    for item in frame_items(data, mesh, human, "test", range(n), False):
         if item["pred"] is not None:
             pairs.append((sample_surface(*item["pred"], args.samples, rng),
                           sample_surface(item["gt_vertices"], item["gt_faces"], args.samples, rng)))

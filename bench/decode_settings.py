@@ -44,11 +44,11 @@ def main() -> None:
     import zarr
 
     from hoi_pipeline.evaluation import behave_protocol
+    from hoi_pipeline.evaluation.behave_protocol import GTSurface
     from hoi_pipeline.placement.object_boxes import boxes_and_joints
     from hoi_pipeline.reconstruction.inference import decode_batch, decode_items, load_checkpoints
+    from hoi_pipeline.reconstruction.object_meshes import mesh_one
     from hoi_pipeline.shape_prior import sdf_prior
-    from stages.mesh import mesh_one
-    from stages.score import GTSurface
 
     torch.set_num_threads(args.threads)
     folders = artifact_folders(args.profile, ["dataset", "train_pvqvae", "train_decoder"], args.sets)

@@ -39,12 +39,13 @@ def _budget(i: int) -> dict | None:
     from hoi_pipeline.evaluation import behave_protocol
     from hoi_pipeline.geometry.boxes import box_in_axis_order
     from hoi_pipeline.geometry.procrustes import apply_similarity
-    from stages.score import GTSurface, _frame_items
+    from hoi_pipeline.evaluation.behave_protocol import GTSurface
+    from hoi_pipeline.evaluation.frame_scores import frame_items
 
     data, mesh, human, split, seed, samples, threshold = (_GROUPS[k] for k in
                                                           ("data", "mesh", "human", "split", "seed", "samples",
                                                            "threshold"))
-    item = next(_frame_items(data, mesh, human, split, range(i, i + 1), False))
+    item = next(frame_items(data, mesh, human, split, range(i, i + 1), False))
     if item["pred"] is None:
         return None
     g = data[split]

@@ -1,5 +1,5 @@
 """Benchmark: the body's heading fused with detect's human-box heading, per fixed weight
-(human.box_heading_weight) and per sigmas of the spread fusion (human.heading_fusion=spread,
+(fitting.turn_to_box_heading's weight) and per sigmas of the spread fusion (human.heading_fusion=spread,
 human.heading_sigmas), on one split of a profile. One run, no training.
 
 Brings the profile's dataset, detect and human up to date through the Runner with no heading
@@ -50,7 +50,7 @@ def main() -> None:
     from hoi_pipeline.geometry.rotation import geodesic_angle
     from hoi_pipeline.placement.anchor import anchor_to_body
 
-    sets = [*args.sets, "human.box_heading_weight=0", "human.heading_fusion="]
+    sets = [*args.sets, "human.heading_fusion=none"]
     det, hum, g = split_artifacts(args.profile, args.split, sets)
     n = first_n(args.frames, g["image"].shape[0])
 

@@ -36,10 +36,11 @@ def main() -> None:
     import zarr
 
     from hoi_pipeline import checkpoints
+    from hoi_pipeline.evaluation import body_metrics
     from hoi_pipeline.human import fitting
     from hoi_pipeline.human.anny_body import get_body
     from hoi_pipeline.human.regressor import HumanRegressor
-    from stages.human import make_crops
+    from hoi_pipeline.human.crops import make_crops
 
     torch.set_num_threads(1)
     folders = artifact_folders(args.profile, ["dataset", "train_human", "detect"], args.sets)
@@ -66,10 +67,10 @@ def main() -> None:
 
     def scores(vertices, joints) -> dict:
         rng = np.random.default_rng(0)  # the same surface samples for every row
-        chamfer = [fitting.chamfer_after_procrustes(vertices[i], gt_vertices[i], faces, rng, args.surface_samples)
+        chamfer = [body_metrics.procrustes_chamfer_cm(vertices[i], gt_vertices[i], faces, rng, args.surface_samples)
                    for i in range(n)]
-        return {"chamfer_cm": round(float(np.mean(chamfer)) * 100, 3),
-                "pa_mpjpe_cm": round(float(np.mean(fitting.pa_mpjpe(joints, gt_joints))) * 100, 3)}
+        return {"chamfer_cm": round(float(np.mean(chamfer)), 3),
+                "pa_mpjpe_cm": round(float(np.mean(body_metrics.pa_mpjpe(joints, gt_joints))) * 100, 3)}
 
     def reposed(pred, crops, bones, phenotypes):
         root = np.stack([c.R for c in crops]) @ pred["root_R"]  # crop frame -> camera frame

@@ -297,7 +297,7 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
     from hoi_pipeline.viz import drawing
     from hoi_pipeline.geometry.boxes import box_corners
     from hoi_pipeline.geometry.meshing import NoSurfaceError
-    from stages.encode import code_grid_image, render_mesh
+    from hoi_pipeline.viz.shape_views import code_grid_image, render_mesh
 
     folder = Path(folder)
     g = zarr.open_group(str(folder / "data.zarr"), mode="r")

@@ -9,12 +9,12 @@ mirrored crop, mirrored back); Anny poses the body; the closed form places it in
 (PARE / SPIN / CLIFF, turned by the crop's rotation); Adam over R (6D) and t then makes its
 projection with the real K reproduce the regressor's own (weak-perspective) projection of the
 joints, keypoints and every 20th vertex (the paper's alignment, Sec. 3.2). No keypoint head:
-nothing else refines it. With ``box_heading_weight`` w > 0 each aligned body then turns about the
-vertical through its box centre to the circular mean, weighted w, of its heading and that of
-detect's human box (a second estimate of where the person faces, from another network;
-fitting.turn_to_box_heading). With ``heading_fusion=spread`` the weight is set per frame instead,
-from how far each network's heading moves between the image and its mirror (the flip tests of
-both stages; fitting.spread_weights). Metrics against the split's GT when it has Anny GT (synthetic data).
+nothing else refines it. With ``heading_fusion=spread`` each aligned body then turns about the
+vertical through its box centre to the circular mean of its heading and that of detect's human box
+(a second estimate of where the person faces, from another network; fitting.turn_to_box_heading),
+weighted per frame by how far each network's heading moves between the image and its mirror (the
+flip tests of both stages; fitting.spread_weights). Metrics against the split's GT when it has
+Anny GT (synthetic data; hoi_pipeline/evaluation/body_metrics.py).
 
 Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
 
@@ -35,8 +35,8 @@ Store layout (data.zarr), N frames of the split, camera frame (OpenCV), metres:
     init_R (N, 3, 3), init_t (N, 3) float32     the closed-form placement the alignment started from
     flip_spread_deg (N,) float32    with flip_test: angle between the facing directions regressed from
                                     the crop and from its mirror, degrees
-    heading_turn_deg (N,) float32   the turn toward detect's heading (with box_heading_weight > 0 or
-                                    heading_fusion=spread; residual_px is the alignment's, before it)
+    heading_turn_deg (N,) float32   the turn toward detect's heading (with heading_fusion=spread;
+                                    residual_px is the alignment's, before it)
     heading_weight (N,) float32     the weight of detect's heading in that turn
     metrics/<name> (N,) float32     per-frame metrics (when the split has Anny GT), see summary
 
@@ -55,32 +55,36 @@ from pathlib import Path
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
+from stages._common import upstream_group
 
 VERSION = 3  # 2: flip_spread_deg, heading_weight; 3: faces
-HEADING_FUSIONS = ("", "spread")
+CROP_SOURCES = ("trained", "box", "mask", "detect")
+HEADING_FUSIONS = ("none", "spread")
 
 
 @dataclass(frozen=True)
 class Params:
-    split: str = "test"
-    seed: int = param(0, help="seeds the Chamfer surface samples")
-    crop_source: str = param("", help="'' = as trained | box (the dataset's human box) | mask | detect "
-                             "(detect's human box: from the image alone)")
+    split: str = param("test", help="the dataset split whose images are reconstructed (train | val | test)")
+    seed: int = param(0, help="seeds the Chamfer surface samples (frame i draws from [seed, i])")
+    crop_source: str = param("trained", help="where the regressor's crop is placed: trained (as the regressor was "
+                             "trained: its checkpoint's crop source) | box (the dataset's human box, the usual protocol "
+                             "for evaluating body regressors) | mask (the person mask's bounding box) | detect "
+                             "(detect's human box: from the image alone, the demo's, so that no GT enters at inference)")
     flip_test: bool = param(True, help="average the regression of the crop and of its mirror image (mirrored back)")
-    box_heading_weight: float = param(0.0, omit_default=True,
-                                      help="weight of detect's human-box heading in the circular mean that turns "
-                                      "each aligned body (0 = the regressor's heading alone; reads detect)")
-    heading_fusion: str = param("", omit_default=True,
-                                help="'' = box_heading_weight for every frame | spread: a weight per frame from the "
-                                "flip-test spreads of detect's human box and of the regressor (heading_sigmas; "
-                                "needs flip_test here and in detect)")
+    heading_fusion: str = param("none", omit_default=True,
+                                help="none (the regressor's heading) | spread: turn each aligned body toward "
+                                "detect's human-box heading, weighted per frame by the flip-test spreads of detect's "
+                                "box and of the regressor (heading_sigmas; needs flip_test here and in detect); the "
+                                "method profile's, chosen on the val split: median heading error 8.5 -> 5.0 degrees, "
+                                "object centre 14.3 -> 13.5 cm (docs/human.md)")
     heading_sigmas: tuple[float, ...] = param((1.0, 1.0, 4.0, 2.0), omit_default=True,
                                               help="heading_fusion=spread: sigma = a + b x flip spread (deg), "
-                                              "(a, b) of detect's human box, then (a, b) of the regressor")
+                                              "(a, b) of detect's human box, then (a, b) of the regressor; chosen on "
+                                              "the val split, where the gain is flat around them (docs/human.md)")
     align_steps: int = param(60, help="Adam steps of the alignment (converged by 30-60 from the closed form)")
-    align_lr: float = 0.01
+    align_lr: float = param(0.01, help="the alignment's Adam learning rate, cosine down to 1e-5 (docs/human.md)")
     align_vertex_stride: int = param(20, help="every k-th vertex joins joints and keypoints as 2D targets")
-    chamfer_samples: int = param(10_000, help="surface samples per mesh for the Chamfer metric")
+    chamfer_samples: int = param(10_000, help="surface samples per mesh for the Chamfer metric (the BEHAVE protocol's)")
     batch_size: int = param(16, hashed=False, minimum=1, help="images per forward pass (and per task)")
     device: str = param("auto", hashed=False, help="auto (GPU if present) | cpu | cuda[:i]")
     threads: int = param(1, hashed=False, help="torch CPU threads per worker (0 = torch's default); small "
@@ -105,46 +109,15 @@ def reconstruct_batch(digest: str, ckpt: dict, device: str, threads: int, align:
     return out
 
 
-CROP_SOURCES = ("", "box", "mask", "detect")
-
-
-def make_crops(g, start: int, end: int, source: str, size: int, margin: float, detect=None):
-    """Crops of frames [start, end) of a dataset split group: (uint8 (B, S, S, 3), [Crop]).
-
-    ``source`` 'detect' crops around the human boxes of ``detect`` (detect's data.zarr group, same
-    split) instead of the dataset's, so nothing but the image and K is read from the dataset."""
-    import numpy as np
-
-    from hoi_pipeline.human import fitting
-
-    parts = ("center", "dims", "R")
-    box = [] if source == "detect" else [f"human_box_{k}" for k in parts]
-    fields = ["image", "K"] + box + (["human_mask"] if source == "mask" else [])
-    frames = {f: np.asarray(g[f][start:end]) for f in fields}
-    if source == "detect":
-        frames.update({f"human_box_{k}": np.asarray(detect[f"human/{k}"][start:end]) for k in parts})
-        source = "box"
-    crops, pixels = [], np.empty((end - start, size, size, 3), np.uint8)
-    for i in range(end - start):
-        c = fitting.perspective_crop(fitting.frame_crop_points(frames, i, source), frames["K"][i], size, margin)
-        pixels[i] = fitting.warp_crop(frames["image"][i], c)
-        crops.append(c)
-    return pixels, crops
-
-
 def params_unused(p: Params) -> tuple[str, ...]:
-    """The heading fusion reads either its fixed weight or its sigmas."""
-    return ("box_heading_weight",) if p.heading_fusion == "spread" else ("heading_sigmas",)
-
-
-def _turns_heading(p: Params) -> bool:
-    return p.heading_fusion == "spread" or p.box_heading_weight > 0
+    """The sigmas are read by the spread fusion only."""
+    return () if p.heading_fusion == "spread" else ("heading_sigmas",)
 
 
 def inputs_used(p: Params) -> tuple[str, ...]:
-    """detect is read only for crop_source=detect or a box heading: otherwise a new detector leaves
-    human fresh."""
-    reads_detect = p.crop_source == "detect" or _turns_heading(p)
+    """detect is read only for crop_source=detect or the heading fusion: otherwise a new detector
+    leaves human fresh."""
+    reads_detect = p.crop_source == "detect" or p.heading_fusion == "spread"
     return ("dataset", "train_human", "detect") if reads_detect else ("dataset", "train_human")
 
 
@@ -153,9 +126,9 @@ def _detect_boxes(ctx, split: str, n: int):
     detect = ctx.input("detect")
     got = detect.attrs.get("split")
     if got != split or "human/center" not in detect or detect["human/center"].shape[0] != n:
-        raise MissingInputError(f"human: crop_source=detect and a heading fusion (box_heading_weight, heading_fusion) "
-                                f"need detect's boxes of split '{split}' ({n} frames), but detect ran on split "
-                                f"'{got}'; set detect.split={split} as well")
+        raise MissingInputError(f"human: crop_source=detect and heading_fusion=spread read detect's human boxes, "
+                                f"of split '{split}' ({n} frames), but detect ran on split '{got}'; set "
+                                f"detect.split={split} as well")
     return detect
 
 
@@ -169,11 +142,9 @@ def check(p: Params) -> None:
     if p.align_steps < 0 or p.align_vertex_stride < 1 or p.chamfer_samples < 1:
         raise ConfigError("human: align_steps >= 0, align_vertex_stride >= 1, chamfer_samples >= 1")
     if p.crop_source not in CROP_SOURCES:
-        raise ConfigError(f"human.crop_source: '{p.crop_source}' is not '', box, mask or detect")
-    if not 0.0 <= p.box_heading_weight <= 1.0:
-        raise ConfigError(f"human.box_heading_weight: {p.box_heading_weight} is not in [0, 1]")
+        raise ConfigError(f"human.crop_source: '{p.crop_source}' is not one of {', '.join(CROP_SOURCES)}")
     if p.heading_fusion not in HEADING_FUSIONS:
-        raise ConfigError(f"human.heading_fusion: '{p.heading_fusion}' is not '' or spread")
+        raise ConfigError(f"human.heading_fusion: '{p.heading_fusion}' is not one of {', '.join(HEADING_FUSIONS)}")
     if p.heading_fusion == "spread":
         if not p.flip_test:
             raise ConfigError("human.heading_fusion=spread reads the regressor's flip-test spread: set human.flip_test=true")
@@ -186,38 +157,10 @@ def check(p: Params) -> None:
             raise ConfigError(f"human.heading_sigmas: {e}") from None
 
 
-def run(ctx, p: Params) -> dict:
-    import hashlib
-    import time
+def _output_arrays(ctx, n: int, size: int, p: Params) -> dict:
+    """The per-frame arrays of the store layout (module docstring) that ``p`` writes."""
+    from hoi_pipeline.evaluation.body_metrics import ANNY_VERTICES
 
-    import numpy as np
-
-    from hoi_pipeline import checkpoints
-    from hoi_pipeline.human import fitting
-
-    check(p)
-    ckpt_path = ctx.input_dir("train_human") / "model.pt"
-    ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
-    digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
-    crop_cfg = ckpt["data"].get("crop", {"size": ckpt["config"]["input_size"], "margin": 1.2, "source": "box"})
-    source = p.crop_source or crop_cfg["source"]
-    data = ctx.input("dataset")
-    if p.split not in data or "image" not in data[p.split]:
-        raise MissingInputError(f"human: the dataset artifact has no split '{p.split}'")
-    g = data[p.split]
-    n = g["image"].shape[0]
-    size, margin = int(crop_cfg["size"]), float(crop_cfg["margin"])
-
-    t0 = time.perf_counter()
-    turn_heading = _turns_heading(p)
-    detect = _detect_boxes(ctx, p.split, n) if source == "detect" or turn_heading else None
-    if p.heading_fusion == "spread" and "human/flip_spread_deg" not in detect:
-        raise MissingInputError("human: heading_fusion=spread needs detect's human/flip_spread_deg, which detect writes "
-                                "only with its flip test: set detect.flip_test=true")
-    items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
-             for s in range(0, n, p.batch_size)]
-    crop_seconds = time.perf_counter() - t0
-    V = 13718
     arrays = {}
 
     def arr(name, shape, dtype, chunk=256, **attrs):
@@ -230,7 +173,8 @@ def run(ctx, p: Params) -> dict:
     arr("cam", (3,), "float32", units="1, m, m", frame="crop", doc="weak-perspective crop camera (s, tx, ty)")
     arr("crop_K", (3, 3), "float32", units="px", frame="crop", doc=f"crop intrinsics ({size} px side)")
     arr("crop_R", (3, 3), "float32", units="1", frame="crop->camera", doc="crop camera rotation")
-    arr("vertices", (V, 3), "float16", chunk=64, units="m", frame="camera", doc="aligned body mesh (faces: faces)")
+    arr("vertices", (ANNY_VERTICES, 3), "float16", chunk=64, units="m", frame="camera",
+        doc="aligned body mesh (faces: faces)")
     arr("joints", (21, 3), "float32", units="m", frame="camera", doc="heads of MAIN_BONES")
     arr("keypoints3d", (23, 3), "float32", units="m", frame="camera", doc="COCO-17 + 6 foot keypoints")
     arr("keypoints2d", (23, 2), "float32", units="px", frame="image", doc="COCO-17 + 6 foot keypoints, projected with K")
@@ -240,14 +184,62 @@ def run(ctx, p: Params) -> dict:
     if p.flip_test:
         arr("flip_spread_deg", (), "float32", units="deg", frame="-",
             doc="angle between the facing directions regressed from the crop and from its mirror")
-    if turn_heading:
+    if p.heading_fusion == "spread":
         arr("heading_turn_deg", (), "float32", units="deg", frame="camera",
             doc="turn toward detect's human-box heading, about its up axis")
         arr("heading_weight", (), "float32", units="1", frame="-", doc="weight of detect's heading in that turn")
+    return arrays
 
-    faces = _anny_faces(data, V)
+
+def _turn_heading(res: dict, detect, s: int, e: int, crops: list, sigmas) -> dict:
+    """heading_fusion=spread on the results of frames [s, e): the bodies turned toward detect's
+    human-box heading, with the turn and the weight per frame."""
+    import numpy as np
+
+    from hoi_pipeline.human import fitting
+
+    weight = fitting.spread_weights(detect["human/flip_spread_deg"][s:e], res["flip_spread_deg"], sigmas)
+    res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], weight, np.stack([c.K_image for c in crops]))
+    return {**res, "heading_turn_deg": np.degrees(turn), "heading_weight": np.broadcast_to(weight, turn.shape)}
+
+
+def run(ctx, p: Params) -> dict:
+    import hashlib
+    import time
+
+    import numpy as np
+
+    from hoi_pipeline import checkpoints
+    from hoi_pipeline.evaluation import body_metrics
+    from hoi_pipeline.human.crops import make_crops
+
+    check(p)
+    ckpt_path = ctx.input_dir("train_human") / "model.pt"
+    ckpt = checkpoints.load_checkpoint(ckpt_path, "HumanRegressor")
+    digest = hashlib.sha256(ckpt_path.read_bytes()).hexdigest()
+    size, margin, source = _crop(ckpt, p)
+    data = ctx.input("dataset")
+    if p.split not in data or "image" not in data[p.split]:
+        raise MissingInputError(f"human: the dataset artifact has no split '{p.split}'")
+    g = data[p.split]
+    n = g["image"].shape[0]
+
+    t0 = time.perf_counter()
+    turn_heading = p.heading_fusion == "spread"
+    detect = _detect_boxes(ctx, p.split, n) if source == "detect" or turn_heading else None
+    if turn_heading and "human/flip_spread_deg" not in detect:
+        raise MissingInputError("human: heading_fusion=spread needs detect's human/flip_spread_deg, which detect writes "
+                                "only with its flip test: set detect.flip_test=true")
+    items = [make_crops(g, s, min(n, s + p.batch_size), source, size, margin, detect)
+             for s in range(0, n, p.batch_size)]
+    crop_seconds = time.perf_counter() - t0
+    arrays = _output_arrays(ctx, n, size, p)
+    faces = _anny_faces(data, body_metrics.ANNY_VERTICES)
     ctx.array("faces", faces.shape, "int32", attrs={"doc": "Anny body faces, the topology of vertices"})[:] = faces
-    scorer = _Scorer(g, n, p, ctx, faces) if _has_anny_gt(g, V) else None
+    # per-frame metrics of each written chunk against the GT (in the client, float64, before the float16
+    # rounding of the stored vertices), written at once so that a resumed run keeps those of the chunks it skips
+    metrics = _metric_arrays(ctx, n) if body_metrics.has_anny_gt(g) else None
+    scoring = [0.0]  # seconds spent on metrics, kept out of the throughput
 
     def write(start: int, results: list[dict]) -> None:
         for k, res in enumerate(results):
@@ -255,22 +247,17 @@ def run(ctx, p: Params) -> dict:
             e = s + len(res["residual_px"])
             crops = items[start + k][1]
             if turn_heading:
-                weight = p.box_heading_weight if p.heading_fusion != "spread" else fitting.spread_weights(
-                    detect["human/flip_spread_deg"][s:e], res["flip_spread_deg"], p.heading_sigmas)
-                res, turn = fitting.turn_to_box_heading(res, detect["human/R"][s:e], weight,
-                                                        np.stack([c.K_image for c in crops]))
-                res["heading_turn_deg"] = np.degrees(turn)
-                res["heading_weight"] = np.broadcast_to(weight, turn.shape)
+                res = _turn_heading(res, detect, s, e, crops, p.heading_sigmas)
             res["crop_K"] = np.stack([c.K for c in crops])
             res["crop_R"] = np.stack([c.R for c in crops])
             for name in arrays:
                 arrays[name][s:e] = res[name]
-            if scorer is not None:
+            if metrics is not None:
                 t = time.perf_counter()
-                scorer.add(s, e, res)
+                for name, values in body_metrics.frame_metrics(res, g, s, e, faces, p.seed, p.chamfer_samples).items():
+                    metrics[name][s:e] = values
                 scoring[0] += time.perf_counter() - t
 
-    scoring = [0.0]  # seconds spent on metrics, kept out of the throughput
     align = {"steps": p.align_steps, "lr": p.align_lr, "vertex_stride": p.align_vertex_stride}
     fn = functools.partial(reconstruct_batch, digest, ckpt, p.device, p.threads, align, p.flip_test)
     t1 = time.perf_counter()
@@ -280,13 +267,40 @@ def run(ctx, p: Params) -> dict:
     summary = {"split": p.split, "n": n, "crop_source": source, "seconds": round(seconds, 2),
                "scoring_seconds": round(scoring[0], 2),
                "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
-    residual = np.asarray(arrays["residual_px"][:], np.float64)
-    if turn_heading:
+    return {**summary, **_summary(n, arrays, metrics)}
+
+
+def _crop(ckpt: dict, p: Params) -> tuple[int, float, str]:
+    """The crops' side (px), margin and source: the checkpoint's, the source crop_source's unless 'trained'."""
+    crop = ckpt["data"].get("crop", {"size": ckpt["config"]["input_size"], "margin": 1.2, "source": "box"})
+    return int(crop["size"]), float(crop["margin"]), crop["source"] if p.crop_source == "trained" else p.crop_source
+
+
+def _metric_arrays(ctx, n: int) -> dict:
+    """metrics/<name> (N,) float32 of evaluation.body_metrics.METRICS, NaN until written."""
+    import numpy as np
+
+    from hoi_pipeline.evaluation.body_metrics import METRICS
+
+    return {name: ctx.array(f"metrics/{name}", (n,), "float32", fill_value=np.nan,
+                            attrs={"units": "deg" if name.endswith("deg") else "cm", "doc": doc})
+            for name, doc in METRICS.items()}
+
+
+def _summary(n: int, arrays: dict, metrics: dict | None) -> dict:
+    """The summary's numbers read back from the written arrays: the heading turns (with
+    heading_fusion=spread), the alignment's residual and the body metrics (Anny GT only)."""
+    import numpy as np
+
+    from hoi_pipeline.evaluation.body_metrics import summarise_metrics
+
+    summary = {}
+    if "heading_turn_deg" in arrays:
         summary["heading_turn_deg_median"] = float(np.median(np.abs(arrays["heading_turn_deg"][:]))) if n else None
         summary["heading_weight_median"] = float(np.median(arrays["heading_weight"][:])) if n else None
-    summary["residual_px_median"] = float(np.median(residual)) if n else None
-    if scorer is not None:
-        summary.update(scorer.finish())
+    summary["residual_px_median"] = float(np.median(np.asarray(arrays["residual_px"][:], np.float64))) if n else None
+    if metrics is not None:
+        summary.update(summarise_metrics({name: np.asarray(a[:], np.float64) for name, a in metrics.items()}))
     else:
         summary["metrics"] = "skipped: the split has no Anny ground truth (BEHAVE data)"
     return summary
@@ -306,110 +320,6 @@ def _anny_faces(data, n_vertices: int):
     return body_faces()
 
 
-def _has_anny_gt(g, n_vertices: int) -> bool:
-    return "human_bone_R" in g and "human_vertices" in g and g["human_vertices"].shape[1:] == (n_vertices, 3) \
-        and g["human_joints"].shape[1] == 21
-
-
-class _Scorer:
-    """Per-frame metrics of each written chunk against the GT (in the client, float64, before the
-    float16 rounding of the stored vertices), written to metrics/<name> at once so that a resumed
-    run keeps those of the chunks it skips; the summary at the end."""
-
-    NAMES = {"mpjpe_cm": "root-aligned mean joint error", "pa_mpjpe_cm": "joint error after similarity Procrustes",
-             "pve_cm": "vertex error of the aligned body, camera frame", "pve_root_cm": "vertex error, pelvis-aligned",
-             "chamfer_cm": "Chamfer after similarity Procrustes (BEHAVE protocol)",
-             "translation_cm": "root position error", "root_angle_deg": "root rotation error",
-             "closed_form_pve_cm": "vertex error of the closed-form placement",
-             "closed_form_mpjpe_cm": "root-aligned joint error of the closed-form placement",
-             "closed_form_translation_cm": "root position error of the closed-form placement"}
-
-    def __init__(self, g, n: int, p: Params, ctx, faces):
-        import numpy as np
-
-        self.g, self.p, self.faces = g, p, faces  # the Anny faces of both bodies
-        self.arrays = {name: ctx.array(f"metrics/{name}", (n,), "float32", fill_value=np.nan,
-                                       attrs={"units": "deg" if name.endswith("deg") else "cm", "doc": doc})
-                       for name, doc in self.NAMES.items()}
-
-    def add(self, s: int, e: int, res: dict) -> None:
-        import numpy as np
-
-        from hoi_pipeline.human import fitting
-        from hoi_pipeline.geometry.rotation import geodesic_angle
-
-        g = self.g
-        gv = np.asarray(g["human_vertices"][s:e], np.float64)
-        gj = np.asarray(g["human_joints"][s:e], np.float64)
-        R_c, t_c = fitting.camera_frame_root(np.asarray(g["human_root_R"][s:e], np.float64),
-                                             np.asarray(g["human_root_t"][s:e], np.float64),
-                                             np.asarray(g["R_cw"][s:e], np.float64), np.asarray(g["t_cw"][s:e], np.float64))
-        v, j = res["vertices"], res["joints"]
-        out = {name: np.full(e - s, np.nan) for name in self.NAMES}
-        out["mpjpe_cm"][:] = 100 * fitting.mpjpe(j, gj)
-        out["pa_mpjpe_cm"][:] = 100 * fitting.pa_mpjpe(j, gj)
-        out["pve_cm"][:] = 100 * fitting.per_vertex_error(v, gv)
-        out["pve_root_cm"][:] = 100 * fitting.per_vertex_error(v - res["root_t"][:, None], gv - t_c[:, None])
-        out["translation_cm"][:] = 100 * np.linalg.norm(res["root_t"] - t_c, axis=-1)
-        out["root_angle_deg"][:] = np.degrees(geodesic_angle(res["root_R"], R_c))
-        out["closed_form_pve_cm"][:] = 100 * fitting.per_vertex_error(res["init_vertices"], gv)
-        out["closed_form_mpjpe_cm"][:] = 100 * fitting.mpjpe(res["init_joints"], gj)
-        out["closed_form_translation_cm"][:] = 100 * np.linalg.norm(res["init_t"] - t_c, axis=-1)
-        for i in range(e - s):
-            rng = np.random.default_rng([self.p.seed, s + i])
-            out["chamfer_cm"][i] = 100 * fitting.chamfer_after_procrustes(v[i], gv[i], self.faces, rng,
-                                                                          self.p.chamfer_samples)
-        for name, values in out.items():
-            self.arrays[name][s:e] = values
-
-    def finish(self) -> dict:
-        import numpy as np
-
-        v = {name: np.asarray(a[:], np.float64) for name, a in self.arrays.items()}
-        summary = {name: float(np.mean(v[name])) for name in ("mpjpe_cm", "pa_mpjpe_cm", "pve_cm", "pve_root_cm", "chamfer_cm")}
-        summary["chamfer_cm_std"] = float(np.std(v["chamfer_cm"]))
-        summary["translation_cm_median"] = float(np.median(v["translation_cm"]))
-        summary["root_angle_deg_median"] = float(np.median(v["root_angle_deg"]))
-        summary["closed_form"] = {"pve_cm": float(np.mean(v["closed_form_pve_cm"])),
-                                  "mpjpe_cm": float(np.mean(v["closed_form_mpjpe_cm"])),
-                                  "translation_cm_median": float(np.median(v["closed_form_translation_cm"]))}
-        return summary
-
-
-def _dataset_group(folder: Path):
-    """The dataset artifact this human artifact was made from, found through its manifest's inputs."""
-    import zarr
-
-    from hoi_pipeline.engine.store import upstream_dir
-
-    path = upstream_dir(folder, "dataset") / "data.zarr"
-    if not path.exists():
-        raise MissingInputError(f"human inspect: the dataset artifact it ran on is gone ({path}); "
-                                "rerun `hoi run dataset` with the same settings")
-    return zarr.open_group(str(path), mode="r")
-
-
-def _side_view(bodies, size: int):
-    """The camera frame seen from its +x side: depth z to the right, y (down) down; each body a
-    ((V, 3) points, colour) pair drawn as dots, one scale for all."""
-    import cv2
-    import numpy as np
-
-    zy = np.concatenate([b[:, [2, 1]] for b, _ in bodies])
-    lo, hi = zy.min(0) - 0.1, zy.max(0) + 0.1
-    scale = (size - 1) / float((hi - lo).max())
-    centre = (lo + hi) / 2
-    img = np.full((size, size, 3), 245, np.uint8)
-    for points, colour in bodies:
-        q = ((points[:, [2, 1]] - centre) * scale + size / 2).round().astype(int)
-        q = np.clip(q, 0, size - 1)
-        img[q[:, 1], q[:, 0]] = colour
-    bar = int(round(0.5 * scale))  # a 50 cm scale bar
-    cv2.line(img, (4, size - 6), (4 + bar, size - 6), (0, 0, 0), 1)
-    cv2.putText(img, "50 cm", (6 + bar, size - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 0, 0), 1, cv2.LINE_AA)
-    return img
-
-
 def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:
     """The image with the aligned body's vertices (blue) and 2D keypoints (yellow) overlaid, beside
     a side view (camera frame, depth to the right) of the aligned body (blue) and the GT body (green)."""
@@ -417,15 +327,16 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     import numpy as np
     import zarr
 
-    from hoi_pipeline.viz import drawing
     from hoi_pipeline.geometry.camera import project_points
+    from hoi_pipeline.viz import drawing
+    from hoi_pipeline.viz.reconstruction_figures import body_side_view
 
     out = zarr.open_group(str(folder / "data.zarr"), mode="r")
     split = out.attrs.get("split", p.split)
     n = out["residual_px"].shape[0]
     if not 0 <= sample < n:
         raise ConfigError(f"--sample {sample}: human ran on split '{split}', which has {n} frames")
-    g = _dataset_group(folder)[split]
+    g = upstream_group(folder, "dataset")[split]
     image = np.asarray(g["image"][sample])
     K = np.asarray(g["K"][sample], np.float64)
     V = np.asarray(out["vertices"][sample], np.float64)
@@ -440,7 +351,7 @@ def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | No
     bodies = [(V, drawing.BLUE)]
     if "human_vertices" in g and g["human_vertices"].shape[1] > 0:
         bodies.insert(0, (np.asarray(g["human_vertices"][sample], np.float64), drawing.GREEN))
-    side = _side_view(bodies, size=image.shape[0])
+    side = body_side_view(bodies, size=image.shape[0])
     title = f"residual {float(out['residual_px'][sample]):.2f} px"
     if "metrics/pa_mpjpe_cm" in out:
         title += f"  PA-MPJPE {float(out['metrics/pa_mpjpe_cm'][sample]):.1f} cm"

@@ -80,7 +80,6 @@ def compute_one(item: dict, resolution: int, padding: float, tau: float) -> dict
             "box_dims": s.box_dims, "ok": True, "has_surface": has_surface, "error": ""}
 
 
-
 def run(ctx, p: Params) -> dict:
     import time
 
@@ -203,27 +202,6 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
     return n
 
 
-def shape_row(splits, sample: int, split: str | None, stage: str) -> int:
-    """The row of the shapes table that ``--sample`` names: the row itself, or with ``split``
-    the sample-th shape of that split (train, val, test, or extra: an extra corpus's shapes).
-    ``splits``: the table's (S,) split ids. A PipelineError names what exists otherwise."""
-    import numpy as np
-
-    from hoi_pipeline.data.schema import SHAPE_SPLITS
-
-    splits = np.asarray(splits)
-    if split is None:
-        if not 0 <= sample < len(splits):
-            raise PipelineError(f"{stage}: no sample {sample} ({len(splits)} shapes)")
-        return sample
-    if split not in SHAPE_SPLITS:
-        raise PipelineError(f"{stage}: unknown split '{split}'; valid: {', '.join(SHAPE_SPLITS)}")
-    rows = np.flatnonzero(splits == SHAPE_SPLITS[split])
-    if not 0 <= sample < len(rows):
-        raise PipelineError(f"{stage}: no sample {sample} in split {split} ({len(rows)} shapes)")
-    return int(rows[sample])
-
-
 def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split: str | None = None) -> None:
     """The central x-y, x-z and y-z slices of shape ``sample``'s grid (a row of the shapes table,
     or with ``split`` the sample-th shape of that split), blue inside, red outside, the surface
@@ -231,6 +209,7 @@ def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split
     import numpy as np
     import zarr
 
+    from hoi_pipeline.data.tables import shape_row
     from hoi_pipeline.viz import drawing
 
     g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")

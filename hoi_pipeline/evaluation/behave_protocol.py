@@ -6,25 +6,23 @@ reconstructed object. Bodies of different topologies (an Anny reconstruction aga
 SMPL fit) have no vertex correspondence: their similarity comes from ICP between samples of the
 two surfaces instead (:data:`ALIGNMENTS`). Each mesh is then sampled with N area-uniform surface points and the
 Chamfer distance is the mean nearest-neighbour distance pred -> GT plus GT -> pred (L2, not
-squared, summed), reported in cm; F-score at a threshold (5 cm) alongside.
+squared, summed), reported in cm; F-score at a threshold (5 cm) alongside (evaluation/chamfer.py).
 
-Pure functions: arrays in, numbers out. Meshes are (vertices (V, 3) float metres, faces (F, 3)
-int) in one frame (the camera frame).
+Arrays in, numbers out. Meshes are (vertices (V, 3) float metres, faces (F, 3) int) in one frame
+(the camera frame). The summaries and tables over frames are evaluation/summary.py and
+evaluation/report.py.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
-from typing import Iterable, Sequence
-
 import numpy as np
 
-from hoi_pipeline.geometry.chamfer import chamfer_distance, f_score, sample_surface
+from hoi_pipeline.evaluation.chamfer import chamfer_cm_and_fscore
 from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity, similarity_icp, similarity_procrustes
+from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
 
 SAMPLES = 10_000
 FSCORE_THRESHOLD_M = 0.05
-VISIBILITY_SPLIT = 0.3
 
 
 ALIGNMENTS = {
@@ -66,7 +64,38 @@ def mesh_distance(pred: tuple, gt: tuple, rng: np.random.Generator, transform: S
     g = sample_surface(*gt, n, rng)
     if transform is not None:
         p = apply_similarity(p, transform)
-    return {"chamfer_cm": 100.0 * chamfer_distance(p, g), "fscore": f_score(p, g, threshold)}
+    return chamfer_cm_and_fscore(p, g, threshold)
+
+
+class GTSurface:
+    """Distances of reconstructions to one GT mesh by the protocol of :func:`mesh_distance` (the
+    same numbers, bit for bit: tested), sharing the GT samples and their KD-tree between the
+    methods of a frame instead of rebuilding them for every Chamfer and F-score.
+
+    mesh_distance draws the prediction's samples from the generator, then the GT's. Every call
+    here starts a fresh generator from ``seed``; the prediction's draws consume a fixed number of
+    values whatever its mesh, so the GT samples are the same for every method and are drawn once.
+
+    Args:
+        vertices (V, 3) float, faces (F, 3) int: the GT mesh, metres.
+        seed: seeds numpy's default_rng (an int or a sequence of ints).
+        n: area-uniform samples per mesh; threshold: the F-score's distance, metres.
+    """
+
+    def __init__(self, vertices, faces, seed, n: int, threshold: float):
+        self.mesh, self.seed, self.n, self.threshold = (vertices, faces), seed, int(n), float(threshold)
+        self.points = self.tree = None
+
+    def distance(self, pred: tuple, transform: Similarity | None = None) -> dict:
+        """{"chamfer_cm", "fscore"} of a (vertices, faces) prediction, ``transform`` applied to it."""
+        rng = np.random.default_rng(self.seed)
+        p = sample_surface(*pred, self.n, rng)
+        if self.points is None:
+            self.points = sample_surface(*self.mesh, self.n, rng)
+            self.tree = nearest_tree(self.points)
+        if transform is not None:
+            p = apply_similarity(p, transform)
+        return chamfer_cm_and_fscore(p, self.points, self.threshold, self.tree)
 
 
 def box_mesh(centre: np.ndarray, dims: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,53 +107,3 @@ def box_mesh(centre: np.ndarray, dims: np.ndarray, rotation: np.ndarray) -> tupl
     faces = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
                       [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
     return vertices, faces
-
-
-def mean_std(values: Sequence[float]) -> dict:
-    """{"mean", "std", "n"} of the finite values (None counts as missing); mean and std None if none."""
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
-    if v.size == 0:
-        return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
-
-
-def summarise(rows: Iterable[dict], metric: str = "chamfer_cm") -> dict:
-    """Mean and std of a metric over frames, also split by visibility (>= 0.3, < 0.3) and by
-    category. Each row has ``metric``, ``visibility`` and ``category`` (a name); rows whose
-    metric is None (a failed reconstruction) count as failures and are reported apart."""
-    rows = list(rows)
-    ok = [r for r in rows if r.get(metric) is not None]
-    by_category = defaultdict(list)
-    for r in ok:
-        by_category[r["category"]].append(r[metric])
-    out = mean_std([r[metric] for r in ok])
-    out["vis_ge_30"] = mean_std([r[metric] for r in ok if r["visibility"] >= VISIBILITY_SPLIT])["mean"]
-    out["vis_lt_30"] = mean_std([r[metric] for r in ok if r["visibility"] < VISIBILITY_SPLIT])["mean"]
-    out["failed"] = len(rows) - len(ok)
-    out["by_category"] = {c: mean_std(v) for c, v in sorted(by_category.items())}
-    return out
-
-
-def format_mean_std(s: dict) -> str:
-    """"mean ± std" of a :func:`mean_std` result with one decimal, "-" without values."""
-    return "-" if s.get("mean") is None else f"{s['mean']:.1f} ± {s['std']:.1f}"
-
-
-def report_markdown(title: str, box_mode: str, methods: dict[str, dict], human: dict | None = None) -> str:
-    """Tables in the layout of the paper's Tables 1 and 2: object Chamfer (cm) per method, then
-    by visibility, then by category. ``methods`` maps a name to a :func:`summarise` result."""
-    lines = [f"# {title}", "", f"Box mode: **{box_mode}**. Object Chamfer in cm (mean ± std over frames; "
-             "lower is better), after aligning the reconstructed body to the GT body (BEHAVE protocol).", ""]
-    lines += ["| method | object Chamfer | > 30% visible | < 30% visible | failed |", "|---|---|---|---|---|"]
-    for name, s in methods.items():
-        ge = "-" if s["vis_ge_30"] is None else f"{s['vis_ge_30']:.1f}"
-        lt = "-" if s["vis_lt_30"] is None else f"{s['vis_lt_30']:.1f}"
-        lines.append(f"| {name} | {format_mean_std(s)} | {ge} | {lt} | {s['failed']} |")
-    if human is not None:
-        lines += ["", f"Human Chamfer (cm): {format_mean_std(human)}"]
-    categories = sorted({c for s in methods.values() for c in s["by_category"]})
-    lines += ["", "| category | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
-    for c in categories:
-        cells = [format_mean_std(s["by_category"].get(c, {})) for s in methods.values()]
-        lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"

@@ -1,6 +1,7 @@
-"""Regressed body -> real camera: crops, weak <-> full perspective, alignment, metrics.
+"""Regressed body -> real camera: crops, weak <-> full perspective, alignment.
 
-Training the regressor (crop sets, augmentation, the loop) is human/regressor_training.py.
+Training the regressor (crop sets, augmentation, the loop) is human/regressor_training.py; the
+metrics against ground truth are evaluation/body_metrics.py.
 
 Frames and conventions (docs/CONVENTIONS.md, docs/human.md):
 
@@ -39,7 +40,6 @@ from hoi_pipeline.geometry.boxes import box_corners, box_from_points, ray_rotati
 from hoi_pipeline.geometry.camera import project_points
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix, heading_angle, mean_rotation
 
-ROOT_JOINT = 0  # MAIN_BONES[0] = spine05, the pelvis centre and the root bone's head
 ALIGN_DTYPE = "float32"  # torch dtype of the alignment (float64 is 1.6x slower on CPU, no more accurate at 1 mm)
 
 
@@ -641,44 +641,3 @@ def mirror_maps(body=None) -> MirrorMaps:
     verts = body(body.identity_params()).vertices[0].detach().cpu().double().numpy()
     _, vertices = cKDTree(verts).query(verts @ MIRROR)
     return MirrorMaps(bones, keypoints, vertices.astype(np.int64))
-
-
-# ------------------------------------------------------------------------------------------
-# Metrics
-# ------------------------------------------------------------------------------------------
-
-def mpjpe(pred, gt, root: int = ROOT_JOINT) -> np.ndarray:
-    """Root-aligned mean per-joint position error per frame: (B, J, 3), (B, J, 3) -> (B,) metres."""
-    pred, gt = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
-    return np.linalg.norm((pred - pred[:, root:root + 1]) - (gt - gt[:, root:root + 1]), axis=-1).mean(-1)
-
-
-def pa_mpjpe(pred, gt) -> np.ndarray:
-    """Mean per-joint error after a similarity Procrustes of each frame's joints onto the GT:
-    (B, J, 3), (B, J, 3) -> (B,) metres."""
-    from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
-
-    pred, gt = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
-    out = np.empty(len(pred))
-    for i in range(len(pred)):
-        aligned = apply_similarity(pred[i], similarity_procrustes(pred[i], gt[i]))
-        out[i] = np.linalg.norm(aligned - gt[i], axis=-1).mean()
-    return out
-
-
-def per_vertex_error(pred, gt) -> np.ndarray:
-    """Mean vertex distance per frame, no alignment: (B, V, 3), (B, V, 3) -> (B,) metres."""
-    return np.linalg.norm(np.asarray(pred, np.float64) - np.asarray(gt, np.float64), axis=-1).mean(-1)
-
-
-def chamfer_after_procrustes(pred_vertices, gt_vertices, faces, rng: np.random.Generator,
-                             n_samples: int = 10_000) -> float:
-    """BEHAVE protocol for the human (REFERENCE.md B): similarity Procrustes of the predicted
-    mesh's vertices onto the GT's (same topology), then Chamfer (mean NN pred -> GT + GT -> pred,
-    L2) between ``n_samples`` area-uniform surface samples of each mesh. Metres."""
-    from hoi_pipeline.geometry.chamfer import chamfer_distance, sample_surface
-    from hoi_pipeline.geometry.procrustes import apply_similarity, similarity_procrustes
-
-    pred_vertices, gt_vertices = np.asarray(pred_vertices, np.float64), np.asarray(gt_vertices, np.float64)
-    aligned = apply_similarity(pred_vertices, similarity_procrustes(pred_vertices, gt_vertices))
-    return chamfer_distance(sample_surface(aligned, faces, n_samples, rng), sample_surface(gt_vertices, faces, n_samples, rng))

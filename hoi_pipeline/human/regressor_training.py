@@ -20,6 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hoi_pipeline import checkpoints
+from hoi_pipeline.evaluation.body_metrics import mpjpe
 from hoi_pipeline.human.fitting import (
     MIRROR,
     Crop,
@@ -29,7 +30,6 @@ from hoi_pipeline.human.fitting import (
     crop_targets,
     frame_crop_points,
     mirror_maps,
-    mpjpe,
     perspective_crop,
     pose_in_frame,
     target_points,

@@ -19,7 +19,7 @@ Metrics (on a grid reconstructed by the PVQ-VAE):
   mesh plus mean distance from the true mesh to the reconstructed surface. Each mean is over
   area-uniform samples of one surface and the *exact* point-to-mesh distance to the other
   (libigl), so the value converges to the continuous Chamfer distance and has no floor from
-  the sampling density (see :func:`chamfer_cm`).
+  the sampling density (evaluation/chamfer.py: point_to_mesh_chamfer_cm).
 
 torch is imported inside the functions that need it: importing this module stays cheap.
 """
@@ -196,28 +196,6 @@ def occupancy_iou(pred_sdf, gt_sdf) -> float:
     return float(np.logical_and(pred, gt).sum() / union)
 
 
-def chamfer_cm(pred_vertices, pred_faces, gt_vertices, gt_faces, n_samples: int,
-               rng: np.random.Generator) -> float:
-    """Two-way Chamfer distance between two meshes in centimetres (both in metres, one frame).
-
-    ``mean_{p ~ pred} d(p, GT) + mean_{q ~ GT} d(q, pred)`` with n_samples area-uniform samples
-    per surface and d the exact distance to the other mesh (libigl). The BEHAVE protocol's
-    point-set version (NN distance to the other mesh's samples) converges to the same value
-    but sits above it by about 0.5 / sqrt(samples per m^2) per direction, ~0.6 cm per
-    direction for a 1.5 m^2 chair at 10,000 samples: larger than the errors measured here.
-
-    Raises:
-        EmptyMeshError, DegenerateMeshError: for an unusable mesh.
-    """
-    from hoi_pipeline.geometry.chamfer import sample_surface
-
-    p = sample_surface(pred_vertices, pred_faces, n_samples, rng)
-    q = sample_surface(gt_vertices, gt_faces, n_samples, rng)
-    d_pg = np.abs(signed_distance(p, gt_vertices, gt_faces)).mean()
-    d_gp = np.abs(signed_distance(q, pred_vertices, pred_faces)).mean()
-    return float(100.0 * (d_pg + d_gp))
-
-
 def reconstruction_metrics(pred_sdf, gt_sdf, gt_vertices, gt_faces, normalisation: Normalisation,
                            padding: float, n_samples: int, rng: np.random.Generator) -> dict:
     """IoU and real-scale Chamfer of one reconstructed grid against its shape.
@@ -231,6 +209,7 @@ def reconstruction_metrics(pred_sdf, gt_sdf, gt_vertices, gt_faces, normalisatio
         {"iou": float (NaN if both grids are empty), "chamfer_cm": float (NaN if the
         reconstruction has no surface), "error": "" or why Chamfer is NaN}.
     """
+    from hoi_pipeline.evaluation.chamfer import point_to_mesh_chamfer_cm
     from hoi_pipeline.geometry.meshing import NoSurfaceError
 
     out = {"iou": occupancy_iou(pred_sdf, gt_sdf), "chamfer_cm": float("nan"), "error": ""}
@@ -240,7 +219,7 @@ def reconstruction_metrics(pred_sdf, gt_sdf, gt_vertices, gt_faces, normalisatio
         out["error"] = f"reconstruction has no surface: {e}"
         return out
     v = v + normalisation.centre
-    out["chamfer_cm"] = chamfer_cm(v, f, gt_vertices, gt_faces, n_samples, rng)
+    out["chamfer_cm"] = point_to_mesh_chamfer_cm(v, f, gt_vertices, gt_faces, n_samples, rng)
     return out
 
 

@@ -7,7 +7,9 @@ import trimesh
 from hoi_pipeline.geometry.boxes import box_corners
 from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
-from hoi_pipeline.evaluation.behave_protocol import alignment_kind, body_alignment, box_mesh, mesh_distance, report_markdown, summarise
+from hoi_pipeline.evaluation.behave_protocol import GTSurface, alignment_kind, body_alignment, box_mesh, mesh_distance
+from hoi_pipeline.evaluation.report import report_markdown
+from hoi_pipeline.evaluation.summary import summarise
 
 
 def test_body_alignment_undoes_a_similarity_and_moves_the_object_with_it():
@@ -90,3 +92,18 @@ def test_summarise_splits_by_visibility_and_category_and_counts_failures():
     assert "| ours | 5.0 ± 2.9 | 3.0 | 9.0 | 1 |" in md
     assert "| stool | 3.0 ± 1.0 | 3.0 ± 1.0 |" in md and "| yogaball | 9.0 ± 0.0 | 9.0 ± 0.0 |" in md
     assert "Human Chamfer (cm): 4.5 ± 0.0" in md
+
+
+def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance():
+    gt = trimesh.creation.icosphere(2, radius=0.3)
+    gt = (np.asarray(gt.vertices) + [0.0, 0.0, 2.0], np.asarray(gt.faces))
+    t = Similarity(0.9, axis_angle_to_matrix(np.array([0.0, 0.4, 0.1])), np.array([0.05, 0.0, 0.1]))
+    surface = GTSurface(*gt, [3, 7], 4000, 0.05)
+    for pred, transform in ((trimesh.creation.box((0.5, 0.4, 0.3)), None), (trimesh.creation.capsule(0.3, 0.2), t),
+                            (trimesh.creation.icosphere(1, radius=0.25), t)):
+        pred = (np.asarray(pred.vertices) + [0.0, 0.1, 2.0], np.asarray(pred.faces))
+        ours = surface.distance(pred, transform)
+        ref = mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
+        assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
+        assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
+        assert ours == ref  # bit for bit

@@ -62,7 +62,7 @@ def _asymmetric_surface(n: int, seed: int) -> np.ndarray:
     """n area-uniform points on a 1 m box with a smaller box on one corner (no symmetry)."""
     import trimesh
 
-    from hoi_pipeline.geometry.chamfer import sample_surface
+    from hoi_pipeline.geometry.surface_sampling import sample_surface
 
     corner = trimesh.transformations.translation_matrix((0.4, 0.2, 0.3))
     parts = [trimesh.creation.box((1.0, 0.5, 0.3)), trimesh.creation.box((0.3, 0.2, 0.4), transform=corner)]

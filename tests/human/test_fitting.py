@@ -1,4 +1,4 @@
-"""human/fitting.py (alignment, weak <-> full perspective, crops, Anny frames, metrics) and
+"""human/fitting.py (alignment, weak <-> full perspective, crops, Anny frames) and
 human/regressor_training.py (crop sets, batches, the training loop)."""
 
 import dataclasses
@@ -407,30 +407,6 @@ def test_jittered_targets_follow_the_crop():
         root = R.T @ data.root_t[b]  # the root in the jittered crop's frame, off its axis
         assert np.linalg.norm(root[:2]) > 1e-3
         np.testing.assert_allclose(tgt["cam"][b, 1:], root[:2], atol=2e-3)  # (tx, ty) = its offset
-
-
-# --- metrics ----------------------------------------------------------------------------------
-
-def test_metrics_on_known_transforms(body):
-    rng = np.random.default_rng(10)
-    gt = rng.normal(0, 0.4, (3, 21, 3))
-    R = axis_angle_to_matrix(rng.normal(0, 1, (3, 3)))
-    moved = 1.3 * gt @ R.transpose(0, 2, 1) + 0.5
-    np.testing.assert_allclose(F.mpjpe(gt + [0.1, 0.2, 0.3], gt), 0.0, atol=1e-12)
-    np.testing.assert_allclose(F.pa_mpjpe(moved, gt), 0.0, atol=1e-9)
-    assert F.mpjpe(moved, gt).min() > 0.05
-    shifted = gt.copy()
-    shifted[:, 5] += [0.21, 0.0, 0.0]
-    np.testing.assert_allclose(F.mpjpe(shifted, gt), 0.01, atol=1e-12)  # one joint of 21 off by 21 cm
-    np.testing.assert_allclose(F.per_vertex_error(gt + [0.0, 0.03, 0.04], gt), 0.05, atol=1e-12)
-    # Chamfer after Procrustes: a similarity copy of the body scores the sampling floor only
-    V = body(body.identity_params()).vertices[0].double().numpy()
-    faces = body.faces.numpy()
-    copy = 0.9 * V @ R[0].T + [1.0, 2.0, 3.0]
-    floor = F.chamfer_after_procrustes(copy, V, faces, np.random.default_rng(0))
-    assert floor < 0.015
-    bent = V + np.where(V[:, 2:3] > 0.3, [0.1, 0.0, 0.0], 0.0)  # the upper body shifted by 10 cm
-    assert F.chamfer_after_procrustes(bent, V, faces, np.random.default_rng(0)) > floor + 0.01
 
 
 def test_mirrored_samples_are_the_mirror_image_of_the_body(body):

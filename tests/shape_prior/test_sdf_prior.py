@@ -90,16 +90,6 @@ def test_iou_and_codebook_statistics():
     assert sp.codebook_stats(np.zeros(10, int), 4)["perplexity"] == pytest.approx(1.0)
 
 
-def test_chamfer_is_exact_point_to_mesh_at_real_scale():
-    rng = np.random.default_rng(0)
-    inner = trimesh.creation.icosphere(subdivisions=4, radius=0.30)
-    outer = trimesh.creation.icosphere(subdivisions=4, radius=0.32)
-    assert sp.chamfer_cm(inner.vertices, inner.faces, inner.vertices, inner.faces, 2000, rng) < 1e-6
-    # Concentric spheres 2 cm apart: 2 cm each way (up to the polyhedra's facets).
-    d = sp.chamfer_cm(inner.vertices, inner.faces, outer.vertices, outer.faces, 2000, rng)
-    assert d == pytest.approx(4.0, abs=0.1)
-
-
 def test_reconstruction_metrics_of_the_ground_truth_grid():
     mesh = trimesh.creation.box(extents=(0.6, 0.3, 0.4))
     mesh.apply_translation([0.1, 0.2, 0.3])

@@ -110,7 +110,7 @@ def test_mask_crops_give_other_crops(tiny, humans):
 
 
 def test_detect_crops_follow_detects_human_boxes(tiny, humans):
-    from stages.human import make_crops
+    from hoi_pipeline.human.crops import make_crops
 
     sets = ["human.crop_source=detect"]
     tiny.run("human", sets=sets)
@@ -128,7 +128,7 @@ def test_detect_crops_follow_detects_human_boxes(tiny, humans):
 
 
 def test_detect_crops_need_detect_on_the_same_split(tiny, humans):
-    with pytest.raises(PipelineError, match=r"crop_source=detect and a heading fusion \(box_heading_weight, heading_fusion\) need detect's boxes of split 'val'"):
+    with pytest.raises(PipelineError, match=r"crop_source=detect and heading_fusion=spread read detect's human boxes, of split 'val'"):
         tiny.run("human", sets=["human.crop_source=detect", "human.split=val"])
 
 
@@ -149,25 +149,21 @@ def _turned(tiny, humans, sets):
     return manifest, g, tiny.artifact("detect")[1], humans[1]
 
 
-def test_box_heading_turns_the_bodies_to_detects_heading(tiny, humans):
-    from hoi_pipeline.human.fitting import heading_difference
+def test_a_full_box_heading_weight_turns_the_bodies_to_detects_heading(tiny, humans):
+    from hoi_pipeline.human.fitting import heading_difference, turn_to_box_heading
 
-    manifest, g, det, plain = _turned(tiny, humans, ["human.box_heading_weight=1.0"])
+    tiny.run("detect")
+    det, plain = tiny.artifact("detect")[1], humans[1]
+    _, data = tiny.artifact("dataset")
     box_R = det["human/R"][:].astype(np.float64)
     before = heading_difference(plain["root_R"][:].astype(np.float64), box_R)
-    np.testing.assert_allclose(heading_difference(g["root_R"][:].astype(np.float64), box_R), 0.0, atol=1e-4)
-    np.testing.assert_allclose(np.radians(g["heading_turn_deg"][:]), before, atol=1e-4)
+    bodies = {k: np.asarray(plain[k][:], np.float64) for k in ("root_R", "root_t", "vertices", "joints", "keypoints3d")}
+    turned, turn = turn_to_box_heading(bodies, box_R, 1.0, np.asarray(data["test/K"][:], np.float64))
+    np.testing.assert_allclose(heading_difference(turned["root_R"], box_R), 0.0, atol=1e-4)
+    np.testing.assert_allclose(turn, before, atol=1e-4)
     assert np.abs(before).max() > 0.01  # the tiny regressor's heading was not detect's already
-    # the alignment's, untouched: equal to float32 rounding (torch's kernels on 2 threads can round
-    # differently from one run to the next; a turn that reached the alignment would move pixels)
-    np.testing.assert_allclose(g["residual_px"][:], plain["residual_px"][:], rtol=1e-5)
-    np.testing.assert_allclose(manifest["summary"]["pa_mpjpe_cm"], humans[0]["summary"]["pa_mpjpe_cm"], rtol=1e-4)
-    assert "heading_turn_deg" not in plain  # the default writes what it wrote before
-
-
-def test_box_heading_weight_outside_zero_to_one_is_refused(tiny, humans):
-    with pytest.raises(PipelineError, match=r"human.box_heading_weight: 1.5 is not in \[0, 1\]"):
-        tiny.run("human", sets=["human.box_heading_weight=1.5"])
+    with pytest.raises(ValueError, match=r"weights must be in \[0, 1\]"):
+        turn_to_box_heading(bodies, box_R, 1.5, np.asarray(data["test/K"][:], np.float64))
 
 
 def test_spread_fusion_weights_each_frame_by_the_two_flip_spreads(tiny, humans):
@@ -182,13 +178,20 @@ def test_spread_fusion_weights_each_frame_by_the_two_flip_spreads(tiny, humans):
     d = heading_difference(plain["root_R"][:].astype(np.float64), det["human/R"][:].astype(np.float64))
     np.testing.assert_allclose(np.radians(g["heading_turn_deg"][:]),
                                np.arctan2(weight * np.sin(d), 1 - weight + weight * np.cos(d)), atol=1e-4)
-    # the fixed weight is not read with spread fusion, so it stays out of the key
+    # the alignment's, untouched: equal to float32 rounding (torch's kernels on 2 threads can round
+    # differently from one run to the next; a turn that reached the alignment would move pixels)
+    np.testing.assert_allclose(g["residual_px"][:], plain["residual_px"][:], rtol=1e-5)
+    np.testing.assert_allclose(manifest["summary"]["pa_mpjpe_cm"], humans[0]["summary"]["pa_mpjpe_cm"], rtol=1e-4)
+    assert "heading_turn_deg" not in plain  # the default writes what it wrote before
+    # the sigmas are read with spread fusion only, so without it they stay out of the key
     def key(extra):
         return tiny.runner(sets=sets + extra).artifact("human")[0].key
 
     assert key([]) == manifest["key"]
-    assert key(["human.box_heading_weight=0.3"]) == manifest["key"]
     assert key(["human.heading_sigmas=[1, 1, 8, 2]"]) != manifest["key"]
+    assert tiny.runner(sets=["human.heading_sigmas=[1, 1, 8, 2]"]).artifact("human")[0].key == humans[0]["key"]
+    with pytest.raises(PipelineError, match="unknown parameter 'human.box_heading_weight'"):
+        tiny.runner(sets=["human.box_heading_weight=0.7"])
 
 
 def test_spread_fusion_needs_both_flip_tests_and_four_valid_sigmas(tiny, humans):

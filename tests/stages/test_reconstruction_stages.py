@@ -210,31 +210,9 @@ def test_top_k_decoding_is_seeded(tiny, scored):
 
 
 def _row(g, prefix, row):
-    from stages.mesh import row_mesh
+    from hoi_pipeline.data.tables import mesh_row
 
-    return row_mesh(g, prefix, row)
-
-
-def test_row_meshes_reads_a_range_of_a_ragged_table_row_by_row_equal():
-    import zarr
-
-    from stages.mesh import row_meshes
-
-    rng = np.random.default_rng(0)
-    sizes = [(4, 2), (0, 0), (7, 5), (3, 1), (5, 3)]  # (vertices, faces) per row; row 1 has no surface
-    meshes = [(rng.normal(size=(nv, 3)), rng.integers(0, max(nv, 1), (nf, 3))) for nv, nf in sizes]
-    g = zarr.open_group(zarr.storage.MemoryStore(), mode="w")
-    g["m/vertex_offsets"] = np.cumsum([0] + [nv for nv, _ in sizes]).astype(np.int64)
-    g["m/face_offsets"] = np.cumsum([0] + [nf for _, nf in sizes]).astype(np.int64)
-    g["m/vertices"] = np.concatenate([v for v, _ in meshes]).astype(np.float32)
-    g["m/faces"] = np.concatenate([f for _, f in meshes]).astype(np.int32)
-    got = row_meshes(g, "m", range(1, 4))
-    assert len(got) == 3
-    for (v, f), (v_ref, f_ref) in zip(got, meshes[1:4]):
-        np.testing.assert_array_equal(v, v_ref.astype(np.float32).astype(np.float64))
-        np.testing.assert_array_equal(f, f_ref)
-        assert v.dtype == np.float64 and f.dtype == np.int64
-    np.testing.assert_array_equal(_row(g, "m", 4)[0], meshes[4][0].astype(np.float32))
+    return mesh_row(g, prefix, row)
 
 
 def test_mesh_places_each_surface_in_its_box_and_records_the_rest_as_failed(tiny, scored_predicted):
@@ -308,7 +286,7 @@ def test_mesh_selects_the_consensus_sample_or_the_most_likely(tiny, scored):
 
 
 def test_an_empty_sdf_is_a_recorded_failure_not_a_crash(tiny, scored):
-    from stages.mesh import mesh_one
+    from hoi_pipeline.reconstruction.object_meshes import mesh_one
 
     empty = {"sdf": np.full((16, 16, 16), 0.1, np.float32), "centre": np.zeros(3), "dims": np.ones(3),
              "R": np.eye(3), "label": "frame 7 sample 0"}
@@ -334,7 +312,7 @@ def test_the_gt_shape_grid_placed_through_the_gt_box_is_the_gt_object(tiny, scor
     """Checks the chain of conventions: SDF grid in the AABB unit cube, box = canonical AABB in
     the camera frame, placement v_cam = R v_box + centre."""
     from hoi_pipeline.evaluation import behave_protocol
-    from stages.mesh import mesh_one
+    from hoi_pipeline.reconstruction.object_meshes import mesh_one
 
     _, data = tiny.artifact("dataset")
     _, sdf = tiny.artifact("sdf")
@@ -461,39 +439,6 @@ def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
     assert float(g["box/fscore"][0]) == pytest.approx(expected["fscore"], rel=1e-5)
 
 
-def test_score_one_aligns_the_object_with_the_body_procrustes_only_in_predicted_mode():
-    import trimesh
-
-    from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity
-    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
-    from stages.score import score_one
-
-    body = trimesh.creation.icosphere(2, radius=0.3)
-    gt_body = np.asarray(body.vertices) * [1.0, 2.5, 0.8] + [0.0, 0.0, 3.0]
-    obj = trimesh.creation.box((0.4, 0.3, 0.2))
-    gt_obj = np.asarray(obj.vertices) + [0.5, 0.2, 3.0]
-    off = Similarity(1.2, axis_angle_to_matrix(np.array([0.1, 0.3, -0.2])), np.array([0.2, -0.1, 0.4]))
-    item = {"index": 0, "box_mode": "predicted", "gt_vertices": gt_obj, "gt_faces": obj.faces,
-            "gt_body": gt_body, "pred_body": apply_similarity(gt_body, off), "gt_body_faces": body.faces,
-            "pred_body_faces": body.faces,
-            "pred": (apply_similarity(gt_obj, off), obj.faces), "pred_error": "", "others": [],
-            "box": (np.array([0.5, 0.2, 3.0]), np.array([0.4, 0.3, 0.2]), np.eye(3)),
-            "mean": None, "mean_error": "no train shape", "up": np.array([0.0, -1.0, 0.0])}
-    r = score_one(item, 5000, 0.05, 0)
-    noise = score_one({**item, "pred": (gt_obj, obj.faces), "box_mode": "gt"}, 5000, 0.05, 0)["object_chamfer_cm"]
-    assert r["object_chamfer_cm"] == pytest.approx(noise, abs=0.05)  # the body alignment undid the offset
-    from hoi_pipeline.evaluation import behave_protocol
-
-    body_noise = behave_protocol.mesh_distance((gt_body, body.faces), (gt_body, body.faces), np.random.default_rng([0, 0]),
-                                       None, 5000)["chamfer_cm"]
-    assert r["human_chamfer_cm"] == pytest.approx(body_noise, abs=1e-3) and r["object_fscore"] > 0.99
-    assert r["box_chamfer_cm"] > 10.0  # the box given in the GT frame is moved by the alignment too
-    assert "category mean: no train shape" in r["error"]
-    gt_mode = score_one({**item, "box_mode": "gt"}, 5000, 0.05, 0)
-    assert gt_mode["object_chamfer_cm"] > 20.0  # no alignment with GT bodies
-    assert gt_mode["box_chamfer_cm"] < 2.0
-
-
 def test_inspect_pictures_of_the_four_stages(tiny, scored, tmp_path):
     import cv2
 
@@ -512,27 +457,6 @@ def test_inspect_pictures_of_the_four_stages(tiny, scored, tmp_path):
 def test_a_split_mismatch_is_refused_before_anything_runs_wrong(tiny, scored):
     with pytest.raises(PipelineError, match="detect ran on split 'test'"):
         tiny.run("decode", sets=["decode.split=val", "decode.box_mode=predicted"])
-
-
-def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance():
-    import trimesh
-
-    from hoi_pipeline.evaluation import behave_protocol
-    from hoi_pipeline.geometry.procrustes import Similarity
-    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
-    from stages.score import GTSurface
-
-    gt = trimesh.creation.icosphere(2, radius=0.3)
-    gt = (np.asarray(gt.vertices) + [0.0, 0.0, 2.0], np.asarray(gt.faces))
-    t = Similarity(0.9, axis_angle_to_matrix(np.array([0.0, 0.4, 0.1])), np.array([0.05, 0.0, 0.1]))
-    surface = GTSurface(*gt, [3, 7], 4000, 0.05)
-    for pred, transform in ((trimesh.creation.box((0.5, 0.4, 0.3)), None), (trimesh.creation.capsule(0.3, 0.2), t),
-                            (trimesh.creation.icosphere(1, radius=0.25), t)):
-        pred = (np.asarray(pred.vertices) + [0.0, 0.1, 2.0], np.asarray(pred.faces))
-        ours = surface.distance(pred, transform)
-        ref = behave_protocol.mesh_distance(pred, gt, np.random.default_rng([3, 7]), transform, 4000, 0.05)
-        assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
-        assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
 
 
 # ------------------------------------------------------------------------------ shipped weights
@@ -574,20 +498,6 @@ def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, s
     res = CliRunner().invoke(app, ["export", "train_human", str(shipped), "--format", "ply", "--profile", "tiny",
                                    "--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)])
     assert res.exit_code == 1 and "unknown export format 'ply'" in res.output
-
-
-def test_mesh_clip_to_box_turns_a_grid_full_of_matter_into_its_box_and_can_be_switched_off():
-    from stages.mesh import mesh_one
-
-    full = {"sdf": np.full((16, 16, 16), -0.1, np.float32), "centre": np.array([0.0, 0.0, 2.0]),
-            "dims": np.array([0.6, 0.2, 0.4]), "R": np.eye(3), "label": "frame 0 sample 0"}
-    r = mesh_one(full, 1.1, 0.0, clip_to_box=False)
-    assert not r["ok"] and "no surface" in r["error"]  # all inside: nothing to mesh
-    r = mesh_one(full, 1.1, 0.0, clip_to_box=True, tau=0.1)
-    voxel = 0.6 * 1.1 / 16
-    assert r["ok"]
-    np.testing.assert_allclose(r["vertices"].max(0), full["centre"] + full["dims"] / 2, atol=voxel / 2 + 1e-5)
-    np.testing.assert_allclose(r["vertices"].min(0), full["centre"] - full["dims"] / 2, atol=voxel / 2 + 1e-5)
 
 
 @pytest.mark.slow

@@ -2,13 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from hoi_pipeline.geometry.chamfer import (
-    chamfer_distance,
-    f_score,
-    nearest_neighbour_distances,
-    nearest_tree,
-    sample_surface,
-)
+from hoi_pipeline.geometry.surface_sampling import nearest_neighbour_distances, nearest_tree, sample_surface
 from hoi_pipeline.geometry.sdf import EmptyMeshError, signed_distance
 
 
@@ -16,19 +10,12 @@ def naive_nn(query, reference):
     return np.sqrt(((query[:, None, :] - reference[None, :, :]) ** 2).sum(-1)).min(1)
 
 
-def test_nearest_neighbours_and_chamfer_match_a_naive_reference():
+def test_nearest_neighbours_match_a_naive_reference():
     rng = np.random.default_rng(0)
     pred, gt = rng.normal(size=(300, 3)), rng.normal(size=(200, 3)) + 0.3
     np.testing.assert_allclose(
         nearest_neighbour_distances(pred, gt), naive_nn(pred, gt), atol=1e-12
     )
-    expected = naive_nn(pred, gt).mean() + naive_nn(gt, pred).mean()
-    assert chamfer_distance(pred, gt) == pytest.approx(expected, rel=1e-12)
-    threshold = 0.3
-    precision = (naive_nn(pred, gt) <= threshold).mean()
-    recall = (naive_nn(gt, pred) <= threshold).mean()
-    expected_f = 2 * precision * recall / (precision + recall)
-    assert f_score(pred, gt, threshold) == pytest.approx(expected_f)
 
 
 def test_the_tuned_tree_gives_exactly_scipys_default_distances():
@@ -43,17 +30,6 @@ def test_the_tuned_tree_gives_exactly_scipys_default_distances():
     fast = nearest_tree(gt).query(pred)[0]
     assert np.array_equal(fast, cKDTree(gt).query(pred)[0])
     np.testing.assert_allclose(fast[:500], naive_nn(pred[:500], gt), atol=1e-12)
-
-
-def test_parallel_planes_at_distance_d_give_2d():
-    d = 0.07
-    xs, ys = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20))
-    plane = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
-    other = plane + [0.0, 0.0, d]
-    assert chamfer_distance(plane, other) == pytest.approx(2 * d)
-    assert chamfer_distance(plane, plane) == 0.0
-    assert f_score(plane, other, d / 2) == 0.0
-    assert f_score(plane, other, 2 * d) == 1.0
 
 
 def test_sampling_is_seeded_and_on_the_surface():

@@ -1,8 +1,6 @@
-"""Surface sampling and point-set distances: Chamfer and F-score (BEHAVE / CHORE protocol).
-
-Chamfer here is mean nearest-neighbour L2 distance pred -> GT plus mean GT -> pred: distances
-not squared, the two directions summed (CHORE recon/evaluate.py). Units follow the points
-(metres in code; reports convert to cm).
+"""Area-uniform surface samples of a mesh and exact nearest-neighbour distances between point
+sets: what the Chamfer distance and F-score of hoi_pipeline/evaluation/chamfer.py are made of.
+Units follow the points (metres in code).
 """
 
 import numpy as np
@@ -63,40 +61,3 @@ def nearest_neighbour_distances(query, reference) -> np.ndarray:
     """
     distances, _ = nearest_tree(reference).query(np.asarray(query, dtype=np.float64))
     return distances
-
-
-def _both_directions(pred, gt) -> tuple[np.ndarray, np.ndarray]:
-    return nearest_neighbour_distances(pred, gt), nearest_neighbour_distances(gt, pred)
-
-
-def chamfer_distance(pred, gt) -> float:
-    """Two-way Chamfer distance: mean NN distance pred -> gt + mean NN distance gt -> pred.
-
-    Args:
-        pred: (N, 3) float points; gt: (M, 3) float points (same units and frame).
-
-    Returns:
-        Chamfer distance in the points' units (L2 distances, not squared, summed).
-    """
-    pred_to_gt, gt_to_pred = _both_directions(pred, gt)
-    return float(pred_to_gt.mean() + gt_to_pred.mean())
-
-
-def f_score(pred, gt, threshold: float) -> float:
-    """F-score at a distance threshold: harmonic mean of precision and recall.
-
-    Precision is the fraction of pred points within ``threshold`` of gt, recall the fraction of
-    gt points within ``threshold`` of pred.
-
-    Args:
-        pred: (N, 3) float; gt: (M, 3) float; threshold: distance, the points' units.
-
-    Returns:
-        F-score in [0, 1] (0 when precision and recall are both 0).
-    """
-    pred_to_gt, gt_to_pred = _both_directions(pred, gt)
-    precision = float((pred_to_gt <= threshold).mean())
-    recall = float((gt_to_pred <= threshold).mean())
-    if precision + recall == 0.0:
-        return 0.0
-    return 2.0 * precision * recall / (precision + recall)

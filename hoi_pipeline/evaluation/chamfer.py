@@ -1,0 +1,113 @@
+"""Chamfer distance and F-score: the one implementation behind every Chamfer the pipeline reports.
+
+Two kinds, named apart because they give different numbers:
+
+- Point to point, the BEHAVE / CHORE protocol (score's objects and bodies, human's body metric):
+  Chamfer = mean nearest-neighbour L2 distance pred -> GT + mean GT -> pred between two point
+  sets (area-uniform surface samples of the two meshes), distances not squared, the two
+  directions summed (CHORE recon/evaluate.py). F-score at a threshold: the harmonic mean of the
+  share of pred points within the threshold of GT (precision) and of GT points within it of pred
+  (recall).
+- Point to mesh (encode's shape reconstructions): each direction the mean *exact* distance of
+  one mesh's samples to the other mesh (libigl). It converges to the same value, but the point
+  to point version sits above it by about 0.5 / sqrt(samples per m^2) per direction, ~0.6 cm per
+  direction for a 1.5 m^2 chair at 10,000 samples: larger than the errors encode measures.
+
+Points and meshes are in metres and in one frame; a name ending in _m or _cm says the unit of
+what it returns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
+
+
+def nearest_distances(pred, gt, gt_tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Both directions of the nearest-neighbour distances between two point sets.
+
+    Args:
+        pred: (N, 3) float points; gt: (M, 3) float points, the same units and frame.
+        gt_tree: ``nearest_tree(gt)`` when the caller keeps one for several predictions.
+
+    Returns:
+        (N,) float64 distances pred -> gt and (M,) gt -> pred, the points' units.
+    """
+    tree = nearest_tree(gt) if gt_tree is None else gt_tree
+    return tree.query(np.asarray(pred, np.float64))[0], nearest_tree(pred).query(np.asarray(gt, np.float64))[0]
+
+
+def _chamfer(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray) -> float:
+    return float(pred_to_gt.mean() + gt_to_pred.mean())
+
+
+def _fscore(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray, threshold: float) -> float:
+    precision = float((pred_to_gt <= threshold).mean())
+    recall = float((gt_to_pred <= threshold).mean())
+    if precision + recall == 0.0:
+        return 0.0
+    return 2.0 * precision * recall / (precision + recall)
+
+
+def chamfer_m(pred, gt) -> float:
+    """Point-to-point Chamfer distance of two point sets: mean NN distance pred -> gt + mean NN
+    distance gt -> pred.
+
+    Args:
+        pred: (N, 3) float points; gt: (M, 3) float points, metres, one frame.
+
+    Returns:
+        The Chamfer distance in metres (the points' units).
+    """
+    return _chamfer(*nearest_distances(pred, gt))
+
+
+def fscore_at(pred, gt, threshold_m: float) -> float:
+    """F-score of two point sets at a distance threshold: the harmonic mean of precision (share of
+    pred points within ``threshold_m`` of gt) and recall (share of gt points within it of pred).
+
+    Args:
+        pred: (N, 3) float; gt: (M, 3) float; threshold_m: distance, metres (the points' units).
+
+    Returns:
+        F-score in [0, 1] (0 when precision and recall are both 0).
+    """
+    return _fscore(*nearest_distances(pred, gt), threshold_m)
+
+
+def chamfer_cm_and_fscore(pred, gt, threshold_m: float, gt_tree: cKDTree | None = None) -> dict:
+    """:func:`chamfer_m` in centimetres and :func:`fscore_at` of two point sets, from one set of
+    nearest-neighbour queries.
+
+    Args:
+        pred: (N, 3) float; gt: (M, 3) float, metres, one frame; threshold_m: metres.
+        gt_tree: ``nearest_tree(gt)`` when the caller keeps one for several predictions.
+
+    Returns:
+        {"chamfer_cm": float, "fscore": float in [0, 1]}.
+    """
+    pred_to_gt, gt_to_pred = nearest_distances(pred, gt, gt_tree)
+    return {"chamfer_cm": 100.0 * _chamfer(pred_to_gt, gt_to_pred), "fscore": _fscore(pred_to_gt, gt_to_pred, threshold_m)}
+
+
+def point_to_mesh_chamfer_cm(pred_vertices, pred_faces, gt_vertices, gt_faces, n_samples: int,
+                             rng: np.random.Generator) -> float:
+    """Point-to-mesh Chamfer distance of two meshes in centimetres: ``mean_{p ~ pred} d(p, GT) +
+    mean_{q ~ GT} d(q, pred)`` with ``n_samples`` area-uniform samples per surface (the
+    prediction's drawn first from ``rng``) and d the exact distance to the other mesh.
+
+    Args:
+        pred_vertices (V, 3), pred_faces (F, 3); gt_vertices (V', 3), gt_faces (F', 3): metres,
+            one frame.
+
+    Raises:
+        EmptyMeshError, DegenerateMeshError: for an unusable mesh.
+    """
+    from hoi_pipeline.geometry.sdf import signed_distance
+
+    p = sample_surface(pred_vertices, pred_faces, n_samples, rng)
+    q = sample_surface(gt_vertices, gt_faces, n_samples, rng)
+    return 100.0 * _chamfer(np.abs(signed_distance(p, gt_vertices, gt_faces)),
+                            np.abs(signed_distance(q, pred_vertices, pred_faces)))

@@ -1,0 +1,70 @@
+"""The one Chamfer and F-score implementation (evaluation/chamfer.py) on cases with known answers."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from hoi_pipeline.evaluation.chamfer import (chamfer_cm_and_fscore, chamfer_m, fscore_at, nearest_distances,
+                                             point_to_mesh_chamfer_cm)
+from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
+
+
+def naive_nn(query, reference):
+    return np.sqrt(((query[:, None, :] - reference[None, :, :]) ** 2).sum(-1)).min(1)
+
+
+def test_chamfer_and_fscore_match_a_naive_reference():
+    rng = np.random.default_rng(0)
+    pred, gt = rng.normal(size=(300, 3)), rng.normal(size=(200, 3)) + 0.3
+    expected = naive_nn(pred, gt).mean() + naive_nn(gt, pred).mean()
+    assert chamfer_m(pred, gt) == pytest.approx(expected, rel=1e-12)
+    threshold = 0.3
+    precision = (naive_nn(pred, gt) <= threshold).mean()
+    recall = (naive_nn(gt, pred) <= threshold).mean()
+    expected_f = 2 * precision * recall / (precision + recall)
+    assert fscore_at(pred, gt, threshold) == pytest.approx(expected_f)
+
+
+def test_parallel_planes_at_distance_d_give_2d():
+    d = 0.07
+    xs, ys = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20))
+    plane = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    other = plane + [0.0, 0.0, d]
+    assert chamfer_m(plane, other) == pytest.approx(2 * d)
+    assert chamfer_m(plane, plane) == 0.0
+    assert fscore_at(plane, other, d / 2) == 0.0
+    assert fscore_at(plane, other, 2 * d) == 1.0
+
+
+def test_the_one_pass_numbers_are_the_separate_ones_bit_for_bit_with_or_without_a_kept_tree():
+    rng = np.random.default_rng(2)
+    pred, gt = rng.normal(size=(500, 3)), rng.normal(size=(400, 3)) + 0.2
+    both = chamfer_cm_and_fscore(pred, gt, 0.25)
+    assert both == {"chamfer_cm": 100.0 * chamfer_m(pred, gt), "fscore": fscore_at(pred, gt, 0.25)}
+    assert chamfer_cm_and_fscore(pred, gt, 0.25, nearest_tree(gt)) == both
+    to_gt, to_pred = nearest_distances(pred, gt)
+    np.testing.assert_allclose(to_gt, naive_nn(pred, gt), atol=1e-12)
+    np.testing.assert_allclose(to_pred, naive_nn(gt, pred), atol=1e-12)
+
+
+def test_point_to_mesh_chamfer_has_no_sampling_floor():
+    """Two planes 3 cm apart: every sample is exactly 3 cm from the other mesh, so the point-to-mesh
+    Chamfer is 6 cm, while the point-to-point one of the same samples sits above it."""
+    plane = trimesh.creation.box((1.0, 1.0, 1e-6))
+    a = (np.asarray(plane.vertices), np.asarray(plane.faces))
+    b = (a[0] + [0.0, 0.0, 0.03], a[1])
+    exact = point_to_mesh_chamfer_cm(*a, *b, 2000, np.random.default_rng(0))
+    assert exact == pytest.approx(6.0, abs=1e-4)
+    rng = np.random.default_rng(0)
+    p, q = sample_surface(*a, 2000, rng), sample_surface(*b, 2000, rng)
+    assert 100.0 * chamfer_m(p, q) > exact + 0.1
+
+
+def test_point_to_mesh_chamfer_is_exact_at_real_scale():
+    rng = np.random.default_rng(0)
+    inner = trimesh.creation.icosphere(subdivisions=4, radius=0.30)
+    outer = trimesh.creation.icosphere(subdivisions=4, radius=0.32)
+    assert point_to_mesh_chamfer_cm(inner.vertices, inner.faces, inner.vertices, inner.faces, 2000, rng) < 1e-6
+    # Concentric spheres 2 cm apart: 2 cm each way (up to the polyhedra's facets).
+    d = point_to_mesh_chamfer_cm(inner.vertices, inner.faces, outer.vertices, outer.faces, 2000, rng)
+    assert d == pytest.approx(4.0, abs=0.1)
