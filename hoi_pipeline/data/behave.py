@@ -678,8 +678,44 @@ def _finite(path: Path, what: str, values: np.ndarray) -> np.ndarray:
     return values
 
 
+# The bytes a complete file of each format ends with: a JPEG's end-of-image marker, a PNG's IEND
+# chunk (its empty data and CRC).
+_JPEG, _JPEG_END = b"\xff\xd8\xff", b"\xff\xd9"
+_PNG, _PNG_END = b"\x89PNG\r\n\x1a\n", b"\x00\x00\x00\x00IEND\xaeB`\x82"
+_TAIL = 4096  # bytes of a file's end looked at: a file may be padded with zeros after its end
+
+
+def _cut_short(path: Path) -> str | None:
+    """What is missing at the end of a JPEG or PNG whose encoding stops before it is complete
+    (a copy cut off, a disk that filled up), else None. libjpeg only warns about a truncated
+    JPEG ("Premature end of JPEG file") and cv2.imread returns the decoded part with the rest
+    filled in, so the structure is checked here: a JPEG ends with its end-of-image marker
+    FF D9, a PNG with its IEND chunk (zero padding after either allowed: decoders stop there)."""
+    with path.open("rb") as file:
+        head = file.read(len(_PNG))
+        file.seek(max(0, path.stat().st_size - _TAIL))
+        tail = file.read()
+    tail = tail.rstrip(b"\x00")
+    if head.startswith(_JPEG) and not tail.endswith(_JPEG_END):
+        return "a JPEG without its end-of-image marker FF D9"
+    if head.startswith(_PNG) and not tail.endswith(_PNG_END):
+        return "a PNG without its closing IEND chunk"
+    return None
+
+
 def _read_image(path: Path, flags: int) -> np.ndarray:
-    image = cv2.imread(str(_require(path)), flags)
+    """A frame's image file as cv2.imread reads it with ``flags``.
+
+    Raises:
+        BehaveFormatError: the file is missing, not an image, or cut short (naming the file and
+            its frame, ``<sequence>/<frame>``), before any of it is used.
+    """
+    _require(path)
+    cut = _cut_short(path)
+    if cut is not None:
+        raise BehaveFormatError(f"{path}: truncated: {cut} (frame {path.parent.parent.name}/{path.parent.name}); "
+                                "the file is incomplete, copy it again")
+    image = cv2.imread(str(path), flags)
     if image is None:
         raise BehaveFormatError(f"{path}: not a readable image")
     return image

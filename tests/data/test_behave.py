@@ -608,3 +608,35 @@ def test_bad_calibration_and_depth_formats_are_named(local_frame):
     calibration.write_text(json.dumps({"color": dict(NATIVE_K, width=2048, height=2048)}))
     with pytest.raises(behave.BehaveFormatError, match="does not have the aspect"):
         behave.read_frame(root, ref, size=(W, H))
+
+
+@pytest.mark.parametrize("relative, what", [
+    ("k1.color.jpg", "a JPEG without its end-of-image marker FF D9"),
+    ("k1.depth.png", "a PNG without its closing IEND chunk"),
+])
+def test_an_image_cut_short_is_refused_naming_the_file_and_the_frame(local_frame, relative, what):
+    root, ref = local_frame
+    path = ref.folder(root) / relative
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-40])  # a copy cut off: libjpeg only warns and fills the rest in
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(
+            f"{path}: truncated: {what} (frame {ref.sequence}/{ref.frame})")):
+        behave.read_frame(root, ref, size=(W, H))
+    path.write_bytes(whole + b"\0" * 16)  # zero padding after the end marker is a whole file
+    behave.read_frame(root, ref, size=(W, H))
+
+
+def test_the_dataset_stage_refuses_a_cut_short_frame_before_storing_it(tmp_path_factory):
+    from hoi_pipeline.engine.errors import StageFailed
+    from tests.conftest import Project
+
+    root = tmp_path_factory.mktemp("behave-root-cut")
+    write_fixture(root)
+    colour = root / "sequences" / SEQ_TRAIN / "t0004.000" / "k1.color.jpg"
+    colour.write_bytes(colour.read_bytes()[:-40])
+    sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+    p = Project(tmp_path_factory.mktemp("behave-cache-cut"))
+    with pytest.raises(StageFailed, match=re.escape(f"{colour}: truncated: a JPEG without its end-of-image marker")):
+        p.run("dataset", sets=sets)
+    assert not [d for d in (p.cache / "dataset").iterdir() if not d.name.startswith(".")]  # nothing committed
