@@ -21,9 +21,9 @@ import typer
 from .checkpoints import WEIGHTS_FORMAT
 from .engine.config import load_pipeline, resolve_params
 from .engine.describe import params_markdown, with_params_section
-from .engine.errors import LockedError, PipelineError
-from .engine.executor import check_scheduler
-from .engine.files import make_folder, publish_folder, staging_folder
+from .engine.errors import Interrupted, LockedError, PipelineError
+from .engine.executor import WORKER_WAIT_S, check_scheduler
+from .engine.files import export_entries, make_folder, publish_folder, staging_folder, write_refused
 from .engine.results import (configuration_results, format_comparison, format_results, parse_configurations,
                              side_by_side, stage_results)
 from .engine.runner import Runner
@@ -40,10 +40,12 @@ SetOpt = typer.Option(None, "--set", "-s", help="Override one param: stage.param
 
 
 def _runner(pipeline: str, cache: Optional[str], profile: Optional[str], sets: Optional[List[str]],
-            split: Optional[str], scheduler: str = "sync", workers: int = 2) -> Runner:
+            split: Optional[str], scheduler: str = "sync", workers: int = 2,
+            worker_wait: float = WORKER_WAIT_S) -> Runner:
     pipe = load_pipeline(pipeline, cache_root=cache)
     params = resolve_params(pipe, profile=profile, sets=sets or (), split=split)
-    return Runner(pipe, params, scheduler=check_scheduler(scheduler), workers=workers, log=_log, progress=_progress)
+    return Runner(pipe, params, scheduler=check_scheduler(scheduler), workers=workers, log=_log, progress=_progress,
+                  worker_wait=worker_wait)
 
 
 def _log(msg: str) -> None:
@@ -83,6 +85,9 @@ def _run_hint(stage: str, profile: str | None, split: str | None, sets: list[str
 
 
 def _fail(e: Exception) -> None:
+    if isinstance(e, Interrupted):  # Ctrl-C: what was kept, not an error; 130 as a shell reports SIGINT
+        typer.echo(str(e), err=True)
+        raise typer.Exit(130)
     typer.echo(f"error: {e}", err=True)
     raise typer.Exit(1)
 
@@ -98,6 +103,8 @@ def run(
     dry_run: bool = typer.Option(False, "--dry-run", help="Print what would run and why; run nothing."),
     scheduler: str = typer.Option("sync", "--scheduler", help="sync | threads | processes | tcp://HOST:PORT"),
     workers: int = typer.Option(2, "--workers", help="Local workers for threads/processes."),
+    worker_wait: float = typer.Option(WORKER_WAIT_S, "--worker-wait", help="Seconds a stage waits for a cluster "
+                                      "that has lost all its workers before it stops (its finished chunks kept)."),
     pipeline: str = PipelineOpt,
     cache: Optional[str] = CacheOpt,
 ) -> None:
@@ -105,12 +112,16 @@ def run(
     try:
         if workers < 1:
             raise PipelineError(f"--workers {workers}: must be at least 1")
-        runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers)
+        if worker_wait <= 0:
+            raise PipelineError(f"--worker-wait {worker_wait:g}: must be > 0 seconds")
+        runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers, worker_wait)
         targets = stages or runner.pipeline.default_targets
         for t in targets:
             runner.pipeline.stage(t)
         forced = (targets if stages else runner.closure(targets)) if force else ()
         runner.run(targets, force=forced, dry_run=dry_run)
+    except KeyboardInterrupt:  # outside a stage (planning, hashing): nothing of a stage to keep
+        _fail(Interrupted("interrupted; rerun to resume"))
     except PipelineError as e:
         _fail(e)
 
@@ -318,7 +329,7 @@ def export(
         # (models/); other exports own their folder, and an earlier export's files left beside
         # the new ones would read as part of it.
         merge = fmt == WEIGHTS_FORMAT
-        if not merge and dest.is_dir() and any(dest.iterdir()):
+        if not merge and dest.is_dir() and export_entries(dest):
             if not overwrite:
                 raise PipelineError(f"{dest}: not empty; name a new or empty folder, or pass --overwrite to "
                                     "replace its content with this export")
@@ -339,7 +350,11 @@ def export(
                     where = f" ({str(e.filename).replace(str(staging), str(dest))})" if e.filename else ""
                     raise PipelineError(f"export to {dest} failed: {e.strerror or e}{where}") from None
                 publish_folder(staging, dest, merge)
-        except OSError as e:  # the folder beside dest, or the renames into it
+        except OSError as e:  # the staging folder, or the renames into dest
+            why = write_refused(e)
+            if why is not None:
+                raise PipelineError(f"{dest}: cannot be written ({why}: {e.filename}); export to a writable "
+                                    "folder") from None
             raise PipelineError(f"export to {dest} failed: {e.strerror or e} ({e.filename})") from None
         typer.echo(f"wrote {n} file(s) to {dest}")
     except PipelineError as e:

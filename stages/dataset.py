@@ -34,13 +34,14 @@ class Params:
                                  "most exporters); ShapeNetCore v2 is read as Y-up in any case")
     extra_shapes_largest_side: float = param(0.0, omit_default=True, help="scale each extra mesh to this largest "
                                              "side, m (0: keep the file's units, which must then be metres)")
-    n_train: int = param(40, help="frames per split (behave: at most this many; -1 = all)")
-    n_val: int = 8
-    n_test: int = 20
-    shapes_per_category: int = param(2, help="train shapes per category; val and test get a quarter (at least 1)")
-    image_width: int = 320
-    image_height: int = 240
-    max_tries: int = param(30, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
+    n_train: int = param(40, minimum=-1, help="frames per split (behave: at most this many; -1 = all)")
+    n_val: int = param(8, minimum=-1)
+    n_test: int = param(20, minimum=-1)
+    shapes_per_category: int = param(2, minimum=1, help="train shapes per category; val and test get a quarter "
+                                     "(at least 1)")
+    image_width: int = param(320, minimum=32, help="pixels; the crops and the detector input are resized from it")
+    image_height: int = param(240, minimum=24, help="pixels (4:3 with image_width)")
+    max_tries: int = param(30, minimum=1, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
     cameras: str = param("orbit", omit_default=True, help="synthetic: orbit (each frame's camera at a random distance, "
                          "elevation and azimuth) | rig (a fixed height, distance and pitch, as in a capture studio)")

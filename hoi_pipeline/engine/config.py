@@ -298,7 +298,10 @@ def resolve_params(
 ) -> dict[str, Any]:
     """Params instance per stage after applying every layer of overrides; validates all of them."""
     layers: list[tuple[str, dict]] = [(f"{pipeline.path}: stage params", {n: s.defaults for n, s in pipeline.stages.items()})]
-    if profile:
+    if profile is not None and not profile.strip():  # e.g. `--profile $PROFILE` with PROFILE unset
+        raise ConfigError(f"--profile {profile!r}: an empty profile name (leave --profile out for the stage params "
+                          f"alone); valid profiles: {', '.join(pipeline.profiles) or '(none)'}")
+    if profile is not None:
         chain = _profile_chain(pipeline, profile)
         extended_by = [child for child, _ in chain[1:]] + [None]  # each layer's direct child
         layers += [(f"{pipeline.path}: profile '{name}'" + (f" (extended by '{child}')" if child else ""), body)

@@ -8,7 +8,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .errors import MissingInputError
+from .errors import Interrupted, MissingInputError, WorkersLost
 from .executor import Executor
 from .store import CHUNKS
 
@@ -137,6 +137,10 @@ class StageContext:
         without it the results come back as a list in item order. Either way a chunk is marked
         done only after its results are safe, and a rerun after a crash skips marked chunks.
         ``fn`` must be picklable (a module-level function or functools.partial of one).
+
+        Raises:
+            Interrupted: on Ctrl-C, saying how many chunks are kept for the rerun.
+            WorkersLost: the cluster lost its workers (the same count is added).
         """
         items = list(items)
         call = self._map_calls
@@ -151,6 +155,7 @@ class StageContext:
             self._log(f"  resuming: {len(done)} of {len(starts)} chunks already done")
         bar = self._progress(desc or self.stage, total=len(items), done=sum(
             len(items[starts[i]:starts[i] + chunk_size]) for i in done)) if self._progress else None
+        kept = len(done)
         try:
             for index, chunk_results in self._executor.run(fn, todo):
                 if write is not None:
@@ -158,8 +163,13 @@ class StageContext:
                 else:
                     _dump(marks / f"{tag}-{index}.pkl", chunk_results)
                 (marks / f"{tag}-{index}.done").touch()
+                kept += 1
                 if bar:
                     bar(len(chunk_results))
+        except KeyboardInterrupt:
+            raise Interrupted(f"interrupted; {kept} of {len(starts)} chunks kept; rerun to resume") from None
+        except WorkersLost as e:
+            raise WorkersLost(f"{e} ({kept} of {len(starts)}); rerun to resume") from None
         finally:
             if bar:
                 bar(None)

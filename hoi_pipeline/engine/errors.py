@@ -19,3 +19,11 @@ class LockedError(PipelineError):
 
 class StageFailed(PipelineError):
     """A stage raised; its partial work is kept for resuming, nothing is marked complete."""
+
+
+class Interrupted(PipelineError):
+    """The run was stopped by Ctrl-C (SIGINT); what it finished is kept, and a rerun resumes."""
+
+
+class WorkersLost(PipelineError):
+    """The dask cluster had no workers for longer than the run waits for one."""

@@ -1,6 +1,7 @@
 """Files and folders that appear whole or not at all."""
 
 import contextlib
+import errno
 import os
 import shutil
 import uuid
@@ -8,6 +9,17 @@ from pathlib import Path
 from typing import Iterator
 
 from .errors import PipelineError
+
+
+# Why a write was refused, in words, by errno: what a read-only mount or a folder of another user gives.
+_REFUSED = {errno.EROFS: "read-only file system", errno.EACCES: "permission denied",
+            errno.EPERM: "operation not permitted"}
+
+
+def write_refused(e: OSError) -> str | None:
+    """Why the file system refused a write, in words ("read-only file system", "permission
+    denied"), or None for another error (a full disk, a file in the way)."""
+    return _REFUSED.get(e.errno)
 
 
 def make_folder(folder: Path, for_path: Path) -> None:
@@ -37,14 +49,27 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+# What an export makes inside its DEST while it works: the folder it writes into and the one the
+# old entries are moved to. A killed export leaves them; they are not part of an export.
+_STAGING, _ASIDE = ".hoi-export-", ".hoi-old-"
+
+
+def export_entries(dest: Path) -> list[Path]:
+    """The entries of the folder ``dest``, leaving out what a killed export left in it."""
+    return [e for e in Path(dest).iterdir() if not e.name.startswith((_STAGING, _ASIDE))]
+
+
 @contextlib.contextmanager
 def staging_folder(dest: str | Path) -> Iterator[Path]:
-    """An empty dot-named folder beside ``dest`` (a real path: beside it is the same filesystem,
-    so its entries rename into ``dest``) for an export to write into; removed when the block
-    ends, with whatever of it :func:`publish_folder` did not move. An export killed while it
-    writes leaves only this folder, never a half-written ``dest``."""
+    """An empty dot-named folder on ``dest``'s own file system for an export to write into, so
+    that its entries rename into ``dest`` (a real path): inside ``dest`` when it exists (it may be
+    a mount point, a Docker volume say, whose parent is another file system: a rename from there
+    fails with EXDEV), else beside it, where ``dest`` will be made. Removed when the block ends,
+    with whatever of it :func:`publish_folder` did not move. An export killed while it writes
+    leaves only this folder, never a half-written ``dest``."""
     dest = Path(dest)
-    staging = dest.with_name(f".{dest.name}.export-{uuid.uuid4().hex[:8]}")
+    tag = uuid.uuid4().hex[:8]
+    staging = dest / f"{_STAGING}{tag}" if dest.is_dir() else dest.with_name(f".{dest.name}{_STAGING}{tag}")
     staging.mkdir()
     try:
         yield staging
@@ -53,12 +78,14 @@ def staging_folder(dest: str | Path) -> Iterator[Path]:
 
 
 def publish_folder(staging: Path, dest: Path, merge: bool) -> None:
-    """Move what an export wrote into ``staging`` to ``dest`` (a real path, not a symlink).
+    """Move what an export wrote into ``staging`` (from :func:`staging_folder`) to ``dest`` (a
+    real path, not a symlink).
 
     ``merge=False``: ``dest`` ends up holding exactly the staging folder's content: a missing
     ``dest`` is the staging folder renamed; an existing one has its entries moved aside first
-    (then deleted), so no file of an earlier export stays beside the new ones. ``dest`` itself
-    is never renamed: it may be the working folder or a mount point.
+    (into a dot-named folder inside it, on its own file system; then deleted), so no file of an
+    earlier export stays beside the new ones. ``dest`` itself is never renamed: it may be the
+    working folder or a mount point.
     ``merge=True``: each top-level entry replaces the entry of the same name in ``dest``, and
     the rest of ``dest`` is kept (weights files, named by stage, share one folder).
     Entries move in the order the export wrote them, so that a record written after its data
@@ -69,12 +96,13 @@ def publish_folder(staging: Path, dest: Path, merge: bool) -> None:
         os.rename(staging, dest)
         return
     dest.mkdir(parents=True, exist_ok=True)
-    aside = dest.with_name(f".{dest.name}.old-{uuid.uuid4().hex[:8]}")
+    aside = dest / f"{_ASIDE}{uuid.uuid4().hex[:8]}"
     aside.mkdir()
     try:
         if not merge:
             for entry in dest.iterdir():
-                os.rename(entry, aside / entry.name)
+                if entry not in (staging, aside):
+                    os.rename(entry, aside / entry.name)
         for entry in sorted(staging.iterdir(), key=lambda e: (e.lstat().st_mtime_ns, e.name)):
             target = dest / entry.name
             if target.is_symlink() or target.exists():

@@ -39,8 +39,8 @@ from typing import Any, Callable, Iterable
 
 from .config import Pipeline
 from .context import StageContext
-from .errors import MissingInputError, PipelineError, StageFailed
-from .executor import Executor
+from .errors import Interrupted, MissingInputError, PipelineError, StageFailed, WorkersLost
+from .executor import WORKER_WAIT_S, Executor
 from .hashing import HashMemo, sha256_json, sha256_tree
 from .params import as_dict, in_key, is_path
 from .store import STORE_FORMAT_VERSION, ArtifactStore
@@ -79,11 +79,12 @@ def _torch_threads_restored():
 
 class Runner:
     def __init__(self, pipeline: Pipeline, params: dict[str, Any], *, scheduler: str = "sync",
-                 workers: int = 2, log: Callable[[str], None] = print, progress: Callable | None = None):
+                 workers: int = 2, log: Callable[[str], None] = print, progress: Callable | None = None,
+                 worker_wait: float = WORKER_WAIT_S):
         self.pipeline = pipeline
         self.params = params
         self.store = ArtifactStore(pipeline.cache_root)
-        self.executor = Executor(scheduler, workers)
+        self.executor = Executor(scheduler, workers, worker_wait)
         self.log = log
         self.progress = progress
         self._path_hashes: dict[str, str] = {}
@@ -245,6 +246,8 @@ class Runner:
         self._check_params(states, forced)  # and so does a param out of range
         if dry_run:
             for st in states:
+                if st.status == FRESH and st.name not in forced:
+                    self.store.check_whole(st.name, st.key)
                 verb = "fresh, would skip" if st.status == FRESH and st.name not in forced else "would run"
                 why = "forced" if st.name in forced else st.reason
                 self.log(f"{st.name}: {verb} ({why})")
@@ -257,8 +260,9 @@ class Runner:
                 st = self.state(name, hashes)
                 assert st.status != PENDING, f"{name} scheduled before its inputs"
                 if st.status == FRESH and name not in forced:
+                    self.store.check_whole(name, st.key)  # fresh must mean whole: no chunk deleted
                     self.log(f"{name}: fresh, skipped (key {st.key[:12]})")
-                    self.store.set_current(name, st.key)
+                    self.store.note_used(name, st.key)
                 else:
                     why = "forced" if name in forced else st.reason
                     self.log(f"{name}: running ({why})")
@@ -298,8 +302,13 @@ class Runner:
             try:
                 with _torch_threads_restored():
                     summary = spec.module.run(ctx, self._stage_params(name)) or {}
+            except (Interrupted, WorkersLost) as e:  # from ctx.map, with its count of the chunks kept
+                raise type(e)(f"{name}: {e}") from None
             except PipelineError:
                 raise
+            except KeyboardInterrupt:  # outside ctx.map: a training loop keeps its last saved state
+                raise Interrupted(f"{name}: interrupted; the work it finished is kept in {workdir}; "
+                                  "rerun to resume") from None
             except Exception as e:
                 raise StageFailed(
                     f"stage '{name}' failed: {type(e).__name__}: {e} (the work it finished is kept in {workdir}: "

@@ -3,9 +3,11 @@
     <root>/<stage>/<key[:16]>/            a complete artifact (exists only after an atomic rename)
         data.zarr/                        arrays (zarr v3)
         manifest.json                     key, params, inputs, summary, timings, versions, the
-                                          content hash and stat fingerprint of the other files
-        manifest.files.json               each other file's hash (16 hex digits), so that a damaged
-                                          artifact's message names the files that changed
+                                          content hash and stat fingerprint of the other files, and
+                                          the hash of the manifest's own content
+        manifest.files.json               each other file's hash (16 hex digits) and size in bytes,
+                                          so that a run checks cheaply that a fresh artifact is
+                                          whole and a damaged one's message names the files
         ...                               other files a stage writes (checkpoints, reports)
     <root>/<stage>/.partial-<key[:16]>/   work in progress; kept after a crash so a rerun resumes
         .chunks/                          per-chunk completion markers of ctx.map
@@ -30,8 +32,9 @@ import uuid
 from pathlib import Path
 from typing import Iterator
 
-from .errors import LockedError, MissingInputError
-from .hashing import changed_files, file_hashes, stat_fingerprint, tree_digest
+from .errors import LockedError, MissingInputError, PipelineError
+from .files import write_refused
+from .hashing import changed_files, file_hashes, sha256_json, stat_fingerprint, tree_digest
 
 MANIFEST = "manifest.json"
 FILES = "manifest.files.json"
@@ -39,8 +42,21 @@ CHUNKS = ".chunks"
 # What an artifact's content hash and stat fingerprint leave out: the records of them, and markers.
 UNHASHED = (MANIFEST, FILES, CHUNKS)
 LOCKS = ".locks"
+# Manifest fields that its own hash leaves out: the hash, and the fingerprint that verify rewrites
+# when a copy lost the mtimes.
+UNSEALED = ("manifest_hash", "stat_fingerprint")
 # Bump when the layout of artifacts changes: every key changes with it.
 STORE_FORMAT_VERSION = 1
+
+
+def manifest_hash(manifest: dict) -> str:
+    """sha256 of a manifest's content (key material, params, inputs, summary, ...), as JSON
+    reads it back, leaving out :data:`UNSEALED`: an edited summary or param changes it."""
+    return sha256_json({k: v for k, v in json.loads(json.dumps(manifest)).items() if k not in UNSEALED})
+
+
+def _rebuild(stage: str) -> str:
+    return f"rebuild it with `hoi run {stage} --force` and the same profile and --set options"
 
 
 def _try_lock(f) -> str | None:
@@ -89,7 +105,18 @@ class ArtifactStore:
             return None
 
     def set_current(self, stage: str, key: str) -> None:
-        self._write_atomic(self.stage_dir(stage) / "current", key + "\n")
+        """Record ``key`` as the stage's artifact last produced or used (skipped when it is)."""
+        if self.current_key(stage) != key:
+            self._write_atomic(self.stage_dir(stage) / "current", key + "\n")
+
+    def note_used(self, stage: str, key: str) -> None:
+        """:meth:`set_current` for an artifact a run used without making it; a cache that cannot
+        be written (a read-only mount) keeps the old pointer, which only explains staleness."""
+        try:
+            self.set_current(stage, key)
+        except OSError as e:
+            if write_refused(e) is None:
+                raise
 
     def current_manifest(self, stage: str) -> dict | None:
         key = self.current_key(stage)
@@ -117,9 +144,7 @@ class ArtifactStore:
             MissingInputError: naming the artifact and the command that rebuilds it.
         """
         folder = self.artifact_dir(stage, key)
-        manifest = self.manifest(stage, key)
-        if manifest is None:
-            raise MissingInputError(f"{stage}: no complete artifact {folder} (run `hoi run {stage}`)")
+        manifest = self._sealed_manifest(stage, key)
         fingerprint = stat_fingerprint(folder, exclude=UNHASHED)
         if manifest.get("stat_fingerprint") == fingerprint:
             return
@@ -127,22 +152,71 @@ class ArtifactStore:
         if tree_digest(hashes) != manifest.get("content_hash"):
             raise MissingInputError(
                 f"{stage}: the artifact {folder} changed on disk after it was made ({self._damage(folder, hashes)}: "
-                f"its content no longer matches its manifest); rebuild it with "
-                f"`hoi run {stage} --force` and the same profile and --set options")
-        # the temporary file goes beside the folder, not into it, where a concurrent verify would count it
-        self._write_atomic(folder / MANIFEST, json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2,
-                                                         sort_keys=True) + "\n", tmp_dir=folder.parent)
+                f"its content no longer matches its manifest); {_rebuild(stage)}")
+        try:  # the new fingerprint saves the next check a hashing; a read-only cache goes without
+            # the temporary file goes beside the folder, not into it, where a concurrent verify would count it
+            self._write_atomic(folder / MANIFEST, json.dumps({**manifest, "stat_fingerprint": fingerprint}, indent=2,
+                                                             sort_keys=True) + "\n", tmp_dir=folder.parent)
+        except OSError as e:
+            if write_refused(e) is None:
+                raise
+
+    def check_whole(self, stage: str, key: str) -> None:
+        """The cheap check of a complete artifact that a run uses as fresh: its manifest's own
+        hash, and every file of its files listing there with the size recorded (stat only, no
+        file read; an edit of the same size is left to :meth:`verify`). A file missing or of
+        another size hands over to :meth:`verify`, whose hashes name what changed. An artifact
+        whose listing is lost or holds no sizes (made before listings did) is checked by its
+        manifest alone.
+
+        Raises:
+            MissingInputError: naming the artifact, the files and the command that rebuilds it.
+        """
+        folder = self.artifact_dir(stage, key)
+        self._sealed_manifest(stage, key)
+        try:
+            listing = json.loads((folder / FILES).read_text())
+        except (OSError, ValueError):
+            return
+        if not (isinstance(listing, dict) and all(isinstance(v, list) and len(v) == 2 for v in listing.values())):
+            return
+        for rel, (_, size) in listing.items():
+            try:
+                st = os.stat(folder / rel)
+            except OSError:
+                break
+            if not rel.endswith("/") and st.st_size != size:
+                break
+        else:
+            return
+        self.verify(stage, key)
+
+    def _sealed_manifest(self, stage: str, key: str) -> dict:
+        """The manifest of a complete artifact, checked against its own hash (a manifest made
+        before manifests were sealed has none to check)."""
+        folder = self.artifact_dir(stage, key)
+        manifest = self.manifest(stage, key)
+        if manifest is None:
+            raise MissingInputError(f"{stage}: no complete artifact {folder} (run `hoi run {stage}`)")
+        sealed = manifest.get("manifest_hash")
+        if sealed is not None and sealed != manifest_hash(manifest):
+            raise MissingInputError(
+                f"{stage}: the manifest {folder / MANIFEST} was edited after the artifact was made (its summary, "
+                f"params or other records no longer match their hash); {_rebuild(stage)}")
+        return manifest
 
     @staticmethod
     def _damage(folder: Path, hashes: dict[str, str], shown: int = 3) -> str:
         """The files of a damaged artifact that differ from its files listing, a few named per kind.
         Artifacts made before the listing existed (or with it lost) get the general description."""
         try:
-            recorded = json.loads((folder / FILES).read_text())
+            listing = json.loads((folder / FILES).read_text())
         except (OSError, ValueError):
-            recorded = None
-        if not (isinstance(recorded, dict) and all(isinstance(h, str) for h in recorded.values())):
+            listing = None
+        if not (isinstance(listing, dict) and all(isinstance(v, list) and v and isinstance(v[0], str)
+                                                  for v in listing.values())):
             return "a file in it was edited, truncated, added or deleted"  # no listing, or a damaged one
+        recorded = {rel: v[0] for rel, v in listing.items()}
         parts = []
         for kind, paths in changed_files(recorded, hashes).items():
             if paths:
@@ -152,12 +226,16 @@ class ArtifactStore:
 
     def commit(self, stage: str, key: str, manifest: dict) -> Path:
         """Write the files listing and the manifest (with the files' content hash and stat
-        fingerprint, for :meth:`verify`) and atomically move the partial folder into place."""
+        fingerprint, for :meth:`verify`, and its own hash) and atomically move the partial folder
+        into place."""
         partial = self.partial_dir(stage, key)
         shutil.rmtree(partial / CHUNKS, ignore_errors=True)
         hashes = file_hashes(partial, exclude=UNHASHED)
-        self._write_atomic(partial / FILES, json.dumps({rel: h[:16] for rel, h in hashes.items()}) + "\n")
-        manifest = {**manifest, "content_hash": tree_digest(hashes),
+        listing = {rel: [h[:16], 0 if rel.endswith("/") else os.stat(partial / rel).st_size]
+                   for rel, h in hashes.items()}
+        self._write_atomic(partial / FILES, json.dumps(listing) + "\n")
+        manifest = {**manifest, "content_hash": tree_digest(hashes)}
+        manifest = {**manifest, "manifest_hash": manifest_hash(manifest),
                     "stat_fingerprint": stat_fingerprint(partial, exclude=UNHASHED)}
         self._write_atomic(partial / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         final = self.artifact_dir(stage, key)
@@ -175,8 +253,16 @@ class ArtifactStore:
     def lock(self, stage: str, key: str, wait: bool = True, on_wait=None) -> Iterator[None]:
         """Exclusive lock of one key of a stage across processes (flock on <stage>/.locks/<key[:16]>)."""
         d = self.stage_dir(stage) / LOCKS
-        d.mkdir(parents=True, exist_ok=True)
-        with open(d / key[:16], "a+") as f:
+        try:  # the first write of a run that makes this artifact
+            d.mkdir(parents=True, exist_ok=True)
+            f = open(d / key[:16], "a+")
+        except OSError as e:
+            why = write_refused(e)
+            if why is None:
+                raise
+            raise PipelineError(f"stage '{stage}' must run, and the cache {self.root} cannot be written ({why}: "
+                                f"{e.filename}); run with a writable --cache") from None
+        with f:
             holder = _try_lock(f)
             if holder is not None:
                 if not wait:
@@ -201,8 +287,8 @@ class ArtifactStore:
         Takes and drops the lock at once when it is free; makes no lock file."""
         path = self.stage_dir(stage) / LOCKS / key[:16]
         try:
-            f = open(path, "r+")
-        except FileNotFoundError:
+            f = open(path)  # flock needs no write access: a read-only cache answers too
+        except OSError:  # no lock file: no run has held this key
             return None
         with f:
             holder = _try_lock(f)
