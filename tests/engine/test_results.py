@@ -163,10 +163,14 @@ def test_demo_and_small_on_an_empty_cache_are_listed_missing(tmp_path):
 def test_results_and_compare_on_the_tiny_cache(tiny):
     tiny.run("score")
     where = ["--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(tiny.cache)]
-    out = cli.invoke(app, ["results", "--profile", "tiny", *where], catch_exceptions=False)
+    out = cli.invoke(app, ["results", "score", "--profile", "tiny", *where], catch_exceptions=False)
     assert out.exit_code == 0, out.stderr
     rows = [line.split(maxsplit=3) for line in out.stdout.splitlines()[1:]]
     assert "missing" not in {r[2] for r in rows}
+    # with no stage named: every stage `hoi run` would make, those no test here ran shown missing
+    everything = json.loads(cli.invoke(app, ["results", "--profile", "tiny", "--json", *where]).stdout)
+    assert [(r["stage"], r["status"]) for r in everything] == \
+        [(st.name, "fresh" if st.status == "fresh" else "missing") for st in tiny.runner().plan()]
     state = {st.name: st.key for st in tiny.runner().plan(["score"])}
     assert {r[0]: r[1] for r in rows} == {name: key[:12] for name, key in state.items()}
     assert ["score", state["score"][:12], "object.chamfer_cm.mean"] in [r[:3] for r in rows]
@@ -180,4 +184,4 @@ def test_results_and_compare_on_the_tiny_cache(tiny):
     assert [(r["stage"], r["name"], r["values"]) for r in doc["params"]] == [("score", "figures", [2, 1])]
     keys = {r["stage"]: r["values"] for r in doc["metrics"] if r["name"] == "key"}
     assert keys["score"] == [state["score"], "missing"]  # another key, never run
-    assert all(values == [state[stage]] * 2 for stage, values in keys.items() if stage != "score")
+    assert all(keys[stage] == [key] * 2 for stage, key in state.items() if stage != "score")  # score reads them
