@@ -51,7 +51,8 @@ from hoi_pipeline.engine.params import param
 from stages._common import upstream_group
 
 VERSION = 2  # 2: the body's own faces (human/faces) and ICP for bodies of another topology
-FORMATS = ("report",)  # `hoi export`
+FORMATS = ("report", "html")  # `hoi export`: the report files; html adds index.html (the results page)
+PAGE_MAX_FACES = 3000  # faces per mesh in the results page's 3D views: a 100-frame page stays tens of MB
 BLOCK = 64  # frames whose items are built at once
 # the stored per-frame numbers: array -> evaluation.frame_scores.NUMBERS' name
 ARRAYS = {"object/chamfer_cm": "object_chamfer_cm", "object/fscore": "object_fscore",
@@ -178,7 +179,10 @@ def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str
 
 
 def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
-    """`hoi export score DIR --format report`: report.md, results.json and figures/ into DIR."""
+    """`hoi export score DIR --format report`: report.md, results.json and figures/ into DIR;
+    ``--format html`` adds index.html, the results page that opens from disk
+    (hoi_pipeline/viz/results_page.py: the report's tables, a sortable row per frame, the
+    frame's 3D scene). Returns the files written."""
     import shutil
 
     from hoi_pipeline.engine.files import atomic_path
@@ -193,4 +197,38 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(out) as tmp:
             shutil.copyfile(f, tmp)
+    if fmt == "html":
+        with atomic_path(dest / "index.html") as tmp:
+            tmp.write_text(_results_page(folder), encoding="utf-8")
+        return len(files) + 1
     return len(files)
+
+
+def _results_page(folder: Path) -> str:
+    """index.html of a score artifact: each frame's picture, numbers and 3D scene."""
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline.evaluation.frame_scores import frame_items
+    from hoi_pipeline.viz.results_page import FrameRow, frame_picture, results_page
+    from hoi_pipeline.viz.scene_glb import frame_scene
+
+    g = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    split, box_mode = g.attrs["split"], g.attrs["box_mode"]
+    data, mesh, human = (upstream_group(folder, name) for name in ("dataset", "mesh", "human"))
+    ds = data[split]
+    frames = json.loads((folder / "results.json").read_text())["frames"]
+    rows = []
+    for b0 in range(0, len(frames), BLOCK):
+        for item in frame_items(data, mesh, human, split, range(b0, min(len(frames), b0 + BLOCK)), False):
+            i = item["index"]
+            image, K = np.asarray(ds["image"][i]), np.asarray(ds["K"][i], np.float64)
+            gt_box = tuple(np.asarray(ds[f"object_box_{f}"][i], np.float64) for f in ("center", "dims", "R"))
+            row = frames[i]
+            values = {"category": row["category"], "visibility": row["visibility"],
+                      "object Chamfer (cm)": row["object_chamfer_cm"], "human Chamfer (cm)": row["human_chamfer_cm"]}
+            values = {k: (float("nan") if v is None else v) for k, v in values.items()}
+            rows.append(FrameRow(i, frame_picture(item, image, K, gt_box), values,
+                                 frame_scene(item, gt_box, K, image.shape[1::-1], PAGE_MAX_FACES)))
+    title = f"hoi_pipeline: {split} split, {box_mode} boxes ({len(rows)} frames)"
+    return results_page(title, (folder / "report.md").read_text(), rows)

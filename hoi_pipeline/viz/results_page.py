@@ -42,6 +42,32 @@ class FrameRow(NamedTuple):
     scene: bytes | None
 
 
+def frame_picture(item: dict, image, K, gt_box: tuple, height: int = 96) -> bytes:
+    """PNG bytes of a frame's image with the reconstructed body rendered over it and the boxes
+    drawn (the box the object was decoded in: orange; the GT box: green), ``height`` pixels.
+
+    Args:
+        item: a frame item of evaluation.frame_scores.frame_items. image: (H, W, 3) uint8 RGB.
+        K: (3, 3) intrinsics, pixels. gt_box: (centre, dims, R) of the GT object box.
+    """
+    import cv2
+    import numpy as np
+
+    from hoi_pipeline.data.render import Material, SceneMesh
+    from hoi_pipeline.geometry.boxes import box_corners
+    from hoi_pipeline.viz import drawing
+    from hoi_pipeline.viz.reconstruction_figures import overlay_meshes
+
+    body = SceneMesh(np.asarray(item["pred_body"], np.float64), item["pred_body_faces"], 1,
+                     Material(colour=(0.25, 0.45, 0.85)))
+    pic = overlay_meshes(image, K, [body])
+    for box, colour in ((gt_box, (90, 190, 90)), (item["box"], (230, 115, 40))):
+        pic = drawing.draw_box(pic, box_corners(*(np.asarray(b, np.float64) for b in box)), K, colour)
+    scale = height / pic.shape[0]
+    small = cv2.resize(pic, (round(pic.shape[1] * scale), height), interpolation=cv2.INTER_AREA)
+    return cv2.imencode(".png", cv2.cvtColor(small, cv2.COLOR_RGB2BGR))[1].tobytes()
+
+
 def markdown_to_html(text: str) -> str:
     """The subset of Markdown that report.md uses: ``#`` headings, pipe tables, paragraphs,
     ``**bold**`` and ```code```. Everything is HTML-escaped first."""

@@ -73,6 +73,43 @@ def box_segments(centre, dims, R) -> np.ndarray:
     return corners[np.asarray(BOX_EDGES)]
 
 
+def simplified(part: MeshPart, max_faces: int) -> MeshPart:
+    """The part with at most ``max_faces`` faces (quadric decimation, fast-simplification), so
+    that a page carrying a hundred frames' bodies stays a few megabytes; unchanged if smaller."""
+    import trimesh
+
+    if len(part.faces) <= max_faces:
+        return part
+    mesh = trimesh.Trimesh(np.asarray(part.vertices, np.float64), np.asarray(part.faces, np.int64), process=False)
+    small = mesh.simplify_quadric_decimation(face_count=max_faces)
+    return MeshPart(part.name, np.asarray(small.vertices), np.asarray(small.faces))
+
+
+def frame_scene(item: dict, gt_box: tuple, K: np.ndarray, image_size: tuple[int, int],
+                max_faces: int | None = None) -> bytes:
+    """The GLB scene of one scored frame: GT and reconstructed body, GT and reconstructed object,
+    the box the object was decoded in and the GT box, the camera.
+
+    Args:
+        item: a frame item of evaluation.frame_scores.frame_items (camera frame, metres).
+        gt_box: (centre (3,), dims (3,), R (3, 3)) of the GT object box.
+        K: (3, 3) intrinsics, pixels; image_size: (W, H).
+        max_faces: decimate each mesh to at most this many faces (None: as stored).
+    """
+    parts = [MeshPart("human_gt", item["gt_body"], item["gt_body_faces"]),
+             MeshPart("human_reconstructed", item["pred_body"], item["pred_body_faces"]),
+             MeshPart("object_gt", item["gt_vertices"], item["gt_faces"])]
+    if item["pred"] is not None:
+        parts.append(MeshPart("object_reconstructed", *item["pred"]))
+    if max_faces is not None:
+        parts = [simplified(part, max_faces) for part in parts]
+    box_name = "object_box_gt" if item["box_mode"] == "gt" else "object_box_predicted"
+    boxes = [BoxPart("object_box_gt", *gt_box)]
+    if box_name != "object_box_gt":
+        boxes.append(BoxPart(box_name, *item["box"]))
+    return scene_glb(parts, boxes, K, image_size)
+
+
 def scene_glb(meshes: Sequence[MeshPart], boxes: Sequence[BoxPart] = (), K: np.ndarray | None = None,
               image_size: tuple[int, int] | None = None) -> bytes:
     """The GLB bytes of one frame's scene.

@@ -10,6 +10,7 @@ import pytest
 from hoi_pipeline import checkpoints
 from hoi_pipeline.engine.errors import PipelineError
 from hoi_pipeline.placement.anchor import anchor_to_body
+from tests.viz.browser import body_attributes, needs_chromium, screenshot
 
 pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
 
@@ -417,6 +418,30 @@ def test_score_report_export_copies_tables_results_and_figures(tiny, scored, tmp
     assert (tmp_path / "out/report.md").read_text() == (folder / "report.md").read_text()
     with pytest.raises(PipelineError, match="unknown export format 'pdf'"):
         score.export(folder, "pdf", tmp_path / "x", tiny.runner().params["score"])
+
+
+@needs_chromium
+def test_the_html_export_opens_from_disk_and_shows_a_frames_meshes(tiny, scored_predicted, tmp_path):
+    """The results page of a real run (predicted boxes), opened from disk in headless chromium:
+    one row per frame, a frame's 3D view drawn (both bodies and objects), no script error."""
+    import cv2
+
+    from stages import score
+
+    folder = _folder(tiny, "score", sets=PREDICTED)
+    n = score.export(folder, "html", tmp_path / "out", tiny.runner(sets=PREDICTED).params["score"])
+    page = tmp_path / "out" / "index.html"
+    assert n == 5 and page.is_file()
+    html = page.read_text()
+    frames = json.loads((folder / "results.json").read_text())["frames"]
+    assert html.count("<tr data-frame=") == len(frames)
+    assert body_attributes(page, "", tmp_path / "profile") == {"status": "ready", "errors": ""}
+    drawn = next(i for i, f in enumerate(frames) if f["object_chamfer_cm"] is not None)
+    state = body_attributes(page, f"#frame={drawn}", tmp_path / "profile")
+    assert state == {"status": "rendered 4 meshes", "errors": ""}  # two bodies, two objects
+    shot = cv2.imread(str(screenshot(page, f"#frame={drawn}", tmp_path / "shot.png", tmp_path / "profile")))
+    view = shot[:, shot.shape[1] // 2:].astype(int)
+    assert ((view.max(-1) - view.min(-1)) > 60).sum() > 500  # coloured pixels: the meshes
 
 
 def test_score_box_baseline_is_the_protocol_on_the_decoded_box(tiny, scored):
