@@ -23,10 +23,9 @@ from typing import Any, Iterable, Sequence
 from .config import Pipeline, resolve_params
 from .errors import ConfigError, PipelineError
 from .params import as_dict
-from .runner import FRESH, Runner
+from .runner import FRESH, MISSING, Runner
 from .store import MANIFEST, ArtifactStore
 
-MISSING = "missing"
 _MIN_KEY_PREFIX = 4  # hex digits of an artifact key a configuration must give
 
 
