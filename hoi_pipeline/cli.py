@@ -24,6 +24,7 @@ from .engine.describe import params_markdown, with_params_section
 from .engine.errors import Interrupted, LockedError, PipelineError
 from .engine.executor import WORKER_WAIT_S, check_scheduler
 from .engine.files import export_entries, make_folder, publish_folder, staging_folder, write_refused
+from .engine.progress import Progress
 from .engine.results import (configuration_results, format_comparison, format_results, parse_configurations,
                              side_by_side, stage_results)
 from .engine.runner import Runner
@@ -53,22 +54,9 @@ def _log(msg: str) -> None:
     print(msg, flush=True)
 
 
-def _progress(desc: str, total: int, done: int = 0):
-    """A minimal progress line on stderr; returns an updater (None closes it)."""
-    state = {"n": done}
-    tty = sys.stderr.isatty()
-
-    def update(n):
-        if n is None:
-            if tty:
-                sys.stderr.write("\n")
-            return
-        state["n"] += n
-        if tty:
-            sys.stderr.write(f"\r  {desc}: {state['n']}/{total}")
-            sys.stderr.flush()
-
-    return update
+def _progress(desc: str, total: int, done: int = 0) -> Progress:
+    """Progress on stderr: rate and ETA, redrawn on a terminal, a line per 10 % in a log."""
+    return Progress(desc, total, done, stream=sys.stderr)
 
 
 def _run_hint(stage: str, profile: str | None, split: str | None, sets: list[str] | None,

@@ -92,7 +92,9 @@ class Executor:
                         n_workers=self.workers if processes else 1,
                         threads_per_worker=1 if processes else self.workers,
                         processes=processes,
-                        dashboard_address=None,
+                        # a free port: None still binds 8787, and a second run beside the first
+                        # (or any other dask) then warns on stderr
+                        dashboard_address=":0",
                         silence_logs=logging.CRITICAL,
                     )
                 self._client = Client(self._cluster)
