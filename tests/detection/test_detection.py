@@ -530,6 +530,7 @@ def test_channels_last_forward_matches_the_default_layout():
         torch.testing.assert_close(nhwc[k], nchw[k], atol=1e-4, rtol=1e-4)
 
 
+@pytest.mark.slow  # a longer training run (make test-fast leaves it out)
 def test_bf16_autocast_training_lowers_the_loss_is_seeded_and_saves_nchw_float32():
     torch.set_num_threads(1)
     train_set, val_set = toy_set(32, seed=3), toy_set(8, seed=4)

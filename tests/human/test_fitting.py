@@ -336,6 +336,7 @@ def _train_config(**kw) -> RT.TrainConfig:
     return dataclasses.replace(train_human.train_config(train_human.Params()), **kw)
 
 
+@pytest.mark.slow  # a longer training run (make test-fast leaves it out)
 def test_a_tiny_training_run_lowers_the_loss(body):
     from hoi_pipeline.human.regressor import HumanRegressor
 

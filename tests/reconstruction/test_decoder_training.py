@@ -214,6 +214,7 @@ def test_free_run_is_greedy_decoding_scored_against_the_codes(trained):
     assert any("greedy decoding of 8 val frames" in line for line in lines)
 
 
+@pytest.mark.slow  # a longer training run (make test-fast leaves it out)
 def test_a_category_model_learns_codes_the_image_does_not_show():
     """Grey images: only the category says which pattern the codes hold. The cell head, which
     sees no previous token, must read it from the condition."""
