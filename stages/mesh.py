@@ -49,7 +49,7 @@ from hoi_pipeline.engine.params import param
 from stages._common import upstream_artifact, upstream_group
 
 VERSION = 3  # 2: the box SDF of clip_to_box truncated at the grid's tau; 3: box/dims and box/R carry decode's frames (box, box->camera)
-FORMATS = ("ply", "obj")
+FORMATS = ("ply", "obj", "glb")  # glb: one scene per frame (hoi_pipeline/viz/scene_glb.py)
 
 
 @dataclass(frozen=True)
@@ -214,6 +214,8 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
 
     if fmt not in FORMATS:
         raise PipelineError(f"mesh exports {', '.join(FORMATS)}, not '{fmt}'")
+    if fmt == "glb":
+        return _export_scenes(Path(folder), Path(dest))
     g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
     n, S = g["object/ok"].shape
     ok, selected = np.asarray(g["object/ok"][:]), np.asarray(g["selected"][:])
@@ -239,6 +241,36 @@ def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
             trimesh.Trimesh(np.asarray(bodies[i], np.float64), body_faces, process=False).export(tmp, file_type=fmt)
         count += 1
     return count
+
+
+def _export_scenes(folder: Path, dest: Path) -> int:
+    """``DEST/frame_NNNN.glb`` per frame: the body, the selected object mesh (when one has a
+    surface), the box it was decoded in and the camera, as named nodes in the camera frame."""
+    import numpy as np
+    import zarr
+
+    from hoi_pipeline.data.tables import mesh_row
+    from hoi_pipeline.engine.files import atomic_path
+    from hoi_pipeline.viz.scene_glb import BoxPart, MeshPart, scene_glb
+
+    g = zarr.open_group(str(folder / "data.zarr"), mode="r")
+    n, S = g["object/ok"].shape
+    ds = upstream_group(folder, "dataset")[g.attrs["split"]]
+    bodies, body_faces = human_meshes(folder)
+    selected = np.asarray(g["selected"][:])
+    box = [np.asarray(g[f"box/{f}"][:], np.float64) for f in ("center", "dims", "R")]
+    box_name = "object_box_gt" if g.attrs["box_mode"] == "gt" else "object_box_predicted"
+    dest.mkdir(parents=True, exist_ok=True)
+    for i in range(n):
+        parts = [MeshPart("human_reconstructed", np.asarray(bodies[i], np.float64), body_faces)]
+        if selected[i] >= 0:
+            parts.append(MeshPart("object_reconstructed", *mesh_row(g, "object", i * S + int(selected[i]))))
+        image_size = ds["image"].shape[2:0:-1]  # (W, H)
+        glb = scene_glb(parts, [BoxPart(box_name, box[0][i], box[1][i], box[2][i])],
+                        np.asarray(ds["K"][i], np.float64), image_size)
+        with atomic_path(dest / f"frame_{i:04d}.glb") as tmp:
+            tmp.write_bytes(glb)
+    return n
 
 
 def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str | None = None) -> None:

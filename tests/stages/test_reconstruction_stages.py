@@ -362,6 +362,30 @@ def test_export_writes_object_and_human_meshes_per_image(tiny, scored_predicted,
         stage.export(_folder(tiny, "mesh"), "stl", tmp_path / "x", tiny.runner().params["mesh"])
 
 
+def test_glb_export_writes_one_scene_per_frame_with_named_nodes(tiny, scored_predicted, tmp_path):
+    import io
+
+    import trimesh
+
+    from stages import mesh as stage
+
+    folder = _folder(tiny, "mesh", sets=PREDICTED)
+    _, m = tiny.artifact("mesh", sets=PREDICTED)
+    _, hum = tiny.artifact("human")
+    assert stage.export(folder, "glb", tmp_path / "glb", tiny.runner(sets=PREDICTED).params["mesh"]) == 6
+    assert sorted(f.name for f in (tmp_path / "glb").iterdir()) == [f"frame_{i:04d}.glb" for i in range(6)]
+    for i in range(6):
+        scene = trimesh.load(io.BytesIO((tmp_path / "glb" / f"frame_{i:04d}.glb").read_bytes()), file_type="glb")
+        nodes = set(scene.graph.nodes_geometry)
+        has_object = int(m["selected"][i]) >= 0
+        assert nodes == {"human_reconstructed", "object_box_predicted", "camera"} | (
+            {"object_reconstructed"} if has_object else set())
+        body = scene.geometry["human_reconstructed"]
+        assert len(body.faces) == 27420
+        np.testing.assert_allclose(np.sort(body.vertices, 0), np.sort(hum["vertices"][i].astype(np.float64), 0),
+                                   atol=1e-5)
+
+
 # ------------------------------------------------------------------------------ score
 
 
