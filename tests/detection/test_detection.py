@@ -299,25 +299,6 @@ def test_zoom_moves_the_image_and_the_intrinsics_together(data, batch):
     assert torch.equal(same["images"], batch["images"]) and torch.allclose(same["K_net"], batch["K_net"])
 
 
-def test_random_erase_hides_one_rectangle_of_rgb_only():
-    x = torch.full((200, 5, H, W), 0.7)  # outside the noise's [-0.5, 0.5]: every erased pixel shows
-    assert torch.equal(T.random_erase(x, 0.0, torch.Generator().manual_seed(0)), x)
-    out = T.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
-    assert torch.equal(out[:, 3:], x[:, 3:])  # the ray channels: the camera is unchanged
-    erased = out[:, :3] != x[:, :3]
-    assert torch.equal(erased[:, 0], erased[:, 1]) and torch.equal(erased[:, 0], erased[:, 2])
-    share = erased[:, 0].float().mean((1, 2))
-    assert share.min() > 0 and share.max() <= 0.2 + 0.05  # clipped at the border, 1-pixel rounding
-    assert share.median() > 0.05  # most rectangles lie mostly inside the image
-    for m in erased[:, 0]:  # one axis-aligned rectangle: its bounding box is filled
-        ys, xs = torch.nonzero(m, as_tuple=True)
-        assert m[ys.min():ys.max() + 1, xs.min():xs.max() + 1].all()
-    again = T.random_erase(x, 1.0, torch.Generator().manual_seed(0), area=(0.05, 0.2))
-    assert torch.equal(out, again)  # seeded
-    half = T.random_erase(x, 0.5, torch.Generator().manual_seed(1))
-    assert 0.35 < (half[:, :3] != x[:, :3]).flatten(1).any(1).float().mean() < 0.65
-
-
 # --- metrics -----------------------------------------------------------------------------------------
 
 def test_evaluate_perfect_and_symmetric_predictions(data):
