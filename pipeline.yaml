@@ -153,12 +153,11 @@ profiles:
     # orbit cameras, 9.87 -> 6.10 cm on the rig)
     decode: {strategy: topk, top_k: 30, samples: 8, empty_bias: 2.0, anchor_shift: 0.5, placement: learned}
     mesh: {fill_weight: 0.5}
-  # What `make demo` runs: the method on the synthetic test split (shapes never trained on) with the
-  # weights that `hoi run --profile small` trained, shipped under models/ by `make weights`. From
-  # the image and K alone: predicted boxes, and the body cropped around detect's human box.
-  demo:
+  # The method with the weights that `hoi run --profile small` trained, shipped under models/ by
+  # `make weights`, reading nothing but the image and K: predicted boxes, and the body cropped
+  # around detect's human box. demo and photos extend it.
+  shipped:
     extends: method
-    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
     train_pvqvae: {weights: models/train_pvqvae.pt}
     train_detector: {weights: models/train_detector.pt}
     train_category: {weights: models/train_category.pt}
@@ -167,6 +166,15 @@ profiles:
     train_decoder: {weights: models/train_decoder.pt}
     train_placement: {weights: models/train_placement.pt}
     decode: {box_mode: predicted}
+  # What `make demo` runs: the shipped method on the synthetic test split (shapes never trained on).
+  demo:
+    extends: shipped
+    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
+  # The shipped method on a folder of your own photos: `hoi run mesh --profile photos --set
+  # dataset.root=DIR`, then `hoi export mesh OUT --format glb` (no ground truth, so no score).
+  photos:
+    extends: shipped
+    dataset: {source: images, n_test: -1}
   # The method trained from scratch on a 2-core CPU. The frames are seen from a fixed camera rig,
   # as BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at
   # 0.8 m, full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints
@@ -208,7 +216,7 @@ profiles:
   # choices (its empty_bias, fill_weight and anchor_shift were chosen on the small profile's val
   # split, not for this transformer). The project's additions to the method (the decoder's
   # category embedding, cell head, token noise and box corners; the PVQ-VAE's loss and optimiser)
-  # stay as in the small profile (docs/ARCHITECTURE.md, "Method departures").
+  # stay as in the small profile (docs/method.md).
   paper:
     extends: method
     dataset: {n_train: 20000, n_val: 1000, n_test: 2000, shapes_per_category: 200}

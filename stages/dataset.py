@@ -19,7 +19,7 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
-SOURCES = ("synthetic", "behave")
+SOURCES = ("synthetic", "behave", "images")
 # Frames per zarr chunk: fixed, so that the unhashed chunk_size (frames per task) cannot change
 # the stored bytes.
 FRAME_CHUNK = 8
@@ -27,8 +27,9 @@ FRAME_CHUNK = 8
 
 @dataclass(frozen=True)
 class Params:
-    source: str = param("synthetic", help="synthetic | behave")
-    root: str = param("", path=True, help="BEHAVE root folder (source=behave)")
+    source: str = param("synthetic", help="synthetic (the generator) | behave (a BEHAVE root) | images (a folder of "
+                        "your own photos: the test split, image and K only, no ground truth; hoi_pipeline/data/photos.py)")
+    root: str = param("", path=True, help="the BEHAVE root (source=behave) or the folder of photos (source=images)")
     extra_shapes: str = param("", path=True, help="folder of meshes or ShapeNetCore root: extra shape-prior training shapes")
     extra_shapes_up: str = param("z", omit_default=True, help="up axis of extra_shapes' mesh files: z, or y (glTF, "
                                  "most exporters); ShapeNetCore v2 is read as Y-up in any case")
@@ -59,8 +60,9 @@ _RIG_FIELDS = ("rig_height", "rig_distance", "rig_look_height", "rig_area")
 def check(p: Params) -> None:
     if p.source not in SOURCES:
         raise ConfigError(f"dataset.source: '{p.source}' is not one of {', '.join(SOURCES)}")
-    if p.source == "behave" and not p.root:
-        raise ConfigError("dataset.root: source=behave needs the BEHAVE root folder")
+    if p.source in ("behave", "images") and not p.root:
+        raise ConfigError(f"dataset.root: source={p.source} needs the "
+                          + ("BEHAVE root folder" if p.source == "behave" else "folder of photos"))
     if p.image_width * 3 != p.image_height * 4:
         raise ConfigError(f"dataset.image_width/height: {p.image_width}x{p.image_height} is not 4:3")
     if p.source == "synthetic" and (min(p.n_train, p.n_val, p.n_test) < 0 or p.shapes_per_category < 1):
@@ -93,6 +95,8 @@ def run(ctx, p: Params) -> dict:
     counts = {"train": p.n_train, "val": p.n_val, "test": p.n_test}
     if p.source == "behave":
         source = _BehaveSource(Path(p.root), size, counts, p.min_visibility)
+    elif p.source == "images":
+        source = _PhotoSource(Path(p.root), size, counts["test"])
     else:
         source = _SyntheticSource(p, size, counts)
     extra, extra_record = [], None
@@ -105,6 +109,8 @@ def run(ctx, p: Params) -> dict:
     summary = {"source": p.source, "shapes": len(shapes), "splits": {}}
     if p.source == "synthetic":
         summary["cameras"] = p.cameras
+    if p.source == "images":
+        summary["intrinsics"] = source.intrinsics_sources
     if extra_record is not None:
         summary["extra_shapes"] = extra_record
     for split in SPLITS:
@@ -231,6 +237,37 @@ class _BehaveSource:
         return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"]) for ref in self.refs[split]]
 
 
+class _PhotoSource:
+    """The user's photos as the test split (data/photos.py); no shapes, no bodies, no GT."""
+
+    def __init__(self, root: Path, size, n_test: int):
+        import collections
+
+        import numpy as np
+        from PIL import Image
+
+        from hoi_pipeline.data import photos
+
+        paths = photos.list_photos(root)
+        self.paths = paths if n_test < 0 else paths[:n_test]
+        self.size = size
+        self.read = photos.read_photo_item
+        self.sizes = {"W": size[0], "H": size[1]}
+        self.absent = photos.ABSENT
+        self.body_faces = np.zeros((0, 3), np.int32)
+        sources = collections.Counter()
+        for path in self.paths:
+            with Image.open(path) as image:  # the size as stored; the source does not depend on it
+                sources[photos.photo_intrinsics(path, image.size).source] += 1
+        self.intrinsics_sources = dict(sorted(sources.items()))
+
+    def shapes(self, ctx) -> list[dict]:
+        return []
+
+    def frames(self, split: str, shapes: list[dict]) -> list:
+        return [(str(path), self.size) for path in self.paths] if split == "test" else []
+
+
 def _write_shapes(ctx, shapes: list[dict]) -> None:
     import numpy as np
 
@@ -238,8 +275,9 @@ def _write_shapes(ctx, shapes: list[dict]) -> None:
     foff = np.cumsum([0] + [len(s["faces"]) for s in shapes]).astype(np.int64)
     n = len(shapes)
     ctx.array("shapes/vertices", (voff[-1], 3), "float32", attrs={"units": "m", "frame": "object canonical"})[:] = \
-        np.concatenate([s["vertices"] for s in shapes])
-    ctx.array("shapes/faces", (foff[-1], 3), "int32")[:] = np.concatenate([s["faces"] for s in shapes])
+        np.concatenate([s["vertices"] for s in shapes]) if shapes else np.zeros((0, 3))
+    ctx.array("shapes/faces", (foff[-1], 3), "int32")[:] = \
+        np.concatenate([s["faces"] for s in shapes]) if shapes else np.zeros((0, 3))
     ctx.array("shapes/vertex_offsets", (n + 1,), "int64")[:] = voff
     ctx.array("shapes/face_offsets", (n + 1,), "int64")[:] = foff
     ctx.array("shapes/category", (n,), "int16", attrs={"doc": "category id; -1 for extra shapes of other labels"})[:] = \

@@ -160,16 +160,18 @@ def run(ctx, p: Params) -> dict:
         arrays["object/dims"][:] = fused["dims"]
         pred["object_dims"] = np.asarray(arrays["object/dims"][:])
     pred["category"] = np.asarray(arrays["category"][:])
+    ctx.output().attrs.update({"split": p.split, "input_size": list(size)})
+    summary = {"split": p.split, "seconds": round(seconds, 2), "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
+    if "object_box_center" not in g:  # photos: nothing to score the boxes against
+        return {**summary, "ground_truth": False}
     gt = {f"{who}_{f}": np.asarray(g[f"{who}_box_{f}"][:]) for who in boxes3d.WHO for f in ("center", "dims", "R")}
     gt["category"] = np.asarray(g["category"][:])
-    summary, per_frame = boxes3d.evaluate(pred, gt)
+    scores, per_frame = boxes3d.evaluate(pred, gt)
     for name, values in per_frame.items():
         who, metric = name.split("_", 1)
         _frame_array(ctx, n, f"{who}/{metric}", (), "float32", ERROR_UNITS[metric],
                      doc=f"{who} {metric} against GT")[:] = values
-    ctx.output().attrs.update({"split": p.split, "input_size": list(size)})
-    return {"split": p.split, **summary, "seconds": round(seconds, 2),
-            "images_per_s": round(n / seconds, 1) if seconds > 0 and n else None}
+    return {"split": p.split, **scores, "seconds": summary["seconds"], "images_per_s": summary["images_per_s"]}
 
 
 def inspect_png(folder: Path, sample: int, png: Path, p: Params, split: str | None = None) -> None:

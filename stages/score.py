@@ -95,6 +95,9 @@ def _inputs(ctx, p: Params):
         raise ConfigError(f"score.split is '{p.split}' but human ran on split '{human.attrs.get('split')}': "
                           f"set human.split={p.split} (or use --split {p.split})")
     data = ctx.input("dataset")
+    if "object_box_center" not in data[p.split]:
+        raise MissingInputError(f"score: split '{p.split}' has no ground truth to score against (photos carry "
+                                "none); its reconstructions are mesh's: hoi export mesh DEST --format glb")
     if "human_vertices" not in data[p.split]:
         raise MissingInputError(f"score: split '{p.split}' has no GT bodies")
     return data, mesh, human

@@ -49,6 +49,12 @@ class PhotoFormatError(ValueError):
     """A photo or intrinsics.json is unreadable or malformed; the message starts with its path."""
 
 
+def read_photo_item(item: tuple) -> dict:
+    """:func:`read_photo` of ``item = (path, size)``, as the dataset stage maps it."""
+    path, size = item
+    return read_photo(path, size)
+
+
 class Intrinsics(NamedTuple):
     """K (3, 3) float64 pixels of the photo as shown, and where it came from: 'intrinsics.json',
     'exif' or 'default'."""
@@ -111,6 +117,7 @@ def exif_focal_35mm(path: Path) -> float | None:
 
 def photo_intrinsics(path: Path, size: tuple[int, int]) -> Intrinsics:
     """K of a photo of ``size`` (W, H) pixels as shown (module docstring for the order)."""
+    path = Path(path)
     K = _json_intrinsics(path.parent / INTRINSICS_FILE, path.name)
     if K is not None:
         return Intrinsics(K, INTRINSICS_FILE)
@@ -135,8 +142,7 @@ def crop_to_aspect(size: tuple[int, int], aspect: float) -> tuple[int, int, int,
 
 def read_photo(path, size: tuple[int, int]) -> dict:
     """One photo as a frame: ``image`` (H, W, 3) uint8 RGB at ``size`` (W, H), ``K`` (3, 3)
-    float32 at that size, ``R_cw`` identity, ``t_cw`` zero, float32; and ``intrinsics_source``
-    (str).
+    float32 at that size, ``R_cw`` identity, ``t_cw`` zero, float32 (the fields PRESENT).
 
     Raises:
         PhotoFormatError: the file is not a readable image.
@@ -148,7 +154,7 @@ def read_photo(path, size: tuple[int, int]) -> dict:
     if bgr is None:
         raise PhotoFormatError(f"{path}: not a readable image")
     shown = (bgr.shape[1], bgr.shape[0])
-    K, source = photo_intrinsics(path, shown)
+    K, _ = photo_intrinsics(path, shown)
     x0, y0, cw, ch = crop_to_aspect(shown, size[0] / size[1])
     crop = bgr[y0:y0 + ch, x0:x0 + cw]
     K_crop = K.copy()
@@ -156,4 +162,4 @@ def read_photo(path, size: tuple[int, int]) -> dict:
     K_out = resize_intrinsics(K_crop, (cw, ch), size)
     image = cv2.cvtColor(cv2.resize(crop, tuple(size), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
     return {"image": image, "K": np.asarray(K_out, np.float32), "R_cw": np.eye(3, dtype=np.float32),
-            "t_cw": np.zeros(3, np.float32), "intrinsics_source": source}
+            "t_cw": np.zeros(3, np.float32)}

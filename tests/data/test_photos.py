@@ -69,7 +69,6 @@ def test_a_wide_photo_is_centre_cropped_to_4_3_and_k_follows_the_crop(tmp_path):
     # and the pixel there shows the photo's pixel (red = photo u, green = photo v)
     r, g = frame["image"][round(v), round(u), :2].astype(float)
     assert r * 399 / 255 == pytest.approx(250, abs=6) and g * 199 / 255 == pytest.approx(120, abs=6)
-    assert frame["intrinsics_source"] == "intrinsics.json"
     np.testing.assert_array_equal(frame["R_cw"], np.eye(3))
 
 
@@ -86,4 +85,4 @@ def test_present_and_absent_fields_split_the_schema(tmp_path):
     assert photos.PRESENT.isdisjoint(photos.ABSENT)
     assert photos.PRESENT | photos.ABSENT == {f.name for f in FRAME_FIELDS}
     frame = photos.read_photo(write_photo(tmp_path / "a.jpg"), (160, 120))
-    assert set(frame) - {"intrinsics_source"} == photos.PRESENT
+    assert set(frame) == photos.PRESENT

@@ -145,7 +145,8 @@ def test_small_demo_and_paper_extend_the_method_and_share_its_choices():
     from tests.conftest import REPO
 
     pipe = load_pipeline(REPO / "pipeline.yaml")
-    assert all(pipe.profiles[name]["extends"] == "method" for name in ("small", "demo", "paper"))
+    assert all(pipe.profiles[name]["extends"] == "method" for name in ("small", "shipped", "paper"))
+    assert pipe.profiles["demo"]["extends"] == pipe.profiles["photos"]["extends"] == "shipped"
     method = resolve_params(pipe, profile="method")
     assert asdict(method["decode"]) | {"strategy": "topk", "top_k": 30, "samples": 8, "empty_bias": 2.0,
                                        "anchor_shift": 0.5, "placement": "learned"} == asdict(method["decode"])
@@ -159,3 +160,6 @@ def test_small_demo_and_paper_extend_the_method_and_share_its_choices():
     small, demo = resolve_params(pipe, profile="small"), resolve_params(pipe, profile="demo")
     differ = {(s, k) for s in stages for k, v in asdict(demo[s]).items() if asdict(small[s])[k] != v}
     assert differ == {("human", "crop_source"), ("decode", "box_mode"), ("placement_human", "crop_source")}
+    # photos runs the demo's method and weights on a folder of photos: only the dataset differs
+    photos = resolve_params(pipe, profile="photos", sets=["dataset.root=."])
+    assert {s for s in demo if asdict(demo[s]) != asdict(photos[s])} == {"dataset"}
