@@ -23,9 +23,10 @@ $(VENV)/.installed: pyproject.toml
 # the stages it reads (not encode, which only training the transformer needs).
 demo: install
 	$(HOI) run score --profile demo --scheduler processes --workers 2
-	$(HOI) export score out/demo --format report --profile demo --overwrite
+	$(HOI) export score out/demo --format html --profile demo --overwrite
 	@cat out/demo/report.md
-	@echo "report, results.json and figures: out/demo/  (hoi inspect <stage> --profile demo)"
+	@echo "report, results.json, figures and the results page (open out/demo/index.html: every frame in 3D): out/demo/"
+	@echo "(hoi inspect <stage> --profile demo)"
 
 # Ship what `hoi run --profile small` trained: models/<stage>.pt and <stage>.json (its lineage).
 TRAINING_STAGES := train_pvqvae train_detector train_category train_human train_placement train_decoder

@@ -203,11 +203,15 @@ var SCENES = {scenes};
     new THREE.GLTFLoader().parse(bytes(SCENES[frame]), '', function (gltf) {{
       if (current) scene.remove(current);
       current = gltf.scene; scene.add(current);
-      var box = new THREE.Box3().setFromObject(current), centre = box.getCenter(new THREE.Vector3());
-      var size = box.getSize(new THREE.Vector3()).length() || 1;
-      camera.position.set(centre.x, centre.y + 0.15 * size, centre.z + 1.2 * size);
+      // framed on the meshes (not the camera's frustum), seen from where the photo was taken
+      // (the scene's origin) a little closer: the view opens as the image, then orbits
+      var box = new THREE.Box3(), meshes = 0;
+      current.updateMatrixWorld(true);
+      current.traverse(function (o) {{ if (o.isMesh) {{ meshes++; box.expandByObject(o); }} }});
+      if (box.isEmpty()) box.setFromObject(current);
+      var centre = box.getCenter(new THREE.Vector3());
+      camera.position.copy(centre).multiplyScalar(0.4);
       controls.target.copy(centre); controls.update(); draw();
-      var meshes = 0; current.traverse(function (o) {{ if (o.isMesh) meshes++; }});
       document.getElementById('caption').textContent = 'frame ' + frame;
       document.body.dataset.status = 'rendered ' + meshes + ' meshes';
     }}, function (e) {{ console.error('frame ' + frame + ': ' + e); }});
