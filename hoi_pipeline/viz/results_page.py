@@ -3,8 +3,8 @@ picture, category, visibility, Chamfer; sortable by any column), and an interact
 the frame clicked, loaded from its glTF scene (viz/scene_glb.py).
 
 A page opened as a file (file://) may not fetch neighbouring files or ES modules, so
-everything is inside index.html: three.js (vendored under viz/web/, VENDORED.json gives the
-version and hashes), the frames' pictures as PNG data URIs and their GLB scenes as base64.
+everything is inside index.html: three.js (vendored under viz/web/, gzipped; VENDORED.json gives
+the version and hashes), the frames' pictures as PNG data URIs and their GLB scenes as base64.
 ``index.html#frame=I`` opens frame I's 3D view on load, so a view can be linked to.
 
 The page records what happened, for people and for tests: ``<body data-status>`` is
@@ -15,6 +15,7 @@ The page records what happened, for people and for tests: ``<body data-status>``
 from __future__ import annotations
 
 import base64
+import gzip
 import html
 import json
 import re
@@ -112,8 +113,9 @@ def markdown_to_html(text: str) -> str:
 
 
 def _vendored_js() -> str:
+    """The vendored scripts, stored gzipped under viz/web/ (VENDORED.json has both hashes)."""
     web = resources.files("hoi_pipeline.viz") / "web"
-    return "\n".join((web / name).read_text(encoding="utf-8") for name in VENDORED_SCRIPTS)
+    return "\n".join(gzip.decompress((web / f"{name}.gz").read_bytes()).decode("utf-8") for name in VENDORED_SCRIPTS)
 
 
 def _cell(value) -> str:
