@@ -35,9 +35,10 @@ class Params:
                                  "most exporters); ShapeNetCore v2 is read as Y-up in any case")
     extra_shapes_largest_side: float = param(0.0, omit_default=True, help="scale each extra mesh to this largest "
                                              "side, m (0: keep the file's units, which must then be metres)")
-    n_train: int = param(40, minimum=-1, help="frames per split (behave: at most this many; -1 = all)")
-    n_val: int = param(8, minimum=-1)
-    n_test: int = param(20, minimum=-1)
+    n_train: int = param(40, minimum=-1, help="training frames (behave and images: at most this many; -1 = all)")
+    n_val: int = param(8, minimum=-1, help="validation frames, for choosing settings (behave: at most; -1 = all)")
+    n_test: int = param(20, minimum=-1, help="test frames, of shapes and people no training frame has (behave and "
+                        "images: at most; -1 = all)")
     shapes_per_category: int = param(2, minimum=1, help="train shapes per category; val and test get a quarter "
                                      "(at least 1)")
     image_width: int = param(320, minimum=32, help="pixels; the crops and the detector input are resized from it")
@@ -50,7 +51,8 @@ class Params:
     rig_distance: float = param(3.0, omit_default=True, help="cameras=rig: horizontal distance to the capture centre, m")
     rig_look_height: float = param(0.8, omit_default=True, help="cameras=rig: height of the point looked at, m")
     rig_area: float = param(0.6, omit_default=True, help="cameras=rig: radius of the capture area the scenes land in, m")
-    seed: int = 0
+    seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
+                      "placement_frames use 1 and 2, so they share nothing with these frames)")
     chunk_size: int = param(8, hashed=False, minimum=1, help="frames per task")
 
 
