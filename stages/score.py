@@ -29,9 +29,10 @@ predicted object overlaid (blue), then the prediction (blue, after the alignment
 scored) and the GT (red) from three angles (camera, side, top).
 
 Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_lt_30, failed,
-by_category}, object.fscore_5cm, object.oracle_chamfer_cm (S > 1), human.chamfer_cm.*,
-baselines.box.chamfer_cm.*, baselines.box.fscore_5cm, baselines.category_mean.chamfer_cm.*,
-baselines.category_mean.fscore_5cm, box_mode, body_alignment ("vertex" or "icp"),
+by_category}, object.fscore_5cm, object.fscore_normalised_{1,2,5}pct (HDM's F-score, distances in
+units of twice the GT object's radius: evaluation/chamfer.py), object.oracle_chamfer_cm (S > 1),
+human.chamfer_cm.*, baselines.box.chamfer_cm.*, baselines.box.fscore_5cm,
+baselines.box.fscore_normalised_*, baselines.category_mean.* likewise, box_mode, body_alignment ("vertex" or "icp"),
 frames_by_visibility.{all, vis_ge_30, vis_lt_30} (frames in each bin of Table 2), split, n.
 
 Store (data.zarr), N frames: object/chamfer_cm, object/fscore, object/oracle_chamfer_cm,
@@ -50,7 +51,7 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 from hoi_pipeline.engine.params import param
 from stages._common import upstream_group
 
-VERSION = 2  # 2: the body's own faces (human/faces) and ICP for bodies of another topology
+VERSION = 3  # 2: the body's own faces (human/faces) and ICP for bodies of another topology; 3: normalised F-scores
 FORMATS = ("report", "html")  # `hoi export`: the report files; html adds index.html (the results page)
 PAGE_MAX_FACES = 3000  # faces per mesh in the results page's 3D views: a 100-frame page stays tens of MB
 BLOCK = 64  # frames whose items are built at once

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hoi_pipeline.evaluation.chamfer import chamfer_cm_and_fscore
+from hoi_pipeline.evaluation.chamfer import chamfer_cm_and_fscore, normalised_scale
 from hoi_pipeline.geometry.procrustes import Similarity, apply_similarity, similarity_icp, similarity_procrustes
 from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
 
@@ -84,18 +84,20 @@ class GTSurface:
 
     def __init__(self, vertices, faces, seed, n: int, threshold: float):
         self.mesh, self.seed, self.n, self.threshold = (vertices, faces), seed, int(n), float(threshold)
-        self.points = self.tree = None
+        self.points = self.tree = self.scale = None
 
     def distance(self, pred: tuple, transform: Similarity | None = None) -> dict:
-        """{"chamfer_cm", "fscore"} of a (vertices, faces) prediction, ``transform`` applied to it."""
+        """{"chamfer_cm", "fscore", the normalised F-scores} of a (vertices, faces) prediction,
+        ``transform`` applied to it (chamfer.chamfer_cm_and_fscore)."""
         rng = np.random.default_rng(self.seed)
         p = sample_surface(*pred, self.n, rng)
         if self.points is None:
             self.points = sample_surface(*self.mesh, self.n, rng)
             self.tree = nearest_tree(self.points)
+            self.scale = normalised_scale(self.points)
         if transform is not None:
             p = apply_similarity(p, transform)
-        return chamfer_cm_and_fscore(p, self.points, self.threshold, self.tree)
+        return chamfer_cm_and_fscore(p, self.points, self.threshold, self.tree, self.scale)
 
 
 def box_mesh(centre: np.ndarray, dims: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,6 +13,11 @@ Two kinds, named apart because they give different numbers:
   to point version sits above it by about 0.5 / sqrt(samples per m^2) per direction, ~0.6 cm per
   direction for a 1.5 m^2 chair at 10,000 samples: larger than the errors encode measures.
 
+Normalised F-score (HDM / ProciGen's evaluation, so that numbers compare with theirs): both point
+sets are expressed in units of twice the GT's largest distance from its centroid, and a point
+counts when its distance is strictly below 1 %, 2 % or 5 % of that (:data:`NORMALISED_FSCORES`).
+The metric F-score at 5 cm (CHORE's) counts distances up to and including the threshold.
+
 Points and meshes are in metres and in one frame; a name ending in _m or _cm says the unit of
 what it returns.
 """
@@ -37,6 +42,28 @@ def nearest_distances(pred, gt, gt_tree: cKDTree | None = None) -> tuple[np.ndar
     """
     tree = nearest_tree(gt) if gt_tree is None else gt_tree
     return tree.query(np.asarray(pred, np.float64))[0], nearest_tree(pred).query(np.asarray(gt, np.float64))[0]
+
+
+NORMALISED_FSCORES = {"fscore_normalised_1pct": 0.01, "fscore_normalised_2pct": 0.02, "fscore_normalised_5pct": 0.05}
+"""Summary name -> threshold of the normalised F-score, in units of twice the GT's radius."""
+
+
+def normalised_scale(gt) -> float:
+    """Twice the largest distance of a GT point set from its centroid (the points' units): the
+    unit of HDM's normalised F-score."""
+    gt = np.asarray(gt, np.float64)
+    return 2.0 * float(np.linalg.norm(gt - gt.mean(0), axis=1).max())
+
+
+def _fscore_below(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray, threshold: float) -> float:
+    precision, recall = float((pred_to_gt < threshold).mean()), float((gt_to_pred < threshold).mean())
+    return 0.0 if precision + recall == 0.0 else 2.0 * precision * recall / (precision + recall)
+
+
+def normalised_fscores(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray, scale: float) -> dict:
+    """{NORMALISED_FSCORES name: F-score} from the nearest-neighbour distances (any unit) and
+    :func:`normalised_scale` of the GT in that unit; strictly below each threshold (HDM)."""
+    return {name: _fscore_below(pred_to_gt / scale, gt_to_pred / scale, t) for name, t in NORMALISED_FSCORES.items()}
 
 
 def _chamfer(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray) -> float:
@@ -77,19 +104,23 @@ def fscore_at(pred, gt, threshold_m: float) -> float:
     return _fscore(*nearest_distances(pred, gt), threshold_m)
 
 
-def chamfer_cm_and_fscore(pred, gt, threshold_m: float, gt_tree: cKDTree | None = None) -> dict:
-    """:func:`chamfer_m` in centimetres and :func:`fscore_at` of two point sets, from one set of
-    nearest-neighbour queries.
+def chamfer_cm_and_fscore(pred, gt, threshold_m: float, gt_tree: cKDTree | None = None,
+                          gt_scale: float | None = None) -> dict:
+    """:func:`chamfer_m` in centimetres, :func:`fscore_at` and the normalised F-scores of two
+    point sets, from one set of nearest-neighbour queries.
 
     Args:
         pred: (N, 3) float; gt: (M, 3) float, metres, one frame; threshold_m: metres.
-        gt_tree: ``nearest_tree(gt)`` when the caller keeps one for several predictions.
+        gt_tree: ``nearest_tree(gt)``, gt_scale: ``normalised_scale(gt)``, when the caller keeps
+            them for several predictions.
 
     Returns:
-        {"chamfer_cm": float, "fscore": float in [0, 1]}.
+        {"chamfer_cm": float, "fscore": float in [0, 1], and each NORMALISED_FSCORES name}.
     """
     pred_to_gt, gt_to_pred = nearest_distances(pred, gt, gt_tree)
-    return {"chamfer_cm": 100.0 * _chamfer(pred_to_gt, gt_to_pred), "fscore": _fscore(pred_to_gt, gt_to_pred, threshold_m)}
+    scale = normalised_scale(gt) if gt_scale is None else gt_scale
+    return {"chamfer_cm": 100.0 * _chamfer(pred_to_gt, gt_to_pred), "fscore": _fscore(pred_to_gt, gt_to_pred, threshold_m),
+            **normalised_fscores(pred_to_gt, gt_to_pred, scale)}
 
 
 def point_to_mesh_chamfer_cm(pred_vertices, pred_faces, gt_vertices, gt_faces, n_samples: int,

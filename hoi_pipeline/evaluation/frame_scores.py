@@ -14,10 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from hoi_pipeline.evaluation import behave_protocol
+from hoi_pipeline.evaluation.chamfer import NORMALISED_FSCORES
 from hoi_pipeline.geometry.procrustes import Similarity
 
+OBJECT_METHODS = ("object", "box", "category_mean")  # the method and the baselines scored on the GT object
 NUMBERS = ("object_chamfer_cm", "object_fscore", "object_oracle_chamfer_cm", "human_chamfer_cm", "human_fscore",
-           "box_chamfer_cm", "box_fscore", "category_mean_chamfer_cm", "category_mean_fscore")
+           "box_chamfer_cm", "box_fscore", "category_mean_chamfer_cm", "category_mean_fscore") + tuple(
+    f"{method}_{name}" for method in OBJECT_METHODS for name in NORMALISED_FSCORES)
 
 
 def frame_items(data, mesh, human, split: str, rows: range, with_others: bool):
@@ -106,22 +109,24 @@ def score_frame(item: dict, samples: int, threshold: float, seed: int) -> dict:
             return gt.distance(mesh, transform)
         except MeshError as e:
             errors.append(f"{name}: {e}")
-            return {"chamfer_cm": nan, "fscore": nan}
+            return {"chamfer_cm": nan, "fscore": nan, **dict.fromkeys(NORMALISED_FSCORES, nan)}
+
+    def keep(method: str, d: dict) -> None:
+        out[f"{method}_chamfer_cm"], out[f"{method}_fscore"] = d["chamfer_cm"], d["fscore"]
+        out.update({f"{method}_{name}": d[name] for name in NORMALISED_FSCORES})
 
     if item["pred"] is not None:
         d = dist("object", item["pred"])
-        out["object_chamfer_cm"], out["object_fscore"] = d["chamfer_cm"], d["fscore"]
+        keep("object", d)
         best = d["chamfer_cm"]
         for other in item["others"]:
             best = min(best, dist("object (other sample)", other)["chamfer_cm"])
         out["object_oracle_chamfer_cm"] = best
     else:
         errors.append(f"object: {item['pred_error']}")
-    d = dist("box", behave_protocol.box_mesh(*item["box"]))
-    out["box_chamfer_cm"], out["box_fscore"] = d["chamfer_cm"], d["fscore"]
+    keep("box", dist("box", behave_protocol.box_mesh(*item["box"])))
     if item["mean"] is not None:
-        d = dist("category mean", item["mean"])
-        out["category_mean_chamfer_cm"], out["category_mean_fscore"] = d["chamfer_cm"], d["fscore"]
+        keep("category_mean", dist("category mean", item["mean"]))
     else:
         errors.append(f"category mean: {item['mean_error']}")
     return {**out, "error": f"frame {item['index']}: " + "; ".join(errors) if errors else ""}

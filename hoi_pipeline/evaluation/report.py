@@ -4,6 +4,7 @@ evaluation/summary.py."""
 from __future__ import annotations
 
 from hoi_pipeline.evaluation.behave_protocol import ALIGNMENTS
+from hoi_pipeline.evaluation.chamfer import NORMALISED_FSCORES
 from hoi_pipeline.evaluation.summary import fscore_key
 
 
@@ -43,11 +44,21 @@ def score_report(summary: dict, threshold_m: float) -> str:
                "3D box": summary["baselines"]["box"]}
     md = report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
                          {k: v["chamfer_cm"] for k, v in methods.items()}, summary["human"]["chamfer_cm"])
+    normalised = [k for k in NORMALISED_FSCORES if k in summary["object"]]
     lines = ["", "## Table 1 layout", "", "| Methods | Object Chamfer ↓ (cm) | F-score @ "
-             f"{threshold_m * 100:.0f} cm ↑ |", "|---|---|---|"]
+             f"{threshold_m * 100:.0f} cm ↑ |" + "".join(f" F-score @ {NORMALISED_FSCORES[k]:.0%} ↑ |" for k in normalised),
+             "|---|---|---|" + "---|" * len(normalised)]
+
+    def number(f):
+        return "-" if f is None else f"{f:.3f}"
+
     for name, s in methods.items():
-        f = s.get(fkey)
-        lines.append(f"| {name} | {format_mean_std(s['chamfer_cm'])} | {'-' if f is None else f'{f:.3f}'} |")
+        lines.append(f"| {name} | {format_mean_std(s['chamfer_cm'])} | {number(s.get(fkey))} |"
+                     + "".join(f" {number(s.get(k))} |" for k in normalised))
+    if normalised:
+        lines += ["", "F-score @ 1 / 2 / 5 %: normalised as HDM and ProciGen report it (distances in units of twice "
+                      "the GT object's radius about its centroid, strictly below the threshold); @ 5 cm in metres "
+                      "as CHORE reports it."]
     lines += ["", "## Table 2 layout", "", "| B-Box Mode | Visibility | " + " | ".join(methods) + " |",
               "|---|---|" + "---|" * len(methods)]
     frames = summary.get("frames_by_visibility", {})

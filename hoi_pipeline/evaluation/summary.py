@@ -12,6 +12,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from hoi_pipeline.evaluation.chamfer import NORMALISED_FSCORES
+
 VISIBILITY_SPLIT = 0.3  # Table 2's bins: visibility >= 0.3 and < 0.3
 
 
@@ -64,7 +66,11 @@ def summarise_method(rows: list[dict], prefix: str, fscore_key: str) -> dict:
                        ("vis_lt_30_stats", lambda v: v < VISIBILITY_SPLIT)):
         s[name] = mean_std([r["chamfer_cm"] for r in rs if r["chamfer_cm"] is not None and cond(r["visibility"])])
     f = mean_std([r[f"{prefix}_fscore"] for r in rows])
-    return {"chamfer_cm": s, fscore_key: f["mean"]}
+    out = {"chamfer_cm": s, fscore_key: f["mean"]}
+    for name in NORMALISED_FSCORES:  # the object methods' (HDM's normalised F-score), not the body's
+        if rows and f"{prefix}_{name}" in rows[0]:
+            out[name] = mean_std([r[f"{prefix}_{name}"] for r in rows])["mean"]
+    return out
 
 
 def fscore_key(threshold_m: float) -> str:

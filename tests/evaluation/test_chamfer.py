@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from hoi_pipeline.evaluation.chamfer import (chamfer_cm_and_fscore, chamfer_m, fscore_at, nearest_distances,
+from hoi_pipeline.evaluation.chamfer import (NORMALISED_FSCORES, chamfer_cm_and_fscore, chamfer_m, fscore_at,
+                                             nearest_distances, normalised_fscores, normalised_scale,
                                              point_to_mesh_chamfer_cm)
 from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
 
@@ -40,11 +41,27 @@ def test_the_one_pass_numbers_are_the_separate_ones_bit_for_bit_with_or_without_
     rng = np.random.default_rng(2)
     pred, gt = rng.normal(size=(500, 3)), rng.normal(size=(400, 3)) + 0.2
     both = chamfer_cm_and_fscore(pred, gt, 0.25)
-    assert both == {"chamfer_cm": 100.0 * chamfer_m(pred, gt), "fscore": fscore_at(pred, gt, 0.25)}
+    assert {k: both[k] for k in ("chamfer_cm", "fscore")} == {"chamfer_cm": 100.0 * chamfer_m(pred, gt),
+                                                             "fscore": fscore_at(pred, gt, 0.25)}
     assert chamfer_cm_and_fscore(pred, gt, 0.25, nearest_tree(gt)) == both
+    assert chamfer_cm_and_fscore(pred, gt, 0.25, nearest_tree(gt), normalised_scale(gt)) == both
     to_gt, to_pred = nearest_distances(pred, gt)
     np.testing.assert_allclose(to_gt, naive_nn(pred, gt), atol=1e-12)
     np.testing.assert_allclose(to_pred, naive_nn(gt, pred), atol=1e-12)
+
+
+def test_the_normalised_fscore_counts_distances_in_twice_the_gt_radius_strictly_below_the_threshold():
+    xs, ys = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20))
+    plane = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    assert normalised_scale(plane) == pytest.approx(2 * np.sqrt(0.5))  # corners are 0.707 from the centroid
+    d = 0.02  # every nearest distance between the planes: 0.02 / 1.414 = 1.41 % of the unit
+    f = chamfer_cm_and_fscore(plane + [0.0, 0.0, d], plane, 0.05)
+    assert [f[k] for k in NORMALISED_FSCORES] == [0.0, 1.0, 1.0]
+    assert f["fscore"] == 1.0
+    # at the threshold exactly: HDM's normalised score does not count it, the metric one does
+    at = np.array([0.02])
+    assert normalised_fscores(at, at, 1.0)["fscore_normalised_2pct"] == 0.0
+    assert fscore_at(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.05]]), 0.05) == 1.0
 
 
 def test_point_to_mesh_chamfer_has_no_sampling_floor():

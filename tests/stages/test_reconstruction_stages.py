@@ -432,6 +432,22 @@ def test_score_writes_summary_tables_results_and_figures(tiny, scored, scored_pr
     assert scored_predicted[0]["summary"]["object"]["chamfer_cm"]["n"] > 0  # top-k draws give surfaces
 
 
+def test_score_reports_hdms_normalised_fscores_for_the_method_and_both_baselines(tiny, scored_predicted):
+    from hoi_pipeline.evaluation.chamfer import NORMALISED_FSCORES
+
+    manifest, _ = scored_predicted  # top-k draws give surfaces
+    summary = manifest["summary"]
+    for method in (summary["object"], summary["baselines"]["box"], summary["baselines"]["category_mean"]):
+        values = [method[k] for k in NORMALISED_FSCORES]
+        if method["chamfer_cm"]["n"] == 0:  # no frame scored (tiny's category means can all fail)
+            assert values == [None] * 3
+            continue
+        assert all(0.0 <= v <= 1.0 for v in values) and values == sorted(values)  # looser thresholds count more
+    assert summary["object"]["chamfer_cm"]["n"] > 0
+    report = (_folder(tiny, "score", sets=PREDICTED) / "report.md").read_text()
+    assert "| Methods | Object Chamfer ↓ (cm) | F-score @ 5 cm ↑ | F-score @ 1% ↑ | F-score @ 2% ↑ | F-score @ 5% ↑ |" in report
+
+
 def test_score_report_export_copies_tables_results_and_figures(tiny, scored, tmp_path):
     from stages import score
 
