@@ -175,6 +175,12 @@ profiles:
   photos:
     extends: shipped
     dataset: {source: images, n_test: -1}
+  # The shipped method on a BEHAVE root: `hoi run score --profile behave --set dataset.root=ROOT`
+  # scores every frame of its test split (camera k1) with predicted boxes (docs/behave.md). BEHAVE has
+  # one template per object, so the category-mean baseline is there the GT template: an oracle.
+  behave:
+    extends: shipped
+    dataset: {source: behave, n_train: 0, n_val: 0, n_test: -1}
   # The method trained from scratch on a 2-core CPU. The frames are seen from a fixed camera rig,
   # as BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at
   # 0.8 m, full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints

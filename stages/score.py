@@ -133,6 +133,10 @@ def run(ctx, p: Params) -> dict:
                       np.asarray(g["visibility"][:], np.float64))
     summary = score_summary(rows, p.split, box_mode, S, alignment_kind(human["vertices"][:1], g["human_vertices"][:1]),
                             p.fscore_threshold)
+    # a BEHAVE-read dataset's shapes are its object templates, one per category: its "category mean" is
+    # the GT object itself, an oracle, and the report names it so
+    ids = np.asarray(data["shapes/shape_id"][:]).tolist()
+    summary["baselines"]["category_mean"]["is_gt_template"] = bool(ids) and all(str(i).startswith("behave/") for i in ids)
     summary["seconds"] = round(seconds, 3)
     for path, key in ARRAYS.items():
         units = "cm" if path.endswith("_cm") else "1"

@@ -40,8 +40,10 @@ def score_report(summary: dict, threshold_m: float) -> str:
     fkey = fscore_key(threshold_m)
     mode = summary["box_mode"]
     pretty = {"gt": "GT", "predicted": "Predicted"}[mode]
-    methods = {"ours (shape prior)": summary["object"], "category mean shape": summary["baselines"]["category_mean"],
-               "3D box": summary["baselines"]["box"]}
+    mean = summary["baselines"]["category_mean"]
+    # on BEHAVE the one training shape of each category is its GT template: the baseline is an oracle
+    mean_name = "GT template (oracle)" if mean.get("is_gt_template") else "category mean shape"
+    methods = {"ours (shape prior)": summary["object"], mean_name: mean, "3D box": summary["baselines"]["box"]}
     md = report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
                          {k: v["chamfer_cm"] for k, v in methods.items()}, summary["human"]["chamfer_cm"])
     normalised = [k for k in NORMALISED_FSCORES if k in summary["object"]]

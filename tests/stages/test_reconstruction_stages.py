@@ -566,6 +566,25 @@ def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, s
 
 
 @pytest.mark.slow
+def test_the_behave_profile_scores_a_behave_root_with_no_other_flag(tmp_path_factory):
+    """`--profile behave --set dataset.root=ROOT` alone: every test frame, the shipped weights,
+    predicted boxes; the report names the category-mean baseline as the GT template it is there."""
+    from tests.conftest import Project
+    from tests.data.test_behave import write_fixture
+
+    root = tmp_path_factory.mktemp("behave-root")
+    write_fixture(root)
+    sets = [f"dataset.root={root}"]
+    p = Project(tmp_path_factory.mktemp("behave-profile"))
+    p.run("score", profile="behave", sets=sets)
+    manifest, _ = p.artifact("score", profile="behave", sets=sets)
+    summary = manifest["summary"]
+    assert (summary["box_mode"], summary["n"], summary["body_alignment"]) == ("predicted", 1, "icp")
+    assert summary["baselines"]["category_mean"]["is_gt_template"] is True
+    report = (p.runner(profile="behave", sets=sets).artifact("score")[1] / "report.md").read_text()
+    assert "| GT template (oracle) |" in report and "category mean shape" not in report
+
+
 def test_behave_read_data_runs_to_the_score_with_shipped_weights(tmp_path_factory):
     """A BEHAVE root (SMPL bodies, no Anny GT) through every stage to the score with the weights
     under models/: the decoder takes its joint count from the body model, and the score aligns
