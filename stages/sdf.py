@@ -21,7 +21,7 @@ Store (data.zarr; S = number of shapes, rows in the dataset's shapes order):
                                       the dataset's meshes, copied: the ground truth that encode
                                       measures real-scale Chamfer against
 
-`hoi export sdf DIR --format autosdf-h5` writes AutoSDF-style files (see :func:`export`);
+`hoi export sdf DIR --format autosdf|autosdf-h5` writes AutoSDF's data layout (see :func:`export`);
 `hoi inspect sdf --sample I [--split S] --png FILE` draws shape I's central slices.
 """
 
@@ -35,7 +35,7 @@ from hoi_pipeline.engine.errors import ConfigError, PipelineError
 from hoi_pipeline.engine.params import param
 
 VERSION = 1
-FORMATS = ("autosdf-h5",)
+FORMATS = ("autosdf", "autosdf-h5")  # `hoi export`: AutoSDF's data layout (export)
 # The shapes table is all sdf reads of the dataset: other frames or cameras leave it (and the
 # shape prior after it) fresh (hoi_pipeline/engine/runner.py).
 INPUT_PARTS = {"dataset": ("shapes",)}
@@ -142,64 +142,65 @@ def run(ctx, p: Params) -> dict:
 
 
 def export(folder: Path, fmt: str, dest: Path, params: Params) -> int:
-    """Write the grids in another tool's format; returns the number of files written.
+    """Write the shapes in AutoSDF's data layout (hoi_pipeline/shape_prior/autosdf.py), so that its
+    loader reads them with ``dataroot = DEST``: ``DEST/ShapeNet/info.json``,
+    ``filelists/<category>_<phase>.lst`` (train, val, test; extra corpus shapes as train) and
+    ``SDF_v1_64/<category>/<shape_id with '/' -> '_'>/ori_sample_grid.h5`` per shape with a grid.
+    Returns the number of files written.
 
-    ``autosdf-h5``: AutoSDF's SDF files (its datasets/snet_dataset.py reads them;
-    preprocess/process_one_mesh.py writes them), one per shape that has a grid, at
-    ``DEST/<category>/<shape_id with '/' -> '_'>/ori_sample_grid.h5`` (AutoSDF's
-    ``SDF_v1_64/<synset>/<model_id>/ori_sample_grid.h5`` layout), each with
+    - ``autosdf``: AutoSDF's own grids: 64^3, its unit-sphere normalisation (centroid and radius
+      of 16,384 surface samples, seeded per shape row), sampled at linspace(-1, 1, 64) per axis
+      from the dataset's meshes, in unit-sphere units, untruncated (its loader clamps at 0.2);
+      what its released models expect.
+    - ``autosdf-h5``: this artifact's grids as they are: R^3 (the folder name still says 64, which
+      AutoSDF's loader assumes), our unit cube of the AABB (``norm_params`` = AABB centre and
+      largest side), voxel centres of the padded cube, truncated at tau.
 
-    - ``pc_sdf_sample`` (R^3, 1) float32: the grid in DISN/AutoSDF order, x fastest (AutoSDF views
-      it as (1, R, R, R) indexed [z, y, x]: ours transposed), normalised units, truncated at
-      tau (attrs); AutoSDF itself hard-codes R = 64 (the paper profile);
-    - ``norm_params`` (4,) float32: centre x, y, z (m) and scale (m), with AutoSDF's meaning
-      p_normalised = (p - centre) / scale. Ours is the AABB unit cube, AutoSDF's the
-      unit sphere around the surface centroid: the values differ, the formula does not;
-    - ``sdf_params`` (6,) float32: x, y, z of the first and of the last sample (voxel centres),
-      normalised units, so linspace(min, max, R) per axis gives the sample positions;
-    - ``pc_sdf_original`` (1, 3) float32 zeros, as AutoSDF writes it.
-
-    The file attributes add what AutoSDF does not store: tau, padding, resolution, shape_id,
-    axis order.
+    Both store ``pc_sdf_sample`` flattened [z, y, x] (x fastest), negative inside, with
+    ``norm_params`` (centre x, y, z, scale; metres: p_normalised = (p - centre) / scale) and
+    ``sdf_params`` (first and last sample per axis, normalised units); file attributes add tau,
+    padding, resolution, shape_id.
     """
-    import h5py
     import numpy as np
     import zarr
 
     from hoi_pipeline.data.categories import CATEGORIES
-    from hoi_pipeline.engine.errors import PipelineError
+    from hoi_pipeline.data.schema import SHAPE_SPLITS
+    from hoi_pipeline.data.tables import mesh_row
     from hoi_pipeline.engine.files import atomic_path
+    from hoi_pipeline.shape_prior import autosdf
 
     if fmt not in FORMATS:
         raise PipelineError(f"sdf exports {', '.join(FORMATS)}, not '{fmt}'")
     g = zarr.open_group(str(Path(folder) / "data.zarr"), mode="r")
     attrs = dict(g["sdf"].attrs)
     r, padding, tau = int(attrs["resolution"]), float(attrs["padding"]), float(attrs["tau"])
-    ok = np.asarray(g["ok"][:])
-    ids = np.array([str(x) for x in np.asarray(g["shape_id"][:]).tolist()])
-    cats = np.asarray(g["category"][:])
-    centre, scale = np.asarray(g["centre"][:]), np.asarray(g["scale"][:])
-    h = padding / r
-    first, last = -padding / 2 + h / 2, padding / 2 - h / 2
-    sdf_params = np.array([first] * 3 + [last] * 3, np.float32)
-    n = 0
-    for i in np.flatnonzero(ok):
+    ids = [str(x) for x in np.asarray(g["shape_id"][:]).tolist()]
+    cats, splits = np.asarray(g["category"][:]), np.asarray(g["split"][:])
+    phases = {v: ("train" if k == "extra" else k) for k, v in SHAPE_SPLITS.items()}
+    root = Path(dest) / "ShapeNet"
+    entries = []
+    for i in np.flatnonzero(np.asarray(g["ok"][:])):
         cat = CATEGORIES[cats[i]].name if 0 <= cats[i] < len(CATEGORIES) else f"category{cats[i]}"
-        out = Path(dest) / cat / ids[i].replace("/", "_") / "ori_sample_grid.h5"
+        model_id = ids[i].replace("/", "_")
+        out = root / "SDF_v1_64" / cat / model_id / "ori_sample_grid.h5"
         out.parent.mkdir(parents=True, exist_ok=True)
-        grid = np.asarray(g["sdf"][i], np.float32)
-        with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
-            kw = dict(compression="gzip", compression_opts=4)
-            f.create_dataset("pc_sdf_original", data=np.zeros((1, 3), np.float32), **kw)
-            f.create_dataset("pc_sdf_sample", data=grid.transpose(2, 1, 0).reshape(-1, 1), **kw)
-            f.create_dataset("norm_params", data=np.array([*centre[i], scale[i]], np.float32), **kw)
-            f.create_dataset("sdf_params", data=sdf_params, **kw)
-            f.attrs.update({"tau": tau, "padding": padding, "resolution": r, "shape_id": str(ids[i]),
-                            "normalisation": "AABB unit cube: centre = AABB centre, scale = largest side",
-                            "pc_sdf_sample_order": "flattened [z, y, x] (x fastest)",
-                            "sign": "negative inside"})
-        n += 1
-    return n
+        if fmt == "autosdf":
+            vertices, faces = mesh_row(g, "mesh", int(i))
+            centre, scale = autosdf.unit_sphere_normalisation(vertices, faces, np.random.default_rng([0, int(i)]))
+            grid, first, last = autosdf.autosdf_grid(vertices, faces, centre, scale), -1.0, 1.0
+            extra = {"resolution": autosdf.RESOLUTION, "normalisation": "AutoSDF's unit sphere: centroid and radius "
+                     "of 16,384 surface samples", "tau": "none (AutoSDF's loader clamps at its trunc_thres)"}
+        else:
+            h = padding / r
+            centre, scale = np.asarray(g["centre"][i]), float(g["scale"][i])
+            grid, first, last = np.asarray(g["sdf"][i], np.float32), -padding / 2 + h / 2, padding / 2 - h / 2
+            extra = {"resolution": r, "tau": tau, "padding": padding,
+                     "normalisation": "AABB unit cube: centre = AABB centre, scale = largest side"}
+        with atomic_path(out) as tmp:
+            autosdf.write_grid_h5(tmp, grid, centre, scale, first, last, {"shape_id": ids[i], **extra})
+        entries.append((cat, model_id, phases[int(splits[i])]))
+    return len(entries) + len(autosdf.write_index(root, entries))
 
 
 def inspect_png(folder: Path, sample: int, png_path: Path, params: Params, split: str | None = None) -> None:

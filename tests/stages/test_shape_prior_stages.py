@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
+from hoi_pipeline.data.tables import mesh_row
+
 pytestmark = pytest.mark.slow  # end to end: stages through the real Runner (make test-fast leaves it out)
 
 REPO = Path(__file__).resolve().parents[2]
@@ -268,33 +270,76 @@ def test_rerun_is_fresh_and_unhashed_params_do_not_rerun(project):
     assert all(": fresh, skipped" in line for line in project.logs), project.logs
 
 
-def test_export_autosdf_h5(project, tmp_path):
+def _autosdf_loader(dataroot, phase):
+    """What AutoSDF's datasets/snet_dataset.py does: info.json's categories, each one's file list,
+    each model's h5 as (1, 64^3)-shaped pc_sdf_sample viewed [z, y, x] (here at its size)."""
     import h5py
 
+    info = json.loads((dataroot / "ShapeNet" / "info.json").read_text())
+    out = {}
+    for cat in info["all_cats"]:
+        synset = info["cats"][cat]
+        lst = dataroot / "ShapeNet" / "filelists" / f"{synset}_{phase}.lst"
+        if not lst.exists():
+            continue
+        for model_id in lst.read_text().splitlines():
+            path = dataroot / "ShapeNet" / "SDF_v1_64" / synset / model_id / "ori_sample_grid.h5"
+            with h5py.File(path, "r") as f:
+                sample = f["pc_sdf_sample"][:].astype(np.float32)
+                r = round(len(sample) ** (1 / 3))
+                out[model_id] = (sample.reshape(1, r, r, r), f["norm_params"][:], f["sdf_params"][:])
+    return out
+
+
+def test_export_autosdf_h5(project, tmp_path):
     from stages import sdf
 
     runner = project.runner()
     n = sdf.export(project.folder("sdf"), "autosdf-h5", tmp_path, runner.params["sdf"])
-    assert n == len(SHAPES) - 2
     files = sorted(tmp_path.rglob("ori_sample_grid.h5"))
-    assert len(files) == n
+    assert len(files) == len(SHAPES) - 2  # the empty and the degenerate shape have no grid
+    assert n == len(files) + 1 + len(list((tmp_path / "ShapeNet" / "filelists").iterdir()))  # + info.json
     g = project.group("sdf")
-    path = next(f for f in files if "sphere_01" in str(f))
-    with h5py.File(path, "r") as f:
-        assert set(f) == {"pc_sdf_sample", "norm_params", "sdf_params", "pc_sdf_original"}
-        sample = f["pc_sdf_sample"][:]
-        assert sample.shape == (16**3, 1) and sample.dtype == np.float32
-        grid = sample.reshape(16, 16, 16)  # AutoSDF's view: [z, y, x]
-        np.testing.assert_array_equal(grid.transpose(2, 1, 0), np.asarray(g["sdf"][1], np.float32))
-        np.testing.assert_allclose(f["norm_params"][:3], g["centre"][1], atol=1e-6)
-        assert f["norm_params"][3] == pytest.approx(float(g["scale"][1]), rel=1e-6)
-        p = f["sdf_params"][:]
-        h = 1.1 / 16
-        np.testing.assert_allclose(p, [-0.55 + h / 2] * 3 + [0.55 - h / 2] * 3, atol=1e-6)
+    read = {**_autosdf_loader(tmp_path, "train"), **_autosdf_loader(tmp_path, "val"), **_autosdf_loader(tmp_path, "test")}
+    assert len(read) == len(files)
+    grid, norm, params = read["sphere_01"]
+    assert grid.shape == (1, 16, 16, 16) and grid.dtype == np.float32
+    np.testing.assert_array_equal(grid[0].transpose(2, 1, 0), np.asarray(g["sdf"][1], np.float32))  # [z, y, x]
+    np.testing.assert_allclose(norm[:3], g["centre"][1], atol=1e-6)
+    assert norm[3] == pytest.approx(float(g["scale"][1]), rel=1e-6)
+    h = 1.1 / 16
+    np.testing.assert_allclose(params, [-0.55 + h / 2] * 3 + [0.55 - h / 2] * 3, atol=1e-6)
     from hoi_pipeline.engine.errors import PipelineError
 
     with pytest.raises(PipelineError, match="autosdf-h5"):
         sdf.export(project.folder("sdf"), "npz", tmp_path, runner.params["sdf"])
+
+
+def test_export_in_autosdfs_own_normalisation_reads_as_its_loader_expects(project, tmp_path):
+    """--format autosdf: 64^3 in AutoSDF's unit sphere. A sphere of radius r becomes the unit
+    sphere (sdf = |p| - 1), and an elongated box's long side lies along x of [z, y, x]."""
+    from stages import sdf
+
+    sdf.export(project.folder("sdf"), "autosdf", tmp_path, project.runner().params["sdf"])
+    read = {**_autosdf_loader(tmp_path, "train"), **_autosdf_loader(tmp_path, "val"), **_autosdf_loader(tmp_path, "test")}
+    grid, norm, params = read["sphere_01"]
+    assert grid.shape == (1, 64, 64, 64)
+    np.testing.assert_allclose(params, [-1, -1, -1, 1, 1, 1])
+    axis = np.linspace(-1, 1, 64)
+    z, y, x = np.meshgrid(axis, axis, axis, indexing="ij")
+    np.testing.assert_allclose(grid[0], np.sqrt(x ** 2 + y ** 2 + z ** 2) - 1.0, atol=0.03)  # the icosphere's facets
+    g = project.group("sdf")
+    radius = float(np.abs(mesh_row(g, "mesh", 1)[0]).max())
+    assert norm[3] == pytest.approx(radius, rel=0.02) and np.abs(norm[:3]).max() < 0.01 * radius
+    # a box's signed distance along each axis through the centre: the zero crossing is farthest
+    # out along the box's longest side, whatever axis the file order puts it on
+    box = next(k for k in read if k.startswith("box_"))
+    v = mesh_row(g, "mesh", int(box.split("_")[1]))[0]
+    longest = int(np.argmax(v.max(0) - v.min(0)))  # 0 = x
+    b = read[box][0][0]
+    lines = {0: b[32, 32, :], 1: b[32, :, 32], 2: b[:, 32, 32]}  # x, y, z of [z, y, x]
+    inside = {a: int((line < 0).sum()) for a, line in lines.items()}
+    assert max(inside, key=inside.get) == longest
 
 
 def test_inspect_picture_and_cli_summary(project, tmp_path):
