@@ -242,10 +242,18 @@ def _env(toy: Toy) -> dict:
     return dict(os.environ, HOI_TEST_COUNTER_DIR=str(toy.counters), PYTHONPATH=str(REPO))
 
 
+def _default_sigint() -> None:
+    # A suite started in the background by a non-interactive shell (CI's, `cmd &`) inherits SIGINT
+    # ignored, and Python then keeps it ignored: give the run a terminal job's default, as Ctrl-C
+    # finds it.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _hoi(toy: Toy, *args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "hoi_pipeline.cli", *args, "--pipeline", str(toy.yaml)],
                             env=_env(toy), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # its own process group, as a terminal's job is
+                            start_new_session=True,  # its own process group, as a terminal's job is
+                            preexec_fn=_default_sigint)
 
 
 def _wait_for_items(toy: Toy, n: int, process: subprocess.Popen, timeout: float = 120) -> None:
