@@ -5,10 +5,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def profile_parser(doc: str, frames: int | None):
+def profile_parser(doc: str, frames: int | None, cache: bool = False):
     """An argparse parser with the options the per-split benches share: ``--profile`` (demo),
     ``--frames`` (first N frames of the split, 0 = all; no such option when ``frames`` is None, for
-    a bench that reads a stage's whole-split summary) and ``--set``; described by doc's first line."""
+    a bench that reads a stage's whole-split summary), ``--set`` and, with ``cache``, ``--cache``
+    (another cache root, as `hoi --cache`: a test runs the bench in its own); described by doc's
+    first line."""
     import argparse
 
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
@@ -19,6 +21,8 @@ def profile_parser(doc: str, frames: int | None):
     # instead of training.
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="STAGE.PARAM=VALUE",
                     help="parameter override, as hoi run --set (repeatable)")
+    if cache:
+        ap.add_argument("--cache", default=None, help="cache root (default: pipeline.yaml's, cache/)")
     return ap
 
 
@@ -27,14 +31,15 @@ def first_n(frames: int, total: int) -> int:
     return total if frames <= 0 else min(frames, total)
 
 
-def artifact_folders(profile: str, stages: list[str], sets: tuple[str, ...] | list[str] = ()) -> dict[str, Path]:
+def artifact_folders(profile: str, stages: list[str], sets: tuple[str, ...] | list[str] = (),
+                     cache: str | None = None) -> dict[str, Path]:
     """Run ``stages`` of ``profile`` with the ``sets`` overrides (and the stale stages they need;
-    sync, quiet) and return each one's artifact folder. Exits naming the stage if one has no
-    artifact."""
+    sync, quiet) in ``cache`` (default: pipeline.yaml's) and return each one's artifact folder.
+    Exits naming the stage if one has no artifact."""
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
     from hoi_pipeline.engine.runner import Runner
 
-    pipe = load_pipeline(REPO / "pipeline.yaml")
+    pipe = load_pipeline(REPO / "pipeline.yaml", cache_root=cache)
     runner = Runner(pipe, resolve_params(pipe, profile=profile, sets=list(sets)), scheduler="sync", workers=1,
                     log=lambda line: None)
     runner.run(list(stages))

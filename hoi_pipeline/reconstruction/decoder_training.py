@@ -179,11 +179,12 @@ def uses_category(model) -> bool:
     return model.transformer.category_emb is not None
 
 
-def condition(model, images, K, centre, rotation, dims, joints, category=None):
+def condition(model, images, K, centre, rotation, dims, joints, category=None, zero_pose: bool = False):
     """Per-cell conditions (B, M, Dc) of B objects, one per image (torch tensors, see
     HOICodeModel.condition; images (B, 3, h, w) in [0, 1]). With a ``box_corners`` model the
     box's 8 corners (geometry/boxes.py order) are appended to the joints. ``category`` (B,) is
-    read by category-conditioned models only (:func:`uses_category`), which require it."""
+    read by category-conditioned models only (:func:`uses_category`), which require it. ``zero_pose``
+    zeroes the joint-distance features (an ablation, bench/conditioning.py)."""
     import torch
 
     from hoi_pipeline.geometry.boxes import CORNER_SIGNS
@@ -198,7 +199,7 @@ def condition(model, images, K, centre, rotation, dims, joints, category=None):
         category = torch.as_tensor(np.asarray(category), dtype=torch.long, device=centre.device)
     else:
         category = None
-    return model.condition(images, K, centre, rotation, dims, joints, category=category)
+    return model.condition(images, K, centre, rotation, dims, joints, category=category, zero_pose=zero_pose)
 
 
 def batch_condition(model, data: DecoderData, index, device: str):

@@ -99,7 +99,8 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
         settings: {"device", "threads" (torch CPU threads, 0 = torch's default), "seed",
             "samples" S, "order" (the transformer's generation order, "raster" | "random"),
             "strategy" ("greedy" | "topk"), "top_k", "temperature", "resolution" (R; 0 = the
-            PVQ-VAE's), "empty_bias" (b: subtract b from the empty cell code's logit)}.
+            PVQ-VAE's), "empty_bias" (b: subtract b from the empty cell code's logit), and
+            optionally "zero_pose" (the joint distances zeroed: bench/conditioning.py's ablation)}.
         item: a :func:`decode_items` item: images (B, h, w, 3) uint8 at the CNN size, K (B, 3, 3),
             centre (B, 3), R (B, 3, 3), dims (B, 3), joints (B, J, 3), category (B,) (read by
             category-conditioned models), start (index of the first object, seeds the draws).
@@ -123,7 +124,8 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
         images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
         f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
         cond = decoder_training.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
-                                          f(item["dims"]), f(item["joints"]), item["category"])
+                                          f(item["dims"]), f(item["joints"]), item["category"],
+                                          zero_pose=bool(settings.get("zero_pose", False)))
         order = decoding.sample_orders(settings["order"], k, B, S, gen)
         bias = None
         if settings["empty_bias"]:

@@ -430,7 +430,8 @@ class HOICodeModel(nn.Module):
         self.image_encoder = ImageEncoder(cnn_widths, cnn_blocks, cfg.image_channels)
         self.feature_samples, self.pose_scale, self.padding = int(feature_samples), float(pose_scale), float(padding)
 
-    def condition(self, images, K, centre, rotation, dims, joints, image_index=None, category=None) -> torch.Tensor:
+    def condition(self, images, K, centre, rotation, dims, joints, image_index=None, category=None,
+                  zero_pose: bool = False) -> torch.Tensor:
         """Per-cell conditions of objects; the CNN runs once per image.
 
         Args:
@@ -440,6 +441,7 @@ class HOICodeModel(nn.Module):
             joints: (B, J, 3) body joints, camera frame, metres.
             image_index: (B,) int64 image of each object (default: object b is in image b).
             category: (B,) int64 object categories (models with n_categories > 0 only).
+            zero_pose: the joint-distance features set to zero (bench/conditioning.py's ablation).
 
         Returns:
             cond (B, M, Dc) cell order.
@@ -454,7 +456,7 @@ class HOICodeModel(nn.Module):
         img, pose = cond_lib.object_conditions(
             fmap, (images.shape[-1], images.shape[-2]), K, centre, rotation, side, self.transformer.config.cells,
             joints, self.feature_samples, self.transformer.config.pose_freqs, self.pose_scale)
-        return self.transformer.encode_condition(img, pose, category)
+        return self.transformer.encode_condition(img, torch.zeros_like(pose) if zero_pose else pose, category)
 
     def forward(self, tokens, order, cond):
         """See :meth:`CodeTransformer.forward`."""
