@@ -70,6 +70,14 @@ def inputs_used(p: Params) -> tuple[str, ...]:
     return ("dataset", "detector_frames") if p.extra_frames else ("dataset",)
 
 
+def train_config(p: Params):
+    """category_refinement.TrainConfig of these params (the one source of their values)."""
+    from hoi_pipeline.detection import category_refinement
+
+    return category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr,
+                                           weight_decay=p.weight_decay)
+
+
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
     from hoi_pipeline.detection.category_head import CategoryHead
@@ -102,7 +110,7 @@ def run(ctx, p: Params) -> dict:
     config = {"width": p.width, "n_categories": N_CATEGORIES, "dropout": p.dropout, "crop_size": p.crop_size,
               "context": p.context}
     model = seeded_module(CategoryHead, config, p.seed)
-    cfg = category_refinement.TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, weight_decay=p.weight_decay)
+    cfg = train_config(p)
     ctx.log(f"training on {len(train_set.category)} frames ({len(val_set.category)} val), "
             f"{p.crop_size} px crops, context {p.context}")
     ctx.log(f"device {device}")

@@ -91,6 +91,14 @@ def inputs_used(p: Params) -> tuple[str, ...]:
     return () if p.weights else ("dataset", "detect", "human")
 
 
+def train_config(p: Params):
+    """placement_mlp.TrainConfig of these params (the one source of its values)."""
+    from hoi_pipeline.placement import placement_mlp
+
+    return placement_mlp.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
+                                     lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every, members=p.members)
+
+
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline import checkpoints
 
@@ -136,8 +144,7 @@ def run(ctx, p: Params) -> dict:
     config = {"n_features": int(d["X"].shape[1]), "hidden": p.hidden, "dropout": p.dropout, "members": p.members,
               "dims_members": p.dims_members, "rotation_members": p.rotation_members, "mirror": p.mirror,
               "anchor_shift": p.anchor_shift, "joints": joints, "categories": categories}
-    cfg = placement_mlp.TrainConfig(hidden=p.hidden, dropout=p.dropout, epochs=p.epochs, batch_size=p.batch_size,
-                                    lr=p.lr, weight_decay=p.weight_decay, eval_every=p.eval_every)
+    cfg = train_config(p)
     state, history = placement_mlp.train_parts(d["X"], d["Y"], tr, val, cfg, config, p.seed, log=ctx.log,
                                                mirror=mirror,
                                                state_path=lambda part: ctx.scratch_path(f"train_state_{part}.pt"))

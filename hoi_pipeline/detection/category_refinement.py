@@ -26,10 +26,13 @@ from hoi_pipeline.engine.errors import ConfigError, MissingInputError
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 32
-    batch_size: int = 128
-    lr: float = 2e-3  # one-cycle peak
-    weight_decay: float = 5e-4
+    """The loop's settings: the first four from train_category's Params (stages/train_category.py
+    train_config), the rest the loop's own."""
+
+    epochs: int
+    batch_size: int
+    lr: float  # one-cycle peak
+    weight_decay: float
     label_smoothing: float = 0.05
     jitter_shift: float = 0.08  # crop centre: N(0, this) x side, each image axis
     jitter_scale: float = 0.12  # crop side: x exp(N(0, this))
@@ -50,11 +53,13 @@ class CropSet:
     category: np.ndarray
 
     def crops(self, size: int, context: float, rng: np.random.Generator | None = None,
-              cfg: TrainConfig = TrainConfig()) -> np.ndarray:
-        """(N, size, size, 3) uint8 crops of every frame's box, jittered with ``rng``."""
+              cfg: TrainConfig | None = None) -> np.ndarray:
+        """(N, size, size, 3) uint8 crops of every frame's box; with ``rng`` jittered by ``cfg``'s
+        jitter_shift and jitter_scale (training)."""
         from hoi_pipeline.detection.object_crops import crop_images, crop_squares
 
-        squares = crop_squares(self.centre, self.dims, self.R, self.K, context, rng, cfg.jitter_shift, cfg.jitter_scale)
+        jitter = (cfg.jitter_shift, cfg.jitter_scale) if rng is not None else ()
+        squares = crop_squares(self.centre, self.dims, self.R, self.K, context, rng, *jitter)
         return crop_images(self.images, squares, size)
 
 

@@ -210,15 +210,18 @@ def turn_boxes(object_R, turns, F) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    hidden: int = 128
-    dropout: float = 0.2
-    epochs: int = 150
-    batch_size: int = 64
-    lr: float = 1e-3
-    weight_decay: float = 1e-3
+    """The loop's settings: all but huber_m from train_placement's Params (stages/train_placement.py
+    train_config; members per part, from the checkpoint config, in :func:`train_parts`)."""
+
+    hidden: int
+    dropout: float
+    epochs: int
+    batch_size: int
+    lr: float
+    weight_decay: float
+    eval_every: int
+    members: int  # MLPs trained from different seeds, their outputs averaged
     huber_m: float = 0.05  # smooth-L1 beta: errors beyond 0.05 (5 cm; 5 % of a dim) count linearly
-    eval_every: int = 10
-    members: int = 5  # MLPs trained from different seeds, their outputs averaged
 
 
 def build_model(n_features: int, hidden: int, dropout: float, members: int = 1, mirror=None,

@@ -1,11 +1,14 @@
 """Crops around projected boxes, the category head and the fusion of its categories with the detector's."""
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
-from hoi_pipeline.detection.category_refinement import CropSet, TrainConfig, accuracy, fuse, train
+from hoi_pipeline.detection.category_refinement import CropSet, accuracy, fuse, train
 from hoi_pipeline.detection.category_head import CategoryHead, log_probs
 from hoi_pipeline.detection.object_crops import MIN_SIDE_PX, crop_images, crop_squares
+from stages.train_category import Params as TrainCategory, train_config
 
 K = np.array([[100.0, 0.0, 50.0], [0.0, 100.0, 40.0], [0.0, 0.0, 1.0]])
 
@@ -73,7 +76,7 @@ def _coloured_frames(n: int, seed: int) -> CropSet:
 
 def test_a_short_training_run_learns_colours_and_is_seeded():
     train_set, val_set = _coloured_frames(64, 0), _coloured_frames(16, 1)
-    cfg = TrainConfig(epochs=6, batch_size=16, lr=1e-2)
+    cfg = replace(train_config(TrainCategory()), epochs=6, batch_size=16, lr=1e-2)
 
     def fit():
         torch.manual_seed(0)
@@ -99,7 +102,7 @@ def test_a_killed_training_run_resumes_to_the_same_bytes(tmp_path):
 
     torch.set_num_threads(1)
     train_set, val_set = _coloured_frames(32, 0), _coloured_frames(8, 1)
-    cfg = TrainConfig(epochs=5, batch_size=8, lr=1e-2)
+    cfg = replace(train_config(TrainCategory()), epochs=5, batch_size=8, lr=1e-2)
 
     def fit(log, state_path=None):
         torch.manual_seed(0)  # the model's initialisation; a resumed run overwrites it from the file

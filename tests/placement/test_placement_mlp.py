@@ -1,5 +1,7 @@
 """hoi_pipeline.placement.placement_mlp: the body frame, the features and targets it gives, and the MLP's fit."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -7,6 +9,7 @@ from hoi_pipeline.placement import placement_mlp
 from hoi_pipeline.human.fitting import heading_difference
 from hoi_pipeline.geometry.procrustes import apply_similarity, Similarity
 from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+from stages.train_placement import Params as TrainPlacement, train_config
 
 
 def _scene(n=5, seed=0):
@@ -91,7 +94,7 @@ def test_training_fits_a_learnable_offset_and_is_seeded():
     rng = np.random.default_rng(1)
     X = rng.normal(0, 1, (600, 10)).astype(np.float32)
     Y = (0.1 * np.tanh(X[:, :3]) + 0.02 * X[:, 3:6]).astype(np.float32)
-    cfg = placement_mlp.TrainConfig(hidden=32, epochs=30, eval_every=10, dropout=0.1, members=2)
+    cfg = replace(train_config(TrainPlacement()), hidden=32, epochs=30, eval_every=10, dropout=0.1, members=2)
     quiet = lambda m: None  # noqa: E731
     state, history = placement_mlp.train(X[:500], Y[:500], X[500:], Y[500:], cfg, seed=0, log=quiet)
     assert history["best_val"] < 0.3 * history["val_uncorrected"]
@@ -131,7 +134,7 @@ def test_a_killed_training_run_keeps_its_finished_members_and_ends_with_the_same
     rng = np.random.default_rng(2)
     X = rng.normal(0, 1, (300, 6)).astype(np.float32)
     Y = (0.1 * np.tanh(X[:, :3])).astype(np.float32)
-    cfg = placement_mlp.TrainConfig(hidden=16, epochs=6, eval_every=2, dropout=0.1, members=3)
+    cfg = replace(train_config(TrainPlacement()), hidden=16, epochs=6, eval_every=2, dropout=0.1, members=3)
 
     def fit(log, state_path=None):
         return placement_mlp.train(X[:250], Y[:250], X[250:], Y[250:], cfg, seed=0, log=log, state_path=state_path)
@@ -200,7 +203,7 @@ def test_a_mirrored_model_gives_the_mirror_image_the_mirrored_offset_and_learns_
     X = rng.normal(0, 1, (700, 98)).astype(np.float32)
     # an offset the mirror maps consistently: x odd in the centre's x, y and z even
     Y = np.c_[0.1 * np.tanh(X[:, 0]), 0.05 * X[:, 1] + 0.05 * np.abs(X[:, 0]), 0.05 * X[:, 3]].astype(np.float32)
-    cfg = placement_mlp.TrainConfig(hidden=32, epochs=40, eval_every=10, dropout=0.1, members=2)
+    cfg = replace(train_config(TrainPlacement()), hidden=32, epochs=40, eval_every=10, dropout=0.1, members=2)
     state, history = placement_mlp.train(X[:600], Y[:600], X[600:], Y[600:], cfg, seed=0, log=lambda m: None,
                                      mirror=(index, sign))
     assert history["best_val"] < 0.3 * history["val_uncorrected"]
