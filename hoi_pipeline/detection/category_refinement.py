@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
+from hoi_pipeline.engine.progress import rate_and_eta
 
 
 @dataclass(frozen=True)
@@ -174,7 +175,8 @@ def train(model, train_set: CropSet, val_set: CropSet, cfg: TrainConfig, seed: i
                 total += float(loss.detach())
             val = accuracy(model, val_crops, val_set.category)
             history["epochs"].append({"epoch": epoch, "loss": total / steps_per_epoch, "val_accuracy": val})
-            log(f"epoch {epoch}: loss {total / steps_per_epoch:.4f}, val accuracy {val:.3f}")
+            log(f"epoch {epoch}: loss {total / steps_per_epoch:.4f}, val accuracy {val:.3f}, "
+                + rate_and_eta(epoch, cfg.epochs, elapsed + time.perf_counter() - t0, "epochs"))
             if val > history["best_val"] or not len(val_set.category):  # no val frames: the last epoch
                 history["best_val"], history["best_epoch"] = val, epoch
                 best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}

@@ -32,6 +32,7 @@ from hoi_pipeline.detection.boxes3d import (
     resize_images,
     val_score,
 )
+from hoi_pipeline.engine.progress import rate_and_eta
 
 
 @dataclass
@@ -307,7 +308,8 @@ def train(model, train_set: DetectionSet, val_set: DetectionSet | None, cfg: Tra
                 "epoch": epoch + 1, "step": step, "seconds": elapsed + time.perf_counter() - t0,
                 "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": generator.get_state(),
                 "best_state": best_state, "best": best, "history": history})
-        msg = f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s)"
+        msg = (f"epoch {epoch + 1}/{cfg.epochs} loss {record.get('loss', float('nan')):.4f} ({record['seconds']:.0f} s; "
+               + rate_and_eta(epoch + 1, cfg.epochs, elapsed + time.perf_counter() - t0, "epochs") + ")")
         if "val" in record:
             v = record["val"]
             msg += (f" val IoU obj {v['object']['iou_mean']:.3f} hum {v['human']['iou_mean']:.3f}"

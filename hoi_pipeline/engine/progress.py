@@ -25,6 +25,16 @@ def format_seconds(seconds: float) -> str:
     return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
 
 
+def rate_and_eta(done: int, total: int, elapsed_s: float, unit: str) -> str:
+    """'12.5 steps/s, ETA 3 min 05 s' for a training loop's log line: ``done`` of ``total``
+    ``unit`` in ``elapsed_s`` seconds (both counted across resumes); '' before the first."""
+    if done <= 0 or elapsed_s <= 0:
+        return ""
+    rate = done / elapsed_s
+    text = f"{rate:.3g} {unit}/s" if rate >= 1 else f"{1 / rate:.3g} s per {unit.rstrip('s')}"
+    return text + (f", ETA {format_seconds((total - done) / rate)}" if done < total else "")
+
+
 class Progress:
     """Call with the number of items just finished; with None when the work ends.
 

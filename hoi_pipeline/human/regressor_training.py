@@ -20,6 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.progress import rate_and_eta
 from hoi_pipeline.evaluation.body_metrics import mpjpe
 from hoi_pipeline.human.fitting import (
     MIRROR,
@@ -308,7 +309,8 @@ def train_regressor(model, train: CropSet, val: CropSet | None, cfg: TrainConfig
         if (step + 1) % cfg.log_every == 0:
             avg = " ".join(f"{k} {v / cfg.log_every:.4f}" for k, v in running.items())
             log(f"step {step + 1}/{cfg.steps} loss {np.mean(history['loss'][-cfg.log_every:]):.4f} ({avg}) "
-                f"{(elapsed + time.perf_counter() - start) / (step + 1):.3f} s/step")
+                f"{(elapsed + time.perf_counter() - start) / (step + 1):.3f} s/step, "
+                + rate_and_eta(step + 1, cfg.steps, elapsed + time.perf_counter() - start, "steps"))
             running = {}
         if val is not None and len(val) and ((step + 1) % cfg.eval_every == 0 or step + 1 == cfg.steps):
             score = evaluate_regressor(model, val, cfg, device, body)

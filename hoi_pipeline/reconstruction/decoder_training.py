@@ -33,6 +33,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from hoi_pipeline import checkpoints
+from hoi_pipeline.engine.progress import rate_and_eta
 
 MODEL = "HOICodeModel"
 
@@ -428,7 +429,8 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                 for key, v in (("step", step), ("loss", mean), ("lr", lr_at(step)),
                                ("seconds", time.perf_counter() - t0)):
                     hist[key].append(v)
-                log(f"step {step}: loss {mean:.4f}, lr {lr_at(step):.2e}, {time.perf_counter() - t0:.0f} s")
+                log(f"step {step}: loss {mean:.4f}, lr {lr_at(step):.2e}, {time.perf_counter() - t0:.0f} s, "
+                    + rate_and_eta(step + 1, config.steps, time.perf_counter() - t0, "steps"))
             if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
                 validate(step + 1)
                 if state_path is not None:

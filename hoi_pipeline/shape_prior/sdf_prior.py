@@ -34,6 +34,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from hoi_pipeline.checkpoints import pick_device
+from hoi_pipeline.engine.progress import rate_and_eta
 from hoi_pipeline.geometry.sdf import Grid, Normalisation, signed_distance, truncate_sdf, unit_cube_normalisation
 
 DEFAULT_PADDING = 1.1
@@ -546,7 +547,8 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
                          ("seconds", time.perf_counter() - t0), ("cpu_seconds", time.process_time() - c0)):
                 hist[k].append(v)
             log(f"step {step}: loss {loss.item():.4f} (L1/tau {recon.item():.4f}, vq {vq_loss.item():.4f}), "
-                f"codes in batch {used}, restarted {st['restarted']}, {time.perf_counter() - t0:.0f} s")
+                f"codes in batch {used}, restarted {st['restarted']}, {time.perf_counter() - t0:.0f} s, "
+                + rate_and_eta(step + 1, config.steps, time.perf_counter() - t0, "steps"))
             st["restarted"] = 0
         if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
             evaluate(step + 1)

@@ -3,7 +3,7 @@ terminal, the rate and ETA from this run's items only."""
 
 import io
 
-from hoi_pipeline.engine.progress import Progress, format_seconds
+from hoi_pipeline.engine.progress import Progress, format_seconds, rate_and_eta
 
 
 class Clock:
@@ -50,3 +50,10 @@ def test_a_terminal_line_is_redrawn_in_place_and_closed():
 
 def test_seconds_read_as_people_read_them():
     assert [format_seconds(s) for s in (42, 185, 7620)] == ["42 s", "3 min 05 s", "2 h 07 min"]
+
+
+def test_a_training_loops_rate_and_eta():
+    assert rate_and_eta(0, 100, 0.0, "steps") == ""
+    assert rate_and_eta(50, 200, 10.0, "steps") == "5 steps/s, ETA 30 s"
+    assert rate_and_eta(3, 44, 360.0, "epochs") == "120 s per epoch, ETA 1 h 22 min"
+    assert rate_and_eta(44, 44, 360.0, "epochs") == "8.18 s per epoch"  # done: no ETA
