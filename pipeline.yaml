@@ -68,7 +68,7 @@ stages:
   human:
     module: stages.human
     description: Regress the body and align it into the real camera.
-    inputs: [dataset, train_human, detect]  # detect: read for crop_source=detect only (stages/human.py inputs_used)
+    inputs: [dataset, train_human, detect]  # detect: read for crop_source=detect or heading_fusion=spread only (stages/human.py inputs_used)
     outputs: [vertices, joints, keypoints2d, residual_px]
   # detect and human with the profile's params (params_from) on placement_frames' train split,
   # what train_placement learns from; nothing else reads them.
