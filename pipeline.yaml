@@ -181,6 +181,14 @@ profiles:
   behave:
     extends: shipped
     dataset: {source: behave, n_train: 0, n_val: 0, n_test: -1}
+  # CHORE's protocol on a BEHAVE root: `--set dataset.root=ROOT --set dataset.test_sequences=SPLIT`
+  # (CHORE's split file, key `seqs`); frames without CHORE's full object mask are skipped and
+  # counted, visibility is taken at the masks' native size, and the main number is over the frames
+  # >= 30 % visible (docs/behave.md).
+  chore:
+    extends: behave
+    dataset: {full_masks: required}
+    score: {protocol: chore}
   # The method trained from scratch on a 2-core CPU. The frames are seen from a fixed camera rig,
   # as BEHAVE's Kinects stand (each camera 1.5 m high, 3.0 m from the capture centre, looking at
   # 0.8 m, full azimuth: the dataset stage's cameras=rig): one point of the orbit's viewpoints

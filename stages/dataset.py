@@ -45,6 +45,14 @@ class Params:
     image_height: int = param(240, minimum=24, help="pixels (4:3 with image_width)")
     max_tries: int = param(30, minimum=1, help="scene compositions tried per shape (the drawn one, then 2 fallbacks)")
     min_visibility: float = param(0.0, help="behave: skip frames less visible than this (BEHAVE's standard test: 0.3)")
+    test_sequences: str = param("", path=True, omit_default=True,
+                                help="behave: a JSON file naming the test sequences: CHORE's split file (key 'seqs') "
+                                "or {'test': [...]}; empty: the root's split.json, else the Date03 rule")
+    full_masks: str = param("render", omit_default=True,
+                            help="behave: render (object_mask_full is BEHAVE's k1.obj_rend_full where shipped, else "
+                            "our ray cast of the fitted template) | required (CHORE's protocol: only frames with "
+                            "k1.obj_rend_full, skipped ones counted in the summary, and the visibility computed at "
+                            "the masks' native resolution)")
     cameras: str = param("orbit", omit_default=True, help="synthetic: orbit (each frame's camera at a random distance, "
                          "elevation and azimuth) | rig (a fixed height, distance and pitch, as in a capture studio)")
     rig_height: float = param(1.5, omit_default=True, help="cameras=rig: camera height above the floor, m")
@@ -62,6 +70,10 @@ _RIG_FIELDS = ("rig_height", "rig_distance", "rig_look_height", "rig_area")
 def check(p: Params) -> None:
     if p.source not in SOURCES:
         raise ConfigError(f"dataset.source: '{p.source}' is not one of {', '.join(SOURCES)}")
+    if p.full_masks not in ("render", "required"):
+        raise ConfigError(f"dataset.full_masks: '{p.full_masks}' is not render or required")
+    if p.source != "behave" and (p.full_masks != "render" or p.test_sequences):
+        raise ConfigError("dataset.full_masks and dataset.test_sequences: read with source=behave only")
     if p.source in ("behave", "images") and not p.root:
         raise ConfigError(f"dataset.root: source={p.source} needs the "
                           + ("BEHAVE root folder" if p.source == "behave" else "folder of photos"))
@@ -96,7 +108,7 @@ def run(ctx, p: Params) -> dict:
     size = (p.image_width, p.image_height)
     counts = {"train": p.n_train, "val": p.n_val, "test": p.n_test}
     if p.source == "behave":
-        source = _BehaveSource(Path(p.root), size, counts, p.min_visibility)
+        source = _BehaveSource(Path(p.root), size, counts, p)
     elif p.source == "images":
         source = _PhotoSource(Path(p.root), size, counts["test"])
     else:
@@ -121,6 +133,8 @@ def run(ctx, p: Params) -> dict:
         ctx.map(source.read, items, chunk_size=p.chunk_size, write=writer, desc=f"{split} frames")
         writer.finish(source.sizes, source.absent)
         summary["splits"][split] = _split_summary(ctx.output()[split])
+    if p.source == "behave" and source.native_visibility:
+        summary["skipped_no_full_mask"] = source.skipped  # CHORE's protocol: frames without k1.obj_rend_full
     return summary
 
 
@@ -197,15 +211,21 @@ class _SyntheticSource:
 class _BehaveSource:
     """BEHAVE frames of camera k1; the shapes table holds the templates of the objects seen."""
 
-    def __init__(self, root: Path, size, counts, min_visibility: float):
+    def __init__(self, root: Path, size, counts, p: Params):
         from hoi_pipeline.data import behave
 
         self.root, self.size, self.counts, self.lib = root, size, counts, behave
-        self.refs = {}
+        self.native_visibility = p.full_masks == "required"
+        tests = behave.read_test_sequences(p.test_sequences) if p.test_sequences else None
+        self.refs, self.skipped = {}, {}
         for split, n in counts.items():
-            refs = behave.list_frames(root, split)
-            if min_visibility > 0:
-                refs = behave.filter_visible(root, refs, min_visibility, size)
+            refs = behave.list_frames(root, split, tests)
+            if self.native_visibility:  # CHORE's protocol: a frame without its full mask is skipped, counted
+                kept = [r for r in refs if behave.has_full_mask(root, r)]
+                self.skipped[split] = len(refs) - len(kept)
+                refs = kept
+            if p.min_visibility > 0:
+                refs = behave.filter_visible(root, refs, p.min_visibility, size)
             self.refs[split] = refs if n < 0 else refs[:n]
         # Before the first frame is read: the root's content is in the stage's key, so a file
         # restored after a run stopped at its frame would start the stage over.
@@ -236,7 +256,8 @@ class _BehaveSource:
 
     def frames(self, split: str, shapes: list[dict]) -> list:
         index = {s["shape_id"]: i for i, s in enumerate(shapes)}
-        return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"]) for ref in self.refs[split]]
+        return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"], self.native_visibility)
+                for ref in self.refs[split]]
 
 
 class _PhotoSource:

@@ -68,6 +68,10 @@ class Params:
     seed: int = param(0, minimum=0, help="seeds the surface samples (frame i draws from [seed, i])")
     samples: int = param(10_000, minimum=100, help="area-uniform surface samples per mesh (the BEHAVE protocol's 10,000)")
     fscore_threshold: float = param(0.05, help="F-score distance threshold, m (5 cm, as CHORE reports)")
+    protocol: str = param("behave", omit_default=True,
+                          help="the main number of the report: behave (every frame) | chore (CHORE's: the frames "
+                          ">= 30 % visible, the others reported apart; with the chore profile's CHORE split and "
+                          "full masks, docs/behave.md)")
     figures: int = param(6, minimum=0, help="Fig.-4-like figures (frames spread over the split)")
     figure_size: int = param(192, minimum=1, help="pixels per side of each 3D view in the figures")
     # 2: a task carries its frames' meshes (every sample's) and bodies by value, about 2.5 MB a frame on the
@@ -83,6 +87,8 @@ def check(p: Params) -> None:
         raise ConfigError(f"score.split: '{p.split}' is not one of {', '.join(SPLITS)}")
     if not p.fscore_threshold > 0:
         raise ConfigError(f"score.fscore_threshold: {p.fscore_threshold} must be > 0")
+    if p.protocol not in ("behave", "chore"):
+        raise ConfigError(f"score.protocol: '{p.protocol}' is not behave or chore")
 
 
 def _inputs(ctx, p: Params):
@@ -137,6 +143,7 @@ def run(ctx, p: Params) -> dict:
     # the GT object itself, an oracle, and the report names it so
     ids = np.asarray(data["shapes/shape_id"][:]).tolist()
     summary["baselines"]["category_mean"]["is_gt_template"] = bool(ids) and all(str(i).startswith("behave/") for i in ids)
+    summary["protocol"] = p.protocol
     summary["seconds"] = round(seconds, 3)
     for path, key in ARRAYS.items():
         units = "cm" if path.endswith("_cm") else "1"

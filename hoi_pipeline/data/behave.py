@@ -212,11 +212,26 @@ def parse_sequence_name(name: str) -> tuple[str, str]:
     return date, obj
 
 
-def split_sequences(root) -> dict[str, list[str]]:
+def read_test_sequences(path) -> list[str]:
+    """The test sequences a split file lists: CHORE's (``{"seqs": [...]}``) or ours (``{"test": [...]}``).
+
+    Raises:
+        BehaveFormatError: the file is missing, not JSON, or lists no sequence names.
+    """
+    listed = _read_json(Path(path))
+    names = next((listed[k] for k in ("seqs", "test") if isinstance(listed, dict) and k in listed), None)
+    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+        raise BehaveFormatError(f"{path}: expected a list of sequence names under 'seqs' (CHORE's split file) or 'test'")
+    return [Path(n).name for n in names]  # CHORE lists them as paths under its sequences folder
+
+
+def split_sequences(root, test_sequences: Sequence[str] | None = None) -> dict[str, list[str]]:
     """Sequence names of each split (keys SPLITS), sorted, among the sequences on disk.
 
     Official split from ``root/split.json`` if present, else the Date03 rule; val is every
-    VAL_EVERY-th train sequence (module docstring).
+    VAL_EVERY-th train sequence (module docstring). ``test_sequences`` (:func:`read_test_sequences`)
+    replace the test split and are taken out of train; without split.json every other sequence
+    trains.
     """
     root = Path(root)
     sequences_dir = root / "sequences"
@@ -234,12 +249,15 @@ def split_sequences(root) -> dict[str, list[str]]:
     else:
         test = [s for s in present if s.startswith(TEST_DATE + "_")]
         train_all = [s for s in present if not s.startswith(TEST_DATE + "_")]
+    if test_sequences is not None:  # the listed sequences are the test split; without split.json the rest train
+        test = sorted(set(test_sequences) & set(present))
+        train_all = [s for s in (train_all if split_file.is_file() else present) if s not in set(test)]
     val = train_all[VAL_EVERY - 1 :: VAL_EVERY]
     train = sorted(set(train_all) - set(val))
     return {"train": train, "val": val, "test": test}
 
 
-def list_frames(root, split: str) -> list[FrameRef]:
+def list_frames(root, split: str, test_sequences: Sequence[str] | None = None) -> list[FrameRef]:
     """Frames (``t*.000`` folders) of the split's sequences, sorted by sequence then frame.
 
     Frames are listed without opening their files: :func:`missing_frame_files` finds the
@@ -249,7 +267,7 @@ def list_frames(root, split: str) -> list[FrameRef]:
         raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
     sequences_dir = Path(root) / "sequences"
     refs = []
-    for sequence in split_sequences(root)[split]:
+    for sequence in split_sequences(root, test_sequences)[split]:
         try:
             _, obj = parse_sequence_name(sequence)
         except BehaveFormatError as error:
@@ -350,14 +368,18 @@ def read_body_faces(root, ref: FrameRef) -> np.ndarray:
 
 
 def read_frame_for_store(item: tuple) -> dict:
-    """A frame as the dataset stage stores it: ``item = (root, ref, size, shape_index)``.
+    """A frame as the dataset stage stores it: ``item = (root, ref, size, shape_index,
+    native_visibility)``.
 
     Adds ``shape_index`` (the template's row in the shapes table). Keypoints are always
     present so that every frame of a split has the same fields: NaN with score 0 where the
-    frame has no OpenPose file.
+    frame has no OpenPose file. With ``native_visibility`` the visibility is CHORE's
+    (:func:`native_visibility`), not the one at the output size.
     """
-    root, ref, size, shape_index = item
+    root, ref, size, shape_index, native = item
     frame = read_frame(root, ref, size)
+    if native:
+        frame["visibility"] = np.float32(native_visibility(ref.folder(Path(root))))
     frame["shape_index"] = np.int32(shape_index)
     if "human_keypoints2d" not in frame:
         frame["human_keypoints2d"] = np.full((23, 2), np.nan, np.float32)
@@ -371,6 +393,27 @@ def frame_visibility(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE) 
     camera = read_camera(root, ref, size)
     _, obj_vertices, faces = _object_fields(root, ref, camera)
     return _object_masks(ref.folder(root), obj_vertices, faces, camera.K, size, camera.native_size)["visibility"]
+
+
+def has_full_mask(root, ref: FrameRef) -> bool:
+    """Whether the frame has BEHAVE's (CHORE's released) rendering of the object without the human."""
+    return _find(ref.folder(Path(root)), (f"k{CAMERA}.obj_rend_full",), required=False) is not None
+
+
+def native_visibility(folder: Path) -> float:
+    """CHORE's visibility of a frame: |visible object mask| / |full object mask OR visible| at
+    the masks' own (native) resolution, from k1.obj_rend_mask (or obj_mask) and k1.obj_rend_full.
+
+    Raises:
+        BehaveFormatError: a mask is missing or unreadable.
+    """
+    visible = _read_image(_find(folder, _OBJECT_MASKS), cv2.IMREAD_GRAYSCALE) > MASK_THRESHOLD
+    full = _read_image(_find(folder, (f"k{CAMERA}.obj_rend_full",)), cv2.IMREAD_GRAYSCALE) > MASK_THRESHOLD
+    if full.shape != visible.shape:
+        raise BehaveFormatError(f"{folder}: the full and the visible object masks differ in size "
+                                f"({full.shape[1]}x{full.shape[0]} against {visible.shape[1]}x{visible.shape[0]})")
+    n_full = int((full | visible).sum())
+    return float(visible.sum()) / n_full if n_full else 0.0
 
 
 def filter_visible(root, refs: Sequence[FrameRef], threshold: float,

@@ -46,6 +46,11 @@ def score_report(summary: dict, threshold_m: float) -> str:
     methods = {"ours (shape prior)": summary["object"], mean_name: mean, "3D box": summary["baselines"]["box"]}
     md = report_markdown(f"Reconstruction on the {summary['split']} split ({summary['n']} frames)", pretty,
                          {k: v["chamfer_cm"] for k, v in methods.items()}, summary["human"]["chamfer_cm"])
+    if summary.get("protocol") == "chore":
+        main, apart = summary["object"]["chamfer_cm"]["vis_ge_30_stats"], summary["object"]["chamfer_cm"]["vis_lt_30_stats"]
+        md += (f"\n**CHORE protocol**: object Chamfer {format_mean_std(main)} cm over the {main['n']} frames >= 30 % "
+               f"visible (the main number); the {apart['n']} frames < 30 % visible, reported apart: "
+               f"{format_mean_std(apart)} cm.\n")
     normalised = [k for k in NORMALISED_FSCORES if k in summary["object"]]
     lines = ["", "## Table 1 layout", "", "| Methods | Object Chamfer ↓ (cm) | F-score @ "
              f"{threshold_m * 100:.0f} cm ↑ |" + "".join(f" F-score @ {NORMALISED_FSCORES[k]:.0%} ↑ |" for k in normalised),

@@ -259,6 +259,29 @@ def test_hidden_folders_are_not_sequences_and_a_stray_folder_is_named(fixture, t
         behave.list_frames(local, "train")
 
 
+def test_a_test_sequence_list_replaces_the_test_split_and_leaves_train(fixture, tmp_path):
+    root, _ = fixture
+    chore = tmp_path / "split.json"
+    chore.write_text(json.dumps({"seqs": [f"/data/behave/sequences/{SEQ_TRAIN}", "Date03_Sub99_stool_sit"]}))
+    tests = behave.read_test_sequences(chore)
+    assert tests == [SEQ_TRAIN, "Date03_Sub99_stool_sit"]  # CHORE's paths, by their last part
+    split = behave.split_sequences(root, tests)
+    assert split["test"] == [SEQ_TRAIN] and SEQ_TRAIN not in split["train"] + split["val"]  # absent ones skipped
+    assert SEQ_TEST in split["train"] + split["val"]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"sequences": []}))
+    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{bad}: expected a list of sequence names")):
+        behave.read_test_sequences(bad)
+
+
+def test_native_visibility_is_chores_at_the_masks_own_size(fixture):
+    root, _ = fixture
+    folder = ref_of(SEQ_TRAIN, "t0003.000").folder(root)
+    assert behave.native_visibility(folder) == 120 / 192
+    assert behave.has_full_mask(root, ref_of(SEQ_TRAIN, "t0003.000"))
+    assert not behave.has_full_mask(root, ref_of(SEQ_TEST, "t0010.000"))
+
+
 def test_val_is_every_tenth_train_sequence(tmp_path):
     names = [f"Date0{1 + i % 2}_Sub{i:02d}_yogaball" for i in range(21)] + ["Date03_Sub01_stool"]
     for name in names:

@@ -263,7 +263,7 @@ def test_behave_fixture_through_the_stage(tmp_path_factory):
 
 def test_behave_frames_missing_files_are_refused_before_any_frame_is_read(tmp_path_factory, monkeypatch):
     from hoi_pipeline.data import behave
-    from stages.dataset import _BehaveSource
+    from stages.dataset import Params, _BehaveSource
     from tests.conftest import Project
     from tests.data.test_behave import SEQ_TEST, SEQ_TRAIN, write_fixture
 
@@ -282,7 +282,8 @@ def test_behave_frames_missing_files_are_refused_before_any_frame_is_read(tmp_pa
     with pytest.raises(MissingInputError, match=re.escape(f"dataset.root: 2 file(s) that the selected BEHAVE frames "
                                                           f"need are missing or empty: {colour}, {body} (")):
         Project(tmp_path_factory.mktemp("behave-cache-missing")).run("dataset", sets=sets)
-    _BehaveSource(root, (64, 48), {"train": 1, "val": 0, "test": 0}, 0.0)  # frames left out need none of their files
+    # frames left out need none of their files
+    _BehaveSource(root, (64, 48), {"train": 1, "val": 0, "test": 0}, Params(source="behave", root=str(root)))
 
 
 def test_unhashed_chunk_size_changes_no_byte(tmp_path_factory):

@@ -585,6 +585,29 @@ def test_the_behave_profile_scores_a_behave_root_with_no_other_flag(tmp_path_fac
     assert "| GT template (oracle) |" in report and "category mean shape" not in report
 
 
+def test_the_chore_profile_scores_chores_split_with_full_masks_and_its_main_number(tmp_path_factory):
+    """--profile chore with CHORE's split file: its sequences are the test split, a frame without
+    k1.obj_rend_full is skipped and counted, visibility is the native masks', and the report leads
+    with the frames >= 30 % visible."""
+    from tests.conftest import Project
+    from tests.data.test_behave import SEQ_TRAIN, write_fixture
+
+    root = tmp_path_factory.mktemp("chore-root")
+    write_fixture(root)
+    split = root / "chore_test.json"
+    split.write_text(json.dumps({"seqs": [f"/chore/data/sequences/{SEQ_TRAIN}"]}))  # CHORE lists paths
+    sets = [f"dataset.root={root}", f"dataset.test_sequences={split}"]
+    p = Project(tmp_path_factory.mktemp("chore-profile"))
+    p.run("score", profile="chore", sets=sets)
+    dataset, data = p.artifact("dataset", profile="chore", sets=sets)
+    assert dataset["summary"]["skipped_no_full_mask"] == {"train": 1, "val": 0, "test": 0}  # the Date03 frame
+    assert np.asarray(data["test/visibility"][:]).tolist() == [0.625, 0.625]  # 120 of 192 native pixels
+    manifest, _ = p.artifact("score", profile="chore", sets=sets)
+    assert manifest["summary"]["protocol"] == "chore" and manifest["summary"]["n"] == 2
+    report = (p.runner(profile="chore", sets=sets).artifact("score")[1] / "report.md").read_text()
+    assert "**CHORE protocol**: object Chamfer" in report and "over the 2 frames >= 30 % visible" in report
+
+
 def test_behave_read_data_runs_to_the_score_with_shipped_weights(tmp_path_factory):
     """A BEHAVE root (SMPL bodies, no Anny GT) through every stage to the score with the weights
     under models/: the decoder takes its joint count from the body model, and the score aligns
