@@ -21,6 +21,7 @@ import typer
 from .checkpoints import WEIGHTS_FORMAT
 from .engine.config import load_pipeline, resolve_params
 from .engine.describe import params_markdown, with_params_section
+from .engine.distributed import Launch
 from .engine.errors import Interrupted, LockedError, PipelineError
 from .engine.executor import WORKER_WAIT_S, check_scheduler
 from .engine.files import export_entries, make_folder, publish_folder, staging_folder, write_refused
@@ -43,11 +44,11 @@ SetOpt = typer.Option(None, "--set", "-s", help="Override one param: stage.param
 
 def _runner(pipeline: str, cache: Optional[str], profile: Optional[str], sets: Optional[List[str]],
             split: Optional[str], scheduler: str = "sync", workers: int = 2,
-            worker_wait: float = WORKER_WAIT_S) -> Runner:
+            worker_wait: float = WORKER_WAIT_S, parallel: Launch = Launch()) -> Runner:
     pipe = load_pipeline(pipeline, cache_root=cache)
     params = resolve_params(pipe, profile=profile, sets=sets or (), split=split)
     return Runner(pipe, params, scheduler=check_scheduler(scheduler), workers=workers, log=_log, progress=_progress,
-                  worker_wait=worker_wait)
+                  worker_wait=worker_wait, parallel=parallel)
 
 
 def _log(msg: str) -> None:
@@ -94,6 +95,16 @@ def run(
     workers: int = typer.Option(2, "--workers", help="Local workers for threads/processes."),
     worker_wait: float = typer.Option(WORKER_WAIT_S, "--worker-wait", help="Seconds a stage waits for a cluster "
                                       "that has lost all its workers before it stops (its finished chunks kept)."),
+    nproc: int = typer.Option(1, "--nproc", help="Processes per machine that each data-parallel training stage "
+                              "(train_pvqvae, train_decoder) trains with, through torch.distributed (gloo on the "
+                              "CPU, nccl on GPUs: one GPU each); its batch_size is the global batch, split among "
+                              "them. A named stage that is not data-parallel is refused."),
+    nnodes: int = typer.Option(1, "--nnodes", help="Machines training together; run the same command on each, "
+                               "with its --node-rank."),
+    node_rank: int = typer.Option(0, "--node-rank", help="This machine's rank in [0, --nnodes); node 0 writes the "
+                                  "artifact."),
+    rdzv_endpoint: str = typer.Option("", "--rdzv-endpoint", help="HOST:PORT of node 0, where the machines meet "
+                                      "(torch's static rendezvous; --nnodes > 1)."),
     pipeline: str = PipelineOpt,
     cache: Optional[str] = CacheOpt,
 ) -> None:
@@ -103,12 +114,14 @@ def run(
             raise PipelineError(f"--workers {workers}: must be at least 1")
         if worker_wait <= 0:
             raise PipelineError(f"--worker-wait {worker_wait:g}: must be > 0 seconds")
-        runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers, worker_wait)
+        parallel = Launch(nproc=nproc, nnodes=nnodes, node_rank=node_rank, rdzv_endpoint=rdzv_endpoint)
+        runner = _runner(pipeline, cache, profile, set_, split, scheduler, workers, worker_wait, parallel)
         targets = stages or runner.pipeline.default_targets
         for t in targets:
             runner.pipeline.stage(t)
         forced = (targets if stages else runner.closure(targets)) if force else ()
-        runner.run(targets, force=forced, dry_run=dry_run)
+        # named stages only: with none named the data-parallel ones among the defaults use --nproc
+        runner.run(stages or None, force=forced, dry_run=dry_run)
     except KeyboardInterrupt:  # outside a stage (planning, hashing): nothing of a stage to keep
         _fail(Interrupted("interrupted; rerun to resume"))
     except PipelineError as e:

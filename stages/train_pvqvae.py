@@ -5,6 +5,10 @@ best validation IoU (hoi_pipeline/shape_prior/sdf_prior.py: train_pvqvae; the mo
 hoi_pipeline/shape_prior/pvqvae.py). With ``weights`` set it installs those shipped weights
 instead (checked against the grids' resolution and tau). On the GPU when one is present.
 
+Data-parallel: ``hoi run train_pvqvae --nproc N`` trains in N processes, each on its
+batch_size / N shapes of every step (hoi_pipeline/engine/distributed.py); the result is the
+one-process run's to float rounding, and the summary records ``world_size``.
+
 A killed run resumes: the full training state is saved every ``save_every`` steps to
 ``resume.pt`` in the partial folder's scratch (``ctx.scratch_path``) and picked up by the rerun;
 it is deleted when the artifact is committed.
@@ -33,6 +37,7 @@ MODEL = "PVQVAE"
 CHECKPOINT = "pvqvae.pt"
 FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
 RESUME = "resume.pt"
+DATA_PARALLEL = "batch_size"  # `hoi run --nproc N` splits each step's batch_size shapes among N processes
 TRAIN_SPLITS = (0, 3)
 VAL_SPLIT = 1
 
@@ -124,6 +129,7 @@ def grid_meta(sdf_group) -> tuple[int, float, float]:
 
 
 def run(ctx, p: Params) -> dict:
+    import functools
     import time
 
     import numpy as np
@@ -169,9 +175,8 @@ def run(ctx, p: Params) -> dict:
     resume_path = ctx.scratch_path(RESUME)  # kept if the run is killed, deleted at commit
     resume = checkpoints.load_train_state(resume_path)
     t0 = time.perf_counter()
-    ckpt, hist = sdf_prior.train_pvqvae(grids_train, grids_val, tcfg, device=device, log=ctx.log, resume=resume,
-                                         save=lambda state: checkpoints.save_train_state(resume_path, state),
-                                         save_every=p.save_every)
+    ckpt, hist = ctx.train(sdf_prior.train_pvqvae, grids_train, grids_val, tcfg, device=device, resume=resume,
+                           save=functools.partial(checkpoints.save_train_state, resume_path), save_every=p.save_every)
     seconds = time.perf_counter() - t0
     history = {k: v.tolist() for k, v in hist.items()}
     data = {"sdf_key": ctx.input_dir("sdf").name, "resolution": resolution, "padding": padding, "tau": tau,

@@ -8,6 +8,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .distributed import Launch
 from .errors import Interrupted, MissingInputError, WorkersLost
 from .executor import Executor
 from .store import CHUNKS
@@ -26,6 +27,7 @@ class StageContext:
         log: Callable[[str], None] = print,
         progress: Callable | None = None,
         parts: dict[str, tuple[str, ...]] | None = None,
+        launch: Launch = Launch(),
     ):
         self.stage = stage
         self.key = key
@@ -37,6 +39,7 @@ class StageContext:
         self._progress = progress
         self._map_calls = 0
         self._output = None
+        self._launch = launch
 
     # --- inputs -----------------------------------------------------------------------------
     def _input_folder(self, name: str) -> Path:
@@ -182,6 +185,25 @@ class StageContext:
 
     def log(self, message: str) -> None:
         self._log(f"  {message}")
+
+    # --- training -----------------------------------------------------------------------------
+    @property
+    def world_size(self) -> int:
+        """Processes a data-parallel stage trains with (``hoi run --nproc``; 1 for other stages)."""
+        return self._launch.world_size
+
+    def train(self, fn: Callable, *args, device: str, **kwargs) -> Any:
+        """``fn(*args, device=device, log=<this stage's log>, **kwargs)``, a training loop: here,
+        or with ``hoi run --nproc N`` in N processes (engine/distributed.py: each on its rank's
+        device, rank 0's log lines here). Returns rank 0's result. ``fn`` and the arguments must
+        pickle for N > 1 (a module-level function; functools.partial for a callback).
+
+        Raises:
+            NotMainNode: on a machine other than node 0 of a run on several (the runner's).
+        """
+        from .distributed import launch
+
+        return launch(self._launch, fn, args, kwargs, device=device, log=self.log)
 
 
 class _Parts:

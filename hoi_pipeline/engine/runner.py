@@ -18,6 +18,12 @@ A stage that reads only some top-level entries of an input's data.zarr declares 
 holds the hash of those entries instead of the whole artifact's, so a new test split or other
 cameras leave the shape prior fresh; ``ctx.input`` hands the stage those entries only.
 
+A stage module that declares ``DATA_PARALLEL = "<its global batch param>"`` trains with the
+run's ``parallel`` launch (``hoi run --nproc N``, engine/distributed.py): ``ctx.train`` runs its
+loop in N processes, the batch param must be a multiple of the world size (checked before
+anything runs), and its manifest and summary record the world size. The world size is not in
+the key: like the thread count it changes the result by float rounding only.
+
 An input is named as the module reads it (``ctx.input("dataset")``); pipeline.yaml may map that
 name to another stage (``inputs: {dataset: placement_frames}``), so one module runs on several
 artifacts. The key material and the manifest list inputs by that name; the manifest also names
@@ -31,7 +37,9 @@ import dataclasses
 import json
 import math
 import platform
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +47,8 @@ from typing import Any, Callable, Iterable
 
 from .config import Pipeline
 from .context import StageContext
-from .errors import Interrupted, MissingInputError, PipelineError, StageFailed, WorkersLost
+from .distributed import Launch, NotMainNode
+from .errors import ConfigError, Interrupted, MissingInputError, PipelineError, StageFailed, WorkersLost
 from .executor import WORKER_WAIT_S, Executor
 from .hashing import HashMemo, sha256_json, sha256_tree
 from .params import as_dict, in_key, is_path
@@ -80,8 +89,9 @@ def _torch_threads_restored():
 class Runner:
     def __init__(self, pipeline: Pipeline, params: dict[str, Any], *, scheduler: str = "sync",
                  workers: int = 2, log: Callable[[str], None] = print, progress: Callable | None = None,
-                 worker_wait: float = WORKER_WAIT_S):
+                 worker_wait: float = WORKER_WAIT_S, parallel: Launch = Launch()):
         self.pipeline = pipeline
+        self.parallel = parallel
         self.params = params
         self.store = ArtifactStore(pipeline.cache_root)
         self.executor = Executor(scheduler, workers, worker_wait)
@@ -244,6 +254,7 @@ class Runner:
             self.key_material(name, {spec.source(i): "" for i in self.used_inputs(name)})
         states = self.plan(names)
         self._check_params(states, forced)  # and so does a param out of range
+        self._check_parallel(states, forced, targets)  # and a world size the stages cannot train with
         if dry_run:
             for st in states:
                 if st.status == FRESH and st.name not in forced:
@@ -263,6 +274,9 @@ class Runner:
                     self.store.check_whole(name, st.key)  # fresh must mean whole: no chunk deleted
                     self.log(f"{name}: fresh, skipped (key {st.key[:12]})")
                     self.store.note_used(name, st.key)
+                elif self.parallel.node_rank > 0:  # another machine's rank 0 writes it (_check_parallel)
+                    self._execute_follower(name, st, keys)
+                    break
                 else:
                     why = "forced" if name in forced else st.reason
                     self.log(f"{name}: running ({why})")
@@ -284,6 +298,78 @@ class Runner:
                 if check is not None:
                     check(self._stage_params(st.name))  # path params resolved, as run() gets them
 
+    def data_parallel(self, name: str) -> str | None:
+        """The global batch param of a data-parallel stage (its module's DATA_PARALLEL), else None."""
+        return getattr(self.pipeline.stages[name].module, "DATA_PARALLEL", None)
+
+    def _check_parallel(self, states: list[StageState], forced: set[str], targets) -> None:
+        """With a world of more than one process: every stage named must train data-parallel,
+        every data-parallel stage that runs must have a global batch the world divides, and a run
+        on several machines must have one stage to run, a data-parallel one (the machines train
+        it together; each must find its inputs fresh)."""
+        spec = self.parallel
+        try:
+            spec.check()
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        w = spec.world_size
+        if w == 1:
+            return
+        option = f"--nproc {spec.nproc}" + (f" --nnodes {spec.nnodes}" if spec.nnodes > 1 else "")
+        parallel = [n for n in self.pipeline.stages if self.data_parallel(n)]
+        for t in targets or ():
+            name = self.pipeline.stage(t).name
+            if not self.data_parallel(name):
+                raise ConfigError(f"{option}: {name} does not train data-parallel (those that do: "
+                                  f"{', '.join(parallel)}); run it without --nproc")
+        to_run = [st.name for st in states if st.status != FRESH or st.name in forced]
+        for name in to_run:
+            field = self.data_parallel(name)
+            if field:
+                batch = getattr(self.params[name], field)
+                if batch % w:
+                    raise ConfigError(f"{name}.{field} {batch} does not split into {w} equal shards ({option}: a "
+                                      f"world of {w} processes, each taking {field} / {w} per step); set a multiple "
+                                      f"of {w}")
+        if spec.nnodes > 1 and (len(to_run) != 1 or not self.data_parallel(to_run[0])):
+            raise ConfigError(f"{option}: a run on several machines trains one data-parallel stage whose inputs are "
+                              f"fresh; this one would run {', '.join(to_run) or 'nothing'} (bring the inputs up to "
+                              "date first, on every machine)")
+
+    def _launch_for(self, name: str) -> Launch:
+        return self.parallel if self.data_parallel(name) else Launch()
+
+    def _execute_follower(self, name: str, st: StageState, keys: dict[str, str]) -> None:
+        """A data-parallel stage on a machine other than node 0: its processes train with the
+        others in a scratch folder outside the cache, and nothing is committed (node 0's rank 0
+        writes the artifact). No lock is taken: node 0 holds it, on a shared cache too."""
+        spec = self.pipeline.stages[name]
+        used = self.used_inputs(name)
+        for i in used:
+            self._verify(spec.source(i), keys[spec.source(i)])
+        workdir = Path(tempfile.mkdtemp(prefix=f"hoi-{name}-node{self.parallel.node_rank}-"))
+        inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
+        ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress,
+                           parts=self.input_parts(name), launch=self.parallel)
+        self.log(f"{name}: training as node {self.parallel.node_rank} of {self.parallel.nnodes} "
+                 f"(key {st.key[:12]}; node 0 writes the artifact)")
+        try:
+            with _torch_threads_restored():
+                spec.module.run(ctx, self._stage_params(name))
+        except NotMainNode:
+            self.log(f"{name}: this machine's part done; the artifact is node 0's")
+        except KeyboardInterrupt:
+            raise Interrupted(f"{name}: interrupted") from None
+        except PipelineError:
+            raise
+        except Exception as e:
+            raise StageFailed(f"stage '{name}' failed: {type(e).__name__}: {e}") from e
+        else:
+            raise StageFailed(f"stage '{name}': node {self.parallel.node_rank} ended with rank 0's result; "
+                              "check --node-rank")
+        finally:
+            shutil.rmtree(workdir, ignore_errors=True)
+
     def _execute(self, name: str, st: StageState, hashes: dict[str, str], keys: dict[str, str], force: bool) -> None:
         spec = self.pipeline.stages[name]
         with self.store.lock(name, st.key, on_wait=lambda who: self.log(f"{name}: waiting for {who} to finish")):
@@ -296,8 +382,9 @@ class Runner:
                 self._verify(spec.source(i), keys[spec.source(i)])
             workdir = self.store.open_partial(name, st.key)
             inputs = {i: self.store.artifact_dir(spec.source(i), keys[spec.source(i)]) for i in used}
+            launch = self._launch_for(name)
             ctx = StageContext(name, st.key, inputs, workdir, self.executor, log=self.log, progress=self.progress,
-                               parts=self.input_parts(name))
+                               parts=self.input_parts(name), launch=launch)
             started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S%z"), time.perf_counter()
             try:
                 with _torch_threads_restored():
@@ -318,6 +405,8 @@ class Runner:
             if missing:
                 raise StageFailed(f"stage '{name}' did not write its declared output(s): {', '.join(missing)}")
             seconds = time.perf_counter() - t0
+            if self.data_parallel(name):
+                summary = {**summary, "world_size": launch.world_size}
             manifest = {
                 "stage": name,
                 "key": st.key,
@@ -329,6 +418,9 @@ class Runner:
                 "timings": {"started": started, "seconds": round(seconds, 3)},
                 "versions": _versions(),
             }
+            if self.data_parallel(name):
+                manifest["distributed"] = {"world_size": launch.world_size, "nproc_per_node": launch.nproc,
+                                           "nnodes": launch.nnodes}
             self.store.commit(name, st.key, manifest)
             self._verified.add((name, st.key))  # just fingerprinted by the commit
             self.log(f"{name}: done in {seconds:.1f} s (key {st.key[:12]})")

@@ -34,6 +34,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from hoi_pipeline.checkpoints import pick_device
+from hoi_pipeline.engine import distributed as dist
 from hoi_pipeline.engine.progress import rate_and_eta
 from hoi_pipeline.geometry.sdf import Grid, Normalisation, signed_distance, truncate_sdf, unit_cube_normalisation
 
@@ -433,6 +434,14 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
         save: called with the complete training state (a dict of tensors and plain values,
             fit for torch.save) every ``save_every`` steps.
 
+    Data-parallel (hoi_pipeline/engine/distributed.py: launched in N processes): every process
+    draws the global batch, its flips and points from the same generator and trains on its
+    shard of the shapes; gradients are averaged, the codebook restarts see the whole batch's
+    encoder outputs and usage counts, and the logged numbers are the whole batch's. So N
+    processes at ``batch_size`` B follow one process at B to float rounding. Rank 0 validates
+    and saves; ``resume`` is rank 0's. The batch (``batch_size``, or the shape count if fewer)
+    must split into equal shards.
+
     Returns:
         checkpoint: {"format", "config" (PVQVAEConfig as dict), "train_config", "state"
         (CPU tensors), "best_step", "best_val"} - :func:`load_model` rebuilds the model.
@@ -460,6 +469,9 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
                          f"{cfg_m.resolution}, {cfg_m.resolution})")
     if len(grids_train) == 0:
         raise ValueError("no training grids")
+    if min(config.batch_size, len(grids_train)) % dist.world_size():
+        raise ValueError(f"a batch of {min(config.batch_size, len(grids_train))} shapes does not split into "
+                         f"{dist.world_size()} equal shards")
     gen = torch.Generator().manual_seed(config.seed)
     model = build_model(cfg_m, config.seed).to(device).train()
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
@@ -490,6 +502,7 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             x[flip] = x[flip].flip(1)
         return x[:, None].to(device)
 
+    resume = dist.broadcast_object(resume)
     if resume is not None:
         model.load_state_dict(resume["model"])
         opt.load_state_dict(resume["optimizer"])
@@ -501,10 +514,11 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             flat = torch.cat([q.flatten(model.encode(next_batch())) for _ in range(4)])
         q.kmeans_init(flat, gen)
         log(f"k-means init of {cfg_m.n_codes} codes on {len(flat)} cell vectors")
+    dist.broadcast_module(model)  # every process starts from rank 0's weights
     hist = st["hist"]
 
     def evaluate(step: int) -> None:
-        if len(grids_val) == 0:
+        if len(grids_val) == 0 or not dist.is_main():
             return
         ev = _evaluate(model, grids_val, device)
         for k, v in (("eval_step", step), ("val_iou", ev["iou"]), ("val_l1", ev["l1"]),
@@ -526,6 +540,8 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
             g["lr"] = lr_at(step)
         x = next_batch()
         pts, target = _sample_points(x, config.points_per_shape, config.surface_fraction, gen)
+        rows = dist.shard(len(x))  # this process's shapes of the global batch
+        x, pts, target = x[rows], pts[rows], target[rows]
         z = model.encode(x)
         qz, codes, vq_loss = q(z)
         pred = model.decode_points(qz, pts)
@@ -537,11 +553,14 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
                 -config.sign_sharpness * pred, occupied)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        dist.average_gradients(model.parameters())
         opt.step()
         if config.restart_every and (step + 1) % config.restart_every == 0 and step < config.restart_until * config.steps:
-            st["restarted"] += q.restart_dead(q.flatten(z.detach()), gen)
+            dist.total(q.usage)  # the whole batch's counts and encoder outputs
+            st["restarted"] += q.restart_dead(dist.gather_rows(q.flatten(z.detach())), gen)
         if step % config.log_every == 0 or step == config.steps - 1:
-            used = int(torch.unique(codes).numel())
+            used = int(torch.unique(dist.gather_rows(codes)).numel())
+            loss, recon, vq_loss = (torch.tensor(dist.mean(t.item())) for t in (loss, recon, vq_loss))
             for k, v in (("step", step), ("loss", loss.item()), ("recon", recon.item()), ("vq", vq_loss.item()),
                          ("batch_used", used), ("restarted", st["restarted"]),
                          ("seconds", time.perf_counter() - t0), ("cpu_seconds", time.process_time() - c0)):
@@ -553,7 +572,8 @@ def train_pvqvae(grids_train, grids_val, config: TrainConfig, device: str = "aut
         if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
             evaluate(step + 1)
         st["step"] = step + 1
-        if save is not None and save_every and st["step"] % save_every == 0 and st["step"] < config.steps:
+        if save is not None and save_every and st["step"] % save_every == 0 and st["step"] < config.steps \
+                and dist.is_main():
             st["elapsed"], st["cpu"] = time.perf_counter() - t0, time.process_time() - c0
             save({**st, "model": model.state_dict(), "optimizer": opt.state_dict(), "generator": gen.get_state()})
     evaluate(config.steps)
