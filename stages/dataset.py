@@ -8,6 +8,13 @@ Store layout (data.zarr; per-frame fields in hoi_pipeline/data/schema.py):
     body/faces (F, 3) int32                                           topology of human_vertices
     <split>/<field> (N, ...)                                          one row per frame
     <split>/attempts (N,) int16                                       compositions tried per frame
+    <split>/human_registration_residual_cm (N,) float32               behave: the body registration's
+                                                                      residual (data/behave.py)
+
+With source=behave every frame's body fit (SMPL-H, or any other topology) is registered to Anny
+before the frames are read (data/behave.py register_block, human/registration.py): human_vertices,
+human_joints and human_keypoints3d are the registered Anny body's, body/faces Anny's, as for the
+synthetic frames; the human box's heading is the registered body's.
 """
 
 from __future__ import annotations
@@ -61,6 +68,12 @@ class Params:
     rig_area: float = param(0.6, omit_default=True, help="cameras=rig: radius of the capture area the scenes land in, m")
     seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
                       "placement_frames use 1 and 2, so they share nothing with these frames)")
+    registration_steps: int = param(150, minimum=1,
+                                    help="behave: Adam steps of the fit of Anny's pose and phenotypes to each GT body "
+                                    "mesh (human/registration.py) from a cold start, whose rigid fit takes min(40, "
+                                    "this) per heading; a frame warm-started from the previous one of its sequence "
+                                    "takes half as many. 150: a posed Anny body of another topology comes back to "
+                                    "2.3 cm mean joint error (docs/human.md); the tests set a few to stay fast")
     chunk_size: int = param(8, hashed=False, minimum=1, help="frames per task")
 
 
@@ -101,6 +114,12 @@ def check(p: Params) -> None:
                           f"area {p.rig_area} and look_height {p.rig_look_height} >= 0 (metres)")
 
 
+def params_unused(p: Params) -> tuple[str, ...]:
+    """Only a BEHAVE root has bodies to register: the synthetic and photo datasets keep their keys
+    whatever registration_steps is."""
+    return () if p.source == "behave" else ("registration_steps",)
+
+
 def run(ctx, p: Params) -> dict:
     from hoi_pipeline.data.schema import SPLITS
 
@@ -128,11 +147,13 @@ def run(ctx, p: Params) -> dict:
     if extra_record is not None:
         summary["extra_shapes"] = extra_record
     for split in SPLITS:
-        items = source.frames(split, shapes)
+        items = source.frames(ctx, split, shapes)
         writer = _FrameWriter(ctx, split, len(items))
         ctx.map(source.read, items, chunk_size=p.chunk_size, write=writer, desc=f"{split} frames")
         writer.finish(source.sizes, source.absent)
         summary["splits"][split] = _split_summary(ctx.output()[split])
+    if p.source == "behave":
+        summary["registration"] = source.registration_summary()
     if p.source == "behave" and source.native_visibility:
         summary["skipped_no_full_mask"] = source.skipped  # CHORE's protocol: frames without k1.obj_rend_full
     return summary
@@ -199,7 +220,7 @@ class _SyntheticSource:
         specs = self.lib.plan_shapes(self.p.seed, self.p.shapes_per_category)
         return ctx.map(self.lib.build_shape, specs, chunk_size=20, desc="shapes")
 
-    def frames(self, split: str, shapes: list[dict]) -> list:
+    def frames(self, ctx, split: str, shapes: list[dict]) -> list:
         rig = None
         if self.p.cameras == "rig":
             from hoi_pipeline.data.viewpoints import CameraRig
@@ -238,10 +259,15 @@ class _BehaveSource:
         first = next((refs[0] for refs in self.refs.values() if refs), None)
         if first is None:
             raise ConfigError(f"dataset.root: no BEHAVE frames found under {root}")
-        self.body_faces = behave.read_body_faces(root, first)
-        self.sizes = {"W": size[0], "H": size[1], "V": behave.SMPL_VERTEX_COUNT, "J": 0}
+        from hoi_pipeline.data.synthetic import body_faces
+        from hoi_pipeline.human.anny_body import MAIN_BONES
+
+        self.steps = p.registration_steps
+        self.body_faces = body_faces()  # the bodies stored are the registered Anny bodies
+        self.sizes = {"W": size[0], "H": size[1], "V": int(self.body_faces.max()) + 1, "J": len(MAIN_BONES)}
         self.read = behave.read_frame_for_store
-        self.absent = behave.ALWAYS_ABSENT - {"shape_index"}  # read_frame_for_store adds it
+        self.absent = behave.REGISTERED_ABSENT - {"shape_index"}  # read_frame_for_store adds it
+        self.registered: dict[str, list[dict]] = {}
 
     def shapes(self, ctx) -> list[dict]:
         from hoi_pipeline.data.categories import category_id
@@ -254,10 +280,39 @@ class _BehaveSource:
                         "split": SPLIT_IDS["train"], "shape_id": f"behave/{name}", "contacts": {}})
         return out
 
-    def frames(self, split: str, shapes: list[dict]) -> list:
+    def frames(self, ctx, split: str, shapes: list[dict]) -> list:
+        """The split's frame items, each with its body registration: registered here first, in blocks
+        of consecutive frames of a sequence (one task each, kept across an interrupted run)."""
         index = {s["shape_id"]: i for i, s in enumerate(shapes)}
-        return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"], self.native_visibility)
-                for ref in self.refs[split]]
+        refs = self.refs[split]
+        blocks = [(str(self.root), block, self.steps) for block in self.lib.registration_blocks(refs)]
+        per_block = ctx.map(self.lib.register_block, blocks, chunk_size=1,
+                            desc=f"{split} body registration") if blocks else []
+        registered = [params for block in per_block for params in block]
+        self.registered[split] = registered
+        return [(str(self.root), ref, self.size, index[f"behave/{ref.object_name}"], self.native_visibility, reg)
+                for ref, reg in zip(refs, registered)]
+
+    def registration_summary(self) -> dict:
+        """The dataset summary's "registration": the Anny registration of the GT bodies, per split
+        and over all: frames, residual_cm_mean / _max (mean distance between the registered and the
+        GT body surfaces, cm), warm_started (frames started from the previous frame's fit),
+        seconds_per_frame (wall), and the steps."""
+        import numpy as np
+
+        def stats(regs: list[dict]) -> dict:
+            if not regs:
+                return {"frames": 0}
+            residual = np.array([r["residual_cm"] for r in regs])
+            return {"frames": len(regs), "residual_cm_mean": round(float(residual.mean()), 3),
+                    "residual_cm_max": round(float(residual.max()), 3),
+                    "warm_started": int(sum(bool(r["warm"]) for r in regs)),
+                    "seconds_per_frame": round(float(np.mean([r["seconds"] for r in regs])), 3)}
+
+        out = stats([r for regs in self.registered.values() for r in regs])
+        out["steps"] = self.steps
+        out["splits"] = {split: stats(regs) for split, regs in self.registered.items()}
+        return out
 
 
 class _PhotoSource:
@@ -287,7 +342,7 @@ class _PhotoSource:
     def shapes(self, ctx) -> list[dict]:
         return []
 
-    def frames(self, split: str, shapes: list[dict]) -> list:
+    def frames(self, ctx, split: str, shapes: list[dict]) -> list:
         return [(str(path), self.size) for path in self.paths] if split == "test" else []
 
 

@@ -22,8 +22,13 @@ object_R, object_t          ``<fit>/fit01/<fit>_fit.pkl`` (``angle``, ``trans``;
                             behave-dataset's converted name first, see FIT_NAMES) on the template
                             ``objects/<obj>/<obj>_f1000.ply`` (see TEMPLATE_FILES), re-centred
 object_box_*                box_from_points of the fitted template vertices with object_R
-human_vertices              ``person/fit02/person_fit.ply`` vertices (SMPL-H mesh, V = 6890)
-human_box_*                 upright box around human_vertices (see upright_box_rotation)
+human_vertices              ``person/fit02/person_fit.ply`` vertices in file order (any topology:
+                            SMPL-H's 6890, a scan); with a registration (read_frame_for_store,
+                            the dataset stage), the registered Anny body instead (13718)
+human_joints                with a registration only: the registered Anny body's MAIN_BONES heads
+human_keypoints3d           with a registration only: its COCO-17 + 6 foot keypoints
+human_box_*                 upright box around the fit's vertices (see upright_box_rotation); with
+                            a registration, its heading is the registered body's (registered_box_rotation)
 human_keypoints2d           ``k1.color.json`` OpenPose BODY_25 ``body_joints`` -> COCO-17 + 6 feet;
                             absent when the file is absent. These are DETECTIONS, not ground
                             truth; their scores come as the extra key ``human_keypoints2d_score``
@@ -35,9 +40,16 @@ SeqInfo reads them; a path that does not exist on this machine (the capture mach
 paths) is re-rooted at the part from its last ``calibs`` component on, under ``<root>/calibs``;
 without info.json, or where neither exists, ``calibs/<Date0X>/config`` and ``calibs/intrinsics``.
 
-Never provided (:data:`ALWAYS_ABSENT`): the Anny fields (BEHAVE fits SMPL-H), human_joints and
-human_keypoints3d (``person_fit.pkl`` holds SMPL-H parameters, and no SMPL-H model files are
-here to evaluate them), shape_index (rows of a shapes table are the dataset stage's to assign:
+Body registration. BEHAVE's body fits are SMPL-H meshes, which share no vertex with Anny; the
+dataset stage registers Anny to each (human/registration.py: similarity, bones, phenotypes by a
+Chamfer fit of the surfaces, :func:`register_block` over consecutive frames of a sequence, each
+warm-started from the one before) and stores the registered body, its joints and keypoints in
+the synthetic frames' layout (:func:`read_frame_for_store`; :data:`REGISTERED_ABSENT`).
+
+Never provided by :func:`read_frame` (:data:`ALWAYS_ABSENT`): the Anny fields (BEHAVE fits
+SMPL-H; a registration gives a similarity with a scale, which Anny's root parameters do not
+hold), human_joints and human_keypoints3d without a registration (``person_fit.pkl`` holds
+SMPL-H parameters, and no SMPL-H model files are here to evaluate them), shape_index (rows of a shapes table are the dataset stage's to assign:
 BEHAVE has one template per category, :func:`read_template`) and interaction (BEHAVE's action
 suffixes are not mapped to interaction kinds).
 
@@ -99,7 +111,19 @@ MASK_THRESHOLD = 127
 """Mask pixels above this grey level are set (BEHAVE's own threshold for its JPEG masks)."""
 
 ALWAYS_ABSENT = ANNY_FIELDS | frozenset({"human_joints", "human_keypoints3d", "shape_index", "interaction"})
-"""Schema fields that no BEHAVE frame provides (see the module docstring for why)."""
+"""Schema fields that no BEHAVE frame of :func:`read_frame` provides (see the module docstring for why)."""
+
+REGISTERED_ABSENT = ALWAYS_ABSENT - {"human_joints", "human_keypoints3d"}
+"""Schema fields that a frame read with its body registration (:func:`read_frame_for_store`) lacks."""
+
+REGISTRATION_BLOCK = 16
+"""Consecutive frames of one sequence that :func:`register_block` registers in one task, the first
+from a cold start and each next one warm-started from the one before: fixed, so that the stored
+bodies do not depend on how the frames are split into tasks."""
+
+REGISTRATION_RESIDUAL = "human_registration_residual_cm"
+"""The extra per-frame key of :func:`read_frame_for_store`: the registration's residual, the mean
+distance between the registered Anny surface and the fit's, cm (registration.surface_distance_m)."""
 
 TEMPLATE_FILES = {
     **{name: f"{name}_f1000.ply" for name in CATEGORY_NAMES},
@@ -117,6 +141,7 @@ stores these fits under its converted (detectron) names, ``chair/fit01/chair_fit
 there first (frame_data.objfit_param_file)."""
 
 SMPL_VERTEX_COUNT = 6890
+_HIPS = ("upperleg01.L", "upperleg01.R")  # the registered body's hip joints (MAIN_BONES), its left and right
 # Pelvis landmarks on the SMPL / SMPL-H body mesh: the left and right anterior and posterior
 # superior iliac spines (LASIS, LPSIS / RASIS, RPSIS of the SMPL marker sets). The hips turn
 # with the body, unlike the head or the hands.
@@ -316,7 +341,7 @@ def absent_fields(frame: dict | None = None) -> frozenset[str]:
 
 
 def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
-               visibility_threshold: float | None = None) -> dict | None:
+               visibility_threshold: float | None = None, registration: dict | None = None) -> dict | None:
     """One BEHAVE frame of camera k1 as a schema frame dict (module docstring for the sources).
 
     Args:
@@ -325,6 +350,9 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
         size: (W, H) output image size in pixels.
         visibility_threshold: if given, a frame whose visibility is below it is skipped
             (None is returned) before its images, depth and body are read.
+        registration: this frame's body registration (an item of :func:`register_block`'s list):
+            the human fields are the registered Anny body's (:func:`registered_human_fields`),
+            with :data:`REGISTRATION_RESIDUAL`.
 
     Returns:
         Schema fields except :func:`absent_fields` (frame), in the schema's dtypes, 3D fields in
@@ -352,7 +380,8 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
         "R_cw": camera.R_cw,
         "t_cw": camera.t_cw,
         **obj,
-        **_human_fields(ref.body_fit(root), camera),
+        **(_human_fields(ref.body_fit(root), camera) if registration is None
+           else registered_human_fields(read_body_mesh(root, ref, camera)[0], registration)),
     }
     keypoints_file = folder / f"k{CAMERA}.color.json"
     if keypoints_file.is_file():
@@ -362,22 +391,99 @@ def read_frame(root, ref: FrameRef, size: tuple[int, int] = DEFAULT_SIZE,
 
 
 def read_body_faces(root, ref: FrameRef) -> np.ndarray:
-    """(F, 3) int32 faces of the fitted body mesh of a frame (the topology of human_vertices)."""
+    """(F, 3) int32 faces of the fitted body mesh of a frame (the topology of read_frame's human_vertices)."""
     _, faces = _read_mesh(ref.body_fit(root))
     return faces.astype(np.int32)
 
 
+def read_body_mesh(root, ref: FrameRef, camera: Camera | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's body fit ``person/fit02/person_fit.ply`` in the k1 camera frame: vertices (V, 3)
+    float64 metres in file order, faces (F, 3) int64; any topology. camera: the frame's
+    (:func:`read_camera`; read when None)."""
+    camera = read_camera(root, ref) if camera is None else camera
+    vertices, faces = _read_mesh(ref.body_fit(Path(root)))
+    return vertices @ camera.R_cw.T + camera.t_cw, faces
+
+
+def register_block(item: tuple) -> list[dict]:
+    """Anny registered to the body fits of consecutive frames of one sequence, in the k1 camera
+    frame (up = image up): ``item = (root, refs, steps)``, at most :data:`REGISTRATION_BLOCK`
+    refs; the first frame from a cold start with ``steps`` pose steps (and min(40, steps) rigid
+    steps per heading), each next one warm-started from the one before with half as many
+    (registration.register_sequence).
+
+    Returns:
+        per frame, registration.Registration.parameters() plus "seconds" (the frame's share of
+        the block's wall time).
+    """
+    import time
+
+    from hoi_pipeline.human.registration import register_sequence
+
+    root, refs, steps = item
+    if len(refs) > REGISTRATION_BLOCK or len({r.sequence for r in refs}) > 1:
+        raise ValueError(f"register_block: {len(refs)} frames of {len({r.sequence for r in refs})} sequences; "
+                         f"at most {REGISTRATION_BLOCK} of one")
+    t0 = time.perf_counter()
+    out = register_sequence([read_body_mesh(root, ref) for ref in refs], _CAMERA_UP, pose_steps=steps,
+                            warm_steps=max(1, steps // 2), rigid_steps=min(40, steps))
+    seconds = (time.perf_counter() - t0) / max(1, len(refs))
+    return [{**params, "seconds": seconds} for params in out]
+
+
+def registration_blocks(refs: Sequence[FrameRef]) -> list[list[FrameRef]]:
+    """refs cut into runs of consecutive frames of one sequence, at most REGISTRATION_BLOCK each, in order."""
+    blocks: list[list[FrameRef]] = []
+    for ref in refs:
+        if not blocks or blocks[-1][-1].sequence != ref.sequence or len(blocks[-1]) == REGISTRATION_BLOCK:
+            blocks.append([])
+        blocks[-1].append(ref)
+    return blocks
+
+
+def registered_human_fields(fit_vertices: np.ndarray, registration: dict) -> dict:
+    """The human fields of a frame from its body registration, camera frame, metres, float64.
+
+    human_vertices (13718, 3), human_joints (len(MAIN_BONES), 3), human_keypoints3d (23, 3): the
+    registered Anny body (registration.pose_parameters); the human box: upright, its heading the
+    registered body's (:func:`registered_box_rotation`), around the fit's own vertices
+    ``fit_vertices`` (V, 3) (the measured body, not its registration); and
+    :data:`REGISTRATION_RESIDUAL` (cm).
+    """
+    from hoi_pipeline.human.registration import pose_parameters
+
+    vertices, joints, keypoints = pose_parameters(registration)
+    rotation = registered_box_rotation(joints)
+    centre, dims = box_from_points(fit_vertices, rotation)
+    return {"human_vertices": vertices, "human_joints": joints, "human_keypoints3d": keypoints,
+            "human_box_center": centre, "human_box_dims": dims, "human_box_R": rotation,
+            REGISTRATION_RESIDUAL: np.float32(registration["residual_cm"])}
+
+
+def registered_box_rotation(joints: np.ndarray) -> np.ndarray:
+    """Rotation (3, 3) box -> camera of the upright human box of a registered Anny body: z = image
+    up as in :func:`upright_box_rotation`, x = the body's left from its hip joints (left hip - right
+    hip, made perpendicular to z), y = z cross x, so the body faces -y, as a synthetic frame's box
+    faces with its body's root. joints: (len(MAIN_BONES), 3) camera frame, metres."""
+    from hoi_pipeline.human.anny_body import MAIN_BONES
+
+    left, right = (joints[MAIN_BONES.index(name)] for name in _HIPS)
+    return _upright_rotation(np.asarray(left - right, np.float64))
+
+
 def read_frame_for_store(item: tuple) -> dict:
     """A frame as the dataset stage stores it: ``item = (root, ref, size, shape_index,
-    native_visibility)``.
+    native_visibility, registration)``.
 
     Adds ``shape_index`` (the template's row in the shapes table). Keypoints are always
     present so that every frame of a split has the same fields: NaN with score 0 where the
     frame has no OpenPose file. With ``native_visibility`` the visibility is CHORE's
-    (:func:`native_visibility`), not the one at the output size.
+    (:func:`native_visibility`), not the one at the output size. ``registration`` (the frame's
+    item of :func:`register_block`, or None): the human fields of the registered body
+    (:func:`read_frame`).
     """
-    root, ref, size, shape_index, native = item
-    frame = read_frame(root, ref, size)
+    root, ref, size, shape_index, native, registration = item
+    frame = read_frame(root, ref, size, registration=registration)
     if native:
         frame["visibility"] = np.float32(native_visibility(ref.folder(Path(root))))
     frame["shape_index"] = np.int32(shape_index)
@@ -605,11 +711,9 @@ def render_silhouette(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray,
 
 
 def _human_fields(path: Path, camera: Camera) -> dict:
-    """human_vertices (V, 3) and the upright human box, camera frame, metres, float64."""
+    """human_vertices (V, 3) of the body fit (any topology) and the upright human box, camera
+    frame, metres, float64."""
     vertices, _ = _read_mesh(path)
-    if len(vertices) != SMPL_VERTEX_COUNT:  # the store holds (N, 6890, 3) bodies, one topology
-        raise BehaveFormatError(f"{path}: {len(vertices)} vertices; BEHAVE's body fits have the SMPL(-H) "
-                                f"topology of {SMPL_VERTEX_COUNT}")
     vertices = vertices @ camera.R_cw.T + camera.t_cw
     rotation = upright_box_rotation(vertices)
     centre, dims = box_from_points(vertices, rotation)
@@ -630,12 +734,17 @@ def upright_box_rotation(vertices: np.ndarray) -> np.ndarray:
     Args:
         vertices: (V, 3) body mesh vertices, camera frame, metres.
     """
-    left = np.array([1.0, 0.0, 0.0])
+    left = np.zeros(3)
     if len(vertices) == SMPL_VERTEX_COUNT:
-        pelvis_left = vertices[list(_PELVIS_LEFT)].mean(0) - vertices[list(_PELVIS_RIGHT)].mean(0)
-        pelvis_left -= (pelvis_left @ _CAMERA_UP) * _CAMERA_UP
-        if np.linalg.norm(pelvis_left) > 1e-6:
-            left = pelvis_left / np.linalg.norm(pelvis_left)
+        left = vertices[list(_PELVIS_LEFT)].mean(0) - vertices[list(_PELVIS_RIGHT)].mean(0)
+    return _upright_rotation(left)
+
+
+def _upright_rotation(left: np.ndarray) -> np.ndarray:
+    """Box -> camera rotation with z = image up and x = ``left`` (3,) made perpendicular to it
+    (the camera's x where that leaves less than 1e-6 m)."""
+    left = left - (left @ _CAMERA_UP) * _CAMERA_UP
+    left = left / np.linalg.norm(left) if np.linalg.norm(left) > 1e-6 else np.array([1.0, 0.0, 0.0])
     return np.stack([left, np.cross(_CAMERA_UP, left), _CAMERA_UP], -1)
 
 

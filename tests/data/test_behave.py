@@ -1,5 +1,9 @@
 """Tests of the BEHAVE reader on a tiny fixture written in BEHAVE's exact layout.
 
+The body fits are SMPL-free: each frame's ``person_fit.ply`` is a posed Anny body (its own pose,
+phenotypes and heading) subdivided once, a mesh of 54,848 vertices that shares no vertex index
+with Anny's 13,718 or SMPL's 6,890; its joints are the truth the registration is tested on.
+
 Two sequences: Date01 (train; k1 config not the identity, shipped full object mask, jpg
 images and masks, no OpenPose file, two frames, an info.json with the capture machine's absolute
 calibration paths) and Date03 (test; identity config, full mask left to the ray cast, png
@@ -28,7 +32,7 @@ from hoi_pipeline.geometry.boxes import points_in_box
 
 W, H = 64, 48  # fixture image size: BEHAVE's 2048 x 1536 divided by 32
 NATIVE_K = {"fx": 979.784, "fy": 979.840, "cx": 1018.952, "cy": 779.486}  # at 2048 x 1536
-SIZES = {"H": H, "W": W, "V": 6890}
+SIZES = {"H": H, "W": W}  # V: the fixture body's own vertex count (body_mesh)
 
 SEQ_TRAIN = "Date01_Sub01_boxlarge_hand"
 SEQ_TEST = "Date03_Sub04_chairwood_sit"
@@ -53,7 +57,18 @@ PERSON_RECT = (slice(10, 40), slice(20, 30))
 
 YAW = np.deg2rad(30.0)
 BODY_LEFT = np.array([np.cos(YAW), 0.0, np.sin(YAW)])  # the body's left, camera frame (Date03)
-BODY_CENTRE = np.array([0.1, 0.0, 2.2])
+BODY_CENTRE = np.array([0.1, 0.0, 2.2])  # the body's pelvis, camera frame
+# Per frame: main-bone axis-angles (rad), phenotypes, and the heading (the body's left turned by
+# this yaw from the camera's x about the image's up); the train sequence's frames differ a little,
+# as consecutive frames do.
+BODY_POSES = {
+    (SEQ_TRAIN, "t0003.000"): ({"upperarm01.R": (0.0, 0.4, 0.3), "lowerarm01.R": (0.5, 0.0, 0.0), "spine03": (0.15, 0, 0)},
+                               (0.2, 0.6, 0.5, 0.4, 0.6, 0.5), np.deg2rad(-20.0)),
+    (SEQ_TRAIN, "t0004.000"): ({"upperarm01.R": (0.0, 0.5, 0.3), "lowerarm01.R": (0.7, 0.0, 0.0), "spine03": (0.2, 0, 0)},
+                               (0.2, 0.6, 0.5, 0.4, 0.6, 0.5), np.deg2rad(-12.0)),
+    (SEQ_TEST, "t0010.000"): ({"upperleg01.L": (0.5, 0, 0), "lowerleg01.L": (-0.6, 0, 0), "upperarm01.L": (0.3, 0, -0.3)},
+                              (0.8, 0.5, 0.4, 0.6, 0.3, 0.5), YAW),
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -85,7 +100,38 @@ def object_mask_full_expected(vertices_cam, K) -> tuple[np.ndarray, np.ndarray]:
     return signed < -0.05, signed < 0.05
 
 
-def body_vertices(rng) -> np.ndarray:
+def body_mesh(key):
+    """The frame's body fit in the camera frame: a posed Anny body (BODY_POSES[key]) facing the
+    camera turned by its yaw, its pelvis at BODY_CENTRE, subdivided once (another topology).
+
+    Returns:
+        vertices (54848, 3) float64, faces (109680, 3) int64, joints (len(MAIN_BONES), 3) float64
+        (Anny's MAIN_BONES heads, the truth), left (3,) the body's left; metres.
+    """
+    import torch
+
+    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
+    from hoi_pipeline.human.anny_body import ANNY_TO_OPENCV, MAIN_BONES, get_body
+
+    bones, phenotypes, yaw = BODY_POSES[key]
+    body = get_body()
+    p = body.identity_params()
+    aa = np.zeros((len(MAIN_BONES), 3))
+    for name, v in bones.items():
+        aa[MAIN_BONES.index(name)] = v
+    p.bone_rotations = torch.as_tensor(axis_angle_to_matrix(aa), dtype=torch.float32)[None]
+    p.phenotypes = torch.tensor([phenotypes], dtype=torch.float32)
+    with torch.no_grad():
+        out = body(p)
+    turn = np.array([[np.cos(yaw), 0.0, -np.sin(yaw)], [0.0, 1.0, 0.0], [np.sin(yaw), 0.0, np.cos(yaw)]])
+    A = turn @ ANNY_TO_OPENCV  # Anny's world -> camera: up on image up, left (+X) on turn @ camera x
+    vertices, joints = (x[0].numpy().astype(np.float64) @ A.T for x in (out.vertices, out.joints))
+    shift = BODY_CENTRE - joints[0]
+    mesh = trimesh.Trimesh(vertices + shift, body.faces.numpy(), process=False).subdivide()
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces), joints + shift, A[:, 0]
+
+
+def smpl_landmark_vertices(rng) -> np.ndarray:
     """6890 vertices (SMPL count) around BODY_CENTRE, pelvis landmarks set to BODY_LEFT."""
     vertices = BODY_CENTRE + (rng.random((6890, 3)) - 0.5) * [0.5, 1.7, 0.3]
     for index in behave._PELVIS_LEFT:
@@ -149,13 +195,12 @@ def write_frame(frame_dir, seq, rng, truth, world_to_cam) -> None:
     write_jpg_or_png(frame_dir / f"{mask_stem}.{ext}", mask_image(visible))
     truth["object_mask"] = visible
 
-    body = body_vertices(rng)
+    body, body_faces, joints, left = body_mesh((seq, frame_dir.name))
     body_world = (body - t_cw) @ R_cw  # inverse of world -> camera
-    trimesh.Trimesh(body_world, [[0, 1, 2], [3, 4, 5]], process=False).export(
-        frame_dir / "person" / "fit02" / "person_fit.ply")
+    trimesh.Trimesh(body_world, body_faces, process=False).export(frame_dir / "person" / "fit02" / "person_fit.ply")
     with open(frame_dir / "person" / "fit02" / "person_fit.pkl", "wb") as f:
         pickle.dump({"pose": np.zeros(156), "betas": np.zeros(10), "trans": np.zeros(3)}, f)
-    truth["human_vertices"] = body
+    truth.update(human_vertices=body, human_faces=body_faces, human_joints=joints, body_left=left)
 
 
 def scaled_k(s: float) -> np.ndarray:
@@ -314,7 +359,7 @@ def test_frames_pass_the_schema_check_with_their_absent_fields(frames):
         absent = behave.absent_fields(frame)
         expected = behave.ALWAYS_ABSENT | ({"human_keypoints2d"} if seq == SEQ_TRAIN else set())
         assert absent == expected
-        check_frame(frame, SIZES, absent, where=f"{seq}/{name}")
+        check_frame(frame, {**SIZES, "V": 54848}, absent, where=f"{seq}/{name}")
         assert frame["image"].dtype == np.uint8 and frame["human_mask"].dtype == bool
         assert frame["K"].dtype == np.float32 and frame["category"].dtype == np.int16
 
@@ -430,8 +475,11 @@ def test_images_masks_and_depth(fixture, frames):
 
 
 def test_human_vertices_and_upright_box(fixture, frames):
+    """read_frame alone: the fit's own vertices (any topology) and an upright box without a heading
+    (the fit is not SMPL's, whose pelvis landmarks would give it one)."""
     _, truth = fixture
     for key, frame in frames.items():
+        assert frame["human_vertices"].shape == (54848, 3)
         np.testing.assert_allclose(frame["human_vertices"], truth[key]["human_vertices"], atol=1e-5)
         vertices = frame["human_vertices"].astype(np.float64)
         centre, dims, R = (frame[f"human_box_{k}"].astype(np.float64) for k in ("center", "dims", "R"))
@@ -441,7 +489,12 @@ def test_human_vertices_and_upright_box(fixture, frames):
         np.testing.assert_allclose(R[:, 2], [0.0, -1.0, 0.0], atol=1e-7)
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-6)
         assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-6)
-    R = frames[(SEQ_TEST, "t0010.000")]["human_box_R"]
+        np.testing.assert_allclose(R[:, 0], [1.0, 0.0, 0.0], atol=1e-7)  # no heading without a registration
+
+
+def test_smpl_pelvis_landmarks_give_the_upright_box_its_heading():
+    vertices = smpl_landmark_vertices(np.random.default_rng(0))
+    R = behave.upright_box_rotation(vertices)
     np.testing.assert_allclose(R[:, 0], BODY_LEFT, atol=1e-6)  # box x = the body's left
     # The body faces -y of its box: for a body whose left is camera +x, towards the camera.
     np.testing.assert_allclose(-R[:, 1], np.cross(BODY_LEFT, [0.0, -1.0, 0.0]), atol=1e-6)
@@ -451,6 +504,52 @@ def test_upright_box_without_smpl_topology_has_no_yaw():
     vertices = np.random.default_rng(1).random((100, 3))
     np.testing.assert_allclose(behave.upright_box_rotation(vertices),
                                [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def registered(fixture):
+    """register_block on each fixture sequence at the dataset stage's default 150 steps."""
+    root, truth = fixture
+    blocks = behave.registration_blocks([ref_of(*key) for key in sorted(truth)])
+    return {(ref.sequence, ref.frame): reg for block in blocks
+            for ref, reg in zip(block, behave.register_block((root, block, 150)))}
+
+
+def test_registration_blocks_are_runs_of_one_sequence():
+    refs = [ref_of(SEQ_TRAIN, f"t{i:04d}.000") for i in range(behave.REGISTRATION_BLOCK + 3)] + [ref_of(SEQ_TEST, "t0001.000")]
+    blocks = behave.registration_blocks(refs)
+    assert [len(b) for b in blocks] == [behave.REGISTRATION_BLOCK, 3, 1]
+    assert [r for b in blocks for r in b] == refs
+    with pytest.raises(ValueError, match="at most"):
+        behave.register_block(("root", refs[:2] + refs[-1:], 10))
+
+
+@pytest.mark.slow
+def test_a_registered_frame_has_the_anny_body_its_joints_and_its_heading(fixture, registered):
+    """The body of another topology registered to Anny: the registered body in the synthetic
+    frames' layout, its joints on the truth's, the box turned to the body's heading around the
+    fit's own vertices, the residual beside it; the train sequence's second frame warm-started."""
+    root, truth = fixture
+    for key, reg in registered.items():
+        frame = behave.read_frame(root, ref_of(*key), size=(W, H), registration=reg)
+        check_frame(frame, {**SIZES, "V": 13718, "J": 21}, behave.REGISTERED_ABSENT | behave.absent_fields(frame),
+                    where=str(key))
+        errors = np.linalg.norm(frame["human_joints"] - truth[key]["human_joints"], axis=1)
+        assert errors.mean() < 0.035 and errors.max() < 0.08, (key, errors)  # metres
+        assert 0 < frame[behave.REGISTRATION_RESIDUAL] < 2.0  # cm
+        R = frame["human_box_R"].astype(np.float64)
+        np.testing.assert_allclose(R[:, 2], [0.0, -1.0, 0.0], atol=1e-7)
+        assert R[:, 0] @ truth[key]["body_left"] > np.cos(np.deg2rad(10.0)), key  # the body's heading
+        centre, dims = frame["human_box_center"].astype(np.float64), frame["human_box_dims"].astype(np.float64)
+        assert points_in_box(truth[key]["human_vertices"], centre, dims, R, tolerance=1e-4).all()
+        from hoi_pipeline.human.anny_body import get_body
+
+        assert frame["human_vertices"].shape == (13718, 3) and int(get_body().faces.max()) == 13717
+    assert [registered[(SEQ_TRAIN, f)]["warm"] for f in ("t0003.000", "t0004.000")] == [False, True]
+    assert not registered[(SEQ_TEST, "t0010.000")]["warm"]
+    item = (root, ref_of(SEQ_TEST, "t0010.000"), (W, H), 3, False, registered[(SEQ_TEST, "t0010.000")])
+    stored = behave.read_frame_for_store(item)
+    assert int(stored["shape_index"]) == 3 and stored["human_joints"].shape == (21, 3)
 
 
 def test_openpose_keypoints_map_to_coco_order(fixture, frames):
@@ -610,12 +709,11 @@ def test_masks_and_depth_of_another_aspect_than_the_colour_camera_are_refused(lo
         behave.read_frame(root, ref, size=(W, H))
 
 
-def test_a_body_mesh_without_smpl_topology_is_refused_naming_it(local_frame):
+def test_a_body_mesh_of_any_topology_is_read(local_frame):
     root, ref = local_frame
     path = ref.folder(root) / "person" / "fit02" / "person_fit.ply"
     trimesh.creation.icosphere(3).export(path)
-    with pytest.raises(behave.BehaveFormatError, match=re.escape(f"{path}: 642 vertices") + ".*6890"):
-        behave.read_frame(root, ref, size=(W, H))
+    assert behave.read_frame(root, ref, size=(W, H))["human_vertices"].shape == (642, 3)
 
 
 def test_bad_calibration_and_depth_formats_are_named(local_frame):
@@ -658,7 +756,7 @@ def test_the_dataset_stage_refuses_a_cut_short_frame_before_storing_it(tmp_path_
     colour = root / "sequences" / SEQ_TRAIN / "t0004.000" / "k1.color.jpg"
     colour.write_bytes(colour.read_bytes()[:-40])
     sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
-            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "dataset.registration_steps=5"]
     p = Project(tmp_path_factory.mktemp("behave-cache-cut"))
     with pytest.raises(StageFailed, match=re.escape(f"{colour}: truncated: a JPEG without its end-of-image marker")):
         p.run("dataset", sets=sets)

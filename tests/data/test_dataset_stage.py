@@ -246,12 +246,21 @@ def test_behave_fixture_through_the_stage(tmp_path_factory):
     root = tmp_path_factory.mktemp("behave-root")
     write_fixture(root)
     sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
-            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "dataset.registration_steps=10"]
     p = Project(tmp_path_factory.mktemp("behave-cache"))
     p.run("dataset", sets=sets)
     manifest, g = p.artifact("dataset", sets=sets)
     assert g["train/image"].shape == (2, 48, 64, 3) and g["test/image"].shape == (1, 48, 64, 3)
     assert "human_root_R" not in g["test"]  # Anny parameters are absent for BEHAVE
+    # the bodies (SMPL-free fits of 54,848 vertices) are stored registered to Anny, as synthetic ones are
+    assert g["train/human_vertices"].shape == (2, 13718, 3) and g["test/human_joints"].shape == (1, 21, 3)
+    assert int(np.asarray(g["body/faces"]).max()) == 13717 and g["val/human_joints"].shape == (0, 21, 3)
+    residual = np.asarray(g["train/human_registration_residual_cm"][:])
+    registration = manifest["summary"]["registration"]
+    assert registration["frames"] == 3 and registration["steps"] == 10
+    assert registration["splits"]["train"]["residual_cm_mean"] == pytest.approx(residual.mean(), abs=1e-3)
+    assert registration["splits"]["train"]["warm_started"] == 1 and registration["residual_cm_max"] > 0
+    assert registration["seconds_per_frame"] > 0
     ids = list(np.asarray(g["shapes/shape_id"][:]))
     assert ids == ["behave/boxlarge", "behave/chairwood"]
     assert int(g["test/shape_index"][0]) == ids.index("behave/" + SEQ_TEST.split("_")[2])
