@@ -11,7 +11,8 @@ the shapes. No validation. The rate is steps over the loop's own training time (
 ``seconds``: after the k-means initialisation, without the processes' start), each setting
 best of ``--repeats`` rounds, interleaved, so that other load on a shared machine counts alike
 for both. On a 2-core CPU the single process uses both cores' threads (torch's default) and
-each of the 2 processes one.
+each of the 2 processes one; a single process on 1 thread is timed too, to tell what the second
+process buys from what a second thread does (or, on a loaded machine, fails to).
 
 Run: python bench/train.py [--steps 30] [--repeats 1] [--profile small]
 The last stdout line is the summary as JSON.
@@ -70,21 +71,26 @@ def main() -> None:
     torch.use_deterministic_algorithms(args.device == "cpu", warn_only=True)  # as the stage trains
     print(f"PVQ-VAE R={resolution}, k={p.cells}, N={p.n_codes}, batch {p.batch_size} x {p.points_per_shape} "
           f"points, {args.steps} steps, {torch.get_num_threads()} threads, device {args.device}")
-    rates = {1: [], 2: []}
+    threads = torch.get_num_threads()
+    settings = {"1": (1, threads), "1_1thread": (1, 1), "2": (2, threads)}  # processes, threads of the launch
+    rates = {name: [] for name in settings}
     for r in range(args.repeats):
-        for nproc in (1, 2):
+        for name, (nproc, n_threads) in settings.items():
+            torch.set_num_threads(n_threads)  # 2 processes: each gets threads / 2
             t0 = time.perf_counter()
             _, hist = distributed.launch(distributed.Launch(nproc=nproc), sdf_prior.train_pvqvae, (grids, empty, cfg),
                                          device=args.device)
+            torch.set_num_threads(threads)
             rate = args.steps / float(hist["seconds"][-1])
-            rates[nproc].append(rate)
-            print(f"round {r}: {nproc} process(es): {rate:.3f} steps/s ({time.perf_counter() - t0:.1f} s with the "
-                  "start)", flush=True)
+            rates[name].append(rate)
+            print(f"round {r}: {nproc} process(es), {max(1, n_threads // nproc)} thread(s) each: {rate:.3f} steps/s "
+                  f"({time.perf_counter() - t0:.1f} s with the start)", flush=True)
     best = {n: max(v) for n, v in rates.items()}
-    print(f"1 process: {best[1]:.3f} steps/s; 2 processes: {best[2]:.3f} steps/s ({best[2] / best[1]:.2f}x)")
-    print(json.dumps({"steps": args.steps, "batch_size": p.batch_size, "resolution": resolution,
-                      "threads": torch.get_num_threads(), "steps_per_s_1": best[1], "steps_per_s_2": best[2],
-                      "speedup": best[2] / best[1]}))
+    print(f"1 process: {best['1']:.3f} steps/s ({best['1_1thread']:.3f} on 1 thread); 2 processes: {best['2']:.3f} "
+          f"steps/s ({best['2'] / best['1']:.2f}x)")
+    print(json.dumps({"steps": args.steps, "batch_size": p.batch_size, "resolution": resolution, "threads": threads,
+                      "steps_per_s_1": best["1"], "steps_per_s_1_1thread": best["1_1thread"],
+                      "steps_per_s_2": best["2"], "speedup": best["2"] / best["1"]}))
 
 
 if __name__ == "__main__":
