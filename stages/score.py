@@ -4,10 +4,11 @@ Per frame (hoi_pipeline/evaluation/frame_scores.py, by the protocol of
 hoi_pipeline/evaluation/behave_protocol.py; ../shared/REFERENCE.md B):
 
 - alignment: one similarity Procrustes from the reconstructed body to the GT body (same Anny
-  topology, vertex to vertex), applied to the reconstructed object. Against a BEHAVE-read
-  dataset's SMPL bodies, which share no vertices with the Anny reconstruction, the similarity
-  comes from ICP between area-uniform samples of the two surfaces (behave_protocol.ALIGNMENTS; the summary's
-  ``body_alignment`` and the report name the one used). With box_mode=gt the
+  topology, vertex to vertex), applied to the reconstructed object. A BEHAVE-read dataset's GT
+  bodies are the Anny registrations of its body meshes (data/behave.py), so the same holds there
+  ("registered"); against GT bodies of another topology the similarity comes from ICP between
+  area-uniform samples of the two surfaces (behave_protocol.ALIGNMENTS; the summary's
+  ``body_alignment`` and ``human.alignment`` and the report name the one used). With box_mode=gt the
   "reconstructed" body decode used is the GT body, whose Procrustes onto itself is the
   identity: no alignment. With box_mode=predicted it is human's aligned body.
 - object Chamfer: ``samples`` (10,000) area-uniform surface samples per mesh, mean NN distance
@@ -32,7 +33,10 @@ Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_
 by_category}, object.fscore_5cm, object.fscore_normalised_{1,2,5}pct (HDM's F-score, distances in
 units of twice the GT object's radius: evaluation/chamfer.py), object.oracle_chamfer_cm (S > 1),
 human.chamfer_cm.*, baselines.box.chamfer_cm.*, baselines.box.fscore_5cm,
-baselines.box.fscore_normalised_*, baselines.category_mean.* likewise, box_mode, body_alignment ("vertex" or "icp"),
+baselines.box.fscore_normalised_*, baselines.category_mean.* likewise, box_mode, body_alignment and
+human.alignment ("vertex", "registered": onto a BEHAVE body's Anny registration, or "icp"),
+human.pa_mpjpe_cm (human's joints against the GT's, None without GT joints), other_box_mode_command
+(BEHAVE: the report's command for the other box mode, with its profile and sets),
 frames_by_visibility.{all, vis_ge_30, vis_lt_30} (frames in each bin of Table 2), split, n.
 
 Store (data.zarr), N frames: object/chamfer_cm, object/fscore, object/oracle_chamfer_cm,
@@ -44,7 +48,7 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from hoi_pipeline.engine.errors import ConfigError, MissingInputError
@@ -116,7 +120,8 @@ def run(ctx, p: Params) -> dict:
     import numpy as np
 
     from hoi_pipeline.data.categories import CATEGORY_NAMES
-    from hoi_pipeline.evaluation.behave_protocol import alignment_kind
+    from hoi_pipeline.evaluation.behave_protocol import other_box_mode_command, score_alignment
+    from hoi_pipeline.evaluation.body_metrics import split_pa_mpjpe_cm
     from hoi_pipeline.evaluation.frame_scores import frame_items, score_frame
     from hoi_pipeline.evaluation.report import score_report
     from hoi_pipeline.evaluation.summary import frame_rows, score_summary
@@ -137,13 +142,17 @@ def run(ctx, p: Params) -> dict:
     seconds = time.perf_counter() - t0
     rows = frame_rows(results, [CATEGORY_NAMES[int(c)] for c in np.asarray(g["category"][:])],
                       np.asarray(g["visibility"][:], np.float64))
-    summary = score_summary(rows, p.split, box_mode, S, alignment_kind(human["vertices"][:1], g["human_vertices"][:1]),
-                            p.fscore_threshold)
+    alignment = score_alignment(human["vertices"], g)
+    summary = score_summary(rows, p.split, box_mode, S, alignment, p.fscore_threshold)
+    # the body's alignment and joint error against the GT's (BEHAVE: its Anny registration, data/behave.py)
+    summary["human"].update(alignment=alignment, pa_mpjpe_cm=split_pa_mpjpe_cm(human["joints"], g))
     # a BEHAVE-read dataset's shapes are its object templates, one per category: its "category mean" is
     # the GT object itself, an oracle, and the report names it so
     ids = np.asarray(data["shapes/shape_id"][:]).tolist()
     summary["baselines"]["category_mean"]["is_gt_template"] = bool(ids) and all(str(i).startswith("behave/") for i in ids)
     summary["protocol"] = p.protocol
+    summary["other_box_mode_command"] = other_box_mode_command(
+        {name: ctx.input_dir(name) for name in ("dataset", "mesh", "human")}, asdict(p), box_mode)
     summary["seconds"] = round(seconds, 3)
     for path, key in ARRAYS.items():
         units = "cm" if path.endswith("_cm") else "1"

@@ -64,9 +64,30 @@ def procrustes_chamfer_cm(pred_vertices, gt_vertices, faces, rng: np.random.Gene
                            sample_surface(gt_vertices, faces, n_samples, rng))
 
 
+def split_pa_mpjpe_cm(pred_joints, gt_split, chunk: int = 1024) -> float | None:
+    """Mean PA-MPJPE (cm) of a split's reconstructed joints against its GT joints: the synthetic
+    frames' Anny joints, or a BEHAVE-read split's registered Anny joints (data/behave.py). None
+    where the split has no GT joints of the reconstruction's count.
+
+    Args:
+        pred_joints: (N, J, 3) array-like (human's joints), metres; gt_split: the dataset's split
+            group (human_joints (N, J, 3)); chunk: frames read at a time.
+    """
+    if "human_joints" not in gt_split or tuple(gt_split["human_joints"].shape) != tuple(pred_joints.shape):
+        return None
+    n = pred_joints.shape[0]
+    if n == 0:
+        return None
+    total = sum(float(pa_mpjpe(np.asarray(pred_joints[s:s + chunk]), np.asarray(gt_split["human_joints"][s:s + chunk])).sum())
+                for s in range(0, n, chunk))
+    return 100.0 * total / n
+
+
 def has_anny_gt(g) -> bool:
-    """Whether a dataset split group (or mapping) has Anny GT bodies to score against: bone
-    rotations, ANNY_VERTICES vertices and ANNY_JOINTS joints (a BEHAVE-read split has SMPL's)."""
+    """Whether a dataset split group (or mapping) has Anny GT bodies with their parameters to score
+    the human stage against: bone rotations, ANNY_VERTICES vertices and ANNY_JOINTS joints (a
+    BEHAVE-read split has registered Anny bodies and joints but no Anny root parameters:
+    score's split_pa_mpjpe_cm and Chamfer measure it)."""
     return "human_bone_R" in g and "human_vertices" in g and g["human_vertices"].shape[1:] == (ANNY_VERTICES, 3) \
         and g["human_joints"].shape[1] == ANNY_JOINTS
 

@@ -81,7 +81,8 @@ def score_report(summary: dict, threshold_m: float) -> str:
         count = "" if n_bin is None else f" ({n_bin} frames)"
         lines.append(f"| {pretty} | {label}{count} | " + " | ".join(cells) + " |")
     other = "predicted" if mode == "gt" else "gt"
-    lines += ["", f"The other box mode: `hoi run score --set decode.box_mode={other}` (cached beside this one)."]
+    command = summary.get("other_box_mode_command") or f"hoi run score --set decode.box_mode={other}"
+    lines += ["", f"The other box mode: `{command}` (cached beside this one)."]
     if "oracle_chamfer_cm" in summary["object"]:
         lines += ["", f"Best of {summary['samples']} samples (oracle): "
                       f"{format_mean_std(summary['object']['oracle_chamfer_cm'])} cm."]

@@ -107,3 +107,25 @@ def test_the_shared_gt_samples_give_exactly_the_numbers_of_scoring_mesh_distance
         assert ours["chamfer_cm"] == pytest.approx(ref["chamfer_cm"], rel=1e-12)
         assert ours["fscore"] == pytest.approx(ref["fscore"], rel=1e-12)
         assert ours == ref  # bit for bit
+
+
+def test_a_registered_gt_body_is_named_registered_and_other_topologies_icp():
+    from hoi_pipeline.data.behave import REGISTRATION_RESIDUAL
+    from hoi_pipeline.evaluation.behave_protocol import score_alignment
+
+    pred = np.zeros((2, 13718, 3))
+    synthetic = {"human_vertices": np.zeros((2, 13718, 3))}
+    assert score_alignment(pred, synthetic) == "vertex"
+    assert score_alignment(pred, {**synthetic, REGISTRATION_RESIDUAL: np.ones(2)}) == "registered"
+    assert score_alignment(pred, {"human_vertices": np.zeros((2, 6890, 3)), REGISTRATION_RESIDUAL: np.ones(2)}) == "icp"
+
+
+def test_the_other_box_mode_command_is_none_off_behave(tmp_path):
+    import json
+
+    from hoi_pipeline.evaluation.behave_protocol import other_box_mode_command
+
+    folder = tmp_path / "dataset" / "abc"
+    folder.mkdir(parents=True)
+    (folder / "manifest.json").write_text(json.dumps({"stage": "dataset", "params": {"source": "synthetic"}, "inputs": {}}))
+    assert other_box_mode_command({"dataset": folder}, {"protocol": "behave"}, "gt") is None

@@ -34,3 +34,20 @@ def test_metrics_on_known_transforms(body):
     assert floor < 1.5
     bent = V + np.where(V[:, 2:3] > 0.3, [0.1, 0.0, 0.0], 0.0)  # the upper body shifted by 10 cm
     assert procrustes_chamfer_cm(bent, V, faces, np.random.default_rng(0)) > floor + 1.0
+
+
+def test_split_pa_mpjpe_is_the_mean_over_frames_in_cm_and_none_without_gt_joints():
+    from scipy.spatial.transform import Rotation
+
+    from hoi_pipeline.evaluation.body_metrics import split_pa_mpjpe_cm
+
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(5, 21, 3))
+    R = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    pred = 2.0 * gt @ R.T + 1.0  # a similarity of the GT: no error after Procrustes
+    assert split_pa_mpjpe_cm(pred, {"human_joints": gt}) == pytest.approx(0.0, abs=1e-9)
+    noisy = pred.copy()
+    noisy[0, 0] += 1.0  # one frame, one joint
+    value = split_pa_mpjpe_cm(noisy, {"human_joints": gt}, chunk=2)
+    assert 0 < value < 100 * 1.0 / 21 / 5 * 2  # below twice the mean error before the alignment
+    assert split_pa_mpjpe_cm(pred, {}) is None and split_pa_mpjpe_cm(pred[:, :5], {"human_joints": gt}) is None

@@ -251,7 +251,7 @@ def test_behave_read_data_through_both_stages(tmp_path_factory):
     root = tmp_path_factory.mktemp("behave-root")
     write_fixture(root)
     sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
-            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "dataset.registration_steps=10"]
     p = Project(tmp_path_factory.mktemp("behave-detect"))
     p.run("detect", sets=sets)
     manifest, g = p.artifact("detect", sets=sets)

@@ -249,7 +249,7 @@ def test_behave_data_needs_shipped_weights_and_is_not_scored(tiny, humans, tmp_p
     root = tmp_path_factory.mktemp("behave-root")
     write_fixture(root)
     sets = ["dataset.source=behave", f"dataset.root={root}", "dataset.image_width=64", "dataset.image_height=48",
-            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1"]
+            "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "dataset.registration_steps=10"]
     p = Project(tmp_path_factory.mktemp("behave-human"))
     with pytest.raises(PipelineError, match="Anny ground truth"):
         p.run("train_human", sets=sets)

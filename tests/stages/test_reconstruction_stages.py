@@ -566,23 +566,52 @@ def test_exported_weights_carry_their_lineage_and_reproduce_the_pipeline(tiny, s
 
 
 @pytest.mark.slow
-def test_the_behave_profile_scores_a_behave_root_with_no_other_flag(tmp_path_factory):
-    """`--profile behave --set dataset.root=ROOT` alone: every test frame, the shipped weights,
-    predicted boxes; the report names the category-mean baseline as the GT template it is there."""
-    from tests.conftest import Project
+def test_the_behave_profile_scores_a_behave_root_in_both_box_modes_with_no_other_flag(tmp_path_factory):
+    """`--profile behave --set dataset.root=ROOT` alone, on a root of another writer's (SMPL-free
+    bodies of 54,848 vertices, the converted fit names): every test frame, the shipped weights,
+    predicted boxes, the body registered to Anny and scored against it vertex to vertex, the
+    category-mean baseline named as the GT template it is there; the report's command for the
+    other box mode runs as written and scores GT boxes (the registered body's joints), and
+    `hoi inspect score --json` reports the human and normalised object numbers."""
+    import shlex
+
+    from typer.testing import CliRunner
+
+    from hoi_pipeline.cli import app
+    from tests.conftest import REPO, Project
     from tests.data.test_behave import write_fixture
 
     root = tmp_path_factory.mktemp("behave-root")
     write_fixture(root)
     sets = [f"dataset.root={root}"]
     p = Project(tmp_path_factory.mktemp("behave-profile"))
-    p.run("score", profile="behave", sets=sets)
-    manifest, _ = p.artifact("score", profile="behave", sets=sets)
-    summary = manifest["summary"]
-    assert (summary["box_mode"], summary["n"], summary["body_alignment"]) == ("predicted", 1, "icp")
+    where = ["--pipeline", str(REPO / "pipeline.yaml"), "--cache", str(p.cache)]
+    res = CliRunner().invoke(app, ["run", "score", "--profile", "behave", "--set", sets[0], *where])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(app, ["inspect", "score", "--profile", "behave", "--set", sets[0], "--json", *where])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.output[res.output.index("{"):])["summary"]
+    assert (summary["box_mode"], summary["n"], summary["body_alignment"]) == ("predicted", 1, "registered")
+    assert summary["human"]["alignment"] == "registered" and 0 < summary["human"]["pa_mpjpe_cm"] < 50
+    assert np.isfinite(summary["human"]["chamfer_cm"]["mean"])
+    assert all(0 <= summary["object"][f"fscore_normalised_{k}pct"] <= 1 for k in (1, 2, 5))
     assert summary["baselines"]["category_mean"]["is_gt_template"] is True
     report = (p.runner(profile="behave", sets=sets).artifact("score")[1] / "report.md").read_text()
     assert "| GT template (oracle) |" in report and "category mean shape" not in report
+    assert "Body alignment: similarity Procrustes, vertex to vertex (BEHAVE protocol), onto the GT body's Anny " \
+           "registration" in report
+    command = f"hoi run score --profile behave --set dataset.root={root} --set decode.box_mode=gt"
+    assert f"The other box mode: `{command}`" in report
+    res = CliRunner().invoke(app, shlex.split(command)[1:] + where)
+    assert res.exit_code == 0, res.output
+    assert not any(line.startswith(("dataset: running", "human: running")) for line in res.output.splitlines())
+    gt_sets = sets + ["decode.box_mode=gt"]
+    manifest, _ = p.artifact("score", profile="behave", sets=gt_sets)
+    gt = manifest["summary"]
+    assert gt["box_mode"] == "gt" and gt["human"]["alignment"] == "registered" and np.isfinite(gt["human"]["pa_mpjpe_cm"])
+    assert np.isfinite(gt["object"]["chamfer_cm"]["mean"])
+    assert gt["other_box_mode_command"] == f"hoi run score --profile behave --set dataset.root={root} " \
+                                           "--set decode.box_mode=predicted"
 
 
 def test_the_chore_profile_scores_chores_split_with_full_masks_and_its_main_number(tmp_path_factory):
@@ -606,12 +635,15 @@ def test_the_chore_profile_scores_chores_split_with_full_masks_and_its_main_numb
     assert manifest["summary"]["protocol"] == "chore" and manifest["summary"]["n"] == 2
     report = (p.runner(profile="chore", sets=sets).artifact("score")[1] / "report.md").read_text()
     assert "**CHORE protocol**: object Chamfer" in report and "over the 2 frames >= 30 % visible" in report
+    assert f"`hoi run score --profile chore --set dataset.root={root} --set dataset.test_sequences={split} " \
+           "--set decode.box_mode=gt`" in report  # the other box mode, with the profile and sets it was made with
 
 
 def test_behave_read_data_runs_to_the_score_with_shipped_weights(tmp_path_factory):
-    """A BEHAVE root (SMPL bodies, no Anny GT) through every stage to the score with the weights
-    under models/: the decoder takes its joint count from the body model, and the score aligns
-    the Anny reconstruction to the SMPL fit by ICP, since the two share no vertices."""
+    """A BEHAVE root (bodies of another topology, registered to Anny by the dataset stage) through
+    every stage to the score with the weights under models/: the decoder takes its joint count from
+    the body model, and the score aligns the Anny reconstruction to the registered body vertex to
+    vertex."""
     from tests.conftest import REPO, Project
     from tests.data.test_behave import write_fixture
 
@@ -622,15 +654,17 @@ def test_behave_read_data_runs_to_the_score_with_shipped_weights(tmp_path_factor
             "dataset.n_train=-1", "dataset.n_val=-1", "dataset.n_test=-1", "sdf.resolution=32",
             *(f"{stage}.weights={models / stage}.pt" for stage in
               ("train_pvqvae", "train_detector", "train_category", "train_human", "train_decoder")),
-            "decode.box_mode=predicted", "decode.samples=2", "score.samples=2000", "score.figures=1"]
+            "decode.box_mode=predicted", "decode.samples=2", "score.samples=2000", "score.figures=1",
+            "dataset.registration_steps=10"]
     p = Project(tmp_path_factory.mktemp("behave-score"))
     p.run("score", sets=sets)
     manifest, g = p.artifact("score", sets=sets)
     summary = manifest["summary"]
-    assert summary["body_alignment"] == "icp" and summary["n"] == 1
+    assert summary["body_alignment"] == "registered" and summary["n"] == 1
     _, human = p.artifact("human", sets=sets)
     assert human["faces"].shape[1] == 3 and int(np.asarray(human["faces"]).max()) == human["vertices"].shape[1] - 1
     # the body was scored: the error names no alignment failure
     assert np.isfinite(g["human/chamfer_cm"][0]) and "alignment" not in str(g["error"][0])
     assert np.isfinite(g["box/chamfer_cm"][0])
-    assert "Body alignment: similarity ICP" in (p.runner(sets=sets).artifact("score")[1] / "report.md").read_text()
+    assert "Body alignment: similarity Procrustes, vertex to vertex" in \
+        (p.runner(sets=sets).artifact("score")[1] / "report.md").read_text()
