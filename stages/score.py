@@ -22,12 +22,17 @@ hoi_pipeline/evaluation/behave_protocol.py; ../shared/REFERENCE.md B):
   box modes: the human stage is what reconstructs the person).
 - two baselines on the same boxes and with the same alignment: the box itself as the object
   mesh, and the category's mean training shape placed in the box (mesh's category_mean).
+- nothing computed twice (evaluation/frame_scores.FrameSurface): the GT object's and body's
+  samples and KD-trees once per frame, every number of a pair from its one pair of
+  nearest-neighbour queries, the oracle's samples queried only until they cannot beat the best;
+  the numbers are the pair-by-pair reference's (frame_scores.score_frame_reference; bench/score.py
+  compares and times the two). ``threads``: each query's threads.
 
 Tables (report.md, hoi_pipeline/evaluation/report.py) in the layout of the paper's Table 1 (method vs object Chamfer) and Table 2
 (box mode x visibility >= 30% / < 30%), then per category; results.json holds the summary and
 every frame's numbers; figures/frame_NNNN.png (hoi_pipeline/viz/reconstruction_figures.py) are like the paper's Fig. 4: the image with the
 predicted object overlaid (blue), then the prediction (blue, after the alignment that is
-scored) and the GT (red) from three angles (camera, side, top).
+scored) and the GT (red) from three angles (camera, side, top), rendered on the workers.
 
 Summary keys (nesting by dots): object.chamfer_cm.{mean, std, n, vis_ge_30, vis_lt_30, failed,
 by_category}, object.fscore_5cm, object.fscore_normalised_{1,2,5}pct (HDM's F-score, distances in
@@ -78,6 +83,10 @@ class Params:
                           "full masks, docs/behave.md)")
     figures: int = param(6, minimum=0, help="Fig.-4-like figures (frames spread over the split)")
     figure_size: int = param(192, minimum=1, help="pixels per side of each 3D view in the figures")
+    threads: int = param(1, hashed=False, minimum=0,
+                         help="threads of each KD-tree query (0 = every core): 1 where worker processes already "
+                         "fill the cores (--scheduler processes or a cluster); 0 with the sync scheduler, whose one "
+                         "process then queries on all of them")
     # 2: a task carries its frames' meshes (every sample's) and bodies by value, about 2.5 MB a frame on the
     # demo; 4 frames made tasks over dask's 10 MiB "large graph" warning
     chunk_size: int = param(2, hashed=False, minimum=1, help="frames per task")
@@ -125,14 +134,15 @@ def run(ctx, p: Params) -> dict:
     from hoi_pipeline.evaluation.frame_scores import frame_items, score_frame
     from hoi_pipeline.evaluation.report import score_report
     from hoi_pipeline.evaluation.summary import frame_rows, score_summary
-    from hoi_pipeline.viz.reconstruction_figures import figure_frames, frame_figure
+    from hoi_pipeline.viz.reconstruction_figures import figure_frames
 
     check(p)
     data, mesh, human = _inputs(ctx, p)
     g = data[p.split]
     n, S = mesh["object/ok"].shape
     box_mode = mesh.attrs["box_mode"]
-    fn = functools.partial(score_frame, samples=p.samples, threshold=p.fscore_threshold, seed=p.seed)
+    fn = functools.partial(score_frame, samples=p.samples, threshold=p.fscore_threshold, seed=p.seed,
+                           workers=p.threads or -1)
     t0 = time.perf_counter()
     results = []
     for b0 in range(0, n, BLOCK):  # items carry meshes and bodies by value: a block at a time
@@ -169,15 +179,31 @@ def run(ctx, p: Params) -> dict:
          "frames": [{k: clean(v) for k, v in r.items()} for r in rows]}, indent=1, allow_nan=False))
     t1 = time.perf_counter()
     picks = figure_frames(n, p.figures)
-    for i in picks:
-        item = next(frame_items(data, mesh, human, p.split, range(i, i + 1), False))
-        frame_figure(item, np.asarray(g["image"][i]), np.asarray(g["K"][i], np.float64), p.figure_size,
-                     ctx.output_path(f"figures/frame_{i:04d}.png"), rows[i])
+    # rendered on the workers (one figure a task: with worker processes they render side by side),
+    # written here: a cluster's workers may not see this folder
+    figures = ctx.map(functools.partial(_figure_png, size=p.figure_size),
+                      [(next(frame_items(data, mesh, human, p.split, range(i, i + 1), False)), np.asarray(g["image"][i]),
+                        np.asarray(g["K"][i], np.float64), rows[i]) for i in picks], chunk_size=1, desc="score figures")
+    for i, png in zip(picks, figures):
+        ctx.output_path(f"figures/frame_{i:04d}.png").write_bytes(png)
     summary["figures"] = [f"figures/frame_{i:04d}.png" for i in picks]
     summary["figure_seconds"] = round(time.perf_counter() - t1, 3)
     for line in score_report(summary, p.fscore_threshold).splitlines():
         ctx.log(line)
     return summary
+
+
+def _figure_png(task: tuple, size: int) -> bytes:
+    """The PNG bytes of viz.reconstruction_figures.frame_figure for one (item, image, K, row)."""
+    import tempfile
+
+    from hoi_pipeline.viz.reconstruction_figures import frame_figure
+
+    item, image, K, row = task
+    with tempfile.TemporaryDirectory(prefix="hoi-score-figure-") as tmp:
+        path = Path(tmp) / "figure.png"
+        frame_figure(item, image, K, size, path, row)
+        return path.read_bytes()
 
 
 def inspect_png(folder: Path, sample: int, png: Path, params: Params, split: str | None = None) -> None:

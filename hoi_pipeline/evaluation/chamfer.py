@@ -20,6 +20,12 @@ The metric F-score at 5 cm (CHORE's) counts distances up to and including the th
 
 Points and meshes are in metres and in one frame; a name ending in _m or _cm says the unit of
 what it returns.
+
+Speed: every number comes from the two arrays of nearest-neighbour distances of a pair (Chamfer,
+the metric F-score and the three normalised ones: one pair of KD-tree queries), and a
+:class:`PointSet` keeps its KD-tree so that a point set in several pairs (score's GT object
+against the method and both baselines) builds it once. Exact: the distances are scipy's, the
+same to the bit whatever the order the points are queried in.
 """
 
 from __future__ import annotations
@@ -28,6 +34,42 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from hoi_pipeline.geometry.surface_sampling import nearest_tree, sample_surface
+
+
+class PointSet:
+    """A point set and its KD-tree (geometry.surface_sampling.nearest_tree), built on first use
+    and then kept for every pair the set is in.
+
+    Queries of its points run in the tree's leaf order (neighbouring points one after the other:
+    about 10 % less CPU than the samples' random order on score's pairs of 10,000 samples) and
+    come back in the input order; each distance is the same to the bit as in any order.
+
+    Args:
+        points: (N, 3) float, any unit (distances come out in it).
+        workers: threads of each KD-tree query (scipy's ``workers``; -1: every core).
+    """
+
+    def __init__(self, points, workers: int = 1):
+        self.points = np.asarray(points, np.float64)
+        self.workers = int(workers)
+        self._tree = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = nearest_tree(self.points)
+        return self._tree
+
+    def distances_to(self, other: "PointSet") -> np.ndarray:
+        """(N,) float64: the distance from each of these points to the nearest point of ``other``
+        (its tree), in the order of ``self.points``."""
+        order = self.tree.indices
+        out = np.empty(len(self.points))
+        out[order] = other.tree.query(self.points[order], workers=self.workers)[0]
+        return out
 
 
 def nearest_distances(pred, gt, gt_tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -42,6 +84,12 @@ def nearest_distances(pred, gt, gt_tree: cKDTree | None = None) -> tuple[np.ndar
     """
     tree = nearest_tree(gt) if gt_tree is None else gt_tree
     return tree.query(np.asarray(pred, np.float64))[0], nearest_tree(pred).query(np.asarray(gt, np.float64))[0]
+
+
+def pair_distances(pred: PointSet, gt: PointSet) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`nearest_distances` of two kept point sets (their trees built once, reused):
+    (N,) pred -> gt and (M,) gt -> pred, the points' units, the same values to the bit."""
+    return pred.distances_to(gt), gt.distances_to(pred)
 
 
 NORMALISED_FSCORES = {"fscore_normalised_1pct": 0.01, "fscore_normalised_2pct": 0.02, "fscore_normalised_5pct": 0.05}
@@ -104,6 +152,43 @@ def fscore_at(pred, gt, threshold_m: float) -> float:
     return _fscore(*nearest_distances(pred, gt), threshold_m)
 
 
+def pair_numbers(pred_to_gt: np.ndarray, gt_to_pred: np.ndarray, threshold_m: float, gt_scale: float) -> dict:
+    """Every number of a pair from its two arrays of nearest-neighbour distances (metres):
+    {"chamfer_cm", "fscore" (at ``threshold_m``, metres), each NORMALISED_FSCORES name (in units
+    of ``gt_scale`` = :func:`normalised_scale` of the GT, metres)}."""
+    return {"chamfer_cm": 100.0 * _chamfer(pred_to_gt, gt_to_pred), "fscore": _fscore(pred_to_gt, gt_to_pred, threshold_m),
+            **normalised_fscores(pred_to_gt, gt_to_pred, gt_scale)}
+
+
+def chamfer_cm_below(pred: PointSet, gt: PointSet, bound_cm: float, chunks: int = 8) -> float | None:
+    """:func:`chamfer_m` of two kept point sets in centimetres, or None as soon as it is certain
+    to be at least ``bound_cm`` (score's oracle, the best of S samples: a sample that cannot beat
+    the best so far needs no more queries).
+
+    Every distance is >= 0, so any partial sum is a lower bound of the Chamfer. pred -> gt is
+    queried whole; gt -> pred in ``chunks`` parts, each a spread share of gt (every ``chunks``-th
+    run of 64 points in its tree's leaf order: fair shares of the whole, each queried in
+    neighbouring order), and the query stops when the sum so far reaches the bound. A Chamfer
+    returned is the same float as :func:`chamfer_m` gives (the means of the full arrays); the
+    bound is compared with the running sums, whose rounding differs from the means' by ~1e-16
+    relative. Points: (N, 3) and (M, 3), metres.
+    """
+    pred_to_gt = pred.distances_to(gt)
+    first = 100.0 * float(pred_to_gt.mean())
+    if first >= bound_cm:
+        return None
+    order, n = gt.tree.indices, len(gt)
+    runs = (np.arange(n) // 64) % chunks
+    gt_to_pred, partial = np.empty(n), 0.0
+    for c in range(chunks):
+        part = order[runs == c]
+        gt_to_pred[part] = pred.tree.query(gt.points[part], workers=gt.workers)[0]
+        partial += float(gt_to_pred[part].sum())
+        if first + 100.0 * partial / n >= bound_cm:
+            return None
+    return 100.0 * _chamfer(pred_to_gt, gt_to_pred)
+
+
 def chamfer_cm_and_fscore(pred, gt, threshold_m: float, gt_tree: cKDTree | None = None,
                           gt_scale: float | None = None) -> dict:
     """:func:`chamfer_m` in centimetres, :func:`fscore_at` and the normalised F-scores of two
@@ -118,9 +203,7 @@ def chamfer_cm_and_fscore(pred, gt, threshold_m: float, gt_tree: cKDTree | None 
         {"chamfer_cm": float, "fscore": float in [0, 1], and each NORMALISED_FSCORES name}.
     """
     pred_to_gt, gt_to_pred = nearest_distances(pred, gt, gt_tree)
-    scale = normalised_scale(gt) if gt_scale is None else gt_scale
-    return {"chamfer_cm": 100.0 * _chamfer(pred_to_gt, gt_to_pred), "fscore": _fscore(pred_to_gt, gt_to_pred, threshold_m),
-            **normalised_fscores(pred_to_gt, gt_to_pred, scale)}
+    return pair_numbers(pred_to_gt, gt_to_pred, threshold_m, normalised_scale(gt) if gt_scale is None else gt_scale)
 
 
 def point_to_mesh_chamfer_cm(pred_vertices, pred_faces, gt_vertices, gt_faces, n_samples: int,

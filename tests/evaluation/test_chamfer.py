@@ -85,3 +85,76 @@ def test_point_to_mesh_chamfer_is_exact_at_real_scale():
     # Concentric spheres 2 cm apart: 2 cm each way (up to the polyhedra's facets).
     d = point_to_mesh_chamfer_cm(inner.vertices, inner.faces, outer.vertices, outer.faces, 2000, rng)
     assert d == pytest.approx(4.0, abs=0.1)
+
+
+def test_kept_point_sets_give_the_brute_force_distances_bit_for_bit_in_any_query_order():
+    from hoi_pipeline.evaluation.chamfer import PointSet, pair_distances
+
+    rng = np.random.default_rng(5)
+    for n, m in ((1, 7), (257, 1000), (3000, 2500)):
+        pred, gt = rng.normal(size=(n, 3)), rng.normal(size=(m, 3)) * 0.5 + 0.1
+        a, b = pair_distances(PointSet(pred), PointSet(gt))
+        np.testing.assert_allclose(a, naive_nn(pred, gt), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b, naive_nn(gt, pred), rtol=0, atol=1e-12)
+        ref = nearest_distances(pred, gt)  # scipy queried in the input order
+        assert np.array_equal(a, ref[0]) and np.array_equal(b, ref[1])
+        for workers in (2, -1):
+            assert np.array_equal(PointSet(pred, workers).distances_to(PointSet(gt)), ref[0])
+
+
+def test_pair_numbers_of_kept_sets_are_the_one_pass_numbers():
+    from hoi_pipeline.evaluation.chamfer import PointSet, pair_distances, pair_numbers
+
+    rng = np.random.default_rng(6)
+    pred, gt = rng.normal(size=(800, 3)) * 0.1, rng.normal(size=(600, 3)) * 0.1 + 0.02
+    gt_set = PointSet(gt)
+    assert pair_numbers(*pair_distances(PointSet(pred), gt_set), 0.05, normalised_scale(gt)) == \
+        chamfer_cm_and_fscore(pred, gt, 0.05)
+    tree = gt_set.tree
+    pair_distances(PointSet(pred + 0.01), gt_set)
+    assert gt_set.tree is tree  # built once, kept for the next pair
+
+
+def test_chamfer_below_a_bound_is_the_chamfer_or_none_and_stops_early():
+    from hoi_pipeline.evaluation.chamfer import PointSet, chamfer_cm_below
+
+    rng = np.random.default_rng(7)
+    pred, gt = rng.normal(size=(5000, 3)), rng.normal(size=(4000, 3)) + 0.3
+    exact = 100.0 * (naive_nn(pred, gt).mean() + naive_nn(gt, pred).mean())
+    assert chamfer_cm_below(PointSet(pred), PointSet(gt), exact + 1e-6) == 100.0 * chamfer_m(pred, gt)
+    assert chamfer_cm_below(PointSet(pred), PointSet(gt), exact * (1 + 1e-9)) == pytest.approx(exact, rel=1e-12)
+    assert chamfer_cm_below(PointSet(pred), PointSet(gt), exact) is None  # not below: equal
+    assert chamfer_cm_below(PointSet(pred), PointSet(gt), exact * (1 - 1e-9)) is None
+
+    class Counting(PointSet):
+        """Counts the points queried against its tree."""
+        queried = 0
+
+        @property
+        def tree(self):
+            outer, tree = self, PointSet.tree.fget(self)
+
+            class Tree:
+                indices = tree.indices
+
+                def query(self, x, workers=1):
+                    outer.queried += len(x)
+                    return tree.query(x, workers=workers)
+            return Tree()
+
+    # pred -> gt alone reaches the bound: gt's points are never queried against pred's tree
+    near = Counting(pred)
+    assert chamfer_cm_below(near, PointSet(pred + 10.0), 100.0) is None and near.queried == 0
+    # pred -> gt is 0, gt -> pred ~4 m (half the points ~8 m off): the running sum passes 0.8 m
+    # after two of the 8 shares
+    near = Counting(pred)
+    both = np.concatenate([pred, pred + [0.0, 0.0, 10.0]])
+    assert chamfer_cm_below(near, PointSet(both), 80.0) is None
+    assert near.queried == int(np.isin((np.arange(len(both)) // 64) % 8, (0, 1)).sum())
+    assert chamfer_cm_below(PointSet(pred), PointSet(both), 600.0) == 100.0 * chamfer_m(pred, both)
+
+    # analytic: two parallel unit planes 7 cm apart, Chamfer 14 cm
+    xs, ys = np.meshgrid(np.linspace(0, 1, 30), np.linspace(0, 1, 30))
+    plane = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    assert chamfer_cm_below(PointSet(plane), PointSet(plane + [0.0, 0.0, 0.07]), 15.0) == pytest.approx(14.0)
+    assert chamfer_cm_below(PointSet(plane), PointSet(plane + [0.0, 0.0, 0.07]), 14.0 - 1e-9) is None
