@@ -84,9 +84,9 @@ class Params:
     figures: int = param(6, minimum=0, help="Fig.-4-like figures (frames spread over the split)")
     figure_size: int = param(192, minimum=1, help="pixels per side of each 3D view in the figures")
     threads: int = param(1, hashed=False, minimum=0,
-                         help="threads of each KD-tree query (0 = every core): 1 where worker processes already "
-                         "fill the cores (--scheduler processes or a cluster); 0 with the sync scheduler, whose one "
-                         "process then queries on all of them")
+                         help="threads of each KD-tree query (0 = every core): only idle cores gain (the sync "
+                         "scheduler on an otherwise idle machine); 1 where worker processes or other work fill "
+                         "them (0 was 0.76x as fast as 1 on 2 busy cores)")
     # 2: a task carries its frames' meshes (every sample's) and bodies by value, about 2.5 MB a frame on the
     # demo; 4 frames made tasks over dask's 10 MiB "large graph" warning
     chunk_size: int = param(2, hashed=False, minimum=1, help="frames per task")
