@@ -6,12 +6,22 @@ random per-cell conditions (speed and equality do not depend on training). Both 
 greedily with the same generation order; it reports seconds each, the speed ratio (aim >= 10x)
 and whether the tokens are identical. The last stdout line is the summary as JSON.
 
+``--rows`` instead times the cached loop as the decode stage runs it at the profiles' settings:
+B objects x S = 8 samples (64 sequences for 8 objects), top-k 30 with an empty-code bias, random
+generation orders, decoded all together and in groups of 16 and 8 rows (decode's ``rows``), CPU
+seconds of this process, the fastest of ``--repeat``; the tokens must be identical. ``--sdf``
+times the PVQ-VAE's grid decoding at the small profile's sizes (64 code grids to 32^3 SDF
+grids): PVQVAE.decode_grid against its point-query reference (decode_grid_by_points), and their
+largest difference.
+
 ``--study-orders`` instead trains two small models on a toy conditional task (structured code
 grids, half of each grid without evidence) with the raster and the random generation order,
 same steps and data, and reports held-out teacher-forcing cross-entropy and greedy-decoding
 accuracy on the cells without evidence (docs/transformer.md records the numbers).
 
 Run: python bench/decode.py [--cells 8] [--objects 8] [--order raster|random] [--threads 1]
+     python bench/decode.py --rows [--objects 8] [--repeat 3]
+     python bench/decode.py --sdf [--repeat 3]
      python bench/decode.py --study-orders
 """
 
@@ -57,6 +67,63 @@ def bench_cache(cells: int, objects: int, order_kind: str, seed: int = 0) -> dic
         "max_log_prob_diff": float((fast.log_prob - slow.log_prob).abs().max()),
         "kv_ms_per_step": round(1000 * kv_s / M, 3),
     }
+
+
+def bench_rows(cells: int, objects: int, samples: int = 8, repeat: int = 3, seed: int = 0) -> dict:
+    """The cached loop at the decode stage's settings, all rows together against row groups."""
+    torch.manual_seed(seed)
+    cfg = TransformerConfig(**{**SMALL_TRANSFORMER, "cells": cells, "n_codes": 512})
+    model = CodeTransformer(cfg).eval()
+    with torch.no_grad():  # spread the logits beyond the 0.02-std initialisation, as a trained model's
+        model.head.weight.mul_(20.0)
+    M = cells ** 3
+    g = torch.Generator().manual_seed(seed + 1)
+    with torch.no_grad():
+        cond = model.encode_condition(torch.randn(objects, M, cfg.image_channels, generator=g),
+                                      torch.randn(objects, M, model.pose_in_dim, generator=g))
+    order = sample_orders("random", cells, objects, samples, g)
+    bias = torch.zeros(cfg.n_codes)
+    bias[0] = -2.0
+    groups = sorted({objects * samples, 16, 8}, reverse=True)
+    seconds, codes = {}, {}
+    for _ in range(repeat):
+        for rows in groups:
+            start = time.process_time()
+            out = decode(model, cond, order, strategy="topk", top_k=30, samples=samples, code_bias=bias,
+                         generator=torch.Generator().manual_seed(seed + 3), rows=rows)
+            seconds[rows] = min(seconds.get(rows, math.inf), time.process_time() - start)
+            codes[rows] = out.codes
+    ref = codes[objects * samples]
+    return {"mode": "rows", "cells": M, "objects": objects, "samples": samples, "sequences": objects * samples,
+            "repeat": repeat, "threads": torch.get_num_threads(),
+            "cpu_seconds": {str(r): round(v, 3) for r, v in seconds.items()},
+            "speedup_vs_all_rows": {str(r): round(seconds[objects * samples] / v, 2) for r, v in seconds.items()},
+            "identical_tokens": all(torch.equal(c, ref) for c in codes.values())}
+
+
+def bench_sdf(repeat: int = 3, grids: int = 64, seed: int = 0) -> dict:
+    """PVQVAE.decode_grid against its point-query reference at the small profile's sizes."""
+    from hoi_pipeline.shape_prior.pvqvae import PVQVAE, PVQVAEConfig
+
+    torch.manual_seed(seed)
+    cfg = PVQVAEConfig(resolution=32, cells=8, n_codes=512, code_dim=64, dec_channels=64, dec_blocks=2,
+                       dec_upsample=1, mlp_hidden=64, mlp_layers=2, fourier=2)
+    model = PVQVAE(cfg).eval()
+    codes = torch.randint(0, cfg.n_codes, (grids, 8, 8, 8), generator=torch.Generator().manual_seed(seed + 1))
+    seconds = {"decode_grid": math.inf, "by_points": math.inf}
+    with torch.no_grad():
+        for _ in range(repeat):
+            for name, fn in (("by_points", model.decode_grid_by_points), ("decode_grid", model.decode_grid)):
+                start = time.process_time()
+                out = [fn(model.quantizer.lookup(codes[s:s + 8]), cfg.resolution) for s in range(0, grids, 8)]
+                seconds[name] = min(seconds[name], time.process_time() - start)
+                if name == "by_points":
+                    ref = out
+                else:
+                    diff = max(float((a - b).abs().max()) for a, b in zip(out, ref))
+    return {"mode": "sdf", "grids": grids, "resolution": cfg.resolution, "repeat": repeat,
+            "threads": torch.get_num_threads(), "cpu_seconds": {k: round(v, 3) for k, v in seconds.items()},
+            "speedup": round(seconds["by_points"] / seconds["decode_grid"], 2), "max_abs_diff": diff}
 
 
 # ----------------------------------------------------------------------------- order study
@@ -134,9 +201,18 @@ def main():
     parser.add_argument("--order", choices=C.ORDERS, default="raster")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--study-orders", action="store_true")
+    parser.add_argument("--rows", action="store_true", help="time the cached loop in row groups (see above)")
+    parser.add_argument("--sdf", action="store_true", help="time the PVQ-VAE's grid decoding (see above)")
+    parser.add_argument("--repeat", type=int, default=3, help="--rows, --sdf: runs of each, the fastest kept")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    if args.study_orders:
+    if args.rows:
+        summary = bench_rows(args.cells, args.objects, repeat=args.repeat)
+        print(summary["cpu_seconds"], summary["speedup_vs_all_rows"], "identical tokens:", summary["identical_tokens"])
+    elif args.sdf:
+        summary = bench_sdf(repeat=args.repeat)
+        print(summary["cpu_seconds"], f"{summary['speedup']}x", "max diff", summary["max_abs_diff"])
+    elif args.study_orders:
         summary = study_orders()
         for kind in ("raster", "random"):
             print(kind, summary[kind])

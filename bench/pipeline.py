@@ -10,9 +10,18 @@ demo profile (the demo test split, box_mode=predicted) runs with those weights i
 each inference stage's time is read from its manifest (the runner's wall time of the stage,
 worker start included). Stages before them (dataset, sdf, encode, weight installs) are not timed.
 
+``--baseline SRC`` compares two versions of the code in one run: SRC is a source tree of the
+other version (e.g. ``git archive COMMIT | tar -x -C SRC``). The stages before the timed ones run
+once into a shared cache; then the timed stages run forced, ``--repeat`` times alternately with
+SRC's code (PYTHONPATH=SRC, workers included) and with this tree's, each in a process of its own,
+and the summary gives each one's per-stage seconds per image (the fastest of its repeats), their
+ratio, and whether the outputs are the same: decode's codes, order and log-probabilities, its SDF
+grids (float16, the largest difference), mesh's selected samples and score's object Chamfer.
+
 The last stdout line is the summary as JSON.
 
 Run: python bench/pipeline.py [--frames 100] [--weights DIR] [--cache DIR] [--workers 2]
+     python bench/pipeline.py --frames 24 --baseline SRC [--repeat 1]
 """
 
 from __future__ import annotations
@@ -21,6 +30,8 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -55,6 +66,70 @@ def _weights(args, cache: Path, log) -> tuple[dict[str, Path], str]:
     return out, "tiny profile, trained by this bench (no shipped weights)"
 
 
+def _outputs(runner, dest: Path) -> None:
+    """What the timed stages wrote, for --baseline's comparison: decode's codes, order, log_prob
+    and sdf, mesh's selected samples and score's summary, saved to ``dest`` (.npz)."""
+    import numpy as np
+    import zarr
+
+    arrays = {}
+    for stage, names in (("decode", ("codes", "order", "log_prob", "sdf")), ("mesh", ("selected",))):
+        _, folder = runner.artifact(stage)
+        g = zarr.open_group(str(folder / "data.zarr"), mode="r")
+        arrays.update({f"{stage}/{name}": np.asarray(g[name][:]) for name in names})
+    np.savez(dest, **arrays)
+
+
+def _same_outputs(a: Path, b: Path, score_a: dict, score_b: dict) -> dict:
+    import numpy as np
+
+    x, y = np.load(a), np.load(b)
+    out = {k: bool(np.array_equal(x[k], y[k])) for k in x.files if k != "decode/sdf"}
+    sdf = np.abs(x["decode/sdf"].astype(np.float32) - y["decode/sdf"].astype(np.float32))
+    out["decode/sdf_max_abs_diff"] = float(sdf.max()) if sdf.size else 0.0
+    out["decode/sdf_share_of_voxels_differing"] = float((sdf > 0).mean()) if sdf.size else 0.0
+    out["score/object_chamfer_cm_mean"] = [score_a["object_chamfer_cm_mean"], score_b["object_chamfer_cm_mean"]]
+    return out
+
+
+def _compare(args, log) -> None:
+    """--baseline: the timed stages with SRC's code and with this tree's, alternately, in one run."""
+    cache = args.cache
+    base = [sys.executable, str(Path(__file__).resolve()), "--frames", str(args.frames), "--cache", str(cache),
+            "--workers", str(args.workers), "--scheduler", args.scheduler, "--quiet", "--force-timed"]
+    if args.weights:
+        base += ["--weights", str(args.weights)]
+    runs: dict[str, list[dict]] = {"baseline": [], "this": []}
+    for rep in range(max(1, args.repeat)):
+        for name, root in (("baseline", Path(args.baseline).resolve()), ("this", REPO)):
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+            dest = cache / f"outputs-{name}.npz"
+            proc = subprocess.run(base + ["--save-outputs", str(dest)], env=env, capture_output=True, text=True,
+                                  cwd=str(root))
+            if proc.returncode:
+                raise SystemExit(f"{name} run failed:\n{proc.stderr[-3000:]}")
+            runs[name].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            log(f"{name} {rep + 1}: {json.dumps(runs[name][-1]['stage_seconds_per_image'])}")
+    best = {name: min(r, key=lambda x: x["inference_seconds_per_image"]) for name, r in runs.items()}
+    stages = list(best["this"]["stage_seconds_per_image"])
+    table = {s: {"baseline": best["baseline"]["stage_seconds_per_image"][s],
+                 "this": best["this"]["stage_seconds_per_image"][s]} for s in stages}
+    for s, row in table.items():
+        row["ratio"] = round(row["baseline"] / row["this"], 2) if row["this"] else None
+    summary = {"bench": "pipeline", "compare": True, "frames": best["this"]["frames"], "workers": args.workers,
+               "repeat": args.repeat, "baseline_source": str(args.baseline), "weights": best["this"]["weights"],
+               "stage_seconds_per_image": table,
+               "inference_seconds_per_image": {k: best[k]["inference_seconds_per_image"] for k in best},
+               "seconds_per_image": {k: best[k]["seconds_per_image"] for k in best},
+               "all_runs": {k: [r["stage_seconds_per_image"] for r in v] for k, v in runs.items()},
+               "same_outputs": _same_outputs(cache / "outputs-baseline.npz", cache / "outputs-this.npz",
+                                             best["baseline"], best["this"]),
+               "cpus": os.cpu_count(), "machine": platform.processor() or platform.machine()}
+    for s, row in table.items():
+        print(f"{s:8s} {row['baseline']:7.3f} {row['this']:7.3f}  x{row['ratio']}")
+    print(json.dumps(summary))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100, help="test frames (the demo split has 100)")
@@ -63,19 +138,29 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scheduler", default="processes")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="a source tree of another version of the code: time both in one run (see above)")
+    ap.add_argument("--repeat", type=int, default=1, help="--baseline: runs of each version, alternately")
+    ap.add_argument("--force-timed", action="store_true", help="rerun the timed stages even when they are fresh")
+    ap.add_argument("--save-outputs", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / "cache" / "anny"))
-    import torch
-
-    from hoi_pipeline import checkpoints
-
-    torch.set_num_threads(1)
     lines: list[str] = []
     log = (lambda s: lines.append(s)) if args.quiet else (lambda s: (lines.append(s), print(s, flush=True)))
     tmp = None
     if args.cache is None:
         tmp = tempfile.TemporaryDirectory(prefix="hoi-bench-pipeline-")
         args.cache = Path(tmp.name)
+    if args.baseline is not None:
+        _compare(args, log)
+        if tmp is not None:
+            tmp.cleanup()
+        return
+    import torch
+
+    from hoi_pipeline import checkpoints
+
+    torch.set_num_threads(1)
     weights, origin = _weights(args, args.cache, log)
     pv = checkpoints.load_checkpoint(weights["train_pvqvae"], "PVQVAE")
     sets = [f"{stage}.weights={path}" for stage, path in weights.items()]
@@ -84,7 +169,13 @@ def main() -> None:
     sets += [f"{s}.threads=1" for s in ("detect", "human", "decode")]
     runner = _runner(args.cache / "demo", "demo", sets, args.scheduler, args.workers, log)
     t0 = time.perf_counter()
-    runner.run(["score"])
+    if args.force_timed:
+        plan = runner.closure(["score"])
+        runner.run([s for s in plan if s not in TIMED])  # the untimed stages, brought up to date
+        t0 = time.perf_counter()
+        runner.run(["score"], force=TIMED)
+    else:
+        runner.run(["score"])
     wall = time.perf_counter() - t0
     seconds, summary = {}, {}
     for stage in TIMED:
@@ -98,10 +189,14 @@ def main() -> None:
     result = {"bench": "pipeline", "frames": n, "workers": args.workers, "scheduler": args.scheduler,
               "weights": origin, "box_mode": summary["score"]["box_mode"],
               "seconds_per_image": round(total / max(1, n), 3),
+              "inference_seconds_per_image": round(sum(v for k, v in seconds.items() if k != "score") / max(1, n), 3),
               "stage_seconds_per_image": {k: round(v / max(1, n), 3) for k, v in seconds.items()},
-              "aim_seconds_per_image": 2.0, "object_chamfer_cm_mean": obj["mean"], "object_failed": obj["failed"],
+              "aim_seconds_per_image": 2.0, "aim_inference_seconds_per_image": 0.3,
+              "object_chamfer_cm_mean": obj["mean"], "object_failed": obj["failed"],
               "run_wall_seconds_incl_untimed_stages": round(wall, 1), "cpus": os.cpu_count(),
               "machine": platform.processor() or platform.machine(), "torch": torch.__version__}
+    if args.save_outputs is not None:
+        _outputs(runner, args.save_outputs)
     if tmp is not None:
         tmp.cleanup()
     print(json.dumps(result))

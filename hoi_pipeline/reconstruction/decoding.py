@@ -11,9 +11,14 @@ One loop, two ways of getting the next step's logits:
 Both share the token choice, the random draws and the generation order, so with the same
 ``torch.Generator`` they give the same tokens (exactly, barring float ties).
 
-Shapes: B objects, S samples per object, M = k^3 cells, N codes, Dc condition size.
-``codes`` come back in CELL order (``codes[b, s].reshape(k, k, k)`` is the grid of
-docs/CONVENTIONS.md); ``order[b, s]`` is the generation order each sample used.
+The cached loop can decode the B x S sequences in groups of ``rows`` (all steps of one group,
+then the next) so that a group's KV cache stays in the CPU's caches instead of being streamed
+from memory at every step. The rows do not interact, and top-k's draws are taken from the
+generator first, for every step and row in the order the full-batch loop draws them
+(:func:`draw_noise`: the exponential variates ``torch.multinomial`` itself draws), so the tokens
+do not depend on ``rows`` (tested). By default all rows decode together: with two decoding
+processes on the 2-core machine, as the pipeline runs, groups of 16 or 8 of the 64 rows were
+1.3-1.5x slower (smaller matrix products, more steps; bench/decode.py --rows, docs/transformer.md).
 """
 
 from __future__ import annotations
@@ -50,11 +55,14 @@ def sample_orders(kind: str, k: int, objects: int, samples: int = 1,
 
 
 def choose(logits: torch.Tensor, strategy: Strategy = "greedy", top_k: int = 30, temperature: float = 1.0,
-           generator: torch.Generator | None = None) -> torch.Tensor:
+           generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> torch.Tensor:
     """Next tokens from logits (B, N) -> (B,) int64.
 
     greedy: argmax. topk: keep the ``top_k`` largest logits, divide by ``temperature``, draw
-    one from their softmax with ``generator`` (``top_k = 1`` is greedy).
+    one from their softmax with ``generator`` (``top_k = 1`` is greedy). ``noise`` (B, min(top_k,
+    N)): that draw's exponential variates, taken beforehand (:func:`draw_noise`); the pick is
+    then argmax(p / noise), which is how ``torch.multinomial`` draws one sample (the same token
+    for the same generator state, tests/reconstruction/test_decoding.py).
     """
     if strategy == "greedy":
         return logits.argmax(-1)
@@ -63,19 +71,34 @@ def choose(logits: torch.Tensor, strategy: Strategy = "greedy", top_k: int = 30,
             raise ValueError(f"temperature must be > 0, got {temperature}")
         values, index = torch.topk(logits, min(int(top_k), logits.shape[-1]), dim=-1)
         probs = torch.softmax(values / temperature, dim=-1)
-        pick = torch.multinomial(probs, 1, generator=generator)
+        if noise is None:
+            pick = torch.multinomial(probs, 1, generator=generator)
+        else:
+            pick = torch.argmax(probs / noise, dim=-1, keepdim=True)
         return index.gather(-1, pick)[:, 0]
     raise ValueError(f"unknown decoding strategy {strategy!r}; expected 'greedy' or 'topk'")
+
+
+def draw_noise(steps: int, rows: int, width: int, generator: torch.Generator | None = None,
+               device=None) -> torch.Tensor:
+    """The exponential variates of ``steps`` calls of ``torch.multinomial(probs, 1, generator)``
+    on (rows, width) float32 probabilities, in the order those calls draw them: (steps, rows,
+    width) float32, one ``exponential_`` of a (rows, width) tensor per step, as torch's
+    multinomial does for one sample (it returns argmax(probs / q), q ~ Exp(1))."""
+    noise = torch.empty(steps, rows, width, dtype=torch.float32, device=device)
+    for t in range(steps):
+        noise[t].exponential_(1, generator=generator)
+    return noise
 
 
 def _transformer(model):
     return getattr(model, "transformer", model)
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy = "greedy", top_k: int = 30,
            temperature: float = 1.0, samples: int = 1, generator: torch.Generator | None = None,
-           use_cache: bool = True, code_bias: torch.Tensor | None = None) -> Decoded:
+           use_cache: bool = True, code_bias: torch.Tensor | None = None, rows: int | None = None) -> Decoded:
     """Decode S code grids per object.
 
     Args:
@@ -90,6 +113,8 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
         code_bias: (N,) or None, added to every step's logits (e.g. a negative value at the
             empty cell's code to correct free-running decoding's excess of empty cells);
             ``log_prob`` is then that of the biased distribution.
+        rows: the cached loop's sequences per group (None: all B S together; see the module
+            docstring); the tokens do not depend on it.
 
     Returns:
         :class:`Decoded`.
@@ -101,6 +126,8 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
         order = order[:, None].expand(B, S, M)
     if order.shape != (B, S, M):
         raise ValueError(f"order is {tuple(order.shape)}; expected ({B}, {M}) or ({B}, {S}, {M})")
+    if strategy == "topk" and temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}")
     flat_order = order.reshape(B * S, M).to(cond.device)
     flat_cond = cond.repeat_interleave(S, 0)
     BS = B * S
@@ -109,20 +136,39 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
     try:
         tokens = torch.zeros(BS, M, dtype=torch.long, device=cond.device)
         log_prob = torch.zeros(BS, dtype=torch.float64, device=cond.device)
-        cache = tf.new_cache(BS) if use_cache else None
-        prev = None
-        for t in range(M):
-            if use_cache:
-                logits = tf.step(prev, flat_order, flat_cond, cache)
-            else:
+        if not use_cache:
+            for t in range(M):
                 # Row t depends on tokens[:, :t] only; tokens[:, t] is still the zero placeholder.
                 logits = tf(tokens[:, :t + 1], flat_order, flat_cond)[:, -1]
-            if code_bias is not None:
-                logits = logits + code_bias
-            prev = choose(logits, strategy, top_k, temperature, generator)
-            tokens[:, t] = prev
-            log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]
+                if code_bias is not None:
+                    logits = logits + code_bias
+                prev = choose(logits, strategy, top_k, temperature, generator)
+                tokens[:, t] = prev
+                log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]
+        else:
+            noise = None
+            if strategy == "topk":
+                noise = draw_noise(M, BS, min(int(top_k), tf.n_codes), generator, cond.device)
+            step = BS if rows is None else max(1, int(rows))
+            for r0 in range(0, BS, step):
+                r = slice(r0, min(BS, r0 + step))
+                _decode_rows(tf, flat_order[r], flat_cond[r], tokens[r], log_prob[r],
+                             None if noise is None else noise[:, r], strategy, top_k, temperature, code_bias)
     finally:
         tf.train(was_training)
     codes = to_cell_order(tokens, flat_order)
     return Decoded(codes.reshape(B, S, M), log_prob.reshape(B, S), flat_order.reshape(B, S, M))
+
+
+def _decode_rows(tf, order, cond, tokens, log_prob, noise, strategy, top_k, temperature, code_bias) -> None:
+    """The cached loop over all M steps of R rows: order (R, M), cond (R, M, Dc); fills tokens
+    (R, M) and adds to log_prob (R,) in place; noise (M, R, w) top-k's draws or None."""
+    cache = tf.new_cache(order.shape[0])
+    prev = None
+    for t in range(order.shape[1]):
+        logits = tf.step(prev, order, cond, cache)
+        if code_bias is not None:
+            logits = logits + code_bias
+        prev = choose(logits, strategy, top_k, temperature, noise=None if noise is None else noise[t])
+        tokens[:, t] = prev
+        log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]

@@ -160,9 +160,14 @@ SMALL_TRANSFORMER = dict(n_codes=256, cells=8, d_model=128, n_heads=4, n_layers=
 
 
 class KVCache:
-    """Per-layer cached keys and values of the steps fed so far.
+    """Per-layer cached keys and values of the steps fed so far, and the step inputs that do not
+    depend on the tokens.
 
     ``keys[l], values[l]``: (B, H, M, dh) preallocated; positions [0, length) are filled.
+    ``inputs``: (B, M, d) or None, set by :meth:`CodeTransformer.step` at t = 0: the input
+    projection of every step's cells and conditions (bias included), so that a step adds only
+    its previous token's part, ``token_inputs`` (N + 1, d): the projection of each token's
+    embedding.
     """
 
     def __init__(self, n_layers: int, batch: int, n_heads: int, max_len: int, head_dim: int,
@@ -172,6 +177,8 @@ class KVCache:
         self.values = [torch.zeros(shape, dtype=dtype, device=device) for _ in range(n_layers)]
         self.length = 0
         self.max_len = max_len
+        self.inputs: torch.Tensor | None = None
+        self.token_inputs: torch.Tensor | None = None
 
 
 class CausalSelfAttention(nn.Module):
@@ -212,12 +219,14 @@ class CausalSelfAttention(nn.Module):
             cache.values[layer][:, :, start:start + T] = v
             k = cache.keys[layer][:, :, :start + T]
             v = cache.values[layer][:, :, :start + T]
-        if start == 0:  # positions 0 .. T - 1 over themselves
+        if T == 1:  # one query (a decoding step) over every position so far: no mask
+            y = F.scaled_dot_product_attention(q, k, v)
+        elif start == 0:  # positions 0 .. T - 1 over themselves
             y = F.scaled_dot_product_attention(q, k, v, is_causal=T > 1)
         else:  # new positions start .. start + T - 1 over every cached one up to their own
             qpos = torch.arange(start, start + T, device=x.device)[:, None]
             kpos = torch.arange(start + T, device=x.device)[None, :]
-            y = F.scaled_dot_product_attention(q, k, v, attn_mask=None if T == 1 else kpos <= qpos)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=kpos <= qpos)
         y = y.transpose(1, 2).reshape(B, T, d)  # (B, T, d)
         return self.proj_drop(self.proj(y))
 
@@ -395,17 +404,23 @@ class CodeTransformer(nn.Module):
         if t >= min(cache.max_len, order.shape[1]):
             raise ValueError(f"KV cache already holds all {t} steps of the sequence; start a new cache")
         if t == 0:
-            prev = torch.full((B, 1), self.start_token, dtype=torch.long, device=order.device)
-            cur = torch.full((B, 1), -1, dtype=order.dtype, device=order.device)
+            # in_proj of [token embedding | cells | condition] is the sum of a token part and the
+            # rest: the rest of all M steps in one product now, the token part a table lookup.
+            width = self.config.token_dim
+            cur = torch.cat([torch.full_like(order[:, :1], -1), order[:, :-1]], 1)
+            cond_next = torch.gather(cond, 1, order[..., None].expand(-1, -1, cond.shape[-1]))
+            pe_cur = torch.where((cur >= 0)[..., None], self.cell_pe[cur.clamp_min(0)], self.start_pe)
+            rest = torch.cat([pe_cur, self.cell_pe[order], cond_next], -1)  # (B, M, 2 P + Dc)
+            cache.inputs = F.linear(rest, self.in_proj.weight[:, width:], self.in_proj.bias)  # (B, M, d)
+            cache.token_inputs = F.linear(self.token_emb.weight, self.in_proj.weight[:, :width])  # (N + 1, d)
+            prev = torch.full((B,), self.start_token, dtype=torch.long, device=order.device)
         else:
-            prev, cur = prev_token.reshape(B, 1), order[:, t - 1:t]
-        nxt = order[:, t:t + 1]
-        cond_next = torch.gather(cond, 1, nxt[..., None].expand(-1, -1, cond.shape[-1]))
-        x = self._step_inputs(prev, cur, nxt, cond_next)
+            prev = prev_token.reshape(B)
+        x = self.in_drop(cache.token_inputs[prev] + cache.inputs[:, t])[:, None]  # (B, 1, d)
         for i, block in enumerate(self.blocks):
             x = block(x, cache, i)
         cache.length = t + 1
-        return self.head(self.ln_f(x))[:, 0]
+        return self.head(self.ln_f(x[:, 0]))
 
 
 # ----------------------------------------------------------------------------- the full model

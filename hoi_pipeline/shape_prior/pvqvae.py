@@ -330,9 +330,63 @@ class PVQVAE(nn.Module):
         return self.quantizer.nearest(self.quantizer.flatten(z)).reshape(b, k, k, k)
 
     @torch.no_grad()
-    def decode_grid(self, q: torch.Tensor, resolution: int, chunk: int = 65536) -> torch.Tensor:
+    def decode_grid(self, q: torch.Tensor, resolution: int, chunk: int = 8192) -> torch.Tensor:
         """q (B, D, k, k, k) -> (B, R', R', R') SDF / tau at the voxel centres of an R'^3 grid
-        spanning the same cube (R' = ``resolution``, any size), in chunks of ``chunk`` points."""
+        spanning the same cube (R' = ``resolution``, any size).
+
+        The field of :meth:`ImplicitDecoder.query` at those points (equal up to float rounding:
+        :meth:`decode_grid_by_points` is the reference, tests/shape_prior/test_pvqvae.py),
+        computed the way a regular grid allows. The point MLP's first layer is linear in the
+        interpolated features, so its feature part is applied once on the G^3 feature grid and
+        that is interpolated (trilinear, the weights ``grid_sample`` gives the voxel centres,
+        border included: x by hand, then (y, z) by ``F.interpolate``); its Fourier part, the same
+        for every grid and a sum of one term per axis, is added per slab. The grid is evaluated in slabs of x
+        rows of about ``chunk`` points over the B grids, points first, so that the hidden
+        activations (chunk x hidden floats) stay in a core's cache: on the CPU the MLP is bound
+        by memory traffic, not arithmetic.
+        """
+        dec = self.decoder
+        # channels-last: the convolutions run 1.1x faster, and the points-first MLP reads it as is
+        feats = dec.features(q.contiguous(memory_format=torch.channels_last_3d))  # (B, C, G, G, G)
+        b, c, g = feats.shape[0], feats.shape[1], feats.shape[2]
+        r, plane = int(resolution), int(resolution) ** 2
+        linears = [m for m in dec.mlp if isinstance(m, nn.Linear)]
+        first, hidden = linears[0], linears[0].out_features
+        centres = (torch.arange(r, device=q.device, dtype=feats.dtype) + 0.5) * (2.0 / r) - 1.0
+        # The Fourier features of a point are per axis, so the first layer's Fourier part is a sum
+        # of one (R', hidden) term per axis: the term of x per slab, (bias + y + z) per (y, z) plane.
+        per_axis = [feats.new_zeros(r, hidden) for _ in range(3)]
+        if dec.n_freq:
+            ang = (centres + 1.0)[:, None] * (dec.grid_size / 2.0) * dec.freqs  # (R', n_freq)
+            f, w_pe = dec.n_freq, first.weight[:, c:]  # pe columns: sin (x, y, z) x n_freq, then cos
+            per_axis = [torch.sin(ang) @ w_pe[:, a * f:(a + 1) * f].t()
+                        + torch.cos(ang) @ w_pe[:, (3 + a) * f:(4 + a) * f].t() for a in range(3)]
+        plane_term = (first.bias + per_axis[1][:, None] + per_axis[2][None]).reshape(plane, hidden)
+        proj = F.linear(feats.permute(0, 2, 3, 4, 1), first.weight[:, :c])  # (B, G, G, G, hidden)
+        # grid_sample's source coordinate of each voxel centre along an axis, border-clamped
+        src = (((centres + 1.0) * g - 1.0) / 2.0).clamp(0, g - 1)
+        i0 = src.floor().long()
+        i1 = (i0 + 1).clamp(max=g - 1)
+        w1 = (src - i0)[:, None, None, None]
+        out = torch.empty(b, r, plane, dtype=feats.dtype, device=q.device)
+        rows = max(1, chunk // (b * plane))
+        for s in range(0, r, rows):
+            e = min(r, s + rows)
+            px = torch.lerp(proj[:, i0[s:e]], proj[:, i1[s:e]], w1[s:e])  # (B, rows, G, G, hidden)
+            up = F.interpolate(px.reshape(-1, g, g, hidden).permute(0, 3, 1, 2), size=(r, r), mode="bilinear",
+                               align_corners=False)  # (B rows, hidden, R', R') channels last
+            h = up.permute(0, 2, 3, 1).reshape(b, (e - s) * plane, hidden)
+            term = (per_axis[0][s:e, None] + plane_term).reshape(1, (e - s) * plane, hidden)
+            h = F.silu(h.add_(term), inplace=True)
+            for layer in linears[1:-1]:
+                h = F.silu(layer(h), inplace=True)
+            out[:, s:e] = linears[-1](h).reshape(b, e - s, plane)
+        return out.reshape(b, r, r, r)
+
+    @torch.no_grad()
+    def decode_grid_by_points(self, q: torch.Tensor, resolution: int, chunk: int = 65536) -> torch.Tensor:
+        """The reference of :meth:`decode_grid`: :meth:`ImplicitDecoder.query` at the R'^3 voxel
+        centres, ``chunk`` points at a time (the tests and bench/decode.py compare the two)."""
         feats = self.decoder.features(q)
         centres = (torch.arange(resolution, device=q.device, dtype=feats.dtype) + 0.5) * (2.0 / resolution) - 1.0
         pts = torch.stack(torch.meshgrid(centres, centres, centres, indexing="ij"), -1).reshape(1, -1, 3)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from hoi_pipeline.reconstruction import conditioning as C
-from hoi_pipeline.reconstruction.decoding import choose, decode, sample_orders
+from hoi_pipeline.reconstruction.decoding import choose, decode, draw_noise, sample_orders
 from hoi_pipeline.reconstruction.transformer import CodeTransformer, HOICodeModel, TransformerConfig
 
 K = 4
@@ -143,3 +143,39 @@ def test_code_bias_shifts_the_logits_and_can_rule_a_code_out(setup):
     boosted = bias.clone()
     boosted[common] = 1e4
     assert (decode(model, cond, order, code_bias=boosted).codes == common).all()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("rows, width", [(64, 30), (3, 5), (1, 1), (257, 48)])
+def test_drawn_noise_gives_torch_multinomials_picks(rows, width, threads):
+    """draw_noise + choose(noise=...) picks what torch.multinomial picks from the same generator
+    state, call after call (so decoding in row groups keeps the tokens), whatever the threads."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        g = torch.Generator().manual_seed(rows * 100 + width)
+        logits = torch.randn(5, rows, 512, generator=g) * 3
+        a, b = torch.Generator().manual_seed(9), torch.Generator().manual_seed(9)
+        noise = draw_noise(5, rows, width, b)
+        for t in range(5):
+            expected = choose(logits[t], "topk", top_k=width, temperature=0.8, generator=a)
+            assert torch.equal(choose(logits[t], "topk", top_k=width, temperature=0.8, noise=noise[t]), expected)
+        assert torch.equal(a.get_state(), b.get_state())  # the generator consumed alike
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("strategy", ["topk", "greedy"])
+def test_row_groups_do_not_change_the_tokens(setup, strategy):
+    """The cached loop in groups of rows (1, 4, all) gives the tokens of the full re-forward
+    reference, top-k draws and code bias included."""
+    model, cond = setup
+    order = sample_orders("random", K, 3, 3, torch.Generator().manual_seed(12))
+    bias = torch.zeros(CFG.n_codes)
+    bias[3] = -2.0
+    kw = dict(samples=3, strategy=strategy, top_k=6, code_bias=bias)
+    ref = decode(model, cond, order, generator=torch.Generator().manual_seed(4), use_cache=False, **kw)
+    for rows in (1, 4, 9):
+        out = decode(model, cond, order, generator=torch.Generator().manual_seed(4), rows=rows, **kw)
+        assert torch.equal(out.codes, ref.codes)
+        torch.testing.assert_close(out.log_prob, ref.log_prob, rtol=0, atol=1e-4)

@@ -112,3 +112,17 @@ def test_encode_decode_round_trip_shapes_and_codes_in_range():
     sdf, codes2, _ = m(x, pts)
     assert torch.equal(codes, codes2)
     torch.testing.assert_close(sdf, m.decode_points(m.quantizer.lookup(codes), pts))
+
+
+@pytest.mark.parametrize("kw, resolution", [(dict(fourier=2, dec_upsample=1), 16), (dict(fourier=2, dec_upsample=1), 13),
+                                            (dict(fourier=0, dec_upsample=0), 20), (dict(fourier=3, mlp_layers=3), 7),
+                                            (dict(fourier=1, mlp_layers=1, dec_upsample=1), 40)])
+def test_decode_grid_equals_the_point_query_at_the_voxel_centres(kw, resolution):
+    """decode_grid's regular-grid evaluation (first layer folded before the interpolation,
+    Fourier part per axis, slabs) gives the field of ImplicitDecoder.query at the voxel centres,
+    for resolutions above, below and off multiples of the feature grid's, any slab size."""
+    m = model(**kw).eval()
+    q = torch.randn(3, 8, 8, 8, 8, generator=torch.Generator().manual_seed(1))
+    ref = m.decode_grid_by_points(q, resolution)
+    for chunk in (1, 700, 1 << 20):
+        torch.testing.assert_close(m.decode_grid(q, resolution, chunk=chunk), ref, rtol=0, atol=2e-6)
