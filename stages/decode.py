@@ -22,8 +22,9 @@ Per frame of ``split``: the object box and the body joints the transformer is co
 
 the image resized to the CNN's input size, one CNN pass per image, per-cell conditions
 (hoi_pipeline/reconstruction/conditioning.py), then decoding (hoi_pipeline/reconstruction/decoding.py,
-one batch per task: reconstruction/inference.py): one token per step with a KV cache, all
-objects x samples of a batch together, greedy or top-k sampling (``samples=S`` hypotheses per
+reconstruction/inference.py; a batch is decoded in worker tasks of OBJECTS_PER_TASK of its objects,
+with the codes the whole batch gives them): one token per step with a KV cache, all objects x
+samples of a task together, greedy or top-k sampling (``samples=S`` hypotheses per
 object; for a random generation order each sample draws its own order; ``empty_bias`` > 0
 lowers the logit of the empty cell's code, sdf_prior.empty_code). The S
 hypotheses are sorted by their log-probability under the model, most likely first. The codes go
@@ -80,6 +81,10 @@ BOX_MODES = ("gt", "predicted")
 ANCHORS = ("human", "none")
 PLACEMENTS = ("anchor", "learned")
 STRATEGIES = ("greedy", "topk")
+OBJECTS_PER_TASK = 4
+"""Objects per worker task: half of a batch of the default 8, so that 24 frames (3 batches) make
+6 tasks and two workers share the third batch instead of one waiting while the other decodes it
+(a task decodes its objects' rows of the batch: the same codes whatever this is)."""
 
 
 @dataclass(frozen=True)
@@ -267,9 +272,14 @@ def run(ctx, p: Params) -> dict:
     outputs = _decoded_arrays(ctx, n, S, k, res, padding, float(pcfg["tau"]))
     items = inference.decode_items(g["image"], g["K"], cond_in, tuple(tf_ckpt["config"]["input_size"]), p.batch, n)
 
+    # Each batch is decoded in tasks of OBJECTS_PER_TASK of its objects (the same tokens as the
+    # whole batch: inference.decode_batch's "objects"), so that the workers share the last batches.
+    parts = [{**item, "objects": (a, min(a + OBJECTS_PER_TASK, len(item["images"])))}
+             for item in items for a in range(0, len(item["images"]), OBJECTS_PER_TASK)]
+
     def write(start: int, results: list[dict]) -> None:
         for j, r in enumerate(results):
-            s0 = items[start + j]["start"]
+            s0 = parts[start + j]["start"] + parts[start + j]["objects"][0]
             for name, array in outputs.items():
                 array[s0:s0 + len(r["log_prob"])] = r[name]
 
@@ -277,7 +287,7 @@ def run(ctx, p: Params) -> dict:
                 "strategy": p.strategy, "top_k": p.top_k, "temperature": p.temperature, "resolution": res,
                 "empty_bias": p.empty_bias}
     t0 = time.perf_counter()
-    ctx.map(functools.partial(inference.decode_batch, digest, tf_ckpt, pv_ckpt, settings), items, chunk_size=1,
+    ctx.map(functools.partial(inference.decode_batch, digest, tf_ckpt, pv_ckpt, settings), parts, chunk_size=1,
             write=write, desc=f"decode {p.split} ({p.box_mode})")
     seconds = time.perf_counter() - t0
     stats = _summary(cond_in, learned, np.asarray(outputs["codes"][:]), np.asarray(outputs["log_prob"][:]),

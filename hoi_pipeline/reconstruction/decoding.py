@@ -98,7 +98,8 @@ def _transformer(model):
 @torch.inference_mode()
 def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy = "greedy", top_k: int = 30,
            temperature: float = 1.0, samples: int = 1, generator: torch.Generator | None = None,
-           use_cache: bool = True, code_bias: torch.Tensor | None = None, rows: int | None = None) -> Decoded:
+           use_cache: bool = True, code_bias: torch.Tensor | None = None, rows: int | None = None,
+           noise: torch.Tensor | None = None) -> Decoded:
     """Decode S code grids per object.
 
     Args:
@@ -115,6 +116,9 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
             ``log_prob`` is then that of the biased distribution.
         rows: the cached loop's sequences per group (None: all B S together; see the module
             docstring); the tokens do not depend on it.
+        noise: (M, B S, min(top_k, N)) top-k's draws taken beforehand (:func:`draw_noise`),
+            instead of drawing them from ``generator``: e.g. these objects' rows of the draws of
+            a larger batch, which then decodes in parts with its own tokens (cached loop only).
 
     Returns:
         :class:`Decoded`.
@@ -146,9 +150,10 @@ def decode(model, cond: torch.Tensor, order: torch.Tensor, *, strategy: Strategy
                 tokens[:, t] = prev
                 log_prob += torch.log_softmax(logits.double(), -1).gather(-1, prev[:, None])[:, 0]
         else:
-            noise = None
-            if strategy == "topk":
+            if strategy == "topk" and noise is None:
                 noise = draw_noise(M, BS, min(int(top_k), tf.n_codes), generator, cond.device)
+            elif strategy != "topk":
+                noise = None
             step = BS if rows is None else max(1, int(rows))
             for r0 in range(0, BS, step):
                 r = slice(r0, min(BS, r0 + step))

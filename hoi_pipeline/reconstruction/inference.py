@@ -103,12 +103,15 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
             optionally "zero_pose" (the joint distances zeroed: bench/conditioning.py's ablation)}.
         item: a :func:`decode_items` item: images (B, h, w, 3) uint8 at the CNN size, K (B, 3, 3),
             centre (B, 3), R (B, 3, 3), dims (B, 3), joints (B, J, 3), category (B,) (read by
-            category-conditioned models), start (index of the first object, seeds the draws).
+            category-conditioned models), start (index of the first object, seeds the draws);
+            optionally "objects" (a, b): decode objects a .. b - 1 of the item only, with the
+            tokens the whole item gives them (every draw of the item's generator is taken, the
+            item's rows of them used), so that an item can be cut into tasks for more workers.
 
     Returns:
-        {"codes" (B, S, k, k, k) int16, "log_prob" (B, S) float64, "order" (B, S, M) int16,
-        "sdf" (B, S, R, R, R) float16}, the S samples of each object sorted by log_prob, most
-        likely first.
+        {"codes" (b - a, S, k, k, k) int16, "log_prob" (b - a, S) float64, "order" (b - a, S, M)
+        int16, "sdf" (b - a, S, R, R, R) float16}, the S samples of each object sorted by
+        log_prob, most likely first (a, b = 0, B without "objects").
     """
     import torch
 
@@ -118,21 +121,29 @@ def decode_batch(digest: str, tf_ckpt: dict, pv_ckpt: dict, settings: dict, item
     device = checkpoints.pick_device(settings["device"])
     model, pvqvae, empty = _models(digest, tf_ckpt, pv_ckpt, device, settings["threads"])
     gen = torch.Generator().manual_seed(int(settings["seed"]) * 1_000_003 + int(item["start"]))
-    B, S = len(item["images"]), int(settings["samples"])
-    k = model.transformer.config.cells
-    with torch.no_grad():
-        images = torch.as_tensor(item["images"], device=device).permute(0, 3, 1, 2).float() / 255.0
-        f = lambda a: torch.as_tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
+    S = int(settings["samples"])
+    a, b = item.get("objects", (0, len(item["images"])))
+    B = b - a
+    k, n_codes = model.transformer.config.cells, model.transformer.config.n_codes
+    with torch.inference_mode():
+        images = torch.as_tensor(item["images"][a:b], device=device).permute(0, 3, 1, 2).float() / 255.0
+        f = lambda v: torch.as_tensor(np.asarray(v[a:b], np.float32), device=device)  # noqa: E731
         cond = decoder_training.condition(model, images, f(item["K"]), f(item["centre"]), f(item["R"]),
-                                          f(item["dims"]), f(item["joints"]), item["category"],
+                                          f(item["dims"]), f(item["joints"]), item["category"][a:b],
                                           zero_pose=bool(settings.get("zero_pose", False)))
-        order = decoding.sample_orders(settings["order"], k, B, S, gen)
+        # the draws of the whole item, in its order: its orders first, then top-k's noise
+        order = decoding.sample_orders(settings["order"], k, len(item["images"]), S, gen)[a:b]
+        noise = None
+        if settings["strategy"] == "topk":
+            noise = decoding.draw_noise(k ** 3, len(item["images"]) * S, min(int(settings["top_k"]), n_codes), gen,
+                                        device)[:, a * S:b * S]
         bias = None
         if settings["empty_bias"]:
-            bias = torch.zeros(model.transformer.config.n_codes, device=device)
+            bias = torch.zeros(n_codes, device=device)
             bias[empty] = -float(settings["empty_bias"])
         out = decoding.decode(model, cond, order.to(device), strategy=settings["strategy"], top_k=settings["top_k"],
-                              temperature=settings["temperature"], samples=S, generator=gen, code_bias=bias)
+                              temperature=settings["temperature"], samples=S, generator=gen, code_bias=bias,
+                              noise=noise)
     log_prob = out.log_prob.cpu().numpy()
     rank = np.argsort(-log_prob, axis=1, kind="stable")
     codes = np.take_along_axis(out.codes.cpu().numpy(), rank[..., None], 1)

@@ -205,6 +205,13 @@ def test_top_k_decoding_is_seeded(tiny, scored):
     assert not np.array_equal(a["codes"], c["codes"])
     assert a["codes"].shape == (3, 3, 8, 8, 8) and a["sdf"].dtype == np.float16
     assert tf["config"]["transformer"]["cell_head"] and tf["config"]["transformer"]["n_categories"] == 20
+    # The batch decoded in parts (objects 0-1, then 2), as the decode stage's tasks: the same codes.
+    parts = [run(settings, {**item, "objects": span}) for span in ((0, 2), (2, 3))]
+    for name in ("codes", "order"):
+        np.testing.assert_array_equal(np.concatenate([p[name] for p in parts]), a[name])
+    np.testing.assert_allclose(np.concatenate([p["log_prob"] for p in parts]), a["log_prob"], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(np.concatenate([p["sdf"] for p in parts]).astype(np.float32),
+                               a["sdf"].astype(np.float32), rtol=0, atol=2e-3)
 
 
 # ------------------------------------------------------------------------------ mesh
