@@ -170,6 +170,19 @@ profiles:
   demo:
     extends: shipped
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, cameras: rig}  # the small profile's cameras
+  # The shipped method on a test split that no training frame resembles: `hoi run score --profile
+  # shift` (`--set decode.box_mode=gt` for GT boxes; bench/generalisation.py sets it beside demo).
+  # Seed 7: shapes and people of no training seed (dataset 0, detector_frames 1, placement_frames
+  # 2). World cameras past the training ones by a margin: the rig's 92.5 degree field of view, 1.5 m
+  # height and 2.4-3.6 m distance against 30-85 degrees (the world default 40-90 and a 10 degree
+  # margin below it), heights 0.2-2.8 m and distances 1.2-7 m (the world defaults' 0.3-2.5 and
+  # 1.5-6 widened), pitch up to 70 degrees down, roll up to 8; lights 8-30 degrees high (training:
+  # 25-75), so long shadows and dark, back-lit bodies.
+  shift:
+    extends: shipped
+    dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, seed: 7, cameras: world,
+              world_hfov: [30, 85], world_distance: [1.2, 7.0], world_height: [0.2, 2.8], world_pitch: [-30, 70],
+              world_roll: 8, light_elevation: [8, 30]}
   # The shipped method on a folder of your own photos: `hoi run mesh --profile photos --set
   # dataset.root=DIR`, then `hoi export mesh OUT --format glb` (no ground truth, so no score).
   photos:

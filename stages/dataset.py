@@ -61,11 +61,40 @@ class Params:
                             "k1.obj_rend_full, skipped ones counted in the summary, and the visibility computed at "
                             "the masks' native resolution)")
     cameras: str = param("orbit", omit_default=True, help="synthetic: orbit (each frame's camera at a random distance, "
-                         "elevation and azimuth) | rig (a fixed height, distance and pitch, as in a capture studio)")
+                         "elevation and azimuth) | rig (a fixed height, distance and pitch, as in a capture studio) | "
+                         "world (the variety of cameras people are photographed with: field of view, sensor aspect, "
+                         "distance, height, pitch, roll, and the person anywhere in the frame, sometimes cut by the "
+                         "border; the world_* ranges, hoi_pipeline/data/viewpoints.py WorldCameras)")
     rig_height: float = param(1.5, omit_default=True, help="cameras=rig: camera height above the floor, m")
     rig_distance: float = param(3.0, omit_default=True, help="cameras=rig: horizontal distance to the capture centre, m")
     rig_look_height: float = param(0.8, omit_default=True, help="cameras=rig: height of the point looked at, m")
     rig_area: float = param(0.6, omit_default=True, help="cameras=rig: radius of the capture area the scenes land in, m")
+    world_hfov: tuple[float, ...] = param((40.0, 90.0), omit_default=True,
+                                          help="cameras=world: (min, max) horizontal field of view of the sensor, "
+                                          "degrees: phone main cameras (about 70) to short tele and wide "
+                                          "lenses. The image stays image_width x image_height (4:3): every stage "
+                                          "reads one image size per split and data/photos.py brings a photo of any "
+                                          "aspect to it by a centre crop, so a sensor of another aspect (4:3, 3:2, "
+                                          "16:9, 1:1 or portrait 3:4, drawn per frame) is stored as that crop and "
+                                          "sees less than this across when wider than 4:3")
+    world_distance: tuple[float, ...] = param((1.5, 6.0), omit_default=True,
+                                              help="cameras=world: (min, max) horizontal distance from the camera to "
+                                              "the scene's centre (between the body's root and the object), m: arm's "
+                                              "length to across a room")
+    world_height: tuple[float, ...] = param((0.3, 2.5), omit_default=True,
+                                            help="cameras=world: (min, max) camera height above the floor, m: a "
+                                            "camera on the floor or a table to one held overhead or on a shelf")
+    world_pitch: tuple[float, ...] = param((-30.0, 60.0), omit_default=True,
+                                           help="cameras=world: (min, max) pitch of the optical axis below the "
+                                           "horizontal, degrees (negative: looking up); it follows from the "
+                                           "height, the distance and where the scene lands in the frame, and a "
+                                           "camera outside this range is drawn again")
+    world_roll: float = param(5.0, omit_default=True, help="cameras=world: largest absolute roll about the optical "
+                              "axis, degrees: a hand-held camera held roughly level")
+    light_elevation: tuple[float, ...] = param((25.0, 75.0), omit_default=True,
+                                               help="synthetic: (min, max) elevation of the directional light above "
+                                               "the horizon, degrees; lower lights cast longer shadows and shade "
+                                               "the bodies' sides")
     seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
                       "placement_frames use 1 and 2, so they share nothing with these frames)")
     registration_steps: int = param(150, minimum=1,
@@ -78,6 +107,9 @@ class Params:
 
 
 _RIG_FIELDS = ("rig_height", "rig_distance", "rig_look_height", "rig_area")
+_WORLD_FIELDS = ("world_hfov", "world_distance", "world_height", "world_pitch", "world_roll")
+_RANGE_FIELDS = ("world_hfov", "world_distance", "world_height", "world_pitch", "light_elevation")
+CAMERAS = ("orbit", "rig", "world")
 
 
 def check(p: Params) -> None:
@@ -101,14 +133,32 @@ def check(p: Params) -> None:
         raise ConfigError(f"dataset.extra_shapes_up: '{p.extra_shapes_up}' is not z or y")
     if p.extra_shapes_largest_side < 0:
         raise ConfigError(f"dataset.extra_shapes_largest_side: {p.extra_shapes_largest_side} < 0")
-    if p.cameras not in ("orbit", "rig"):
-        raise ConfigError(f"dataset.cameras: '{p.cameras}' is not orbit or rig")
-    if p.cameras == "rig" and p.source != "synthetic":
-        raise ConfigError("dataset.cameras: rig places synthetic cameras; a BEHAVE folder has its own")
+    if p.cameras not in CAMERAS:
+        raise ConfigError(f"dataset.cameras: '{p.cameras}' is not one of {', '.join(CAMERAS)}")
+    if p.cameras != "orbit" and p.source != "synthetic":
+        raise ConfigError(f"dataset.cameras: {p.cameras} places synthetic cameras; a BEHAVE folder has its own")
     defaults = Params()
     for name in _RIG_FIELDS:
         if p.cameras != "rig" and getattr(p, name) != getattr(defaults, name):
             raise ConfigError(f"dataset.{name}: read with cameras=rig only (cameras is {p.cameras})")
+    for name in _WORLD_FIELDS:
+        if p.cameras != "world" and getattr(p, name) != getattr(defaults, name):
+            raise ConfigError(f"dataset.{name}: read with cameras=world only (cameras is {p.cameras})")
+    for name in _RANGE_FIELDS:
+        lo_hi = getattr(p, name)
+        if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
+            raise ConfigError(f"dataset.{name}: {list(lo_hi)} is not a [min, max] range")
+    if not (0.0 < p.world_hfov[0] and p.world_hfov[1] < 170.0):
+        raise ConfigError(f"dataset.world_hfov: {list(p.world_hfov)} must lie in (0, 170) degrees")
+    if p.world_distance[0] <= 0 or p.world_height[0] < 0 or not -90 < p.world_pitch[0] <= p.world_pitch[1] < 90:
+        raise ConfigError("dataset.world_*: distance must be > 0, height >= 0 (metres), pitch within (-90, 90) "
+                          "degrees")
+    if not 0.0 <= p.world_roll < 90.0:
+        raise ConfigError(f"dataset.world_roll: {p.world_roll} is not in [0, 90) degrees")
+    if not (0.0 <= p.light_elevation[0] and p.light_elevation[1] <= 90.0):
+        raise ConfigError(f"dataset.light_elevation: {list(p.light_elevation)} must lie in [0, 90] degrees")
+    if p.source != "synthetic" and p.light_elevation != defaults.light_elevation:
+        raise ConfigError("dataset.light_elevation: read with source=synthetic only")
     if p.rig_height <= 0 or p.rig_distance <= 0 or p.rig_area < 0 or p.rig_look_height < 0:
         raise ConfigError(f"dataset.rig_*: height {p.rig_height} and distance {p.rig_distance} must be > 0, "
                           f"area {p.rig_area} and look_height {p.rig_look_height} >= 0 (metres)")
@@ -151,7 +201,7 @@ def run(ctx, p: Params) -> dict:
         writer = _FrameWriter(ctx, split, len(items))
         ctx.map(source.read, items, chunk_size=p.chunk_size, write=writer, desc=f"{split} frames")
         writer.finish(source.sizes, source.absent)
-        summary["splits"][split] = _split_summary(ctx.output()[split])
+        summary["splits"][split] = _split_summary(ctx.output()[split], p.source == "synthetic")
     if p.source == "behave":
         summary["registration"] = source.registration_summary()
     if p.source == "behave" and source.native_visibility:
@@ -226,7 +276,14 @@ class _SyntheticSource:
             from hoi_pipeline.data.viewpoints import CameraRig
 
             rig = CameraRig(self.p.rig_height, self.p.rig_distance, self.p.rig_look_height, self.p.rig_area)
-        return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig)
+        world = None
+        if self.p.cameras == "world":
+            from hoi_pipeline.data.viewpoints import WorldCameras
+
+            world = WorldCameras(hfov=self.p.world_hfov, distance=self.p.world_distance, height=self.p.world_height,
+                                 pitch=self.p.world_pitch, roll=self.p.world_roll)
+        return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig,
+                                    world, self.p.light_elevation)
 
 
 class _BehaveSource:
@@ -399,7 +456,10 @@ class _FrameWriter:
         self._array("attempts", (), "int16")
 
 
-def _split_summary(group) -> dict:
+def _split_summary(group, cameras: bool = False) -> dict:
+    """A split's frames, categories, visibility, rejected compositions and, with ``cameras``
+    (synthetic frames, whose world is the floor's), min / median / max of each camera measure of
+    viewpoints.camera_stats."""
     import numpy as np
 
     if "visibility" not in group or group["visibility"].shape[0] == 0:
@@ -413,6 +473,13 @@ def _split_summary(group) -> dict:
     }
     if "attempts" in group:
         out["rejected_share"] = float(1.0 - vis.shape[0] / np.asarray(group["attempts"][:]).sum())
+    if cameras:
+        from hoi_pipeline.data.viewpoints import camera_stats
+
+        size = (group["image"].shape[2], group["image"].shape[1])
+        stats = camera_stats(group["K"][:], group["R_cw"][:], group["t_cw"][:], group["human_root_t"][:], size)
+        out["cameras"] = {name: [round(float(q), 3) for q in np.quantile(v, (0.0, 0.5, 1.0))]
+                          for name, v in stats.items()}  # min, median, max
     return out
 
 

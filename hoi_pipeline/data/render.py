@@ -355,10 +355,11 @@ def _lerp_matrix(n_out: int, n_in: int) -> np.ndarray:
     return m
 
 
-def sample_light(rng: np.random.Generator) -> Light:
-    """A random light from above: azimuth uniform, elevation 25-75 degrees."""
+def sample_light(rng: np.random.Generator, elevation_range: tuple[float, float] = (25.0, 75.0)) -> Light:
+    """A random light from above: azimuth uniform, elevation uniform in ``elevation_range``
+    (degrees above the horizon)."""
     azimuth = rng.uniform(0.0, 2.0 * np.pi)
-    elevation = rng.uniform(np.deg2rad(25.0), np.deg2rad(75.0))
+    elevation = rng.uniform(np.deg2rad(elevation_range[0]), np.deg2rad(elevation_range[1]))
     direction = (
         np.cos(elevation) * np.cos(azimuth),
         np.cos(elevation) * np.sin(azimuth),

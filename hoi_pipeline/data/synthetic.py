@@ -16,7 +16,7 @@ import numpy as np
 
 from .categories import CATEGORY_NAMES, category, category_id
 from .schema import EXTRA_SPLIT, SPLIT_IDS
-from .viewpoints import CameraRig, rig_viewpoint, sample_viewpoint
+from .viewpoints import CameraRig, WorldCameras, rig_viewpoint, sample_viewpoint, world_viewpoint
 
 # Purposes of the seed streams: a stream is SeedSequence([seed, purpose, split, ...]).
 _SHAPE_STREAM, _FRAME_STREAM, _ASSIGN_STREAM, _FALLBACK_STREAM = 11, 12, 13, 14
@@ -114,18 +114,24 @@ class FrameSpec:
     size: tuple[int, int]  # (W, H)
     max_tries: int  # per shape
     rig: CameraRig | None = None  # a fixed camera rig; None: orbit cameras (viewpoints.py)
+    world: WorldCameras | None = None  # the world's variety of cameras (viewpoints.py); excludes rig
+    light_elevation: tuple[float, float] = (25.0, 75.0)  # degrees, render.sample_light's range
 
 
 FALLBACK_SHAPES = 2
 
 
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
-                max_tries: int, rig: CameraRig | None = None) -> list[FrameSpec]:
+                max_tries: int, rig: CameraRig | None = None, world: WorldCameras | None = None,
+                light_elevation: tuple[float, float] = (25.0, 75.0)) -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
     appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
     up to FALLBACK_SHAPES others of them (from their own stream) back it up. ``rig``: the fixed
-    camera rig every frame is seen from, None for orbit cameras (hoi_pipeline/data/viewpoints.py);
-    the scenes are the same either way."""
+    camera rig every frame is seen from; ``world``: the ranges of the world cameras; neither: orbit
+    cameras (hoi_pipeline/data/viewpoints.py); the scenes are the same in every case.
+    ``light_elevation``: (min, max) degrees of the light's elevation."""
+    if rig is not None and world is not None:
+        raise ValueError("plan_frames: a rig or world cameras, not both")
     split_id = SPLIT_IDS[split]
     pools = {name: [i for i, s in enumerate(shapes) if s["split"] == split_id and s["category"] == category_id(name)]
              for name in CATEGORY_NAMES}
@@ -143,7 +149,8 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         picks = [k] + [others[j] for j in fallback.permutation(len(others))[:FALLBACK_SHAPES]]
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
         candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
-        frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig))
+        frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig, world,
+                                tuple(light_elevation)))
     return frames
 
 
@@ -151,11 +158,14 @@ class FrameFailed(RuntimeError):
     """No acceptable scene composition was found for a frame within its tries."""
 
 
-_FLOOR_HALF_SIDE = 6.0  # metres: the floor square reaches past every camera distance
+_FLOOR_HALF_SIDE = 6.0  # metres: the floor square reaches past every orbit and rig camera distance
+# World cameras stand up to a few metres farther and look over the floor at a grazing angle.
+_WORLD_FLOOR_HALF_SIDE = 20.0
 
 
-def _floor_mesh() -> tuple[np.ndarray, np.ndarray]:
-    s = _FLOOR_HALF_SIDE
+def _floor_mesh(half_side: float = _FLOOR_HALF_SIDE) -> tuple[np.ndarray, np.ndarray]:
+    """The floor square at z = 0 about the origin: vertices (4, 3) float64 m, faces (2, 3)."""
+    s = half_side
     vertices = np.array([[-s, -s, 0.0], [s, -s, 0.0], [s, s, 0.0], [-s, s, 0.0]])
     return vertices, np.array([[0, 1, 2], [0, 2, 3]])
 
@@ -227,17 +237,20 @@ def generate_frame(spec: FrameSpec) -> dict:
     object_w = shape.vertices.astype(np.float64) @ R_wo.T + t_wo
 
     target = 0.5 * (np.asarray(inter.body.root_translation[0], np.float64) + t_wo)
-    if spec.rig is None:
+    if spec.world is not None:
+        K, R_cw, t_cw = world_viewpoint(rng, target, vertices_w, object_w, spec.world, size=spec.size)
+    elif spec.rig is None:
         K, R_cw, t_cw = sample_viewpoint(rng, target, size=spec.size)
     else:
         K, R_cw, t_cw = rig_viewpoint(rng, target, spec.rig, size=spec.size)
-    floor_v, floor_f = _floor_mesh()
+    floor_v, floor_f = _floor_mesh(_FLOOR_HALF_SIDE if spec.world is None else _WORLD_FLOOR_HALF_SIDE)
     scene = [
         SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, sample_material(rng)),
         SceneMesh(object_w, shape.faces, OBJECT, sample_material(rng)),
         SceneMesh(floor_v, floor_f, FLOOR, sample_material(rng, period_range=(0.3, 1.0))),
     ]
-    frame = render(scene, K, R_cw, t_cw, rng, size=spec.size, light=sample_light(rng))
+    frame = render(scene, K, R_cw, t_cw, rng, size=spec.size,
+                   light=sample_light(rng, elevation_range=spec.light_elevation))
 
     def cam(points):
         return world_to_camera(points, R_cw, t_cw)

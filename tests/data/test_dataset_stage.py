@@ -160,7 +160,7 @@ def test_rig_cameras_change_the_cameras_not_the_scenes(dataset, tmp_path_factory
         np.testing.assert_allclose(to_world(rig), to_world(orbit), atol=1e-5)
     with pytest.raises(ConfigError, match="rig_height: read with cameras=rig only"):
         p.run("dataset", sets=["dataset.rig_height=1.3"])
-    with pytest.raises(ConfigError, match="is not orbit or rig"):
+    with pytest.raises(ConfigError, match="is not one of orbit, rig, world"):
         p.run("dataset", sets=["dataset.cameras=fixed"])
 
 
