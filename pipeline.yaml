@@ -177,12 +177,13 @@ profiles:
   # height and 2.4-3.6 m distance against 30-85 degrees (the world default 40-90 and a 10 degree
   # margin below it), heights 0.2-2.8 m and distances 1.2-7 m (the world defaults' 0.3-2.5 and
   # 1.5-6 widened), pitch up to 70 degrees down, roll up to 8; lights 8-30 degrees high (training:
-  # 25-75), so long shadows and dark, back-lit bodies.
+  # 25-75), so long shadows and dark, back-lit bodies; busier backdrops (a 16-row grid of tonal
+  # blobs against 5).
   shift:
     extends: shipped
     dataset: {n_train: 0, n_val: 0, n_test: 100, shapes_per_category: 3, seed: 7, cameras: world,
               world_hfov: [30, 85], world_distance: [1.2, 7.0], world_height: [0.2, 2.8], world_pitch: [-30, 70],
-              world_roll: 8, light_elevation: [8, 30]}
+              world_roll: 8, light_elevation: [8, 30], background_cells: 16}
   # The shipped method on a folder of your own photos: `hoi run mesh --profile photos --set
   # dataset.root=DIR`, then `hoi export mesh OUT --format glb` (no ground truth, so no score).
   photos:

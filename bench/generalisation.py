@@ -6,8 +6,8 @@ Brings detect, human and score of each profile up to date through the Runner (``
 per-frame arrays:
 
 - detect: object and human box IoU (mean over the split) and the human box's depth error, median
-  of |z_pred - z_gt| / z_gt in percent (detect's per-frame ``human/depth_err_cm`` over the GT box
-  centre's camera z);
+  of |z_pred - z_gt| / z_gt in percent (detect's human box centre against the GT box centre,
+  camera z);
 - score: object Chamfer (cm, mean; the best of decode's samples where it keeps several, as the
   score stage reports it) and its two baselines (the detected or GT box as a cuboid; the
   category's mean training shape in that box), per box mode; PA-MPJPE (cm) of the body;
@@ -72,7 +72,8 @@ def _detection(detect: Path, dataset: Path, split: str) -> dict:
     det = zarr.open_group(str(detect / "data.zarr"), mode="r")
     z_gt = np.asarray(zarr.open_group(str(dataset / "data.zarr"), mode="r")[split]["human_box_center"][:, 2],
                       np.float64)
-    depth_pct = 100.0 * np.asarray(det["human/depth_err_cm"][:], np.float64) / (100.0 * z_gt)
+    z_pred = np.asarray(det["human/center"][:, 2], np.float64)
+    depth_pct = 100.0 * np.abs(z_pred - z_gt) / z_gt
     return {"object_box_iou": s["object"]["iou_mean"], "human_box_iou": s["human"]["iou_mean"],
             "human_depth_err_pct_median": float(np.median(depth_pct)),
             "human_depth_err_cm_median": s["human"]["depth_err_cm_median"]}

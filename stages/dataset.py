@@ -95,6 +95,11 @@ class Params:
                                                help="synthetic: (min, max) elevation of the directional light above "
                                                "the horizon, degrees; lower lights cast longer shadows and shade "
                                                "the bodies' sides")
+    background_cells: int = param(5, minimum=2, omit_default=True,
+                                  help="synthetic: rows of the grid of random tonal blobs over the background's "
+                                  "gradient (columns one more): 5 gives soft low-frequency blobs; more gives a "
+                                  "busier backdrop, with edges and colour changes behind the person as a room "
+                                  "has")
     seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
                       "placement_frames use 1 and 2, so they share nothing with these frames)")
     registration_steps: int = param(150, minimum=1,
@@ -157,8 +162,9 @@ def check(p: Params) -> None:
         raise ConfigError(f"dataset.world_roll: {p.world_roll} is not in [0, 90) degrees")
     if not (0.0 <= p.light_elevation[0] and p.light_elevation[1] <= 90.0):
         raise ConfigError(f"dataset.light_elevation: {list(p.light_elevation)} must lie in [0, 90] degrees")
-    if p.source != "synthetic" and p.light_elevation != defaults.light_elevation:
-        raise ConfigError("dataset.light_elevation: read with source=synthetic only")
+    for name in ("light_elevation", "background_cells"):
+        if p.source != "synthetic" and getattr(p, name) != getattr(defaults, name):
+            raise ConfigError(f"dataset.{name}: read with source=synthetic only")
     if p.rig_height <= 0 or p.rig_distance <= 0 or p.rig_area < 0 or p.rig_look_height < 0:
         raise ConfigError(f"dataset.rig_*: height {p.rig_height} and distance {p.rig_distance} must be > 0, "
                           f"area {p.rig_area} and look_height {p.rig_look_height} >= 0 (metres)")
@@ -283,7 +289,7 @@ class _SyntheticSource:
             world = WorldCameras(hfov=self.p.world_hfov, distance=self.p.world_distance, height=self.p.world_height,
                                  pitch=self.p.world_pitch, roll=self.p.world_roll)
         return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig,
-                                    world, self.p.light_elevation)
+                                    world, self.p.light_elevation, self.p.background_cells)
 
 
 class _BehaveSource:

@@ -184,6 +184,7 @@ def render(
     size: tuple[int, int] = (320, 240),
     light: Light = Light(),
     shadows: bool = True,
+    background_cells: int = 5,
 ) -> Render:
     """Ray cast a scene from a pinhole camera.
 
@@ -200,6 +201,7 @@ def render(
         size: (W, H) image size in pixels.
         light: the light, in world coordinates.
         shadows: cast shadow rays.
+        background_cells: rows of the background's grid of tonal blobs (``_background``).
 
     Returns:
         Render with images of shape (H, W).
@@ -240,7 +242,7 @@ def render(
     hit = np.isfinite(depth)
     instance = np.where(hit, np.asarray(ids)[nearest], BACKGROUND).astype(np.uint8)
 
-    rgb = _background(rng, height, width)
+    rgb = _background(rng, height, width, background_cells)
     to_light = np.asarray(light.direction, dtype=np.float64)
     to_light = to_light / np.linalg.norm(to_light)
     for i, mesh in enumerate(meshes):
@@ -323,13 +325,15 @@ def _rays_meeting_box(box: np.ndarray, origins: np.ndarray, direction: np.ndarra
     return np.flatnonzero(near <= far)
 
 
-def _background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+def _background(rng: np.random.Generator, height: int, width: int, cells: int = 5) -> np.ndarray:
     """(H, W, 3) float32 random backdrop, roughly in [0, 1] (the caller clips): a gradient
-    between two random colours at a random angle, low-frequency tonal blobs and fine grain,
-    so that a network cannot key the figure out against a flat colour."""
+    between two random colours at a random angle, tonal blobs (a ``cells`` x ``cells + 1`` grid
+    of colour offsets, std 0.1, interpolated: 5 gives low-frequency blobs, more a busier
+    backdrop) and fine grain, so that a network cannot key the figure out against a flat
+    colour."""
     ends = rng.uniform(0.05, 0.95, (2, 3)).astype(np.float32)
     angle = rng.uniform(0.0, 2.0 * np.pi)
-    blobs = rng.normal(0.0, 0.1, (5, 6, 3))
+    blobs = rng.normal(0.0, 0.1, (cells, cells + 1, 3))
     # Uniform grain (std 0.02) costs a quarter of Gaussian grain and looks the same.
     image = (rng.random((height, width, 3), dtype=np.float32) - np.float32(0.5)) * np.float32(0.07)
 

@@ -116,6 +116,7 @@ class FrameSpec:
     rig: CameraRig | None = None  # a fixed camera rig; None: orbit cameras (viewpoints.py)
     world: WorldCameras | None = None  # the world's variety of cameras (viewpoints.py); excludes rig
     light_elevation: tuple[float, float] = (25.0, 75.0)  # degrees, render.sample_light's range
+    background_cells: int = 5  # rows of the background's tonal blob grid (render._background)
 
 
 FALLBACK_SHAPES = 2
@@ -123,13 +124,14 @@ FALLBACK_SHAPES = 2
 
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
                 max_tries: int, rig: CameraRig | None = None, world: WorldCameras | None = None,
-                light_elevation: tuple[float, float] = (25.0, 75.0)) -> list[FrameSpec]:
+                light_elevation: tuple[float, float] = (25.0, 75.0), background_cells: int = 5) -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
     appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
     up to FALLBACK_SHAPES others of them (from their own stream) back it up. ``rig``: the fixed
     camera rig every frame is seen from; ``world``: the ranges of the world cameras; neither: orbit
     cameras (hoi_pipeline/data/viewpoints.py); the scenes are the same in every case.
-    ``light_elevation``: (min, max) degrees of the light's elevation."""
+    ``light_elevation``: (min, max) degrees of the light's elevation; ``background_cells``: rows of
+    the background's grid of tonal blobs (hoi_pipeline/data/render.py)."""
     if rig is not None and world is not None:
         raise ValueError("plan_frames: a rig or world cameras, not both")
     split_id = SPLIT_IDS[split]
@@ -150,7 +152,7 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
         candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
         frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig, world,
-                                tuple(light_elevation)))
+                                tuple(light_elevation), background_cells))
     return frames
 
 
@@ -250,7 +252,8 @@ def generate_frame(spec: FrameSpec) -> dict:
         SceneMesh(floor_v, floor_f, FLOOR, sample_material(rng, period_range=(0.3, 1.0))),
     ]
     frame = render(scene, K, R_cw, t_cw, rng, size=spec.size,
-                   light=sample_light(rng, elevation_range=spec.light_elevation))
+                   light=sample_light(rng, elevation_range=spec.light_elevation),
+                   background_cells=spec.background_cells)
 
     def cam(points):
         return world_to_camera(points, R_cw, t_cw)

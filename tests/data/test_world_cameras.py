@@ -16,7 +16,8 @@ from hoi_pipeline.data.viewpoints import (
     world_intrinsics,
 )
 
-NEW_FIELDS = ("world_hfov", "world_distance", "world_height", "world_pitch", "world_roll", "light_elevation")
+NEW_FIELDS = ("world_hfov", "world_distance", "world_height", "world_pitch", "world_roll", "light_elevation",
+              "background_cells")
 
 
 def test_aimed_camera_sees_the_target_on_the_pixel_with_the_roll_and_pitch_drawn():
