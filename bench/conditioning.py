@@ -91,7 +91,7 @@ def main() -> None:
     cond = boxes_and_joints(data, "test", args.box_mode, *((group("detect"), group("human")) if predicted else (None, None)),
                             decode_p.anchor, decode_p.anchor_shift, placement)
     n = first_n(args.frames, g["image"].shape[0])
-    items = decode_items(g["image"], g["K"], cond, tuple(tf["config"]["input_size"]), decode_p.batch, n)
+    items = decode_items(g["image"], g["K"], cond, tf["config"], decode_p.batch, n)
     categories = np.asarray(cond["category"][:n])
 
     shapes = data["shapes"]

@@ -59,7 +59,7 @@ def main() -> None:
     g = data[args.split]
     n = first_n(args.frames, g["image"].shape[0])
     cond = boxes_and_joints(data, args.split, "gt")
-    items = decode_items(g["image"], g["K"], cond, tuple(tf["config"]["input_size"]), 8, n)  # decode.batch's default
+    items = decode_items(g["image"], g["K"], cond, tf["config"], 8, n)  # decode.batch's default
     shapes = data["shapes"]
     voff, foff = np.asarray(shapes["vertex_offsets"][:]), np.asarray(shapes["face_offsets"][:])
     gts = []

@@ -270,7 +270,7 @@ def run(ctx, p: Params) -> dict:
     ctx.array("joints", (n, J, 3), "float32", attrs={"units": "m", "frame": "camera",
                                                      "doc": "body joints conditioned on"})[:] = cond_in["joints"]
     outputs = _decoded_arrays(ctx, n, S, k, res, padding, float(pcfg["tau"]))
-    items = inference.decode_items(g["image"], g["K"], cond_in, tuple(tf_ckpt["config"]["input_size"]), p.batch, n)
+    items = inference.decode_items(g["image"], g["K"], cond_in, tf_ckpt["config"], p.batch, n)
 
     # Each batch is decoded in tasks of OBJECTS_PER_TASK of its objects (the same tokens as the
     # whole batch: inference.decode_batch's "objects"), so that the workers share the last batches.

@@ -15,7 +15,10 @@ each cell encodes (default on). Both defaults are measured choices: docs/reconst
 and ``token_noise`` replaces a share of the input tokens with random codes: both against the
 exposure bias that made free-running decoding collapse to empty grids (docs/reconstruction.md).
 Validation on the val split, best validation cross-entropy kept. On the GPU when one is
-present (checkpoints.pick_device).
+present (checkpoints.pick_device). Data-parallel: ``hoi run train_decoder --nproc N`` trains in N
+processes, each on its batch_size / N frames of every step (hoi_pipeline/engine/distributed.py);
+with dropout 0 the result is the one-process run's to float rounding (with dropout each process
+draws its own masks), and the summary records ``world_size``.
 
 With ``weights`` set it installs those shipped weights instead (checked against the PVQ-VAE's
 codebook size and cells, and the dataset's joint count).
@@ -42,6 +45,7 @@ from stages._common import device_param, threads_param, training_device, weights
 VERSION = 3  # 2: fused attention, no dropout on attention probabilities; 3: category, cell head
 CHECKPOINT = "model.pt"
 FORMATS = (WEIGHTS_FORMAT,)  # `hoi export` (checkpoints.export_weights)
+DATA_PARALLEL = "batch_size"  # `hoi run --nproc N` splits each step's batch_size frames among N processes
 
 
 @dataclass(frozen=True)
@@ -76,8 +80,17 @@ class Params:
                             "(docs/reconstruction.md)")
     cell_loss_weight: float = param(0.5, help="weight of the cell head's cross-entropy in the training loss")
     token_noise: float = param(0.1, help="share of input tokens replaced by random codes in training (exposure bias)")
-    input_width: int = param(160, help="CNN input width (images resized, K scaled)")
-    input_height: int = param(120, help="CNN input height")
+    input_width: int = param(160, help="CNN input width (images resized, K scaled; crop_size 0 only)")
+    input_height: int = param(120, help="CNN input height (crop_size 0 only)")
+    crop_size: int = param(0, help="the CNN reads a crop_size x crop_size crop of the full-resolution frame around "
+                           "the object's code cube instead of the whole frame resized (0): each code cell then "
+                           "covers several features, not a fraction of one (reconstruction/image_inputs.py)")
+    crop_context: float = param(1.1, help="crop side / side of the bounding square of the code cube's projection "
+                                "(1 holds every cell; a little more shows the hands around it)")
+    category_dropout: float = param(0.0, help="share of training objects whose category embedding is zeroed, so "
+                                    "that the image has to tell the shape")
+    pose_dropout: float = param(0.0, help="share of training objects whose joint-distance features are zeroed, so "
+                                "that the image has to tell the shape")
     steps: int = param(3000, help="optimisation steps")
     batch_size: int = param(16, help="frames per step")
     lr: float = param(3e-4, help="AdamW learning rate after the warm-up")
@@ -108,6 +121,12 @@ def check(p: Params) -> None:
         raise ConfigError(f"train_decoder.token_noise: {p.token_noise} is not in [0, 1)")
     if p.input_width < 8 or p.input_height < 8 or not p.cnn_widths:
         raise ConfigError("train_decoder: input size must be >= 8 px and cnn_widths non-empty")
+    if p.crop_size != 0 and (p.crop_size < 8 or p.crop_context < 1.0):
+        raise ConfigError(f"train_decoder: crop_size {p.crop_size} must be 0 or >= 8, crop_context "
+                          f"{p.crop_context} >= 1 (the crop must hold every cell)")
+    for name in ("category_dropout", "pose_dropout"):
+        if not 0.0 <= getattr(p, name) < 1.0:
+            raise ConfigError(f"train_decoder.{name}: {getattr(p, name)} is not in [0, 1)")
 
 
 def model_config(p: Params, n_codes: int, cells: int, n_joints: int, padding: float) -> dict:
@@ -123,7 +142,7 @@ def model_config(p: Params, n_codes: int, cells: int, n_joints: int, padding: fl
         pose_freqs=p.pose_freqs, pose_dim=p.pose_dim, cnn_widths=p.cnn_widths, cnn_blocks=p.cnn_blocks,
         feature_samples=p.feature_samples, pose_scale=p.pose_scale, input_size=(p.input_width, p.input_height),
         box_corners=p.box_corners, n_categories=len(CATEGORIES) if p.category else 0, category_dim=p.category_dim,
-        cell_head=p.cell_head)
+        cell_head=p.cell_head, crop_size=p.crop_size, crop_context=p.crop_context)
 
 
 def train_config(p: Params):
@@ -134,19 +153,21 @@ def train_config(p: Params):
                               lr_final=p.lr_final, warmup=p.warmup, weight_decay=p.weight_decay,
                               grad_clip=p.grad_clip, eval_every=p.eval_every, val_max=p.val_max,
                               log_every=p.log_every, token_noise=p.token_noise,
-                              cell_loss_weight=p.cell_loss_weight, seed=p.seed)
+                              cell_loss_weight=p.cell_loss_weight, category_dropout=p.category_dropout,
+                              pose_dropout=p.pose_dropout, seed=p.seed)
 
 
-def load_split(data, codes, split: str, size: tuple[int, int]):
-    """DecoderData of one dataset split: images at ``size`` (w, h), GT boxes, GT joints, codes of
-    each frame's shape. Frames whose shape has no codes (-1: no SDF grid) are left out.
+def load_split(data, codes, split: str, model_cfg: dict):
+    """DecoderData of one dataset split: the CNN's images (the frame resized or a crop around the
+    GT box: reconstruction.image_inputs, by the model config), GT boxes, GT joints, codes of each
+    frame's shape. Frames whose shape has no codes (-1: no SDF grid) are left out.
 
     Returns (DecoderData, number of frames left out).
     """
     import numpy as np
 
-    from hoi_pipeline.detection.boxes3d import resize_images
     from hoi_pipeline.reconstruction.decoder_training import DecoderData
+    from hoi_pipeline.reconstruction.image_inputs import decoder_images
 
     if split not in data or "image" not in data[split]:
         return None, 0
@@ -155,28 +176,32 @@ def load_split(data, codes, split: str, size: tuple[int, int]):
     if n == 0:
         return None, 0
     if "human_joints" not in g:
-        raise MissingInputError(f"train_decoder: split '{split}' has no GT body joints to train on (a BEHAVE-read "
-                                "dataset has SMPL fits, not Anny joints); set train_decoder.weights to shipped weights")
+        raise MissingInputError(f"train_decoder: split '{split}' has no GT body joints to train on (the dataset "
+                                "stage stores them for synthetic frames and for registered BEHAVE bodies); set "
+                                "train_decoder.weights to shipped weights")
     shape_index = np.asarray(g["shape_index"][:], np.int64)
     frame_codes = codes[shape_index].reshape(n, -1)
     keep = np.flatnonzero((frame_codes >= 0).all(1))
+    centre, R = np.asarray(g["object_box_center"][:], np.float32), np.asarray(g["object_box_R"][:], np.float32)
+    dims = np.asarray(g["object_box_dims"][:], np.float32)
     images, K = [], []
     for s in range(0, n, 256):
-        im, k = resize_images(np.asarray(g["image"][s:s + 256]), np.asarray(g["K"][s:s + 256]), size)
+        e = min(n, s + 256)
+        im, k = decoder_images(np.asarray(g["image"][s:e]), np.asarray(g["K"][s:e]), centre[s:e], R[s:e], dims[s:e],
+                               model_cfg)
         images.append(im)
         K.append(k)
-    d = DecoderData(np.concatenate(images), np.concatenate(K).astype(np.float32),
-                    np.asarray(g["object_box_center"][:], np.float32), np.asarray(g["object_box_R"][:], np.float32),
-                    np.asarray(g["object_box_dims"][:], np.float32), np.asarray(g["human_joints"][:], np.float32),
-                    frame_codes.astype(np.int64), np.asarray(g["category"][:], np.int64))
+    d = DecoderData(np.concatenate(images), np.concatenate(K), centre, R, dims,
+                    np.asarray(g["human_joints"][:], np.float32), frame_codes.astype(np.int64),
+                    np.asarray(g["category"][:], np.int64))
     return d.subset(keep), int(n - len(keep))
 
 
 def body_joint_count(data) -> int:
     """J, the body joints the transformer reads: the heads of Anny's MAIN_BONES, which the human
-    stage writes for every dataset and the synthetic dataset stores as its GT. A BEHAVE-read
-    dataset has no GT joints (SMPL fits), so J does not come from the dataset; GT joints of
-    another count are an error rather than a model the human stage could not feed."""
+    stage writes for every dataset and the dataset stage stores as its GT (synthetic frames, and
+    BEHAVE bodies registered to Anny). J is Anny's, not the dataset's: GT joints of another count
+    are an error rather than a model the human stage could not feed."""
     from hoi_pipeline.human.anny_body import MAIN_BONES
 
     for split in ("train", "val", "test"):
@@ -223,22 +248,21 @@ def run(ctx, p: Params) -> dict:
     codes = np.asarray(ctx.input("encode")["codes"][:])
     if codes.shape[1:] != (cells,) * 3:
         raise MissingInputError(f"train_decoder: encode's codes are {codes.shape[1:]}, the PVQ-VAE has k={cells}")
-    size = (p.input_width, p.input_height)
-    train, dropped_train = load_split(data, codes, "train", size)
-    val, dropped_val = load_split(data, codes, "val", size)
+    mcfg = model_config(p, n_codes, cells, n_joints, padding)
+    train, dropped_train = load_split(data, codes, "train", mcfg)
+    val, dropped_val = load_split(data, codes, "val", mcfg)
     if train is None or train.n == 0:
         raise MissingInputError("train_decoder: the dataset artifact has no training frames with codes "
                                 "(dataset.n_train = 0, or no shape of theirs has an SDF grid)")
     if val is None:
         val = train.subset(np.arange(0))
-    mcfg = model_config(p, n_codes, cells, n_joints, padding)
     tcfg = train_config(p)
     device = training_device(p)
     ctx.log(f"training on {train.n} frames, validating on {min(val.n, p.val_max)}, k={cells} "
             f"({cells ** 3} steps), N={n_codes}, order {p.order}, {p.steps} steps, device {device}")
     t0 = time.perf_counter()
-    ckpt, hist = lib.train_decoder(train, val, mcfg, tcfg, device=device, log=ctx.log, free_run_max=p.free_run_max,
-                                   state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
+    ckpt, hist = ctx.train(lib.train_decoder, train, val, mcfg, tcfg, device=device, free_run_max=p.free_run_max,
+                           state_path=ctx.scratch_path("train_state.pt"))  # a killed run resumes
     seconds = time.perf_counter() - t0
     n_params = sum(v.numel() for v in ckpt["state"].values())
     data_rec = {"dataset_key": ctx.input_dir("dataset").name, "encode_key": ctx.input_dir("encode").name,

@@ -73,6 +73,9 @@ class DecoderTrainConfig:
         (:func:`noisy_token_loss`; 0 = plain teacher forcing).
     cell_loss_weight: weight of the auxiliary per-cell loss (models with a cell head; the
         transformer's cross-entropy has weight 1).
+    category_dropout, pose_dropout: share of training objects whose category embedding, or whose
+        body-joint distance features, are zeroed (:func:`batch_condition`): their shape must then
+        come from the image.
     seed: every random draw derives from it.
 
     No defaults: the train_decoder stage's params are the one source of these values and their
@@ -92,12 +95,17 @@ class DecoderTrainConfig:
     log_every: int
     token_noise: float
     cell_loss_weight: float
+    category_dropout: float
+    pose_dropout: float
     seed: int
 
 
-def noisy_token_loss(model, codes, order, cond, rate: float, generator):
+def noisy_token_loss(model, codes, order, cond, rate: float, generator, rows: slice = slice(None)):
     """Teacher-forcing cross-entropy with a share ``rate`` of the INPUT tokens (the previous
     codes each step sees) replaced by uniform random codes; the targets stay the true codes.
+    ``rows``: the rows of the batch (``codes``, ``order``) that ``cond`` holds and the loss is
+    over (a data-parallel process's shard, engine/distributed.py); the noise is drawn for the
+    whole batch, so it does not depend on how the batch is split.
 
     Against exposure bias: a model that learnt to copy its predecessor (neighbouring cells in
     raster order share codes) follows its own first mistake during free-running decoding; with
@@ -112,8 +120,8 @@ def noisy_token_loss(model, codes, order, cond, rate: float, generator):
     n_codes = model.transformer.n_codes
     flip = torch.rand(tokens.shape, generator=generator).to(tokens.device) < rate
     noise = torch.randint(n_codes, tokens.shape, generator=generator).to(tokens.device)
-    logits = model(torch.where(flip, noise, tokens), order, cond)
-    return F.cross_entropy(logits.reshape(-1, n_codes), tokens.reshape(-1))
+    logits = model(torch.where(flip, noise, tokens)[rows], order[rows], cond)
+    return F.cross_entropy(logits.reshape(-1, n_codes), tokens[rows].reshape(-1))
 
 
 def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_model: int = 128, n_heads: int = 4,
@@ -121,7 +129,7 @@ def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_m
                  image_channels: int = 32, pose_freqs: int = 4, pose_dim: int = 32, cnn_widths=(32, 64, 128),
                  cnn_blocks: int = 1, feature_samples: int = 3, pose_scale: float = 1.0,
                  input_size=(160, 120), box_corners: bool = False, n_categories: int = 0, category_dim: int = 16,
-                 cell_head: bool = False) -> dict:
+                 cell_head: bool = False, crop_size: int = 0, crop_context: float = 1.1) -> dict:
     """The checkpoint ``config`` of a HOICodeModel: plain JSON values, rebuilt by :func:`build_model`.
 
     ``input_size`` (w, h) is the image size the CNN is trained (and run) at; it is not an
@@ -129,7 +137,10 @@ def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_m
     ``box_corners``: the 8 corners of the object box join the J body joints as points whose
     distances each cell encodes (:func:`condition`), so the transformer has J + 8 "joints".
     ``n_categories`` > 0 adds the object category to every cell's condition; ``cell_head`` adds
-    the auxiliary per-cell classifier (TransformerConfig).
+    the auxiliary per-cell classifier (TransformerConfig). ``crop_size`` > 0: the CNN reads a
+    crop_size x crop_size crop around the object's code cube (its projection's bounding square
+    times ``crop_context``) instead of the whole image at ``input_size``
+    (:mod:`hoi_pipeline.reconstruction.image_inputs`).
     """
     from hoi_pipeline.reconstruction.transformer import TransformerConfig
 
@@ -143,7 +154,7 @@ def model_config(n_codes: int, cells: int, n_joints: int, padding: float, *, d_m
     return {"transformer": tf.to_dict(), "cnn_widths": [int(w) for w in cnn_widths], "cnn_blocks": int(cnn_blocks),
             "feature_samples": int(feature_samples), "pose_scale": float(pose_scale), "padding": float(padding),
             "input_size": [int(input_size[0]), int(input_size[1])], "box_corners": bool(box_corners),
-            "body_joints": int(n_joints)}
+            "body_joints": int(n_joints), "crop_size": int(crop_size), "crop_context": float(crop_context)}
 
 
 def build_model(config: dict, seed: int | None = None):
@@ -180,12 +191,14 @@ def uses_category(model) -> bool:
     return model.transformer.category_emb is not None
 
 
-def condition(model, images, K, centre, rotation, dims, joints, category=None, zero_pose: bool = False):
+def condition(model, images, K, centre, rotation, dims, joints, category=None, zero_pose: bool = False,
+              keep_category=None, keep_pose=None):
     """Per-cell conditions (B, M, Dc) of B objects, one per image (torch tensors, see
     HOICodeModel.condition; images (B, 3, h, w) in [0, 1]). With a ``box_corners`` model the
     box's 8 corners (geometry/boxes.py order) are appended to the joints. ``category`` (B,) is
     read by category-conditioned models only (:func:`uses_category`), which require it. ``zero_pose``
-    zeroes the joint-distance features (an ablation, bench/conditioning.py)."""
+    zeroes the joint-distance features (an ablation, bench/conditioning.py); ``keep_category`` and
+    ``keep_pose`` (B,) bool are training's conditioning dropout (:func:`batch_condition`)."""
     import torch
 
     from hoi_pipeline.geometry.boxes import CORNER_SIGNS
@@ -200,18 +213,30 @@ def condition(model, images, K, centre, rotation, dims, joints, category=None, z
         category = torch.as_tensor(np.asarray(category), dtype=torch.long, device=centre.device)
     else:
         category = None
-    return model.condition(images, K, centre, rotation, dims, joints, category=category, zero_pose=zero_pose)
+    return model.condition(images, K, centre, rotation, dims, joints, category=category, zero_pose=zero_pose,
+                           keep_pose=keep_pose, keep_category=keep_category if category is not None else None)
 
 
-def batch_condition(model, data: DecoderData, index, device: str):
-    """Per-cell conditions (B, M, Dc) of frames ``index`` of ``data`` (one object per image)."""
+def batch_condition(model, data: DecoderData, index, device: str, dropout: tuple[float, float] = (0.0, 0.0),
+                    generator=None, rows: slice = slice(None)):
+    """Per-cell conditions (B, M, Dc) of frames ``index`` of ``data`` (one object per image).
+
+    ``dropout`` = (category, pose): with a share > 0 each object's category embedding, or its
+    joint-distance features, are zeroed with that probability, drawn from ``generator``
+    (DecoderTrainConfig.category_dropout, pose_dropout; nothing is drawn for shares of 0).
+    ``rows``: only those frames of ``index`` (a data-parallel process's shard of the batch,
+    engine/distributed.py), the draws made for all of them, so that they do not depend on the split."""
     import torch
 
+    index = np.asarray(index)
+    keep = [None if share <= 0 else (torch.rand(len(index), generator=generator) >= share)[rows].to(device)
+            for share in dropout]
+    index = index[rows]
     images = torch.as_tensor(np.asarray(data.images[index]), device=device).permute(0, 3, 1, 2).float() / 255.0
     f = lambda a: torch.as_tensor(np.asarray(a[index], np.float32), device=device)  # noqa: E731
     category = None if data.category is None else np.asarray(data.category)[index]
     return condition(model, images, f(data.K), f(data.centre), f(data.rotation), f(data.dims), f(data.joints),
-                     category)
+                     category, keep_category=keep[0], keep_pose=keep[1])
 
 
 def _codes(data: DecoderData, index, device: str):
@@ -316,6 +341,15 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
             Exact on the CPU; on a GPU dropout draws from the CUDA generator, which is not saved,
             so a resumed GPU run continues with other dropout masks.
 
+    Data-parallel (hoi_pipeline/engine/distributed.py: launched in N processes): every process
+    draws the global batch, its orders, token noise and conditioning dropout from the same
+    generator and computes its shard of the frames; gradients are averaged (before clipping),
+    and the logged loss is the whole batch's. With ``dropout`` 0, N processes at ``batch_size``
+    B follow one process at B to float rounding; the transformer's dropout masks are drawn per
+    process (rank 0's stream is the one-process run's, rank r > 0 seeds its own), so with
+    dropout the N-process run is another draw of the same training, as a run on a GPU is.
+    Rank 0 validates, saves the state and returns the result; the others return (None, None).
+
     Returns:
         (checkpoint, history): checkpoint = {"config": model_cfg, "state": CPU state dict of the
         best weights, "best_step", "best_val_ce", "best_val_accuracy"}; history = lists per
@@ -328,10 +362,14 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
 
     import torch
 
+    from hoi_pipeline.engine import distributed as dist
     from hoi_pipeline.reconstruction import conditioning as C
 
     if train.n == 0:
         raise ValueError("no training frames")
+    if min(config.batch_size, train.n) % dist.world_size():
+        raise ValueError(f"a batch of {min(config.batch_size, train.n)} frames does not split into "
+                         f"{dist.world_size()} equal shards")
     n_codes = model_cfg["transformer"]["n_codes"]
     for name, d in (("training", train), ("validation", val)):
         if d.n and (d.codes.min() < 0 or d.codes.max() >= n_codes):
@@ -390,7 +428,7 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                 f"train CE {tr['ce']:.4f}{cell}{tag}")
 
         running, first, elapsed = [], 0, 0.0
-        resumed = checkpoints.load_train_state(state_path)
+        resumed = dist.broadcast_object(checkpoints.load_train_state(state_path) if dist.is_main() else None)
         if resumed is not None:
             model.load_state_dict(resumed["model"])
             opt.load_state_dict(resumed["optimizer"])
@@ -399,6 +437,9 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
             first, elapsed, perm, cursor = resumed["step"], resumed["seconds"], resumed["perm"], resumed["cursor"]
             running, hist, best = resumed["running"], resumed["history"], resumed["best"]
             log(f"resuming after step {first} of {config.steps} ({state_path})")
+        dist.broadcast_module(model)  # every process starts from rank 0's weights
+        if dist.rank():  # the other processes' dropout masks: a stream of their own
+            torch.manual_seed(config.seed + 1_000_003 * dist.rank() + first)
         t0 = time.perf_counter() - elapsed
         for step in range(first, config.steps):
             for g in opt.param_groups:
@@ -408,21 +449,24 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                 perm, cursor = torch.randperm(n, generator=gen), 0
             idx = perm[cursor:cursor + b].numpy()
             cursor += b
-            cond = batch_condition(model, train, idx, device)
+            rows = dist.shard(b)  # this process's frames of the global batch (the draws are for all b)
+            cond = batch_condition(model, train, idx, device, (config.category_dropout, config.pose_dropout), gen,
+                                   rows=rows)
             order = C.generation_order(config.order, k, b, gen).to(device)
             codes = _codes(train, idx, device)
             if config.token_noise > 0:
-                loss = noisy_token_loss(model, codes, order, cond, config.token_noise, gen)
+                loss = noisy_token_loss(model, codes, order, cond, config.token_noise, gen, rows=rows)
             else:
-                loss = model.transformer.loss(codes, order, cond)
+                loss = model.transformer.loss(codes[rows], order[rows], cond)
             if model.transformer.cell_head is not None and config.cell_loss_weight > 0:
-                loss = loss + config.cell_loss_weight * model.transformer.cell_loss(codes, cond)
+                loss = loss + config.cell_loss_weight * model.transformer.cell_loss(codes[rows], cond)
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            dist.average_gradients(model.parameters())
             if config.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             opt.step()
-            running.append(float(loss.detach()))
+            running.append(dist.mean(float(loss.detach())))
             if step % config.log_every == 0 or step == config.steps - 1:
                 mean = float(np.mean(running))
                 running = []
@@ -431,7 +475,7 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                     hist[key].append(v)
                 log(f"step {step}: loss {mean:.4f}, lr {lr_at(step):.2e}, {time.perf_counter() - t0:.0f} s, "
                     + rate_and_eta(step + 1, config.steps, time.perf_counter() - t0, "steps"))
-            if (step + 1) % config.eval_every == 0 and step + 1 < config.steps:
+            if (step + 1) % config.eval_every == 0 and step + 1 < config.steps and dist.is_main():
                 validate(step + 1)
                 if state_path is not None:
                     checkpoints.save_train_state(state_path, {
@@ -439,6 +483,8 @@ def train_decoder(train: DecoderData, val: DecoderData, model_cfg: dict, config:
                         "optimizer": opt.state_dict(), "generator": gen.get_state(),
                         "dropout_rng": torch.get_rng_state(), "perm": perm, "cursor": cursor, "running": running,
                         "history": hist, "best": best})
+        if not dist.is_main():
+            return None, None
         validate(config.steps)
     if best["state"] is None:
         best.update(step=config.steps, state={kk: v.detach().cpu() for kk, v in model.state_dict().items()})

@@ -49,27 +49,29 @@ def check_joints(tf_ckpt: dict, n_joints: int) -> None:
         raise MissingInputError(f"decode: the transformer expects {expected} body joints, got {n_joints}")
 
 
-def decode_items(images, K, cond: dict, size: tuple[int, int], batch: int, n: int | None = None) -> list[dict]:
+def decode_items(images, K, cond: dict, model_cfg: dict, batch: int, n: int | None = None) -> list[dict]:
     """The first ``n`` objects (all by default) cut into :func:`decode_batch` items of ``batch``.
 
     Args:
         images: (N, H, W, 3) uint8 full-resolution images (a zarr array is read a batch at a time).
         K: (N, 3, 3) their intrinsics.
         cond: placement.object_boxes.boxes_and_joints' "centre", "dims", "R", "joints", "category".
-        size: the transformer's CNN input (width, height), pixels.
+        model_cfg: the transformer checkpoint's config: what the CNN reads (the frame resized, or
+            a crop around the box: reconstruction.image_inputs).
 
     Returns:
-        [{"start", "images" (B, h, w, 3) uint8 at ``size``, "K" (B, 3, 3) float32 at ``size``,
-        "centre", "R", "dims", "joints", "category" (B,) int64}, ...].
+        [{"start", "images" (B, h, w, 3) uint8 the CNN's inputs, "K" (B, 3, 3) float32 their
+        intrinsics, "centre", "R", "dims", "joints", "category" (B,) int64}, ...].
     """
-    from hoi_pipeline.detection.boxes3d import resize_images
+    from hoi_pipeline.reconstruction.image_inputs import decoder_images
 
     n = len(images) if n is None else n
     items = []
     for s in range(0, n, batch):
         e = min(n, s + batch)
-        small, K_small = resize_images(np.asarray(images[s:e]), np.asarray(K[s:e]), size)
-        items.append({"start": s, "images": small, "K": K_small.astype(np.float32), "centre": cond["centre"][s:e],
+        small, K_small = decoder_images(np.asarray(images[s:e]), np.asarray(K[s:e]), cond["centre"][s:e],
+                                        cond["R"][s:e], cond["dims"][s:e], model_cfg)
+        items.append({"start": s, "images": small, "K": K_small, "centre": cond["centre"][s:e],
                       "R": cond["R"][s:e], "dims": cond["dims"][s:e], "joints": cond["joints"][s:e],
                       "category": cond["category"][s:e].astype(np.int64)})
     return items

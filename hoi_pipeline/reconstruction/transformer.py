@@ -294,7 +294,8 @@ class CodeTransformer(nn.Module):
     # -- conditioning
 
     def encode_condition(self, image_features: torch.Tensor, pose_features: torch.Tensor,
-                         category: torch.Tensor | None = None) -> torch.Tensor:
+                         category: torch.Tensor | None = None, keep_pose: torch.Tensor | None = None,
+                         keep_category: torch.Tensor | None = None) -> torch.Tensor:
         """Per-cell condition: [image features | linear layer on the pose Fourier features
         | category embedding (models with n_categories > 0)].
 
@@ -303,15 +304,22 @@ class CodeTransformer(nn.Module):
             pose_features: (B, M, J * (2 pose_freqs + 1)) (:func:`hoi_pipeline.reconstruction.conditioning.pose_features`).
             category: (B,) int64 category ids in [0, n_categories); required iff the model has
                 categories.
+            keep_pose, keep_category: (B,) bool or None (all kept): conditioning dropout in
+                training; an object whose flag is False gets zero pose features (before the linear
+                layer) or a zero category embedding, so that its shape has to come from the image.
 
         Returns:
             cond (B, M, Dc), cell order.
         """
+        if keep_pose is not None:
+            pose_features = pose_features * keep_pose.to(pose_features.dtype)[:, None, None]
         parts = [image_features, self.pose_proj(pose_features)]
         if self.category_emb is not None:
             if category is None:
                 raise ValueError("this model is conditioned on the object category: pass category (B,)")
             emb = self.category_emb(torch.as_tensor(category, dtype=torch.long, device=image_features.device))
+            if keep_category is not None:
+                emb = emb * keep_category.to(emb.dtype)[:, None]
             parts.append(emb[:, None].expand(-1, image_features.shape[1], -1))
         elif category is not None:
             raise ValueError("this model has no category embedding (n_categories = 0); pass category=None")
@@ -446,7 +454,7 @@ class HOICodeModel(nn.Module):
         self.feature_samples, self.pose_scale, self.padding = int(feature_samples), float(pose_scale), float(padding)
 
     def condition(self, images, K, centre, rotation, dims, joints, image_index=None, category=None,
-                  zero_pose: bool = False) -> torch.Tensor:
+                  zero_pose: bool = False, keep_pose=None, keep_category=None) -> torch.Tensor:
         """Per-cell conditions of objects; the CNN runs once per image.
 
         Args:
@@ -457,6 +465,7 @@ class HOICodeModel(nn.Module):
             image_index: (B,) int64 image of each object (default: object b is in image b).
             category: (B,) int64 object categories (models with n_categories > 0 only).
             zero_pose: the joint-distance features set to zero (bench/conditioning.py's ablation).
+            keep_pose, keep_category: (B,) bool, conditioning dropout (:meth:`CodeTransformer.encode_condition`).
 
         Returns:
             cond (B, M, Dc) cell order.
@@ -471,7 +480,8 @@ class HOICodeModel(nn.Module):
         img, pose = cond_lib.object_conditions(
             fmap, (images.shape[-1], images.shape[-2]), K, centre, rotation, side, self.transformer.config.cells,
             joints, self.feature_samples, self.transformer.config.pose_freqs, self.pose_scale)
-        return self.transformer.encode_condition(img, torch.zeros_like(pose) if zero_pose else pose, category)
+        return self.transformer.encode_condition(img, torch.zeros_like(pose) if zero_pose else pose, category,
+                                                 keep_pose, keep_category)
 
     def forward(self, tokens, order, cond):
         """See :meth:`CodeTransformer.forward`."""

@@ -183,7 +183,7 @@ def test_box_corners_enter_as_the_boxs_own_corners_after_the_joints():
     model = T.build_model(cfg, seed=0).eval()
     seen = {}
 
-    def record(images, K, centre, rotation, dims, joints, category=None, zero_pose=False):
+    def record(images, K, centre, rotation, dims, joints, category=None, zero_pose=False, **dropout):
         seen["joints"] = joints
         return torch.zeros(1)
 
