@@ -118,7 +118,7 @@ ROWS = (
     ("PA-MPJPE (cm)", lambda r: r["pa_mpjpe_cm"], "{:.2f}"),
 )
 CAMERA_ROWS = (("hfov_deg", "field of view (deg)"), ("distance_m", "distance to the person (m)"),
-               ("height_m", "camera height (m)"), ("pitch_deg", "pitch (deg, down)"), ("roll_deg", "roll (deg)"))
+               ("height_m", "height (m)"), ("pitch_deg", "pitch (deg, down)"), ("roll_deg", "roll (deg)"))
 
 
 def table(results: list[dict]) -> str:
