@@ -82,15 +82,19 @@ class Params:
     token_noise: float = param(0.1, help="share of input tokens replaced by random codes in training (exposure bias)")
     input_width: int = param(160, help="CNN input width (images resized, K scaled; crop_size 0 only)")
     input_height: int = param(120, help="CNN input height (crop_size 0 only)")
-    crop_size: int = param(0, help="the CNN reads a crop_size x crop_size crop of the full-resolution frame around "
-                           "the object's code cube instead of the whole frame resized (0): each code cell then "
-                           "covers several features, not a fraction of one (reconstruction/image_inputs.py)")
-    crop_context: float = param(1.1, help="crop side / side of the bounding square of the code cube's projection "
-                                "(1 holds every cell; a little more shows the hands around it)")
-    category_dropout: float = param(0.0, help="share of training objects whose category embedding is zeroed, so "
-                                    "that the image has to tell the shape")
-    pose_dropout: float = param(0.0, help="share of training objects whose joint-distance features are zeroed, so "
-                                "that the image has to tell the shape")
+    crop_size: int = param(0, omit_default=True,
+                           help="the CNN reads a crop_size x crop_size crop of the full-resolution frame around the "
+                           "object's code cube instead of the whole frame resized (0): each code cell then covers "
+                           "several features, not a fraction of one (reconstruction/image_inputs.py)")
+    crop_context: float = param(1.1, omit_default=True,
+                                help="crop side / side of the bounding square of the code cube's projection (1 holds "
+                                "every cell; a little more shows the hands around it)")
+    category_dropout: float = param(0.0, omit_default=True,
+                                    help="share of training objects whose category embedding is zeroed, so that the "
+                                    "image has to tell the shape")
+    pose_dropout: float = param(0.0, omit_default=True,
+                                help="share of training objects whose joint-distance features are zeroed, so that the "
+                                "image has to tell the shape")
     steps: int = param(3000, help="optimisation steps")
     batch_size: int = param(16, help="frames per step")
     lr: float = param(3e-4, help="AdamW learning rate after the warm-up")
