@@ -240,6 +240,17 @@ profiles:
     detector_frames: {cameras: orbit}
     placement_frames: {cameras: orbit}
     train_detector: {epochs: 33, zoom: 0.2}
+  # The small profile's transformer reading a 64 px crop around the object's code cube (a stride-4
+  # CNN of 64 channels) instead of the whole frame at 160 x 120, trained with the category and the
+  # joint distances dropped for 30 % of the objects each, so that the image must carry the shape
+  # (issue 47). On the shipped prior: `hoi run train_decoder --profile crops`; scored on the demo
+  # split with `python bench/conditioning.py --set train_decoder.weights=MODEL`. At 3,000 steps it
+  # reads the image more but decodes worse than the shipped model (docs/results.md): not shipped.
+  crops:
+    extends: small
+    train_pvqvae: {weights: models/train_pvqvae.pt}
+    train_decoder: {crop_size: 64, cnn_widths: [32, 64], cnn_blocks: 2, image_channels: 64, category_dropout: 0.3,
+                    pose_dropout: 0.3}
   # Paper-sized settings, for a GPU machine: AutoSDF's transformer and grid sizes, and the method's
   # choices (its empty_bias, fill_weight and anchor_shift were chosen on the small profile's val
   # split, not for this transformer). The project's additions to the method (the decoder's

@@ -36,8 +36,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 
 PipelineOpt = typer.Option(os.environ.get("HOI_PIPELINE", "pipeline.yaml"), "--pipeline", help="The stage graph.")
 CacheOpt = typer.Option(os.environ.get("HOI_CACHE"), "--cache", help="Cache root (default: pipeline.yaml's cache_root).")
-ProfileOpt = typer.Option(None, "--profile", "-p", help="Profile of pipeline.yaml (tiny, demo, small, orbit, "
-                          "paper; method: the shipped method's choices, which demo, small and paper extend).")
+ProfileOpt = typer.Option(None, "--profile", "-p", help="Profile of pipeline.yaml (tiny, demo, shift, photos, "
+                          "behave, chore, small, orbit, crops, paper; method: the shipped method's choices, which "
+                          "the others extend; README's Profiles).")
 SplitOpt = typer.Option(None, "--split", help="Dataset split for the per-image stages (train, val, test).")
 SetOpt = typer.Option(None, "--set", "-s", help="Override one param: stage.param=value (repeatable).")
 
