@@ -141,6 +141,23 @@ class FrameSurface:
         return chamfer_cm_below(pred, self.gt, bound_cm)
 
 
+def _record(out: dict, method: str, d: dict) -> None:
+    """One method's distances (Chamfer, F-score, normalised F-scores) into its keys of NUMBERS."""
+    out[f"{method}_chamfer_cm"], out[f"{method}_fscore"] = d["chamfer_cm"], d["fscore"]
+    out.update({f"{method}_{name}": d[name] for name in NORMALISED_FSCORES})
+
+
+def _with_baselines(out: dict, item: dict, dist, errors: list) -> dict:
+    """The frame's result: ``out`` with the box and category-mean baselines scored by ``dist(name,
+    mesh)``, and "error" naming every failure."""
+    _record(out, "box", dist("box", behave_protocol.box_mesh(*item["box"])))
+    if item["mean"] is not None:
+        _record(out, "category_mean", dist("category mean", item["mean"]))
+    else:
+        errors.append(f"category mean: {item['mean_error']}")
+    return {**out, "error": f"frame {item['index']}: " + "; ".join(errors) if errors else ""}
+
+
 def score_frame(item: dict, samples: int, threshold: float, seed: int, workers: int = 1) -> dict:
     """Every number of one frame (:data:`NUMBERS`, NaN where it failed) and "error" (why, '' if
     nothing failed).
@@ -185,15 +202,11 @@ def score_frame(item: dict, samples: int, threshold: float, seed: int, workers: 
             return gt.distance(mesh)
         except MeshError as e:
             errors.append(f"{name}: {e}")
-            return {"chamfer_cm": nan, "fscore": nan, **dict.fromkeys(NORMALISED_FSCORES, nan)}
-
-    def keep(method: str, d: dict) -> None:
-        out[f"{method}_chamfer_cm"], out[f"{method}_fscore"] = d["chamfer_cm"], d["fscore"]
-        out.update({f"{method}_{name}": d[name] for name in NORMALISED_FSCORES})
+            return dict.fromkeys(("chamfer_cm", "fscore", *NORMALISED_FSCORES), nan)
 
     if item["pred"] is not None:
         d = dist("object", item["pred"])
-        keep("object", d)
+        _record(out, "object", d)
         best = d["chamfer_cm"]
         for other in item["others"]:
             try:
@@ -209,12 +222,7 @@ def score_frame(item: dict, samples: int, threshold: float, seed: int, workers: 
         out["object_oracle_chamfer_cm"] = best
     else:
         errors.append(f"object: {item['pred_error']}")
-    keep("box", dist("box", behave_protocol.box_mesh(*item["box"])))
-    if item["mean"] is not None:
-        keep("category_mean", dist("category mean", item["mean"]))
-    else:
-        errors.append(f"category mean: {item['mean_error']}")
-    return {**out, "error": f"frame {item['index']}: " + "; ".join(errors) if errors else ""}
+    return _with_baselines(out, item, dist, errors)
 
 
 def score_frame_reference(item: dict, samples: int, threshold: float, seed: int) -> dict:
@@ -251,24 +259,15 @@ def score_frame_reference(item: dict, samples: int, threshold: float, seed: int)
             return pair(mesh, gt, transform)
         except MeshError as e:
             errors.append(f"{name}: {e}")
-            return {"chamfer_cm": nan, "fscore": nan, **dict.fromkeys(NORMALISED_FSCORES, nan)}
-
-    def keep(method: str, d: dict) -> None:
-        out[f"{method}_chamfer_cm"], out[f"{method}_fscore"] = d["chamfer_cm"], d["fscore"]
-        out.update({f"{method}_{name}": d[name] for name in NORMALISED_FSCORES})
+            return dict.fromkeys(("chamfer_cm", "fscore", *NORMALISED_FSCORES), nan)
 
     if item["pred"] is not None:
         d = dist("object", item["pred"])
-        keep("object", d)
+        _record(out, "object", d)
         best = d["chamfer_cm"]
         for other in item["others"]:
             best = min(best, dist("object (other sample)", other)["chamfer_cm"])
         out["object_oracle_chamfer_cm"] = best
     else:
         errors.append(f"object: {item['pred_error']}")
-    keep("box", dist("box", behave_protocol.box_mesh(*item["box"])))
-    if item["mean"] is not None:
-        keep("category_mean", dist("category mean", item["mean"]))
-    else:
-        errors.append(f"category mean: {item['mean_error']}")
-    return {**out, "error": f"frame {item['index']}: " + "; ".join(errors) if errors else ""}
+    return _with_baselines(out, item, dist, errors)
