@@ -164,10 +164,9 @@ class KVCache:
     depend on the tokens.
 
     ``keys[l], values[l]``: (B, H, M, dh) preallocated; positions [0, length) are filled.
-    ``inputs``: (B, M, d) or None, set by :meth:`CodeTransformer.step` at t = 0: the input
-    projection of every step's cells and conditions (bias included), so that a step adds only
-    its previous token's part, ``token_inputs`` (N + 1, d): the projection of each token's
-    embedding.
+    ``inputs``: (B, M, 2 P + Dc) or None, set by :meth:`CodeTransformer.step` at t = 0: every
+    step's input but the previous token's embedding (the current and next cells' encodings and
+    the next cell's condition), gathered once, so that a step only prepends its token.
     """
 
     def __init__(self, n_layers: int, batch: int, n_heads: int, max_len: int, head_dim: int,
@@ -178,7 +177,6 @@ class KVCache:
         self.length = 0
         self.max_len = max_len
         self.inputs: torch.Tensor | None = None
-        self.token_inputs: torch.Tensor | None = None
 
 
 class CausalSelfAttention(nn.Module):
@@ -412,23 +410,20 @@ class CodeTransformer(nn.Module):
         if t >= min(cache.max_len, order.shape[1]):
             raise ValueError(f"KV cache already holds all {t} steps of the sequence; start a new cache")
         if t == 0:
-            # in_proj of [token embedding | cells | condition] is the sum of a token part and the
-            # rest: the rest of all M steps in one product now, the token part a table lookup.
-            width = self.config.token_dim
+            # Everything of the step inputs but the previous token, for all M steps at once: the
+            # same numbers the per-step gathers give, so in_proj sees the same input as in forward.
             cur = torch.cat([torch.full_like(order[:, :1], -1), order[:, :-1]], 1)
             cond_next = torch.gather(cond, 1, order[..., None].expand(-1, -1, cond.shape[-1]))
             pe_cur = torch.where((cur >= 0)[..., None], self.cell_pe[cur.clamp_min(0)], self.start_pe)
-            rest = torch.cat([pe_cur, self.cell_pe[order], cond_next], -1)  # (B, M, 2 P + Dc)
-            cache.inputs = F.linear(rest, self.in_proj.weight[:, width:], self.in_proj.bias)  # (B, M, d)
-            cache.token_inputs = F.linear(self.token_emb.weight, self.in_proj.weight[:, :width])  # (N + 1, d)
-            prev = torch.full((B,), self.start_token, dtype=torch.long, device=order.device)
+            cache.inputs = torch.cat([pe_cur, self.cell_pe[order], cond_next], -1)  # (B, M, 2 P + Dc)
+            prev = torch.full((B, 1), self.start_token, dtype=torch.long, device=order.device)
         else:
-            prev = prev_token.reshape(B)
-        x = self.in_drop(cache.token_inputs[prev] + cache.inputs[:, t])[:, None]  # (B, 1, d)
+            prev = prev_token.reshape(B, 1)
+        x = self.in_drop(self.in_proj(torch.cat([self.token_emb(prev), cache.inputs[:, t:t + 1]], -1)))  # (B, 1, d)
         for i, block in enumerate(self.blocks):
             x = block(x, cache, i)
         cache.length = t + 1
-        return self.head(self.ln_f(x[:, 0]))
+        return self.head(self.ln_f(x))[:, 0]
 
 
 # ----------------------------------------------------------------------------- the full model
