@@ -108,26 +108,16 @@ def body_mesh(key):
         vertices (54848, 3) float64, faces (109680, 3) int64, joints (len(MAIN_BONES), 3) float64
         (Anny's MAIN_BONES heads, the truth), left (3,) the body's left; metres.
     """
-    import torch
-
-    from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
-    from hoi_pipeline.human.anny_body import ANNY_TO_OPENCV, MAIN_BONES, get_body
+    from hoi_pipeline.human.anny_body import ANNY_TO_OPENCV
+    from tests.bodies import posed_anny
 
     bones, phenotypes, yaw = BODY_POSES[key]
-    body = get_body()
-    p = body.identity_params()
-    aa = np.zeros((len(MAIN_BONES), 3))
-    for name, v in bones.items():
-        aa[MAIN_BONES.index(name)] = v
-    p.bone_rotations = torch.as_tensor(axis_angle_to_matrix(aa), dtype=torch.float32)[None]
-    p.phenotypes = torch.tensor([phenotypes], dtype=torch.float32)
-    with torch.no_grad():
-        out = body(p)
+    V, J, faces = posed_anny(bones, phenotypes)
     turn = np.array([[np.cos(yaw), 0.0, -np.sin(yaw)], [0.0, 1.0, 0.0], [np.sin(yaw), 0.0, np.cos(yaw)]])
     A = turn @ ANNY_TO_OPENCV  # Anny's world -> camera: up on image up, left (+X) on turn @ camera x
-    vertices, joints = (x[0].numpy().astype(np.float64) @ A.T for x in (out.vertices, out.joints))
+    vertices, joints = V @ A.T, J @ A.T
     shift = BODY_CENTRE - joints[0]
-    mesh = trimesh.Trimesh(vertices + shift, body.faces.numpy(), process=False).subdivide()
+    mesh = trimesh.Trimesh(vertices + shift, faces, process=False).subdivide()
     return np.asarray(mesh.vertices), np.asarray(mesh.faces), joints + shift, A[:, 0]
 
 

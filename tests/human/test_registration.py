@@ -5,12 +5,12 @@ from the previous frame's fit (a warm start)."""
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
-from hoi_pipeline.geometry.rotation import axis_angle_to_matrix
-from hoi_pipeline.human.anny_body import MAIN_BONES, get_body
+from hoi_pipeline.human.anny_body import get_body
 from hoi_pipeline.human.registration import pose_parameters, register_body, register_sequence, surface_distance_m
+
+from tests.bodies import posed_anny
 
 pytestmark = pytest.mark.slow  # a few hundred Anny forward and backward passes
 
@@ -21,19 +21,11 @@ BONES = {"upperleg01.L": (0.5, 0, 0), "lowerleg01.L": (-0.6, 0, 0), "upperarm01.
 def posed_mesh(bones: dict, yaw_deg: float, t) -> tuple[trimesh.Trimesh, np.ndarray, np.ndarray]:
     """A posed Anny body turned by yaw about its up, Anny's up on the camera's -y, at t, subdivided:
     the mesh, its joints (len(MAIN_BONES), 3) and the rotation A (Anny's world -> camera)."""
-    body = get_body()
-    p = body.identity_params()
-    aa = np.zeros((len(MAIN_BONES), 3))
-    for name, v in bones.items():
-        aa[MAIN_BONES.index(name)] = v
-    p.bone_rotations = torch.as_tensor(axis_angle_to_matrix(aa), dtype=torch.float32)[None]
-    p.phenotypes = torch.tensor([[0.3, 0.6, 0.5, 0.4, 0.7, 0.5]])
-    out = body(p)
-    V, J = (out.vertices[0].detach().numpy().astype(np.float64), out.joints[0].detach().numpy().astype(np.float64))
+    V, J, faces = posed_anny(bones, (0.3, 0.6, 0.5, 0.4, 0.7, 0.5))
     yaw = np.deg2rad(yaw_deg)  # a heading none of the registration's starts has
     Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
     A = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]) @ Rz  # Anny's up -> the camera's -y
-    mesh = trimesh.Trimesh(V @ A.T + t, body.faces.numpy(), process=False).subdivide()
+    mesh = trimesh.Trimesh(V @ A.T + t, faces, process=False).subdivide()
     assert len(mesh.vertices) != len(V)
     return mesh, J @ A.T + t, A
 
