@@ -100,6 +100,19 @@ class Params:
                                   "gradient (columns one more): 5 gives soft low-frequency blobs; more gives a "
                                   "busier backdrop, with edges and colour changes behind the person as a room "
                                   "has")
+    appearance: str = param("plain", omit_default=True,
+                            help="synthetic: the look of the frames (hoi_pipeline/data/appearance.py). plain: one "
+                            "material per mesh (a colour, plain, checker or stripes), one white light with white "
+                            "ambient, the tonal-blob backdrop. varied: 1-3 lights of random direction, warm to cool "
+                            "white tint and strength, each with its shadow, and tinted ambient; floors, objects "
+                            "and backdrops in random colours with noise at several scales, gradients, stripes, "
+                            "bands and checkers at random periods and orientations; skin tones of the Monk scale "
+                            "and clothes (an upper and a lower garment, sleeves and legs of random length); "
+                            "then camera effects on the image only (blur or motion blur, Gaussian or Poisson "
+                            "noise, white balance, gain and gamma, JPEG at quality 30-95), so that a network "
+                            "trained on the frames cannot learn one look; the scenes, cameras, masks and depth are plain's of the same seed. "
+                            "light_elevation bounds every light, background_cells is the fewest rows of the "
+                            "backdrop's blob layers")
     seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
                       "placement_frames use 1 and 2, so they share nothing with these frames)")
     registration_steps: int = param(150, minimum=1,
@@ -162,7 +175,11 @@ def check(p: Params) -> None:
         raise ConfigError(f"dataset.world_roll: {p.world_roll} is not in [0, 90) degrees")
     if not (0.0 <= p.light_elevation[0] and p.light_elevation[1] <= 90.0):
         raise ConfigError(f"dataset.light_elevation: {list(p.light_elevation)} must lie in [0, 90] degrees")
-    for name in ("light_elevation", "background_cells"):
+    from hoi_pipeline.data.appearance import APPEARANCES
+
+    if p.appearance not in APPEARANCES:
+        raise ConfigError(f"dataset.appearance: '{p.appearance}' is not one of {', '.join(APPEARANCES)}")
+    for name in ("light_elevation", "background_cells", "appearance"):
         if p.source != "synthetic" and getattr(p, name) != getattr(defaults, name):
             raise ConfigError(f"dataset.{name}: read with source=synthetic only")
     if p.rig_height <= 0 or p.rig_distance <= 0 or p.rig_area < 0 or p.rig_look_height < 0:
@@ -289,7 +306,7 @@ class _SyntheticSource:
             world = WorldCameras(hfov=self.p.world_hfov, distance=self.p.world_distance, height=self.p.world_height,
                                  pitch=self.p.world_pitch, roll=self.p.world_roll)
         return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig,
-                                    world, self.p.light_elevation, self.p.background_cells)
+                                    world, self.p.light_elevation, self.p.background_cells, self.p.appearance)
 
 
 class _BehaveSource:

@@ -37,12 +37,15 @@ class Material:
     pattern_colour: tuple[float, float, float] = (0.2, 0.2, 0.2)
     period: float = 0.25
 
-    def albedo(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def albedo(self, points: np.ndarray, normals: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
         """Albedo at surface points.
 
         Args:
             points: (n, 3) float64 world points in metres.
             normals: (n, 3) float64 unit world normals.
+            faces: (n,) int64 indices of the faces hit; unused here (a material that varies by face,
+                appearance.RegionMaterial, reads them). Any object with this ``albedo`` can be a
+                SceneMesh's material.
 
         Returns:
             (n, 3) float64 RGB in [0, 1].
@@ -75,12 +78,17 @@ class Light:
 
     direction: world vector from the surface towards the light (normalised on use).
     intensity: directional contribution on a surface facing the light.
-    ambient: constant contribution everywhere, shadows included.
+    ambient: constant contribution everywhere, shadows included (with several lights, each
+        one's ambient adds: its light bounced around the room).
+    colour, ambient_colour: RGB factors of the directional and the ambient contribution (white:
+        1, 1, 1).
     """
 
     direction: tuple[float, float, float] = (0.3, -0.5, 0.8)
     intensity: float = 0.75
     ambient: float = 0.35
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ambient_colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
 class SceneMesh:
@@ -182,15 +190,17 @@ def render(
     t_cw: np.ndarray,
     rng: np.random.Generator,
     size: tuple[int, int] = (320, 240),
-    light: Light = Light(),
+    light: Light | Sequence[Light] = Light(),
     shadows: bool = True,
     background_cells: int = 5,
+    background: np.ndarray | None = None,
 ) -> Render:
     """Ray cast a scene from a pinhole camera.
 
-    Shading is Lambertian (per-mesh albedo, one directional light, ambient) with optional
-    hard shadows from one shadow ray per lit pixel; rays that miss every mesh show a random
-    background drawn from ``rng`` (its only use, so output is a function of the seed).
+    Shading is Lambertian (per-mesh albedo, directional lights, ambient) with optional hard
+    shadows from one shadow ray per lit pixel and light; rays that miss every mesh show
+    ``background``, or when it is None a random one drawn from ``rng`` (its only use, so output
+    is a function of the seed).
 
     Args:
         meshes: scene meshes with distinct instance ids; at most one HUMAN and one OBJECT.
@@ -199,9 +209,11 @@ def render(
         t_cw: (3,) translation in metres, x_cam = R_cw @ x_world + t_cw.
         rng: source of the background.
         size: (W, H) image size in pixels.
-        light: the light, in world coordinates.
+        light: the light, or several (each with its shadow), in world coordinates.
         shadows: cast shadow rays.
         background_cells: rows of the background's grid of tonal blobs (``_background``).
+        background: (H, W, 3) float RGB, roughly in [0, 1] (clipped), shown where no mesh is hit;
+            None: ``_background`` drawn from ``rng``.
 
     Returns:
         Render with images of shape (H, W).
@@ -242,9 +254,16 @@ def render(
     hit = np.isfinite(depth)
     instance = np.where(hit, np.asarray(ids)[nearest], BACKGROUND).astype(np.uint8)
 
-    rgb = _background(rng, height, width, background_cells)
-    to_light = np.asarray(light.direction, dtype=np.float64)
-    to_light = to_light / np.linalg.norm(to_light)
+    if background is None:
+        rgb = _background(rng, height, width, background_cells)
+    else:
+        rgb = np.array(background, dtype=np.float32)
+        if rgb.shape != (height, width, 3):
+            raise ValueError(f"background of shape {rgb.shape} for an image of {(height, width, 3)}")
+    lights = (light,) if isinstance(light, Light) else tuple(light)
+    ambient = sum(l.ambient * np.asarray(l.ambient_colour, dtype=np.float64) for l in lights)
+    to_lights = [np.asarray(l.direction, dtype=np.float64) for l in lights]
+    to_lights = [d / np.linalg.norm(d) for d in to_lights]
     for i, mesh in enumerate(meshes):
         sel = hit & (nearest == i)
         d = directions[sel]
@@ -252,13 +271,15 @@ def render(
         normals = mesh.normals(faces[i][sel])
         # Face the camera: shading must not depend on the winding of open meshes (floor).
         normals *= -np.sign(np.einsum("ij,ij->i", normals, d))[:, None]
-        lambert = np.clip(normals @ to_light, 0.0, None)
-        if shadows:
-            lit = np.flatnonzero(lambert > 0)
-            shadow_origins = points[lit] + _SHADOW_OFFSET * normals[lit]
-            lambert[lit[_any_hit(meshes, shadow_origins, to_light)]] = 0.0
-        shade = light.ambient + light.intensity * lambert
-        rgb[sel] = mesh.material.albedo(points, normals) * shade[:, None]
+        shade = np.broadcast_to(ambient, (len(d), 3))
+        for l, to_light in zip(lights, to_lights):
+            lambert = np.clip(normals @ to_light, 0.0, None)
+            if shadows:
+                lit = np.flatnonzero(lambert > 0)
+                shadow_origins = points[lit] + _SHADOW_OFFSET * normals[lit]
+                lambert[lit[_any_hit(meshes, shadow_origins, to_light)]] = 0.0
+            shade = shade + (l.intensity * lambert)[:, None] * np.asarray(l.colour, dtype=np.float64)
+        rgb[sel] = mesh.material.albedo(points, normals, faces[i][sel]) * shade
 
     if OBJECT in ids:
         full = np.isfinite(t[ids.index(OBJECT)])

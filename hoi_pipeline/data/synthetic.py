@@ -9,6 +9,7 @@ by (seed, split), so the test split's shapes and phenotypes are unseen in traini
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -117,6 +118,7 @@ class FrameSpec:
     world: WorldCameras | None = None  # the world's variety of cameras (viewpoints.py); excludes rig
     light_elevation: tuple[float, float] = (25.0, 75.0)  # degrees, render.sample_light's range
     background_cells: int = 5  # rows of the background's tonal blob grid (render._background)
+    appearance: str = "plain"  # materials, lights, backdrop and sensor effects (appearance.py APPEARANCES)
 
 
 FALLBACK_SHAPES = 2
@@ -124,14 +126,16 @@ FALLBACK_SHAPES = 2
 
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
                 max_tries: int, rig: CameraRig | None = None, world: WorldCameras | None = None,
-                light_elevation: tuple[float, float] = (25.0, 75.0), background_cells: int = 5) -> list[FrameSpec]:
+                light_elevation: tuple[float, float] = (25.0, 75.0), background_cells: int = 5,
+                appearance: str = "plain") -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
     appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
     up to FALLBACK_SHAPES others of them (from their own stream) back it up. ``rig``: the fixed
     camera rig every frame is seen from; ``world``: the ranges of the world cameras; neither: orbit
     cameras (hoi_pipeline/data/viewpoints.py); the scenes are the same in every case.
     ``light_elevation``: (min, max) degrees of the light's elevation; ``background_cells``: rows of
-    the background's grid of tonal blobs (hoi_pipeline/data/render.py)."""
+    the background's grid of tonal blobs (hoi_pipeline/data/render.py); ``appearance``: the look's
+    distribution, plain or varied (hoi_pipeline/data/appearance.py)."""
     if rig is not None and world is not None:
         raise ValueError("plan_frames: a rig or world cameras, not both")
     split_id = SPLIT_IDS[split]
@@ -152,7 +156,7 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
         candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
         frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig, world,
-                                tuple(light_elevation), background_cells))
+                                tuple(light_elevation), background_cells, appearance))
     return frames
 
 
@@ -205,6 +209,19 @@ def _upright_box_rotation(root_rotation: np.ndarray) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
+@functools.cache
+def _body_layout():
+    """appearance.BodyLayout of the Anny mesh, from its identity pose (one per process)."""
+    from hoi_pipeline.human.anny_body import MAIN_BONES, get_body
+
+    from .appearance import body_layout
+
+    body = get_body()
+    out = body(body.identity_params())
+    joints = dict(zip(MAIN_BONES, out.joints[0].detach().cpu().numpy().astype(np.float64)))
+    return body_layout(out.vertices[0].detach().cpu().numpy(), body.faces.cpu().numpy(), body.vertex_groups, joints)
+
+
 def _one_torch_thread() -> None:
     """Frames run one per worker: torch's own threads would only fight the other workers
     (measured: Anny forwards 15x slower with 2 threads on a loaded 2-core machine)."""
@@ -224,8 +241,9 @@ def generate_frame(spec: FrameSpec) -> dict:
     from hoi_pipeline.geometry.boxes import box_from_points
     from hoi_pipeline.geometry.camera import project_points
 
+    from .appearance import apply_sensor, sample_look
     from .categories import INTERACTION_KINDS
-    from .render import FLOOR, HUMAN, OBJECT, SceneMesh, render, sample_light, sample_material
+    from .render import FLOOR, HUMAN, OBJECT, SceneMesh, render
 
     _one_torch_thread()
     rng = np.random.default_rng(spec.seed)
@@ -246,14 +264,17 @@ def generate_frame(spec: FrameSpec) -> dict:
     else:
         K, R_cw, t_cw = rig_viewpoint(rng, target, spec.rig, size=spec.size)
     floor_v, floor_f = _floor_mesh(_FLOOR_HALF_SIDE if spec.world is None else _WORLD_FLOOR_HALF_SIDE)
+    look = sample_look(rng, spec.appearance, spec.size, spec.light_elevation, spec.background_cells,
+                       _body_layout() if spec.appearance == "varied" else None)
     scene = [
-        SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, sample_material(rng)),
-        SceneMesh(object_w, shape.faces, OBJECT, sample_material(rng)),
-        SceneMesh(floor_v, floor_f, FLOOR, sample_material(rng, period_range=(0.3, 1.0))),
+        SceneMesh(vertices_w, body.faces.cpu().numpy(), HUMAN, look.human),
+        SceneMesh(object_w, shape.faces, OBJECT, look.object),
+        SceneMesh(floor_v, floor_f, FLOOR, look.floor),
     ]
-    frame = render(scene, K, R_cw, t_cw, rng, size=spec.size,
-                   light=sample_light(rng, elevation_range=spec.light_elevation),
-                   background_cells=spec.background_cells)
+    frame = render(scene, K, R_cw, t_cw, rng, size=spec.size, light=look.lights,
+                   background_cells=spec.background_cells, background=look.background)
+    # The camera's effects touch the image only: masks and depth are the ray cast's.
+    image = frame.image if spec.appearance == "plain" else apply_sensor(frame.image, rng)
 
     def cam(points):
         return world_to_camera(points, R_cw, t_cw)
@@ -265,7 +286,7 @@ def generate_frame(spec: FrameSpec) -> dict:
     object_t = R_cw @ t_wo + t_cw
     keypoints_c = cam(keypoints_w)
     return {
-        "image": frame.image,
+        "image": image,
         "depth": frame.depth,
         "human_mask": frame.human_mask,
         "object_mask": frame.object_mask,
