@@ -240,6 +240,16 @@ profiles:
     detector_frames: {cameras: orbit}
     placement_frames: {cameras: orbit}
     train_detector: {epochs: 33, zoom: 0.2}
+  # The small profile with the detector's extra frames seen from world cameras (any field of view
+  # 40-90 degrees, 0.3-2.5 m high, 1.5-6 m away, pitched and rolled, the person anywhere and
+  # sometimes cut) in the varied appearance (several tinted lights, patterned floors and backdrops,
+  # skin tones and clothes, blur, noise, JPEG), beside the rig frames of `dataset` (issue 41): the
+  # detector trained 36 epochs on the 15,000 frames. Scored on both splits with
+  # `python bench/generalisation.py --set train_detector.weights=MODEL` (docs/results.md).
+  world:
+    extends: small
+    detector_frames: {n_train: 10000, cameras: world, appearance: varied}
+    train_detector: {epochs: 36}
   # The small profile's transformer reading a 64 px crop around the object's code cube (a stride-4
   # CNN of 64 channels) instead of the whole frame at 160 x 120, trained with the category and the
   # joint distances dropped for 30 % of the objects each, so that the image must carry the shape

@@ -37,7 +37,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 PipelineOpt = typer.Option(os.environ.get("HOI_PIPELINE", "pipeline.yaml"), "--pipeline", help="The stage graph.")
 CacheOpt = typer.Option(os.environ.get("HOI_CACHE"), "--cache", help="Cache root (default: pipeline.yaml's cache_root).")
 ProfileOpt = typer.Option(None, "--profile", "-p", help="Profile of pipeline.yaml (tiny, demo, shift, photos, "
-                          "behave, chore, small, orbit, crops, paper; method: the shipped method's choices, which "
+                          "behave, chore, small, orbit, world, crops, paper; method: the shipped method's choices, which "
                           "the others extend; README's Profiles).")
 SplitOpt = typer.Option(None, "--split", help="Dataset split for the per-image stages (train, val, test).")
 SetOpt = typer.Option(None, "--set", "-s", help="Override one param: stage.param=value (repeatable).")
