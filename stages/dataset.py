@@ -113,6 +113,18 @@ class Params:
                             "trained on the frames cannot learn one look; the scenes, cameras, masks and depth are plain's of the same seed. "
                             "light_elevation bounds every light, background_cells is the fewest rows of the "
                             "backdrop's blob layers")
+    interactions: str = param("contact", omit_default=True,
+                              help="synthetic: which interactions the frames compose (hoi_pipeline/data/scene.py "
+                              "BEHAVE_MIX). contact: the category's own only (sit, carry, push, touch, hold a ball, "
+                              "stand on or hold a mat), the object always touching the body. behave: BEHAVE's "
+                              "others too, so that the networks see the object untouched and touched by the feet "
+                              "or the whole body: of every category's compositions 15 % nearby (the object on the "
+                              "floor 0.3-1.5 m away at a random bearing and turn, the person standing, walking or "
+                              "looking, at least 10 cm clear of it); of the balls' 30 % kicked (on the floor "
+                              "against one foot, the other planted); of a flat mat's 20 % knelt on (knees and "
+                              "shins on it) and 20 % lain on (back or front); the rest as contact. The frames' "
+                              "interaction id then also takes nearby and kick (data/categories.py "
+                              "INTERACTION_KINDS)")
     seed: int = param(0, help="seeds every draw: shapes, people, poses, cameras, looks (detector_frames and "
                       "placement_frames use 1 and 2, so they share nothing with these frames)")
     registration_steps: int = param(150, minimum=1,
@@ -179,7 +191,11 @@ def check(p: Params) -> None:
 
     if p.appearance not in APPEARANCES:
         raise ConfigError(f"dataset.appearance: '{p.appearance}' is not one of {', '.join(APPEARANCES)}")
-    for name in ("light_elevation", "background_cells", "appearance"):
+    from hoi_pipeline.data.scene import INTERACTIONS
+
+    if p.interactions not in INTERACTIONS:
+        raise ConfigError(f"dataset.interactions: '{p.interactions}' is not one of {', '.join(INTERACTIONS)}")
+    for name in ("light_elevation", "background_cells", "appearance", "interactions"):
         if p.source != "synthetic" and getattr(p, name) != getattr(defaults, name):
             raise ConfigError(f"dataset.{name}: read with source=synthetic only")
     if p.rig_height <= 0 or p.rig_distance <= 0 or p.rig_area < 0 or p.rig_look_height < 0:
@@ -306,7 +322,8 @@ class _SyntheticSource:
             world = WorldCameras(hfov=self.p.world_hfov, distance=self.p.world_distance, height=self.p.world_height,
                                  pitch=self.p.world_pitch, roll=self.p.world_roll)
         return self.lib.plan_frames(self.p.seed, split, self.counts[split], shapes, self.size, self.p.max_tries, rig,
-                                    world, self.p.light_elevation, self.p.background_cells, self.p.appearance)
+                                    world, self.p.light_elevation, self.p.background_cells, self.p.appearance,
+                                    self.p.interactions)
 
 
 class _BehaveSource:

@@ -28,6 +28,13 @@ Interaction kinds say how a person typically uses the object in BEHAVE, for comp
 - 'hold_ball'  a ball held between two hands (basketball, yogaball; BEHAVE's basketball is
                mostly held, bounced and thrown rather than carried like a box).
 - 'mat'        standing on it when flat, holding it when rolled (yogamat).
+
+Two more kinds are no category's own; the synthetic data composes them for any category
+('nearby') or for the balls ('kick') with dataset.interactions=behave (hoi_pipeline/data/scene.py
+BEHAVE_MIX), as is kneeling and lying on a flat mat (styles of 'mat'):
+
+- 'nearby'     the object on the floor near the person, untouched.
+- 'kick'       a ball on the floor touched by a foot.
 """
 
 from __future__ import annotations
@@ -37,8 +44,9 @@ from typing import Literal
 
 Symmetry = Literal["none", "z2", "z4", "zinf", "full"]
 Interaction = Literal["sit", "carry", "push", "touch", "hold_ball", "mat"]
-INTERACTION_KINDS: tuple[str, ...] = Interaction.__args__
-"""Interaction kinds in a fixed order (index = the interaction id stored in artifacts)."""
+INTERACTION_KINDS: tuple[str, ...] = Interaction.__args__ + ("nearby", "kick")
+"""Interaction kinds in a fixed order (index = the interaction id stored in artifacts): the
+categories' own, then the composed-only ones; new kinds are appended, never inserted."""
 
 
 @dataclass(frozen=True)

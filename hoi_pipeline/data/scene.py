@@ -14,6 +14,14 @@ forward pass gives the mesh, on which contact and interpenetration are measured.
 whose contact is farther than CONTACT_THRESHOLD, or whose body sinks deeper than
 PENETRATION_THRESHOLD into the object (or below the floor), raises CompositionRejected.
 
+Interaction mixes (compose's `interactions`, INTERACTIONS): 'contact' composes the category's
+kind, the object always touching the body; 'behave' also, at the shares of BEHAVE_MIX, 'nearby'
+(the object resting on the floor 0.3-1.5 m from a standing, walking or looking person, who
+stays NEARBY_CLEARANCE clear of it), 'kick' (a ball on the floor against one foot, the other
+planted) and the flat mat's 'kneel' (knees and shins on it) and 'lie_back' / 'lie_front' (the
+trunk on it). Interaction.kind is then 'nearby' or 'kick' where the category's kind is not
+composed (hoi_pipeline/data/categories.py INTERACTION_KINDS); kneeling and lying stay 'mat'.
+
 Contact points (optional): a dict of named points in the object's canonical frame, as
 hoi_pipeline/data/objects.py's contact_regions gives them, each snapped to the surface. Used:
 'seat' (top of the seat), 'left_armrest' / 'right_armrest' (tops of the armrests; each hand
@@ -42,6 +50,28 @@ CONTACT_THRESHOLD = 0.03
 object surface."""
 PENETRATION_THRESHOLD = 0.02
 """Metres: the deepest any body vertex may be inside the object (or below the floor)."""
+NEARBY_CLEARANCE = 0.1
+"""Metres: the nearest a body vertex may come to the object in a 'nearby' interaction (the gap
+drawn is 0.3-1.5 m; this guards the no-contact promise)."""
+
+INTERACTIONS = ("contact", "behave")
+"""compose()'s interaction mixes: 'contact' composes the category's kind only (the object
+always touches the body); 'behave' also the no-contact and foot / floor interactions of BEHAVE
+at the shares of BEHAVE_MIX."""
+
+BEHAVE_MIX: dict[str, tuple[tuple[str, str | None, float], ...]] = {
+    "any": (("nearby", None, 0.15),),
+    "hold_ball": (("kick", None, 0.30),),
+    "mat_flat": (("mat", "kneel", 0.20), ("mat", "lie_back", 0.10), ("mat", "lie_front", 0.10)),
+}
+"""interactions='behave': the share of a composition's draws that goes to each (kind, style)
+(None: a style of STYLES[kind], uniform), one uniform draw against the cumulative shares: 'any'
+for every object, then the object's own ('hold_ball': the balls; 'mat_flat': a mat lying flat,
+thinner than 5 cm); the rest is the category's kind as in 'contact' (choose_style). So a ball
+is 15 % nearby, 30 % kicked, 55 % held; a flat mat 15 % nearby, 20 % knelt on, 20 % lain on
+(back or front), 45 % stood on; every other object 15 % nearby. The shares are of the
+compositions drawn; those of the accepted frames follow each style's acceptance rate."""
+_NEARBY_GAP = (0.3, 1.5)  # metres, body to object surface, drawn uniformly
 
 _HAND_CLEARANCE = 0.004  # hand resting plane to the surface
 _BODY_CLEARANCE = 0.01  # trunk to the object it must not touch (tables, held objects)
@@ -58,9 +88,10 @@ _GRIPS = {"L": "left_grip", "R": "right_grip"}
 
 class CompositionRejected(Exception):
     """A composed interaction failed its contact or interpenetration test, or could not be
-    composed. reason: 'contact', 'penetration', 'floor' (tests on the posed mesh), 'reach' (a
-    hand could not reach its contact point) or 'geometry' (the object offers no place for the
-    contact); contact and penetration in metres (nan when not measured)."""
+    composed. reason: 'contact', 'penetration', 'floor', 'clearance' (a 'nearby' body nearer
+    than NEARBY_CLEARANCE to the object; tests on the posed mesh), 'reach' (a hand could not
+    reach its contact point) or 'geometry' (the object offers no place for the contact);
+    contact and penetration in metres (nan when not measured)."""
 
     def __init__(self, kind: str, style: str, reason: str, message: str,
                  contact: float = float("nan"), penetration: float = float("nan")):
@@ -111,6 +142,25 @@ def choose_style(kind: str, extents: np.ndarray, contacts: dict, rng: np.random.
     return styles[rng.integers(len(styles))]
 
 
+def choose_interaction(kind: str, extents: np.ndarray, contacts: dict, rng: np.random.Generator,
+                       interactions: str = "contact") -> tuple[str, str]:
+    """(kind, style) to compose for an object of interaction kind `kind` (its category's):
+    interactions='contact' is choose_style() alone (the same draws); 'behave' first draws one
+    uniform number against BEHAVE_MIX's shares, then the style where the mix names none.
+    extents (3,): the canonical AABB sides, metres; contacts: named points (module docstring)."""
+    if interactions not in INTERACTIONS:
+        raise ValueError(f"unknown interactions {interactions!r}; known: {INTERACTIONS}")
+    if interactions == "contact":
+        return kind, choose_style(kind, extents, contacts, rng)
+    own = {"hold_ball": "hold_ball", "mat": "mat_flat" if extents[2] < 0.05 else None}.get(kind)
+    u, cumulative = rng.random(), 0.0
+    for mixed, style, share in BEHAVE_MIX["any"] + BEHAVE_MIX.get(own, ()):
+        cumulative += share
+        if u < cumulative:
+            return mixed, STYLES[mixed][rng.integers(len(STYLES[mixed]))] if style is None else style
+    return kind, choose_style(kind, extents, contacts, rng)
+
+
 def compose(
     mesh,
     kind: str,
@@ -118,19 +168,22 @@ def compose(
     contacts: dict[str, np.ndarray] | None = None,
     style: str | None = None,
     body: AnnyBody | None = None,
+    interactions: str = "contact",
 ) -> Interaction:
     """Compose a person interacting with an object.
 
     mesh: trimesh.Trimesh in the object's canonical frame, best a watertight solid (fast exact
     inside test; open or overlapping parts fall back to a winding number); kind: an
-    interaction kind; contacts: named canonical points (module docstring); style: one of
-    STYLES[kind], None to let choose_style() pick; body: the AnnyBody (default get_body()).
-    Raises CompositionRejected (with its reason) when the result fails the contact or
-    penetration test.
+    interaction kind (the category's, or one of BEHAVE_MIX's to compose it directly);
+    contacts: named canonical points (module docstring); style: one of STYLES[kind], None to let
+    choose_interaction() pick the kind and style for `interactions` (INTERACTIONS); body: the
+    AnnyBody (default get_body()). Raises CompositionRejected (with its reason) when the result
+    fails the contact, clearance or penetration test.
     """
     contacts = {} if contacts is None else contacts
     extents = np.asarray(mesh.extents, dtype=np.float64)
-    style = choose_style(kind, extents, contacts, rng) if style is None else style
+    if style is None:
+        kind, style = choose_interaction(kind, extents, contacts, rng, interactions)
     composer = _Composer(get_body() if body is None else body, mesh, kind, style, contacts, rng)
     _PLACERS[(kind, style)](composer)
     return composer.finish()
@@ -274,6 +327,8 @@ class _Composer:
         self.rotations = self.pose.bone_rotations.copy()
         self.translation = np.zeros(3)
         self.required: list[str] = []  # vertex groups that must touch the object
+        self.groups: dict[str, np.ndarray] = dict(body.vertex_groups)  # and placers' own groups
+        self.clearance: float | None = None  # the least body-object distance, m ('nearby')
         self.after_posing: Callable[[ik.Skeleton], None] | None = None
         self.skeleton = self.forward()
         self.hands = {side: ik.hand_shape(body, self.skeleton, side) for side in ("L", "R")}
@@ -454,7 +509,7 @@ class _Composer:
         near = np.flatnonzero(surface.near(vertices, CONTACT_THRESHOLD + 0.01))
         signed = np.full(len(vertices), np.inf)
         signed[near] = surface.signed_distance(vertices[near])
-        contact = max((float(np.abs(signed[self.body.vertex_groups[name]]).min())
+        contact = max((float(np.abs(signed[self.groups[name]]).min())
                        for name in self.required), default=0.0)
         penetration = max(0.0, -float(signed.min()))
         below_floor = -float(vertices[:, 2].min())
@@ -464,6 +519,10 @@ class _Composer:
             self.reject("penetration", f"penetration {penetration:.3f} m", contact, penetration)
         if below_floor > PENETRATION_THRESHOLD:
             self.reject("floor", f"body {below_floor:.3f} m below the floor", contact, penetration)
+        if self.clearance is not None:
+            gap = _gap(surface, vertices, self.clearance)
+            if gap < self.clearance:
+                self.reject("clearance", f"body {gap:.3f} m from the object", contact, penetration)
         return Interaction(
             kind=self.kind,
             style=self.style,
@@ -781,6 +840,105 @@ def _mat_hold(c: _Composer) -> None:
     c.required = list(ik.HAND_GROUPS.values())
 
 
+def _gap(surface: _Surface, points: np.ndarray, margin: float = np.inf) -> float:
+    """Least distance (m) from (N, 3) world points to the object surface, over the points within
+    `margin` of its bounding box (inf when there are none): the points are outside it."""
+    near = points if not np.isfinite(margin) else points[surface.near(points, margin)]
+    if not len(near):
+        return float("inf")
+    d2, _, _ = surface._tree.squared_distance(surface.V, surface.F, surface.local(near))
+    return float(np.sqrt(d2.min()))
+
+
+def _nearby(c: _Composer) -> None:
+    """The object resting on the floor (chairs and tables stand), 0.3-1.5 m from the body at a
+    random bearing and turn; the person standing, walking or looking, touching nothing."""
+    rng, surface = c.rng, c.surface
+    c.plant_feet()
+    c.skeleton = c.forward()
+    R = _yaw(rng.uniform(0.0, 2 * np.pi))
+    bearing = rng.uniform(0.0, 2 * np.pi)
+    gap = rng.uniform(*_NEARBY_GAP)
+    toward = np.array([np.cos(bearing), np.sin(bearing), 0.0])
+    points = c.skeleton.vertices[::3]
+    root = c.head("root")
+    # The gap measured is at most the centre distance change: step the centre until it is met.
+    distance = gap + 0.5 * np.linalg.norm(c.extents[:2]) + 0.3
+    for _ in range(6):
+        c.rest_object(R, root[:2] + distance * toward[:2])
+        measured = _gap(surface, points)
+        if abs(measured - gap) < 0.01:
+            break
+        distance += gap - measured
+    c.clearance = NEARBY_CLEARANCE
+
+
+def _kick(c: _Composer) -> None:
+    """A ball on the floor touched by one foot (style), the sole lifted off the floor up to
+    60 % of the ball's radius, the other foot planted; the ball slid onto the body from ahead of
+    the kicking foot until the first body point touches it (the toes, or else the foot is
+    rejected for contact)."""
+    rng, surface = c.rng, c.surface
+    side = "L" if c.style == "left_foot" else "R"
+    other = "R" if side == "L" else "L"
+    radius = c.extents.max() / 2
+    lift, ankles = c.feet_targets()
+    c.move(_Z * lift)
+    c.place_foot(other, ankles[other])
+    heading = c.foot_heading(side)
+    # The kicking ankle ahead of where it stands, its sole lifted off the floor.
+    ankle = ankles[side] + heading * rng.uniform(0.05, 0.2) + _Z * radius * rng.uniform(0.1, 0.6)
+    c.place_foot(side, ankle)
+    c.skeleton = c.forward()
+    foot = c.group(f"{'left' if side == 'L' else 'right'}_foot")
+    toe = foot[np.argmax(foot @ heading)]
+    across = ik.cross(_Z, heading)
+    c.rest_object(_yaw(rng.uniform(0.0, 2 * np.pi)),
+                  (toe + heading * (radius + 0.5) + across * rng.uniform(-0.3, 0.3) * radius)[:2])
+    _slide_to(c, c.skeleton.vertices, heading, _SINK / 2)
+    c.required = [f"{'left' if side == 'L' else 'right'}_foot"]
+
+
+def _joint_region(c: _Composer, bones: tuple[str, ...], radius: float) -> np.ndarray:
+    """Indices of the body vertices within `radius` metres of any of the bones' heads."""
+    heads = np.stack([c.head(b) for b in bones])
+    d = np.linalg.norm(c.skeleton.vertices[:, None] - heads[None], axis=2).min(axis=1)
+    return np.flatnonzero(d < radius)
+
+
+def _on_mat(c: _Composer, resting: np.ndarray) -> None:
+    """Lay a flat mat under the body (its long side along the body, lengthwise, at a random
+    offset) and lower the body until its `resting` vertices (indices) sink _SINK into the mat's
+    top; the rest of the body keeps clear of the floor (tested in finish)."""
+    rng, surface, ext = c.rng, c.surface, c.extents
+    R = _yaw((np.pi / 2 if ext[0] > ext[1] else 0.0) + np.pi * rng.integers(2))
+    points = c.skeleton.vertices[resting]
+    middle = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    room = max(0.0, ext[:2].max() - np.ptp(points[:, 1]) - 0.1) / 2
+    c.rest_object(R, (middle[0] + rng.uniform(-0.1, 0.1) * ext[:2].min(), middle[1] + rng.uniform(-room, room)))
+    top = surface.t[2] + surface.hi[2]
+    c.move(_Z * (top - _SINK - points[:, 2].min()))
+
+
+def _mat_kneel(c: _Composer) -> None:
+    """Kneeling on a flat mat: the knees and shins on it."""
+    c.skeleton = c.forward()
+    knees = _joint_region(c, ("lowerleg01.L", "lowerleg01.R"), 0.09)
+    legs = np.concatenate([knees, c.groups["left_foot"], c.groups["right_foot"]])
+    _on_mat(c, legs)
+    c.groups["knees"] = knees
+    c.required = ["knees"]
+
+
+def _mat_lie(c: _Composer) -> None:
+    """Lying on a flat mat, on the back or the front: the trunk on it."""
+    c.skeleton = c.forward()
+    trunk = np.concatenate([c.groups["torso"], c.groups["seat"]])
+    _on_mat(c, np.arange(len(c.skeleton.vertices)))
+    c.groups["trunk"] = trunk
+    c.required = ["trunk"]
+
+
 _PLACERS: dict[tuple[str, str], Callable[[_Composer], None]] = {
     ("sit", "thighs"): _sit,
     ("sit", "armrests"): _sit,
@@ -794,4 +952,10 @@ _PLACERS: dict[tuple[str, str], Callable[[_Composer], None]] = {
     ("hold_ball", "front"): _hold_ball,
     ("mat", "stand"): _mat_stand,
     ("mat", "hold"): _mat_hold,
+    ("mat", "kneel"): _mat_kneel,
+    ("mat", "lie_back"): _mat_lie,
+    ("mat", "lie_front"): _mat_lie,
+    **{("nearby", style): _nearby for style in STYLES["nearby"]},
+    ("kick", "left_foot"): _kick,
+    ("kick", "right_foot"): _kick,
 }

@@ -119,6 +119,7 @@ class FrameSpec:
     light_elevation: tuple[float, float] = (25.0, 75.0)  # degrees, render.sample_light's range
     background_cells: int = 5  # rows of the background's tonal blob grid (render._background)
     appearance: str = "plain"  # materials, lights, backdrop and sensor effects (appearance.py APPEARANCES)
+    interactions: str = "contact"  # the mix of interactions composed (scene.py INTERACTIONS, BEHAVE_MIX)
 
 
 FALLBACK_SHAPES = 2
@@ -127,7 +128,7 @@ FALLBACK_SHAPES = 2
 def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[int, int],
                 max_tries: int, rig: CameraRig | None = None, world: WorldCameras | None = None,
                 light_elevation: tuple[float, float] = (25.0, 75.0), background_cells: int = 5,
-                appearance: str = "plain") -> list[FrameSpec]:
+                appearance: str = "plain", interactions: str = "contact") -> list[FrameSpec]:
     """Frames of a split. Categories cycle through a seeded permutation so that every category
     appears once n >= 20; the shape is drawn from that category's shapes of the same split, and
     up to FALLBACK_SHAPES others of them (from their own stream) back it up. ``rig``: the fixed
@@ -135,7 +136,9 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
     cameras (hoi_pipeline/data/viewpoints.py); the scenes are the same in every case.
     ``light_elevation``: (min, max) degrees of the light's elevation; ``background_cells``: rows of
     the background's grid of tonal blobs (hoi_pipeline/data/render.py); ``appearance``: the look's
-    distribution, plain or varied (hoi_pipeline/data/appearance.py)."""
+    distribution, plain or varied (hoi_pipeline/data/appearance.py); ``interactions``: contact (the
+    category's interaction only) or behave (also nearby, kick, kneel and lie; data/scene.py
+    BEHAVE_MIX)."""
     if rig is not None and world is not None:
         raise ValueError("plan_frames: a rig or world cameras, not both")
     split_id = SPLIT_IDS[split]
@@ -156,7 +159,7 @@ def plan_frames(seed: int, split: str, n: int, shapes: list[dict], size: tuple[i
         frame_seed = int(np.random.SeedSequence([seed, _FRAME_STREAM, split_id, i]).generate_state(1)[0])
         candidates = tuple(FrameShape(j, shapes[j]["vertices"], shapes[j]["faces"], shapes[j]["contacts"]) for j in picks)
         frames.append(FrameSpec(split, i, frame_seed, name, candidates, size, max_tries, rig, world,
-                                tuple(light_elevation), background_cells, appearance))
+                                tuple(light_elevation), background_cells, appearance, interactions))
     return frames
 
 
@@ -190,7 +193,8 @@ def _compose(spec: FrameSpec, rng: np.random.Generator):
         for _ in range(spec.max_tries):
             attempts += 1
             try:
-                return compose(mesh, kind, rng, contacts=shape.contacts), shape, attempts
+                return (compose(mesh, kind, rng, contacts=shape.contacts, interactions=spec.interactions),
+                        shape, attempts)
             except CompositionRejected as e:
                 reasons[e.reason] = reasons.get(e.reason, 0) + 1
     tried = [s.shape_index for s in spec.shapes]
@@ -200,9 +204,14 @@ def _compose(spec: FrameSpec, rng: np.random.Generator):
 
 def _upright_box_rotation(root_rotation: np.ndarray) -> np.ndarray:
     """World rotation of a person's box: z up, y opposite the facing direction (an identity-rooted
-    body faces -y), x completing a right-handed frame."""
+    body faces -y), x completing a right-handed frame. A body facing up or down (lying, where the
+    facing has under half its length in the floor's plane) gets x = its left (the root's x axis)
+    in the floor's plane, as data/behave.py's registered_box_rotation takes the hips' left."""
     facing = root_rotation @ np.array([0.0, -1.0, 0.0])
     facing[2] = 0.0
+    if np.linalg.norm(facing) < 0.5:
+        left = root_rotation @ np.array([1.0, 0.0, 0.0])
+        facing = np.array([left[1], -left[0], 0.0])  # left cross z: x = left once y = -facing
     facing /= max(np.linalg.norm(facing), 1e-9)
     y = -facing
     z = np.array([0.0, 0.0, 1.0])

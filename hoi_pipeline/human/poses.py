@@ -29,9 +29,14 @@ STYLES: dict[str, tuple[str, ...]] = {
     "push": ("two_hands", "one_hand"),  # hands on a table top, leaning on it
     "touch": ("one_hand", "two_hands"),  # reaching forward to a monitor or keyboard
     "hold_ball": ("front",),  # both hands on a large ball in front
-    "mat": ("stand", "hold"),  # standing on a mat, or holding a rolled mat in front
+    "mat": ("stand", "hold", "kneel", "lie_back", "lie_front"),  # standing, kneeling or lying on a
+    # flat mat, or holding a rolled mat in front
+    "nearby": ("stand", "walk", "look"),  # no contact: the object on the floor near the person
+    "kick": ("left_foot", "right_foot"),  # a ball on the floor touched by the named foot
 }
-"""Interaction kinds and their styles."""
+"""Interaction kinds and their styles. nearby, kick and the mat's kneel and lie_* are composed
+only with scene.compose(interactions='behave'); the order of the kinds and of the styles already
+there is fixed (scene.choose_style draws from it)."""
 
 KINDS: tuple[str, ...] = tuple(STYLES)
 
@@ -57,7 +62,8 @@ class Pose:
     """A body pose, numpy float64.
 
     kind, style: from STYLES. hands: the sides ('L', 'R') whose hands touch the object.
-    root_rotation (3, 3): world rotation of the pelvis (tilt only; the body faces -Y).
+    root_rotation (3, 3): world rotation of the pelvis (a tilt: the body faces -Y; lying, a
+    quarter turn about X: face up with the head towards +Y, or face down with the head towards -Y).
     bone_rotations (len(MAIN_BONES), 3, 3): local-ref rotations of MAIN_BONES.
     """
 
@@ -252,6 +258,8 @@ def _hold_ball(b: _PoseBuilder, style: str) -> tuple[str, ...]:
 
 
 def _mat(b: _PoseBuilder, style: str) -> tuple[str, ...]:
+    if style in ("kneel", "lie_back", "lie_front"):
+        return _mat_floor(b, style)
     b.standing()
     b.trunk(b.jitter(2, 4))
     b.head()
@@ -263,6 +271,103 @@ def _mat(b: _PoseBuilder, style: str) -> tuple[str, ...]:
     return ("L", "R") if style == "hold" else ()
 
 
+def _kneel(b: _PoseBuilder) -> None:
+    """Kneeling upright or sitting back a little: the shins about horizontal behind the knees,
+    the feet stretched back along them (insteps down), the trunk upright."""
+    lean = b.jitter(15, 15)  # thighs forward of vertical, degrees
+    spread = b.jitter(4, 4)
+    for side in ("L", "R"):
+        b.rotate("upperleg01", [0.0, -spread, 0.0], side)
+        b.rotate("upperleg01", [-lean, 0.0, 0.0], side)
+        # The shin pitched 90 deg (+-4) from the vertical: horizontal, backwards.
+        b.rotate("lowerleg01", [lean + b.jitter(90, 4), 0.0, 0.0], side)
+        _pointed_foot(b, side, b.jitter(180, 6))
+    b.trunk(b.jitter(0.5 * lean, 6))
+    b.head()
+    for side in ("L", "R"):
+        if b.rng.random() < 0.5:
+            b.relaxed_arm(side)
+        else:  # hands on the thighs
+            b.arm(side, b.jitter(25, 8), b.jitter(30, 6), b.jitter(40, 15))
+
+
+def _pointed_foot(b: _PoseBuilder, side: str, pitch: float) -> None:
+    """The foot's world orientation pitched `pitch` degrees about +X from the identity pose's
+    (90: toes down, 180: toes back, sole up), whatever the leg above it."""
+    leg = b.root @ b.bones[f"upperleg01.{side}"] @ b.bones[f"lowerleg01.{side}"]
+    b.bones[f"foot.{side}"] = leg.T @ axis_angle([1.0, 0.0, 0.0], np.deg2rad(pitch))
+
+
+def _lying(b: _PoseBuilder, face_up: bool) -> None:
+    """Lying flat: the pelvis a quarter turn about X (face up, head towards +Y; or face down,
+    head towards -Y), legs about straight, arms along the body or out to the sides, the head
+    turned to one side when face down."""
+    b.root = axis_angle([1.0, 0.0, 0.0], np.deg2rad(-90.0 if face_up else 90.0))
+    spread = b.jitter(5, 4)
+    for side in ("L", "R"):
+        b.rotate("upperleg01", [0.0, -spread, 0.0], side)
+        b.rotate("lowerleg01", [b.jitter(4, 4), 0.0, 0.0], side)
+        b.rotate("foot", [b.jitter(15, 10) if face_up else b.jitter(70, 8), 0.0, 0.0], side)
+        if face_up:
+            b.arm(side, b.jitter(0, 6), b.jitter(25, 20), b.jitter(-15, 10))
+        else:  # the arms straight and a little up off the floor beside the body
+            b.arm(side, -b.jitter(10, 5), b.jitter(25, 15), b.jitter(-35, 5))
+    if face_up:
+        b.head()
+    else:  # the cheek to the mat
+        b.rotate("neck01", [b.jitter(-10, 5), 0.0, (1 if b.rng.random() < 0.5 else -1) * b.jitter(60, 15)])
+
+
+def _mat_floor(b: _PoseBuilder, style: str) -> tuple[str, ...]:
+    if style == "kneel":
+        _kneel(b)
+    else:
+        _lying(b, style == "lie_back")
+    return ()
+
+
+def _nearby(b: _PoseBuilder, style: str) -> tuple[str, ...]:
+    """Standing, mid-stride or looking down and aside, hands free."""
+    if style == "walk":
+        lead = "L" if b.rng.random() < 0.5 else "R"
+        for side in ("L", "R"):
+            forward = side == lead
+            b.rotate("upperleg01", [0.0, -b.jitter(0, 2.5), 0.0], side)
+            b.rotate("upperleg01", [-b.jitter(18, 6) if forward else b.jitter(12, 5), 0.0, 0.0], side)
+            b.rotate("lowerleg01", [b.jitter(8, 6) if forward else b.jitter(20, 8), 0.0, 0.0], side)
+            b.flat_foot(side, b.jitter(6, 6))
+            # The arms swing against the legs.
+            b.arm(side, -b.jitter(12, 6) if forward else b.jitter(15, 6), b.jitter(36, 5), b.jitter(0, 10))
+        b.trunk(b.jitter(3, 3))
+        b.head()
+        return ()
+    b.standing()
+    b.trunk(b.jitter(2, 4))
+    for side in ("L", "R"):
+        b.relaxed_arm(side)
+    b.head()
+    if style == "look":  # at the floor beside: the neck bent down and turned
+        b.rotate("neck01", [b.jitter(20, 10), 0.0, b.jitter(0, 40)])
+        b.rotate("head", [b.jitter(15, 8), 0.0, 0.0])
+    return ()
+
+
+def _kick(b: _PoseBuilder, style: str) -> tuple[str, ...]:
+    """Standing on one leg, the other (style: its foot) a little forward and bent, about to kick or
+    resting its foot against a ball; the arms a little out for balance."""
+    side = "L" if style == "left_foot" else "R"
+    b.standing()
+    b.rotate("upperleg01", [-b.jitter(20, 8), 0.0, 0.0], side)
+    b.rotate("lowerleg01", [b.jitter(20, 8), 0.0, 0.0], side)
+    b.flat_foot(side, b.jitter(6, 6))
+    b.trunk(b.jitter(4, 4))
+    b.head()
+    b.rotate("neck01", [b.jitter(15, 8), 0.0, 0.0])  # looking at the ball
+    for arm in ("L", "R"):
+        b.arm(arm, b.jitter(10, 10), b.jitter(25, 8), b.jitter(10, 10))
+    return ()
+
+
 _BUILDERS = {
     "sit": _sit,
     "carry": _carry,
@@ -270,4 +375,6 @@ _BUILDERS = {
     "touch": _touch,
     "hold_ball": _hold_ball,
     "mat": _mat,
+    "nearby": _nearby,
+    "kick": _kick,
 }
