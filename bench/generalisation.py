@@ -8,6 +8,9 @@ per-frame arrays:
 - detect: object and human box IoU (mean over the split) and the human box's depth error, median
   of |z_pred - z_gt| / z_gt in percent (detect's human box centre against the GT box centre,
   camera z);
+- human: the body's depth error, the same ratio of the reconstructed body's mean vertex against
+  the GT body's (what the body's size and its 2D fit through K place, in the camera frame, before
+  any alignment);
 - score: object Chamfer (cm, mean; the best of decode's samples where it keeps several, as the
   score stage reports it) and its two baselines (the detected or GT box as a cuboid; the
   category's mean training shape in that box), per box mode; PA-MPJPE (cm) of the body;
@@ -79,6 +82,18 @@ def _detection(detect: Path, dataset: Path, split: str) -> dict:
             "human_depth_err_cm_median": s["human"]["depth_err_cm_median"]}
 
 
+def _body_depth(human: Path, dataset: Path, split: str) -> dict:
+    """The human stage's body depth against the GT body's: |z_pred - z_gt| / z_gt of the mean vertex
+    (camera z) in percent, median over the frames. The body's depth is what its metric size and its
+    2D fit through K give, where detect's human box depth is the detector's regression."""
+    import zarr
+
+    z_gt = np.asarray(zarr.open_group(str(dataset / "data.zarr"), mode="r")[split]["human_vertices"][:, :, 2],
+                      np.float64).mean(1)
+    z_pred = np.asarray(zarr.open_group(str(human / "data.zarr"), mode="r")["vertices"][:, :, 2], np.float64).mean(1)
+    return {"body_depth_err_pct_median": float(np.median(100.0 * np.abs(z_pred - z_gt) / z_gt))}
+
+
 def _chamfer(score: dict) -> dict:
     return {"object_chamfer_cm": score["object"]["chamfer_cm"]["mean"],
             "box_baseline_cm": score["baselines"]["box"]["chamfer_cm"]["mean"],
@@ -99,6 +114,7 @@ def measure(profile: str, sets: list[str], scheduler: str, workers: int, cache: 
         if mode == "predicted":  # detect and the body do not depend on decode's box mode
             dataset = _folder(runner, "dataset", profile)
             out.update(_detection(_folder(runner, "detect", profile), dataset, split))
+            out.update(_body_depth(_folder(runner, "human", profile), dataset, split))
             out["pa_mpjpe_cm"] = score["human"]["pa_mpjpe_cm"]
             out["cameras"] = _camera_ranges(dataset, split)
         out[f"{mode}_run_s"] = round(time.perf_counter() - t0, 1)
@@ -109,6 +125,7 @@ ROWS = (
     ("object box IoU (mean)", lambda r: r["object_box_iou"], "{:.3f}"),
     ("human box IoU (mean)", lambda r: r["human_box_iou"], "{:.3f}"),
     ("human depth error (median, %)", lambda r: r["human_depth_err_pct_median"], "{:.2f}"),
+    ("body depth error (median, %)", lambda r: r["body_depth_err_pct_median"], "{:.2f}"),
     ("object Chamfer, predicted boxes (cm)", lambda r: r["predicted"]["object_chamfer_cm"], "{:.2f}"),
     ("  box baseline (cm)", lambda r: r["predicted"]["box_baseline_cm"], "{:.2f}"),
     ("  category-mean baseline (cm)", lambda r: r["predicted"]["category_mean_baseline_cm"], "{:.2f}"),
