@@ -245,7 +245,8 @@ profiles:
   # sometimes cut) in the varied appearance (several tinted lights, patterned floors and backdrops,
   # skin tones and clothes, blur, noise, JPEG), beside the rig frames of `dataset` (issue 41): the
   # detector trained 36 epochs on the 15,000 frames. Scored on both splits with
-  # `python bench/generalisation.py --set train_detector.weights=MODEL` (docs/results.md).
+  # `python bench/generalisation.py --set train_detector.weights=MODEL`: shift 53.7 -> 26.7 cm,
+  # demo 7.1 -> 16.8 cm with predicted boxes (docs/results.md), so not shipped.
   world:
     extends: small
     detector_frames: {n_train: 10000, cameras: world, appearance: varied}

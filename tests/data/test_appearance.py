@@ -60,13 +60,14 @@ def test_one_white_light_is_the_same_as_a_list_of_it():
     assert one.image.tobytes() == listed.image.tobytes()
 
 
-def test_plain_keeps_the_dataset_key_and_varied_changes_it(tmp_path):
+@pytest.mark.parametrize("name, default, other", [("appearance", "plain", "varied"), ("interactions", "contact", "behave")])
+def test_the_default_look_or_mix_keeps_the_dataset_key_and_the_other_changes_it(tmp_path, name, default, other):
     from tests.conftest import Project
 
     project = Project(tmp_path)
     key = lambda sets: project.runner(sets=sets).state("dataset", {}).key
-    assert key(["dataset.appearance=plain"]) == key([])
-    assert key(["dataset.appearance=varied"]) != key([])
+    assert key([f"dataset.{name}={default}"]) == key([])
+    assert key([f"dataset.{name}={other}"]) != key([])
 
 
 def test_an_unknown_appearance_or_one_for_behave_is_a_config_error():

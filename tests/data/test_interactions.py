@@ -92,15 +92,6 @@ def test_contact_draws_what_the_generator_drew_before_the_mixes():
             assert a.random() == b.random()
 
 
-def test_contact_keeps_the_dataset_key_and_behave_changes_it(tmp_path):
-    from tests.conftest import Project
-
-    project = Project(tmp_path)
-    key = lambda sets: project.runner(sets=sets).state("dataset", {}).key
-    assert key(["dataset.interactions=contact"]) == key([])
-    assert key(["dataset.interactions=behave"]) != key([])
-
-
 def test_an_unknown_mix_or_one_for_behave_frames_is_a_config_error():
     from stages.dataset import Params, check
 
