@@ -878,7 +878,7 @@ def _kick(c: _Composer) -> None:
     60 % of the ball's radius, the other foot planted; the ball slid onto the body from ahead of
     the kicking foot until the first body point touches it (the toes, or else the foot is
     rejected for contact)."""
-    rng, surface = c.rng, c.surface
+    rng = c.rng
     side = "L" if c.style == "left_foot" else "R"
     other = "R" if side == "L" else "L"
     radius = c.extents.max() / 2
