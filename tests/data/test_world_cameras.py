@@ -62,8 +62,8 @@ def test_intrinsics_are_those_of_the_sensors_centre_crop(aspect):
 
 
 def test_no_existing_profile_keys_the_new_dataset_params():
-    """The default dataset and every profile but shift keep their keys: the new params stay out of
-    them (omit_default, at their defaults)."""
+    """The default dataset and every profile but shift and world keep their keys: the new params
+    stay out of them (omit_default, at their defaults); world's detector frames key them."""
     from hoi_pipeline.engine.config import load_pipeline, resolve_params
     from hoi_pipeline.engine.params import in_key
     from tests.conftest import REPO
@@ -71,7 +71,7 @@ def test_no_existing_profile_keys_the_new_dataset_params():
     pipe = load_pipeline(REPO / "pipeline.yaml")
     dataset_stages = [name for name, s in pipe.stages.items() if s.module_name == "stages.dataset"]
     assert {"dataset", "detector_frames", "placement_frames"} <= set(dataset_stages)
-    for profile in [None, *sorted(set(pipe.profiles) - {"shift"})]:
+    for profile in [None, *sorted(set(pipe.profiles) - {"shift", "world"})]:
         params = resolve_params(pipe, profile=profile)
         for stage in dataset_stages:
             p = params[stage]
@@ -82,6 +82,9 @@ def test_no_existing_profile_keys_the_new_dataset_params():
     shift = resolve_params(pipe, profile="shift")["dataset"]
     fields = {f.name: f for f in dataclasses.fields(shift)}
     assert shift.cameras == "world" and all(in_key(fields[n], getattr(shift, n)) for n in NEW_FIELDS)
+    world = resolve_params(pipe, profile="world")
+    assert world["detector_frames"].cameras == "world" and world["detector_frames"].appearance == "varied"
+    assert world["dataset"] == resolve_params(pipe, profile="small")["dataset"]
 
 
 def test_shift_profile_resolves_with_the_shipped_weights_in_both_box_modes(tmp_path):
