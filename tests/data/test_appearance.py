@@ -70,14 +70,16 @@ def test_the_default_look_or_mix_keeps_the_dataset_key_and_the_other_changes_it(
     assert key([f"dataset.{name}={other}"]) != key([])
 
 
-def test_an_unknown_appearance_or_one_for_behave_is_a_config_error():
+@pytest.mark.parametrize("name, other, unknown, known", [("appearance", "varied", "photoreal", "plain, varied"),
+                                                          ("interactions", "behave", "all", "contact, behave")])
+def test_an_unknown_look_or_mix_or_one_for_behave_frames_is_a_config_error(name, other, unknown, known):
     from stages.dataset import Params, check
 
-    check(Params(appearance="varied"))
-    with pytest.raises(ConfigError, match="dataset.appearance: 'photoreal' is not one of plain, varied"):
-        check(Params(appearance="photoreal"))
-    with pytest.raises(ConfigError, match="dataset.appearance: read with source=synthetic only"):
-        check(Params(source="behave", root="/nowhere", appearance="varied"))
+    check(Params(**{name: other}))
+    with pytest.raises(ConfigError, match=f"dataset.{name}: '{unknown}' is not one of {known}"):
+        check(Params(**{name: unknown}))
+    with pytest.raises(ConfigError, match=f"dataset.{name}: read with source=synthetic only"):
+        check(Params(source="behave", root="/nowhere", **{name: other}))
 
 
 def test_coloured_lights_shade_in_colour_and_each_casts_its_shadow():

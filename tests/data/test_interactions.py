@@ -14,7 +14,6 @@ torch = pytest.importorskip("torch")
 
 from hoi_pipeline.data import scene, synthetic  # noqa: E402
 from hoi_pipeline.data.categories import INTERACTION_KINDS  # noqa: E402
-from hoi_pipeline.engine.errors import ConfigError  # noqa: E402
 from hoi_pipeline.human.anny_body import MAIN_BONES  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -92,14 +91,7 @@ def test_contact_draws_what_the_generator_drew_before_the_mixes():
             assert a.random() == b.random()
 
 
-def test_an_unknown_mix_or_one_for_behave_frames_is_a_config_error():
-    from stages.dataset import Params, check
-
-    check(Params(interactions="behave"))
-    with pytest.raises(ConfigError, match="dataset.interactions: 'all' is not one of contact, behave"):
-        check(Params(interactions="all"))
-    with pytest.raises(ConfigError, match="dataset.interactions: read with source=synthetic only"):
-        check(Params(source="behave", root="/nowhere", interactions="behave"))
+def test_an_unknown_mix_is_refused_by_the_composer():
     with pytest.raises(ValueError, match="unknown interactions"):
         scene.choose_interaction("carry", np.ones(3), {}, np.random.default_rng(0), "all")
 
