@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .render import Light, Material, _lerp_matrix, sample_light, sample_material
+from .render import Light, Material, lerp_matrix, sample_light, sample_material
 
 APPEARANCES = ("plain", "varied")
 
@@ -336,7 +336,7 @@ def _noise_image(rng: np.random.Generator, height: int, width: int, rows: int) -
     """(H, W) float64 in [0, 1]: a ``rows`` x ``rows * 4 // 3 + 1`` grid of uniform values,
     bilinearly interpolated."""
     grid = rng.random((rows, rows * 4 // 3 + 1))
-    return _lerp_matrix(height, grid.shape[0]) @ grid @ _lerp_matrix(width, grid.shape[1]).T
+    return lerp_matrix(height, grid.shape[0]) @ grid @ lerp_matrix(width, grid.shape[1]).T
 
 
 def sample_background(rng: np.random.Generator, height: int, width: int, cells: int = 5) -> np.ndarray:
@@ -358,8 +358,8 @@ def sample_background(rng: np.random.Generator, height: int, width: int, cells: 
         if kind == "blobs":
             rows = int(rng.integers(cells, 3 * cells + 1))
             blobs = rng.normal(0.0, rng.uniform(0.05, 0.2), (rows, rows + 1, 3))
-            image = image + np.einsum("hi,ijc,wj->hwc", _lerp_matrix(height, rows), blobs,
-                                      _lerp_matrix(width, rows + 1), optimize=True)
+            image = image + np.einsum("hi,ijc,wj->hwc", lerp_matrix(height, rows), blobs,
+                                      lerp_matrix(width, rows + 1), optimize=True)
             continue
         if kind == "noise":
             octaves, rows = int(rng.integers(2, 6)), int(rng.integers(2, 7))

@@ -364,12 +364,12 @@ def _background(rng: np.random.Generator, height: int, width: int, cells: int = 
     ramp = (ramp - ramp.min()) / (ramp.max() - ramp.min())
     image += ends[0]
     image += ramp[..., None] * (ends[1] - ends[0])
-    rows, cols = _lerp_matrix(height, blobs.shape[0]), _lerp_matrix(width, blobs.shape[1])
+    rows, cols = lerp_matrix(height, blobs.shape[0]), lerp_matrix(width, blobs.shape[1])
     image += np.einsum("hi,ijc,wj->hwc", rows, blobs, cols, optimize=True).astype(np.float32)
     return image
 
 
-def _lerp_matrix(n_out: int, n_in: int) -> np.ndarray:
+def lerp_matrix(n_out: int, n_in: int) -> np.ndarray:
     """(n_out, n_in) weights that linearly resample n_in samples to n_out, ends aligned."""
     x = np.linspace(0.0, n_in - 1.0, n_out)
     lo = np.minimum(np.floor(x).astype(np.int64), n_in - 2)
